@@ -1,19 +1,21 @@
 """Training throughput of the four objectives against this CPU's matmul roofline.
 
     .venv/bin/python bench/train_throughput.py [--batch-size 1024] [--steps 20] [--threads N]
+        [--optimizers fused,foreach] [--compile]
 
 Prints one table: per shape (pointmaze: obs 2, action 2, k 25; humanoid: obs 69,
 action 21, k 100, stride 4), objective and precision (fp32, bf16 autocast), the time
 per step, steps/s, achieved GFLOP/s (6 × B × Σ in·out over the linear layers, plus the
 InfoNCE logits) and the fraction of the measured 1024×512×512 matmul roofline of the
 same precision. Also the time to draw a batch from the segment sampler, as a fraction
-of a step.
+of a step. The training step is probe.train's (its optimiser and autocast); ``foreach``
+is PyTorch's default Adam, for comparison; ``--compile`` wraps the loss in torch.compile.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
+import itertools
 import platform
 import time
 
@@ -23,6 +25,7 @@ import torch
 from models import TRAINED_METHODS, build_method
 from probe import config
 from probe.segments import SegmentBatcher, SegmentIndex
+from probe.train import autocast, make_optimizer
 
 SHAPES = {
     "pointmaze": dict(obs=2, act=2, family="pointmaze"),
@@ -59,17 +62,24 @@ def synthetic_dataset(obs: int, act: int, steps: int = 200_000, traj: int = 1000
             "actions": rng.uniform(-1, 1, (steps, act)).astype(np.float32), "valids": valids}
 
 
-def bench(shape: str, method: str, precision: str, batch_size: int, steps: int) -> dict:
+def bench(shape: str, method: str, precision: str, batch_size: int, steps: int,
+          optimizer: str = "fused", compiled: bool = False) -> dict:
     """Time ``steps`` training steps (after 3 warm-up steps) of one objective."""
     spec = SHAPES[shape]
-    cfg = dict(config.config_for(spec["family"]), batch_size=batch_size)
+    cfg = dict(config.config_for(spec["family"]), batch_size=batch_size, precision=precision)
     data = synthetic_dataset(spec["obs"], spec["act"])
     batcher = SegmentBatcher(data, SegmentIndex(data, cfg["k"], cfg["stride"]))
     torch.manual_seed(0)
     model = build_method(method, spec["obs"], spec["act"], cfg)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    opt = (make_optimizer(model.parameters(), cfg) if optimizer == "fused"
+           else torch.optim.Adam(model.parameters(), lr=cfg["lr"], foreach=True))
     rng = np.random.default_rng(0)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
+
+    def loss_of(batch):
+        with autocast(cfg):
+            return model.loss(batch)[0]
+
+    loss_fn = torch.compile(loss_of, dynamic=False) if compiled else loss_of
     sample_s = 0.0
     for i in range(steps + 3):
         if i == 3:
@@ -77,13 +87,12 @@ def bench(shape: str, method: str, precision: str, batch_size: int, steps: int) 
         ts = time.perf_counter()
         batch = batcher.sample(rng, batch_size, single=model.single, interior=cfg["interior"])
         sample_s += time.perf_counter() - ts
-        with autocast:
-            loss, _ = model.loss(batch)
+        loss = loss_fn(batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     per_step = (time.perf_counter() - t0) / steps
-    return {"shape": shape, "method": method, "precision": precision, "ms_per_step": per_step * 1e3,
+    return {"shape": shape, "method": method, "precision": precision, "optimizer": optimizer, "ms_per_step": per_step * 1e3,
             "steps_per_s": 1 / per_step, "gflops": step_flops(model, batch_size) / per_step / 1e9,
             "sample_frac": sample_s / steps / per_step}
 
@@ -97,19 +106,19 @@ def main() -> None:
     p.add_argument("--shapes", default="pointmaze,humanoid")
     p.add_argument("--methods", default=",".join(TRAINED_METHODS))
     p.add_argument("--precisions", default="fp32,bf16")
+    p.add_argument("--optimizers", default="fused", help="fused (probe's) and/or foreach (PyTorch's default Adam)")
+    p.add_argument("--compile", action="store_true", help="torch.compile the loss (its .item() calls break the graph)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     roof = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
           f"batch {args.batch_size}; roofline fp32 {roof['fp32']:.0f} GFLOP/s, bf16 {roof['bf16']:.0f} GFLOP/s")
-    print(f"{'shape':<10} {'method':<19} {'prec':<5} {'ms/step':>8} {'steps/s':>8} {'GFLOP/s':>8} {'roof':>5} {'sample':>6}")
-    for shape in args.shapes.split(","):
-        for method in args.methods.split(","):
-            for precision in args.precisions.split(","):
-                r = bench(shape, method, precision, args.batch_size, args.steps)
-                print(f"{shape:<10} {method:<19} {precision:<5} {r['ms_per_step']:8.1f} {r['steps_per_s']:8.1f} "
-                      f"{r['gflops']:8.1f} {r['gflops'] / roof[precision]:5.2f} {r['sample_frac']:6.2f}", flush=True)
-
+    print(f"{'shape':<10} {'method':<19} {'prec':<5} {'adam':<7} {'ms/step':>8} {'steps/s':>8} {'GFLOP/s':>8} {'roof':>5} {'sample':>6}")
+    for shape, method, precision, optimizer in itertools.product(
+            args.shapes.split(","), args.methods.split(","), args.precisions.split(","), args.optimizers.split(",")):
+        r = bench(shape, method, precision, args.batch_size, args.steps, optimizer, args.compile)
+        print(f"{shape:<10} {method:<19} {precision:<5} {optimizer:<7} {r['ms_per_step']:8.1f} {r['steps_per_s']:8.1f} "
+              f"{r['gflops']:8.1f} {r['gflops'] / roof[precision]:5.2f} {r['sample_frac']:6.2f}", flush=True)
 
 if __name__ == "__main__":
     main()

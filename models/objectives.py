@@ -29,7 +29,9 @@ def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Te
     labels = torch.arange(len(logits), device=logits.device)
     loss = F.cross_entropy(logits, labels)
     with torch.no_grad():
-        accuracy = (logits.argmax(dim=1) == labels).float().mean()
+        # diagonal ≥ row max rather than argmax: the same top-1 accuracy (up to exact
+        # ties), but argmax over a 1024×1024 matrix costs ~10 % of a step (bench/RESULTS.md)
+        accuracy = (logits.diagonal() >= logits.amax(dim=1)).float().mean()
         pos = logits.diagonal().mean() * tau
     return loss, {"loss": loss.item(), "accuracy": accuracy.item(), "positive_cosine": pos.item()}
 

@@ -18,6 +18,7 @@ COMMON = dict(
     rep_dim=100,  # representation dimension
     layer_norm=True,  # OGBench's MLP: LayerNorm after each hidden activation
     interior=True,  # goal offset i ~ U{1..k} (paper App. A "Goal Sampling"); False: i = k ("surface")
+    precision="fp32",  # "fp32" or "bf16" (bf16 autocast of the forward pass, fp32 weights and Adam state)
     eval_interval=250,  # steps between validation losses
     eval_batches=4,  # validation batches (fixed, seeded) per evaluation
     checkpoint_interval=500,  # steps between checkpoints

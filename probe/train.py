@@ -8,6 +8,7 @@ seed gives bit-identical checkpoints on CPU.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import time
@@ -24,7 +25,10 @@ from probe.segments import SegmentBatcher, SegmentIndex
 CHECKPOINT_FORMAT = 1
 # Config entries that define a run: a checkpoint trained with other values is not resumed.
 IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
-                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior")
+                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision")
+# Identity keys added after runs already existed: a saved config without one was trained with this value.
+LATER_IDENTITY_DEFAULTS = {"precision": "fp32"}
+PRECISIONS = ("fp32", "bf16")
 TRAIN_LOG_INTERVAL = 50  # steps between train-loss records in metrics.jsonl
 
 
@@ -75,9 +79,28 @@ def load_method(directory: Path) -> tuple[Method, dict]:
     return model, dict(cfg, step=ckpt["step"])
 
 
+def make_optimizer(params, cfg: dict) -> torch.optim.Adam:
+    """Adam at ``cfg['lr']`` with the fused kernel: the same update rule as the default
+    implementation, in one pass over all parameters (bench/RESULTS.md, issue 6)."""
+    return torch.optim.Adam(params, lr=cfg["lr"], fused=True)
+
+
+def autocast(cfg: dict, device: str = "cpu"):
+    """The forward-pass precision context of ``cfg['precision']``: bf16 autocast or none."""
+    precision = cfg.get("precision", "fp32")
+    if precision not in PRECISIONS:
+        raise ProbeError(f"unknown precision {precision!r}; choose one of {', '.join(PRECISIONS)}")
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16)
+
+
 def _check_identity(cfg: dict, saved: dict, where: Path, keys: tuple[str, ...] = IDENTITY_KEYS) -> None:
-    diffs = [f"{k}: {saved.get(k)!r} in the run, {cfg.get(k)!r} now" for k in keys
-             if _jsonable({k: saved.get(k)}) != _jsonable({k: cfg.get(k)})]
+    def was(k):
+        return saved.get(k, LATER_IDENTITY_DEFAULTS.get(k))
+
+    diffs = [f"{k}: {was(k)!r} in the run, {cfg.get(k)!r} now" for k in keys
+             if _jsonable({k: was(k)}) != _jsonable({k: cfg.get(k)})]
     if diffs:
         raise ProbeError(f"checkpoint in {where} was trained with other settings ({'; '.join(diffs[:3])}); "
                          "use another --out or remove that run")
@@ -170,9 +193,10 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
 
     torch.manual_seed(cfg["seed"])
     model = build_method(method, cfg["obs_dim"], cfg["action_dim"], cfg).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(model.parameters(), cfg)
     rng = np.random.default_rng(cfg["seed"])
     step, metrics = _resume(directory, cfg, model, opt, rng, IDENTITY_KEYS, method)
+    precision = autocast(cfg, device)
 
     val_batches = _val_batches(val, cfg, model.single)
     total = int(cfg["steps"])
@@ -196,7 +220,8 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
     try:
         while step < total:
             batch = batcher.sample(rng, cfg["batch_size"], single=model.single, interior=cfg["interior"])
-            loss, info = model.loss(batch)
+            with precision:
+                loss, info = model.loss(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -323,7 +348,7 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
             val = AgentBatcher(val_data, cfg, device, with_segments=aux)
         except ProbeError as exc:
             print(f"warning: no validation loss ({exc})")
-    opt = torch.optim.Adam(agent.parameters(), lr=cfg["lr"])
+    opt = make_optimizer(agent.parameters(), cfg)
     rng = np.random.default_rng(cfg["seed"])
     step, metrics = _resume(directory, cfg, agent, opt, rng, AGENT_IDENTITY_KEYS, agent_name)
 

@@ -23,6 +23,16 @@ def test_info_nce_matches_hand_computation():
     assert info["accuracy"] == 1.0
 
 
+def test_info_nce_accuracy_is_top1_accuracy():
+    torch.manual_seed(0)
+    phi, psi = torch.randn(64, 8), torch.randn(64, 8)
+    psi[:20] = phi[:20] + 0.01 * torch.randn(20, 8)  # 20 clear positives, the rest mostly wrong
+    _, info = info_nce(phi, psi, 0.1)
+    logits = torch.nn.functional.normalize(phi, dim=-1) @ torch.nn.functional.normalize(psi, dim=-1).T
+    expected = (logits.argmax(dim=1) == torch.arange(64)).float().mean().item()
+    assert info["accuracy"] == pytest.approx(expected) and 20 / 64 <= expected < 1
+
+
 @pytest.mark.parametrize("method", TRAINED_METHODS)
 def test_each_objective_learns_a_small_problem(method):
     """Actions are a deterministic function of (s, g): every loss must drop clearly."""

@@ -2,9 +2,11 @@
 
 import json
 
+import pytest
 import torch
 
 from probe import config, datasets
+from probe.errors import ProbeError
 from probe.train import final_losses, load_method, train_method
 
 
@@ -59,3 +61,37 @@ def test_load_method_restores_the_trained_encoder(tmp_path, tiny_pointmaze):
     assert model.embed(s, s).shape == (4, 8)
     saved = json.loads((directory / "config.json").read_text())
     assert saved["k"] == 5 and saved["dataset_sha256"] == cfg["dataset_sha256"]
+
+
+def test_bf16_training_learns_and_resumes_bit_identically(tmp_path, tiny_pointmaze):
+    data = datasets.load_dataset(tiny_pointmaze)
+    val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
+    cfg = dict(_cfg(tiny_pointmaze, 30), precision="bf16")
+    full, parts = tmp_path / "full", tmp_path / "parts"
+    train_method("carl", data, val, cfg, full, progress=False)
+    train_method("carl", data, val, dict(cfg, steps=20), parts, progress=False)
+    train_method("carl", data, val, cfg, parts, progress=False)
+    _assert_same(_state(full), _state(parts))
+    rows = [json.loads(line) for line in (full / "metrics.jsonl").read_text().splitlines()]
+    val_losses = [r["val_loss"] for r in rows if r.get("val_loss") is not None]
+    assert val_losses[-1] < val_losses[0]  # it trains, in bf16
+    assert json.loads((full / "config.json").read_text())["precision"] == "bf16"
+
+
+def test_run_saved_before_precision_existed_resumes_as_fp32_only(tmp_path, tiny_pointmaze):
+    data = datasets.load_dataset(tiny_pointmaze)
+    directory = tmp_path / "run"
+    train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 10), directory, progress=False)
+    ckpt = _state(directory)
+    del ckpt["config"]["precision"]  # as written before the precision option
+    torch.save(ckpt, directory / "checkpoint.pt")
+    with pytest.raises(ProbeError, match="precision: 'fp32' in the run, 'bf16' now"):
+        train_method("single-action-idm", data, None, dict(_cfg(tiny_pointmaze, 20), precision="bf16"), directory,
+                     progress=False)
+    assert train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 20), directory, progress=False)["step"] == 20
+
+
+def test_unknown_precision_is_a_clear_error(tmp_path, tiny_pointmaze):
+    data = datasets.load_dataset(tiny_pointmaze)
+    with pytest.raises(ProbeError, match="unknown precision 'fp16'"):
+        train_method("carl", data, None, dict(_cfg(tiny_pointmaze, 10), precision="fp16"), tmp_path / "r", progress=False)

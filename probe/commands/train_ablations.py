@@ -29,6 +29,8 @@ def configure(p) -> None:
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
                    help="cpu: the measured CPU budget; paper: 1M steps at batch 1024")
+    p.add_argument("--precision", default=None, choices=("fp32", "bf16"),
+                   help="forward-pass precision (default: the config's; bf16 = autocast, fp32 weights)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                    help="methods trained at once, each in its own process with cores/jobs torch threads")
     add_run_options(p)
@@ -65,7 +67,8 @@ def run(args) -> int:
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
     base = config.config_for(family, args.preset)
-    for key, value in (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k), ("tau", args.tau)):
+    for key, value in (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k), ("tau", args.tau),
+                       ("precision", args.precision)):
         if value is not None:
             base[key] = value
     if args.surface:
