@@ -36,8 +36,12 @@ def episode_seed(seed: int, task_id: int, episode: int) -> int:
 
 
 def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, record: bool = False,
-                generator: torch.Generator | None = None) -> dict:
-    """One evaluation episode; returns success, length and (with ``record``) the states and subgoals."""
+                generator: torch.Generator | None = None, on_step=None) -> dict:
+    """One evaluation episode; returns success, length and (with ``record``) the states and subgoals.
+
+    ``on_step(env, t, done, info)``, if given, is called after the reset (t = 0) and after every
+    step t (a video recorder renders the env there).
+    """
     # OGBench's maze reset draws its start noise from the global np.random and its warm-up actions from
     # the action space: seed both for a reproducible episode, then give the global state back.
     state = np.random.get_state()
@@ -50,11 +54,15 @@ def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, r
     goal = torch.as_tensor(np.asarray(info["goal"]), dtype=torch.float32)[None]
     done, length = False, 0
     states, subgoals = [obs], []
+    if on_step is not None:
+        on_step(env, 0, False, info)
     while not done:
         action, z = agent.act(torch.as_tensor(obs, dtype=torch.float32)[None], goal, temperature, generator)
         obs, _reward, terminated, truncated, info = env.step(action[0].numpy().astype(np.float64))
         done = bool(terminated or truncated)
         length += 1
+        if on_step is not None:
+            on_step(env, length, done, info)
         if record:
             states.append(obs)
             subgoals.append(z[0].numpy())
@@ -65,8 +73,12 @@ def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, r
 
 
 def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
-             temperature: float = 0.0, progress: bool = True, record: bool = False) -> dict:
-    """Success per task and overall (the mean over tasks) of ``agent`` in the OGBench env ``env_name``."""
+             temperature: float = 0.0, progress: bool = True, record: bool = False, observer=None) -> dict:
+    """Success per task and overall (the mean over tasks) of ``agent`` in the OGBench env ``env_name``.
+
+    ``observer(task_id, episode)``, if given, returns each episode's ``on_step`` callback for
+    :func:`run_episode` (or None), as :class:`viz.eval_video.EvalVideo` does.
+    """
     from tqdm import tqdm
 
     if episodes < 1:
@@ -85,7 +97,9 @@ def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None =
         for task_id in tasks:
             results = []
             for ep in range(episodes):
-                res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), temperature, record, generator)
+                on_step = observer(task_id, ep) if observer is not None else None
+                res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), temperature, record, generator,
+                                  on_step)
                 results.append(res)
                 if record:
                     recorded.append(dict(res, task_id=task_id, episode=ep))
@@ -117,24 +131,74 @@ def write_trajectories(path: Path, recorded: list[dict]) -> None:
 
 
 def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
-                 temperature: float = 0.0, progress: bool = True, record: bool = False) -> dict:
+                 temperature: float = 0.0, progress: bool = True, record: bool = False,
+                 decode_every: int | None = None, decode_candidates: int | None = None, video: int = 0,
+                 video_every: int | None = None) -> dict:
     """Evaluate the agent of a ``probe train`` run directory and write ``eval.json`` beside its checkpoint.
 
-    With ``record``, also ``eval_trajectories.npz``: every episode's states and proposed subgoal representations.
+    With ``record``, also ``eval_trajectories.npz`` (every episode's states and proposed subgoal
+    representations) and ``eval.rrd`` (:mod:`viz.rerun_eval`: the episodes on the maze, with the
+    subgoals proposed every ``decode_every`` steps decoded to positions by
+    :mod:`probe.subgoal_decode` among ``decode_candidates`` observations of the run's dataset, a
+    sample fixed by seed 0 whatever the evaluation seed). With ``video`` N > 0, also
+    ``eval_video.mp4`` of the first N episodes (a frame every ``video_every`` steps). Every input is
+    checked, the decoding dataset included, before the first episode runs.
     """
+    from probe import subgoal_decode
     from probe.train import load_agent
 
+    decode_every = subgoal_decode.DEFAULT_EVERY if decode_every is None else int(decode_every)
+    decode_candidates = subgoal_decode.DEFAULT_CANDIDATES if decode_candidates is None else int(decode_candidates)
+    if video < 0:
+        raise ProbeError(f"--video must be >= 0 episodes, got {video}")
+    if record and decode_every < 1:
+        raise ProbeError(f"--decode-every must be at least 1, got {decode_every}")
     run_dir = Path(run_dir)
     agent, cfg = load_agent(run_dir)
     if not cfg.get("env_name"):
         raise ProbeError(f"{run_dir} has no OGBench env to evaluate in (a `probe rooms` run is evaluated by probe rooms)")
-    torch.set_grad_enabled(False)
-    try:
-        result = evaluate(agent, cfg["env_name"], episodes, tasks, seed, temperature, progress, record)
-    finally:
-        torch.set_grad_enabled(True)
+    waypoints = None
     if record:
-        write_trajectories(run_dir / "eval_trajectories.npz", result.pop("recorded"))
+        waypoints = subgoal_decode.load_waypoints(cfg.get("dataset_path"), decode_candidates, seed=0,
+                                                  obs_dim=cfg["obs_dim"])
+    recorder = None
+    if video:
+        from viz.eval_video import DEFAULT_EVERY, EvalVideo
+
+        recorder = EvalVideo(run_dir / "eval_video.mp4", video, DEFAULT_EVERY if video_every is None else video_every)
+    try:
+        with torch.no_grad():
+            result = evaluate(agent, cfg["env_name"], episodes, tasks, seed, temperature, progress, record, recorder)
+            t0 = time.perf_counter()
+            decoded = [subgoal_decode.decode_subgoals(agent.encoder, r["states"], r["subgoals"], waypoints,
+                                                      decode_every) for r in result.get("recorded", [])]
+            decode_s = time.perf_counter() - t0
+        if record:
+            _write_recording(run_dir, cfg["env_name"], result, decoded, decode_every, len(waypoints), decode_s)
+        if recorder is not None:
+            result["video"] = dict(recorder.close(), render_s=round(recorder.seconds, 3))
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
     result.update(dataset=cfg["dataset"], agent=cfg["agent"], step=cfg["step"], run_dir=str(run_dir), train_seed=cfg["seed"])
     datasets.write_json_atomic(run_dir / "eval.json", result)
     return result
+
+
+def _write_recording(run_dir: Path, env_name: str, result: dict, decoded: list[dict], decode_every: int,
+                     candidates: int, decode_s: float) -> None:
+    from viz.rerun_eval import maze_geometry, write_eval_recording
+
+    recorded = result.pop("recorded")
+    write_trajectories(run_dir / "eval_trajectories.npz", recorded)
+    env = make_env(env_name)
+    try:
+        maze = maze_geometry(env)
+    finally:
+        env.close()
+    t0 = time.perf_counter()
+    write_eval_recording(run_dir / "eval.rrd", maze, recorded, decoded)
+    result["recording"] = {"decode_every": decode_every, "candidates": int(candidates),
+                           "decoded_steps": int(sum(len(d["steps"]) for d in decoded)),
+                           "decode_s": round(decode_s, 3), "rrd_s": round(time.perf_counter() - t0, 3)}

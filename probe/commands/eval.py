@@ -1,4 +1,6 @@
-"""``probe eval``: evaluate a ``probe train`` run in its real OGBench env; writes ``eval.json``."""
+"""``probe eval``: evaluate a ``probe train`` run in its real OGBench env; writes ``eval.json``
+(with ``--record`` also ``eval_trajectories.npz`` and the rerun recording ``eval.rrd``, with
+``--video N`` an mp4 of the first N episodes)."""
 
 from __future__ import annotations
 
@@ -20,7 +22,17 @@ def configure(p) -> None:
     p.add_argument("--temperature", type=float, default=0.0,
                    help="std of both actors' Gaussians (0: their means, OGBench's evaluation default)")
     p.add_argument("--record", action="store_true",
-                   help="also write eval_trajectories.npz (every episode's states and proposed subgoal representations)")
+                   help="also write eval_trajectories.npz (every episode's states and proposed subgoal representations) "
+                        "and eval.rrd (a rerun recording of the episodes on the maze with their decoded subgoals)")
+    p.add_argument("--decode-every", type=int, default=None, metavar="N",
+                   help="with --record: decode the proposed subgoal every N steps (default 25)")
+    p.add_argument("--decode-candidates", type=int, default=None, metavar="M",
+                   help="with --record: candidate waypoints sampled from the run's dataset to decode subgoals among "
+                        "(default 2000)")
+    p.add_argument("--video", type=int, default=0, metavar="N",
+                   help="also write eval_video.mp4 of the first N episodes (offscreen, top-down; default 0: none)")
+    p.add_argument("--video-every", type=int, default=None, metavar="K",
+                   help="with --video: a frame every K steps (default 4)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
@@ -39,10 +51,31 @@ def run(args) -> int:
             raise ProbeError(f"--tasks must be comma-separated integers, got {args.tasks!r}") from None
     if args.temperature < 0:
         raise ProbeError(f"--temperature must be >= 0, got {args.temperature}")
+    if args.video < 0:
+        raise ProbeError(f"--video must be >= 0 episodes, got {args.video}")
+    if args.video_every is not None and args.video_every < 1:
+        raise ProbeError(f"--video-every must be at least 1, got {args.video_every}")
+    if args.decode_every is not None and args.decode_every < 1:
+        raise ProbeError(f"--decode-every must be at least 1, got {args.decode_every}")
+    if args.decode_candidates is not None and args.decode_candidates < 1:
+        raise ProbeError(f"--decode-candidates must be at least 1, got {args.decode_candidates}")
     result = evaluate_run(run_dir, args.episodes, tasks, args.seed, args.temperature, progress=not args.no_progress,
-                          record=args.record)
+                          record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,
+                          video=args.video, video_every=args.video_every)
+    written = [run_dir / "eval.json"]
+    if args.record:
+        written += [run_dir / "eval_trajectories.npz", run_dir / "eval.rrd"]
+    if args.video:
+        written.append(run_dir / "eval_video.mp4")
     print("\nwrote:")
-    print(f"  {run_dir / 'eval.json'}" + (f"\n  {run_dir / 'eval_trajectories.npz'}" if args.record else "") + "\n")
+    print("".join(f"  {p}\n" for p in written))
+    if "recording" in result:
+        r = result["recording"]
+        print(f"subgoals decoded at {r['decoded_steps']} steps among {r['candidates']} candidates in {r['decode_s']} s")
+    if "video" in result:
+        v = result["video"]
+        n = len(v["episode_frames"])
+        print(f"video: {v['frames']} frames of {n} episode{'s' if n != 1 else ''} rendered in {v['render_s']} s")
     rows = [dict(r, agent=result["agent"], step=result["step"]) for r in result["tasks"]]
     rows.append({"agent": result["agent"], "step": result["step"], "task_id": "all", "task_name": "overall",
                  "episodes": result["episodes_per_task"] * len(result["tasks"]), "success": result["overall_success"]})

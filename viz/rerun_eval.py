@@ -1,0 +1,201 @@
+"""Rerun recording of `probe eval --record`: evaluation episodes on the maze (rerun-sdk 0.41).
+
+The scene is 3-D with z up (rerun's 2-D views always draw y down, which would mirror the
+maze): everything lies on the maze floor in world x-y, seen from above, as OGBench's own
+top-down camera shows it. Entities:
+
+- ``maze/walls``: Boxes3D, one per wall cell of the OGBench maze map (static);
+- ``maze/floor``: flat Boxes3D, one per free cell (static);
+- ``episodes/task<t>/ep<e>_<success|failure>``: AnyValues (task, episode, success, length);
+  under it ``path`` (LineStrips3D, the whole x-y path, T+1 points, static), ``start`` and
+  ``goal`` (Points3D, static), ``subgoals`` (Points3D, every decoded subgoal, static),
+  and on the ``step`` sequence timeline ``agent`` (Points3D, one point per step),
+  ``subgoal`` (Points3D, the decoded subgoal, logged at each decoded step so that the
+  latest one shows while scrubbing) and ``subgoal_ray`` (LineStrips3D, agent → subgoal).
+
+The blueprint has a top-down 3-D view per task (its episodes over the maze).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+SUCCESS_COLOR = (44, 160, 44)
+FAILURE_COLOR = (214, 39, 40)
+START_COLOR = (31, 119, 180)
+GOAL_COLOR = (227, 119, 194)  # OGBench draws the goal pink
+SUBGOAL_COLOR = (255, 200, 0)
+AGENT_COLOR = (255, 255, 255)
+WALL_COLOR = (200, 200, 200)
+FLOOR_COLOR = (40, 48, 70)
+PATH_Z, MARKER_Z = 0.05, 0.15  # heights above the floor, so lines and points draw over it
+
+
+def maze_geometry(env) -> dict:
+    """The maze layout of an OGBench locomaze env (``env.unwrapped`` is read).
+
+    Returns ``maze_map`` (rows i along y, columns j along x; 1 = wall), ``unit`` (cell size),
+    ``offset`` (x, y) with cell (i, j) centred at (j·unit - offset_x, i·unit - offset_y),
+    ``wall_height``, ``walls`` and ``free`` (n, 2) cell centres, and ``bounds``
+    (x_min, x_max, y_min, y_max) of the whole map.
+    """
+    from probe.generate.pointmaze import maze_cells
+
+    u = env.unwrapped
+    maze_map = np.asarray(u.maze_map)
+    unit = float(u._maze_unit)
+    off = np.array([float(u._offset_x), float(u._offset_y)])
+    free, _ = maze_cells(maze_map)
+    walls = [(i, j) for i in range(maze_map.shape[0]) for j in range(maze_map.shape[1]) if maze_map[i, j] == 1]
+
+    def centres(cells):
+        ij = np.asarray(cells, np.float64).reshape(-1, 2)
+        return np.stack([ij[:, 1] * unit - off[0], ij[:, 0] * unit - off[1]], axis=1)
+
+    rows, cols = maze_map.shape
+    return {"maze_map": maze_map, "unit": unit, "offset": off, "wall_height": float(u._maze_height) * unit,
+            "walls": centres(walls), "free": centres(free),
+            "bounds": (-off[0] - unit / 2, (cols - 1) * unit - off[0] + unit / 2,
+                       -off[1] - unit / 2, (rows - 1) * unit - off[1] + unit / 2)}
+
+
+def cell_of(maze: dict, xy: np.ndarray) -> np.ndarray:
+    """(n, 2) maze cells (i, j) of x-y positions (OGBench's ``xy_to_ij``)."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    unit, off = maze["unit"], maze["offset"]
+    return np.stack([np.floor((xy[:, 1] + off[1] + unit / 2) / unit),
+                     np.floor((xy[:, 0] + off[0] + unit / 2) / unit)], axis=1).astype(np.int64)
+
+
+def episode_entity(task_id: int, episode: int, success: float) -> str:
+    """Entity path of one episode, its outcome in the name (``episodes/task3/ep0_success``)."""
+    return f"episodes/task{int(task_id)}/ep{int(episode)}_{'success' if success > 0.5 else 'failure'}"
+
+
+def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
+    xy = np.asarray(xy, np.float32).reshape(-1, 2)
+    return np.concatenate([xy, np.full((len(xy), 1), z, np.float32)], axis=1)
+
+
+def _log_maze(rec, maze: dict) -> None:
+    import rerun as rr
+
+    u, h = maze["unit"], maze["wall_height"]
+    walls, free = maze["walls"], maze["free"]
+    solid = rr.components.FillMode.Solid
+    rec.log("maze/walls", rr.Boxes3D(centers=_xyz(walls, h / 2), half_sizes=[[u / 2, u / 2, h / 2]] * len(walls),
+                                     colors=[WALL_COLOR], fill_mode=solid), static=True)
+    rec.log("maze/floor", rr.Boxes3D(centers=_xyz(free, -0.01), half_sizes=[[u / 2, u / 2, 0.01]] * len(free),
+                                     colors=[FLOOR_COLOR], fill_mode=solid), static=True)
+
+
+def _log_episode(rec, ep: dict, decoded: dict | None, unit: float) -> str:
+    import rerun as rr
+
+    ent = episode_entity(ep["task_id"], ep["episode"], ep["success"])
+    xy = np.asarray(ep["states"], np.float32)[:, :2]
+    T = len(xy)
+    color = SUCCESS_COLOR if ep["success"] > 0.5 else FAILURE_COLOR
+    outcome = "success" if ep["success"] > 0.5 else "failure"
+    rec.log(ent, rr.AnyValues(task_id=int(ep["task_id"]), episode=int(ep["episode"]), success=float(ep["success"]),
+                              length=int(T - 1)), static=True)
+    rec.log(f"{ent}/path", rr.LineStrips3D([_xyz(xy, PATH_Z)], colors=[color], radii=[0.02 * unit],
+                                           labels=[f"task {ep['task_id']} ep {ep['episode']}: {outcome}"]), static=True)
+    rec.log(f"{ent}/start", rr.Points3D(_xyz(xy[:1], MARKER_Z), colors=[START_COLOR], radii=[0.1 * unit],
+                                        labels=["start"]), static=True)
+    rec.log(f"{ent}/goal", rr.Points3D(_xyz(np.asarray(ep["goal"])[:2], MARKER_Z), colors=[GOAL_COLOR],
+                                       radii=[0.1 * unit], labels=["goal"]), static=True)
+    steps = rr.TimeColumn("step", sequence=np.arange(T))
+    rec.send_columns(f"{ent}/agent", indexes=[steps],
+                     columns=rr.Points3D.columns(positions=_xyz(xy, MARKER_Z)).partition([1] * T))
+    if decoded is not None and len(decoded["steps"]):
+        K = len(decoded["steps"])
+        sub = _xyz(decoded["xy"], MARKER_Z)
+        labels = [f"subgoal t={t} cos={c:.2f}" for t, c in zip(decoded["steps"], decoded["cosine"])]
+        rec.log(f"{ent}/subgoals", rr.Points3D(sub, colors=[SUBGOAL_COLOR + (110,)], radii=[0.05 * unit]), static=True)
+        at = rr.TimeColumn("step", sequence=np.asarray(decoded["steps"], np.int64))
+        rec.send_columns(f"{ent}/subgoal", indexes=[at],
+                         columns=rr.Points3D.columns(positions=sub, labels=labels).partition([1] * K))
+        rays = np.stack([_xyz(xy[decoded["steps"]], MARKER_Z), sub], axis=1)  # (K, 2, 3)
+        rec.send_columns(f"{ent}/subgoal_ray", indexes=[at],
+                         columns=rr.LineStrips3D.columns(strips=list(rays)).partition([1] * K))
+        rec.log(f"{ent}/subgoal", rr.Points3D.from_fields(colors=[SUBGOAL_COLOR], radii=[0.12 * unit]), static=True)
+        rec.log(f"{ent}/subgoal_ray", rr.LineStrips3D.from_fields(colors=[SUBGOAL_COLOR], radii=[0.015 * unit]),
+                static=True)
+    rec.log(f"{ent}/agent", rr.Points3D.from_fields(colors=[AGENT_COLOR], radii=[0.1 * unit]), static=True)
+    return ent
+
+
+def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], decoded: list[dict | None],
+                         application_id: str = "probe_eval") -> dict:
+    """Save an .rrd of evaluation episodes on the maze (through a temp file and a rename).
+
+    ``maze`` from :func:`maze_geometry`; ``episodes`` as ``probe.evaluate.evaluate(record=True)``
+    returns them (``states``, ``goal``, ``task_id``, ``episode``, ``success``); ``decoded[i]``
+    the :func:`probe.subgoal_decode.decode_subgoals` of episode i (None: no subgoals drawn).
+    Returns facts: ``path`` and the episode ``entities``.
+    """
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(application_id)
+    rec.save(str(tmp))
+    try:
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        _log_maze(rec, maze)
+        entities = [_log_episode(rec, ep, dec, maze["unit"]) for ep, dec in zip(episodes, decoded)]
+        x0, x1, y0, y1 = maze["bounds"]
+        centre, span = ((x0 + x1) / 2, (y0 + y1) / 2), max(x1 - x0, y1 - y0)
+        eye = rrb.EyeControls3D(position=(centre[0], centre[1], 1.3 * span),
+                                look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0))
+        tasks = sorted({int(ep["task_id"]) for ep in episodes})
+        views = [rrb.Spatial3DView(origin="/", contents=["/maze/**", f"/episodes/task{t}/**"], name=f"task {t}",
+                                   eye_controls=eye) for t in tasks]
+        layout = rrb.Tabs(*views) if len(views) > 1 else (views[0] if views else rrb.Spatial3DView(origin="/"))
+        rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded"), collapse_panels=True))
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)
+    return {"path": str(path), "entities": entities}
+
+
+def read_eval_recording(path: str | Path) -> dict[str, dict]:
+    """Read an .rrd back: per entity, its ``columns``, and where present ``positions`` (n, 3)
+    of Points3D, ``strips`` (list of (m, 3)) of LineStrips3D, ``box_centers`` (n, 3),
+    ``steps`` (the ``step`` timeline values) and ``values`` (AnyValues, name -> list)."""
+    import rerun as rr
+
+    out: dict[str, dict] = {}
+    for chunk in rr.chunk.RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        entry = out.setdefault(str(chunk.entity_path), {"columns": set()})
+        entry["columns"].update(names)
+        if "Points3D:positions" in names:
+            pts = [np.asarray(v, np.float64).reshape(-1, 3)
+                   for v in batch.column("Points3D:positions").to_pylist() if v]
+            if pts:
+                entry["positions"] = np.concatenate([entry.get("positions", np.zeros((0, 3)))] + pts)
+        if "LineStrips3D:strips" in names:
+            strips = [np.asarray(s, np.float64).reshape(-1, 3) for v in batch.column("LineStrips3D:strips").to_pylist()
+                      if v for s in v]
+            entry.setdefault("strips", []).extend(strips)
+        if "Boxes3D:centers" in names:
+            entry["box_centers"] = np.concatenate([np.asarray(v, np.float64).reshape(-1, 3)
+                                                   for v in batch.column("Boxes3D:centers").to_pylist() if v])
+        if "step" in names:
+            entry.setdefault("steps", []).extend(int(s) for s in batch.column("step").to_pylist())
+        for name in names:
+            if ":" not in name and name not in ("step", "log_tick", "log_time", "rerun.controls.RowId") \
+                    and not name.startswith("rerun"):
+                entry.setdefault("values", {})[name] = [x for v in batch.column(name).to_pylist() if v for x in v]
+    return out
