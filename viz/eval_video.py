@@ -95,13 +95,13 @@ class EvalVideo:
     def _append(self, frame: np.ndarray, caption: str) -> None:
         import imageio.v2 as imageio
 
-        from viz.render import _caption
+        from viz.render import add_caption
 
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = imageio.get_writer(str(self.tmp), fps=self.fps, codec="libx264", quality=7,
                                               macro_block_size=8, ffmpeg_log_level="error")
-        self._writer.append_data(_caption(frame, caption))
+        self._writer.append_data(add_caption(frame, caption))
         self.frames += 1
         self.episode_frames[-1] += 1
 

@@ -86,14 +86,15 @@ class TileRenderer:
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         img = self.renderer.render().copy()
-        return _caption(img, caption) if caption else img
+        return add_caption(img, caption) if caption else img
 
     def close(self) -> None:
         """Free the GL context."""
         self.renderer.close()
 
 
-def _caption(img: np.ndarray, text: str) -> np.ndarray:
+def add_caption(img: np.ndarray, text: str) -> np.ndarray:
+    """``img`` with ``text`` (one or more lines) drawn white on black at its top left."""
     from PIL import Image, ImageDraw
 
     im = Image.fromarray(img)
