@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from viz.rrd_file import atomic_recording, record_batches
+
 SUCCESS_COLOR = (44, 160, 44)
 FAILURE_COLOR = (214, 39, 40)
 START_COLOR = (31, 119, 180)
@@ -141,11 +143,7 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
     import rerun.blueprint as rrb
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id)
-    rec.save(str(tmp))
-    try:
+    with atomic_recording(path, application_id) as rec:
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         _log_maze(rec, maze)
         entities = [_log_episode(rec, ep, dec, maze["unit"]) for ep, dec in zip(episodes, decoded)]
@@ -158,13 +156,6 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
                                    eye_controls=eye) for t in tasks]
         layout = rrb.Tabs(*views) if len(views) > 1 else (views[0] if views else rrb.Spatial3DView(origin="/"))
         rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded"), collapse_panels=True))
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)
     return {"path": str(path), "entities": entities}
 
 
@@ -172,13 +163,9 @@ def read_eval_recording(path: str | Path) -> dict[str, dict]:
     """Read an .rrd back: per entity, its ``columns``, and where present ``positions`` (n, 3)
     of Points3D, ``strips`` (list of (m, 3)) of LineStrips3D, ``box_centers`` (n, 3),
     ``steps`` (the ``step`` timeline values) and ``values`` (AnyValues, name -> list)."""
-    import rerun as rr
-
     out: dict[str, dict] = {}
-    for chunk in rr.chunk.RrdReader(str(path)).stream():
-        batch = chunk.to_record_batch()
-        names = batch.schema.names
-        entry = out.setdefault(str(chunk.entity_path), {"columns": set()})
+    for entity, names, batch in record_batches(path):
+        entry = out.setdefault(entity, {"columns": set()})
         entry["columns"].update(names)
         if "Points3D:positions" in names:
             pts = [np.asarray(v, np.float64).reshape(-1, 3)

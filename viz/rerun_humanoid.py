@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from probe.errors import ProbeError
+from viz.rrd_file import atomic_recording
 
 DEFAULT_ENV = "humanoidmaze-medium-v0"
 REFERENCE_COLOR = (115, 115, 115)  # grey; MuJoCo lighting brightens it
@@ -190,20 +191,9 @@ def write_rrd(path: str | Path, groups: list[dict], dt: float, *, summary: str |
     import rerun.blueprint as rrb
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     kin = HumanoidKinematics(env_name)
-    rec = rr.RecordingStream(app_id, recording_id=f"{app_id}-{path.parent.name}")
-    rec.save(str(tmp))
-    try:
+    with atomic_recording(path, app_id, recording_id=f"{app_id}-{path.parent.name}") as rec:
         facts = _log_groups(rec, groups, kin, dt, summary)
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)
     return dict(path=str(path), **facts)
 
 

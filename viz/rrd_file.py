@@ -1,0 +1,42 @@
+"""Writing .rrd files atomically: every recording probe saves goes through :func:`atomic_recording`."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_recording(path: str | Path, application_id: str, recording_id: str | None = None):
+    """A rerun ``RecordingStream`` saving to a temp file beside ``path``.
+
+    When the block ends, the stream is flushed and the temp file renamed onto ``path``;
+    if the block raises, the temp file is removed and an existing ``path`` is untouched.
+    No viewer is started.
+    """
+    import rerun as rr
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    rec.save(str(tmp))
+    try:
+        yield rec
+    except BaseException:
+        rec.disconnect()
+        tmp.unlink(missing_ok=True)
+        raise
+    rec.flush()
+    rec.disconnect()
+    tmp.replace(path)
+
+
+def record_batches(path: str | Path):
+    """Yield ``(entity_path, column_names, record_batch)`` for every chunk of an .rrd file
+    (the readers the tests use to check what a recording holds)."""
+    import rerun as rr
+
+    for chunk in rr.chunk.RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        yield str(chunk.entity_path), batch.schema.names, batch
