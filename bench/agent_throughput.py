@@ -20,6 +20,7 @@ import torch
 from models.agents import build_agent
 from probe import config, datasets
 from probe.goal_sampling import AgentBatcher
+from probe.train import make_optimizer
 
 
 def main() -> None:
@@ -48,7 +49,7 @@ def main() -> None:
         batcher = AgentBatcher(data, cfg, args.device, with_segments=cfg["aux"] is not None)
         torch.manual_seed(0)
         agent = build_agent(data["observations"].shape[1], data["actions"].shape[1], cfg).to(args.device)
-        opt = torch.optim.Adam(agent.parameters(), lr=cfg["lr"])
+        opt = make_optimizer(agent.parameters(), cfg)
         rng = np.random.default_rng(0)
         for bs in [int(x) for x in args.batch_sizes.split(",")]:
             def step():
