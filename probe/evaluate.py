@@ -151,8 +151,12 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
     decode_candidates = subgoal_decode.DEFAULT_CANDIDATES if decode_candidates is None else int(decode_candidates)
     if video < 0:
         raise ProbeError(f"--video must be >= 0 episodes, got {video}")
-    if record and decode_every < 1:
+    if video_every is not None and video_every < 1:
+        raise ProbeError(f"--video-every must be at least 1, got {video_every}")
+    if decode_every < 1:
         raise ProbeError(f"--decode-every must be at least 1, got {decode_every}")
+    if decode_candidates < 1:
+        raise ProbeError(f"--decode-candidates must be at least 1, got {decode_candidates}")
     run_dir = Path(run_dir)
     agent, cfg = load_agent(run_dir)
     if not cfg.get("env_name"):

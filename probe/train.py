@@ -195,8 +195,8 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
     model = build_method(method, cfg["obs_dim"], cfg["action_dim"], cfg).to(device)
     opt = make_optimizer(model.parameters(), cfg)
     rng = np.random.default_rng(cfg["seed"])
+    precision = autocast(cfg, device)  # checks cfg['precision'] before the run directory is touched
     step, metrics = _resume(directory, cfg, model, opt, rng, IDENTITY_KEYS, method)
-    precision = autocast(cfg, device)
 
     val_batches = _val_batches(val, cfg, model.single)
     total = int(cfg["steps"])

@@ -51,14 +51,7 @@ def run(args) -> int:
             raise ProbeError(f"--tasks must be comma-separated integers, got {args.tasks!r}") from None
     if args.temperature < 0:
         raise ProbeError(f"--temperature must be >= 0, got {args.temperature}")
-    if args.video < 0:
-        raise ProbeError(f"--video must be >= 0 episodes, got {args.video}")
-    if args.video_every is not None and args.video_every < 1:
-        raise ProbeError(f"--video-every must be at least 1, got {args.video_every}")
-    if args.decode_every is not None and args.decode_every < 1:
-        raise ProbeError(f"--decode-every must be at least 1, got {args.decode_every}")
-    if args.decode_candidates is not None and args.decode_candidates < 1:
-        raise ProbeError(f"--decode-candidates must be at least 1, got {args.decode_candidates}")
+    # --video, --video-every and the decoding options are checked by evaluate_run before any episode runs
     result = evaluate_run(run_dir, args.episodes, tasks, args.seed, args.temperature, progress=not args.no_progress,
                           record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,
                           video=args.video, video_every=args.video_every)
