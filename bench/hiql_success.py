@@ -37,17 +37,17 @@ def run_one(agent: str, seed: int, args) -> dict:
     """Train (or resume) and evaluate one agent/seed; returns its eval.json plus training facts."""
     run = Path(args.out) / DATASET / agent / f"seed{seed}"
     env = dict(os.environ, OMP_NUM_THREADS="1", MUJOCO_GL="egl")
-    log = open(Path(args.out) / f"{agent}_seed{seed}.log", "a")
-    subprocess.run(PROBE + ["train", "--agent", agent, "--env", "pointmaze", "--seed", str(seed), "--steps",
-                            str(args.steps), "--batch-size", str(args.batch_size), "--out", str(args.out),
-                            "--no-progress"], check=True, env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
-    kept = run / f"eval_step{args.steps}.json"
-    done = json.loads(kept.read_text()) if kept.exists() else None
-    if not done or done.get("step") != args.steps or done.get("episodes_per_task") != args.episodes:
-        subprocess.run(PROBE + ["eval", str(run), "--episodes", str(args.episodes), "--no-progress"], check=True,
-                       env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
-        done = json.loads((run / "eval.json").read_text())
-        kept.write_text(json.dumps(done, indent=1))
+    with open(Path(args.out) / f"{agent}_seed{seed}.log", "a") as log:
+        subprocess.run(PROBE + ["train", "--agent", agent, "--env", "pointmaze", "--seed", str(seed), "--steps",
+                                str(args.steps), "--batch-size", str(args.batch_size), "--out", str(args.out),
+                                "--no-progress"], check=True, env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        kept = run / f"eval_step{args.steps}.json"
+        done = json.loads(kept.read_text()) if kept.exists() else None
+        if not done or done.get("step") != args.steps or done.get("episodes_per_task") != args.episodes:
+            subprocess.run(PROBE + ["eval", str(run), "--episodes", str(args.episodes), "--no-progress"], check=True,
+                           env=env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+            done = json.loads((run / "eval.json").read_text())
+            kept.write_text(json.dumps(done, indent=1))
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     at = next(r for r in rows if r["step"] == args.steps)
     return dict(done, train_wall_s=at["wall_s"], steps_per_s=args.steps / at["wall_s"])
