@@ -60,23 +60,31 @@ def save_checkpoint(path: Path, ckpt: dict) -> None:
     datasets.write_bytes_atomic(path, buf.getvalue())
 
 
-def load_method(directory: Path) -> tuple[Method, dict]:
-    """The trained method and its config from a run directory (for embedding)."""
-    directory = Path(directory)
-    ckpt_path = directory / "checkpoint.pt"
+def _read_run(directory: Path) -> tuple[Path, dict]:
+    """A run directory's checkpoint path and its loaded checkpoint."""
+    ckpt_path = Path(directory) / "checkpoint.pt"
     if not ckpt_path.exists():
         raise ProbeError(f"no checkpoint in {directory}")
-    ckpt = load_checkpoint(ckpt_path)
-    cfg = ckpt["config"]
-    if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
-        return load_encoder(directory)
-    model = build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg)
+    return ckpt_path, load_checkpoint(ckpt_path)
+
+
+def _restored(model, ckpt: dict, ckpt_path: Path):
+    """``model`` with the checkpoint's weights, in eval mode, and the run's config with ``step``."""
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as exc:
         raise ProbeError(f"checkpoint {ckpt_path} does not match its config: {str(exc).splitlines()[0]}") from None
     model.eval()
-    return model, dict(cfg, step=ckpt["step"])
+    return model, dict(ckpt["config"], step=ckpt["step"])
+
+
+def load_method(directory: Path) -> tuple[Method, dict]:
+    """The trained method and its config from a run directory (for embedding)."""
+    ckpt_path, ckpt = _read_run(directory)
+    cfg = ckpt["config"]
+    if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
+        return load_encoder(directory)
+    return _restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg), ckpt, ckpt_path)
 
 
 def make_optimizer(params, cfg: dict) -> torch.optim.Adam:
@@ -296,21 +304,12 @@ def load_agent(directory: Path, device: str = "cpu"):
     """The trained hierarchical agent and its config (with ``step``) from a ``probe train`` run directory."""
     from models.agents import build_agent
 
-    directory = Path(directory)
-    ckpt_path = directory / "checkpoint.pt"
-    if not ckpt_path.exists():
-        raise ProbeError(f"no checkpoint in {directory}")
-    ckpt = load_checkpoint(ckpt_path)
+    ckpt_path, ckpt = _read_run(directory)
     cfg = ckpt["config"]
     if not cfg.get("agent"):
         raise ProbeError(f"{directory} is a {cfg.get('method')} encoder run, not an agent (probe train) run")
-    agent = build_agent(cfg["obs_dim"], cfg["action_dim"], cfg)
-    try:
-        agent.load_state_dict(ckpt["model"])
-    except RuntimeError as exc:
-        raise ProbeError(f"checkpoint {ckpt_path} does not match its config: {str(exc).splitlines()[0]}") from None
-    agent.eval()
-    return agent.to(device), dict(cfg, step=ckpt["step"])
+    agent, cfg = _restored(build_agent(cfg["obs_dim"], cfg["action_dim"], cfg), ckpt, ckpt_path)
+    return agent.to(device), cfg
 
 
 def load_encoder(directory: Path):
