@@ -99,10 +99,16 @@ class Maze:
         import ogbench.locomaze  # noqa: F401  (registers the envs)
 
         env = gymnasium.make(env_name)
+        try:
+            return cls.of(env)
+        finally:
+            env.close()
+
+    @classmethod
+    def of(cls, env) -> "Maze":
+        """The maze of an open OGBench locomaze env (its ``unwrapped`` map, cell size and offsets)."""
         u = env.unwrapped
-        maze = cls(np.array(u.maze_map), float(u._maze_unit), float(u._offset_x), float(u._offset_y))
-        env.close()
-        return maze
+        return cls(np.array(u.maze_map), float(u._maze_unit), float(u._offset_x), float(u._offset_y))
 
     def xy_to_ij(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised OGBench ``xy_to_ij``: (rows, columns) of positions (..., 2)."""

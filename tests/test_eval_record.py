@@ -14,7 +14,7 @@ from probe.subgoal_decode import decode_subgoals, load_waypoints
 from probe.train import load_agent
 from viz.eval_video import frames_per_episode
 from viz.render import count_frames
-from viz.rerun_eval import cell_of, episode_entity, maze_geometry, read_eval_recording
+from viz.rerun_eval import episode_entity, maze_geometry, read_eval_recording
 
 DECODE_EVERY = 25
 VIDEO_EVERY = 5
@@ -94,8 +94,7 @@ def test_recording_holds_maze_path_and_decoded_subgoals(recorded):
     xy = sub["positions"][:, :2]
     x0, x1, y0, y1 = maze["bounds"]
     assert ((xy[:, 0] > x0) & (xy[:, 0] < x1) & (xy[:, 1] > y0) & (xy[:, 1] < y1)).all()
-    cells = cell_of(maze, xy)
-    assert (maze["maze_map"][cells[:, 0], cells[:, 1]] == 0).all()  # every decoded subgoal in a free cell
+    assert maze["grid"].is_free(xy).all()  # every decoded subgoal in a free cell
     np.testing.assert_allclose(ents[f"{ep}/subgoals"]["positions"], sub["positions"], atol=1e-6)
     rays = ents[f"{ep}/subgoal_ray"]["strips"]
     assert len(rays) == K and all(r.shape == (2, 3) for r in rays)

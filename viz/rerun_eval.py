@@ -38,17 +38,18 @@ PATH_Z, MARKER_Z = 0.05, 0.15  # heights above the floor, so lines and points dr
 def maze_geometry(env) -> dict:
     """The maze layout of an OGBench locomaze env (``env.unwrapped`` is read).
 
-    Returns ``maze_map`` (rows i along y, columns j along x; 1 = wall), ``unit`` (cell size),
+    Returns ``grid`` (the :class:`probe.probes.Maze`: map, cell size, offsets, ``xy_to_ij``),
+    ``maze_map`` (rows i along y, columns j along x; 1 = wall), ``unit`` (cell size),
     ``offset`` (x, y) with cell (i, j) centred at (j·unit - offset_x, i·unit - offset_y),
     ``wall_height``, ``walls`` and ``free`` (n, 2) cell centres, and ``bounds``
     (x_min, x_max, y_min, y_max) of the whole map.
     """
     from probe.generate.pointmaze import maze_cells
+    from probe.probes import Maze
 
-    u = env.unwrapped
-    maze_map = np.asarray(u.maze_map)
-    unit = float(u._maze_unit)
-    off = np.array([float(u._offset_x), float(u._offset_y)])
+    grid = Maze.of(env)
+    maze_map, unit = grid.maze_map, grid.unit
+    off = np.array([grid.offset_x, grid.offset_y])
     free, _ = maze_cells(maze_map)
     walls = [(i, j) for i in range(maze_map.shape[0]) for j in range(maze_map.shape[1]) if maze_map[i, j] == 1]
 
@@ -57,18 +58,10 @@ def maze_geometry(env) -> dict:
         return np.stack([ij[:, 1] * unit - off[0], ij[:, 0] * unit - off[1]], axis=1)
 
     rows, cols = maze_map.shape
-    return {"maze_map": maze_map, "unit": unit, "offset": off, "wall_height": float(u._maze_height) * unit,
-            "walls": centres(walls), "free": centres(free),
+    return {"grid": grid, "maze_map": maze_map, "unit": unit, "offset": off,
+            "wall_height": float(env.unwrapped._maze_height) * unit, "walls": centres(walls), "free": centres(free),
             "bounds": (-off[0] - unit / 2, (cols - 1) * unit - off[0] + unit / 2,
                        -off[1] - unit / 2, (rows - 1) * unit - off[1] + unit / 2)}
-
-
-def cell_of(maze: dict, xy: np.ndarray) -> np.ndarray:
-    """(n, 2) maze cells (i, j) of x-y positions (OGBench's ``xy_to_ij``)."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    unit, off = maze["unit"], maze["offset"]
-    return np.stack([np.floor((xy[:, 1] + off[1] + unit / 2) / unit),
-                     np.floor((xy[:, 0] + off[0] + unit / 2) / unit)], axis=1).astype(np.int64)
 
 
 def episode_entity(task_id: int, episode: int, success: float) -> str:
