@@ -1,4 +1,4 @@
-"""Find, load and validate OGBench-format datasets; atomic file helpers.
+"""Find, load and validate OGBench-format datasets.
 
 Resolution order for a dataset name (DESIGN §3):
   1. ``--dataset PATH`` (the user's file, official or not),
@@ -13,16 +13,15 @@ add_info=True)``, followed by :func:`validate`.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from probe.errors import ProbeError
+from probe.io import sha256_file
 
 # Short names accepted by --env: the medium navigate datasets (DESIGN §3).
 ENV_ALIASES = {
@@ -225,68 +224,6 @@ def dataset_bounds(data: dict) -> tuple[np.ndarray, np.ndarray]:
     In OGBench's compact format, ``valids`` is 0 exactly on each trajectory's last state.
     """
     return trajectory_bounds(1.0 - np.asarray(data["valids"]))
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file, streamed."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_npz_atomic(path: str | Path, arrays: dict) -> None:
-    """Write a compressed npz through a temp file and a rename (never a half-written file)."""
-
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-
-    _atomic_write(Path(path), write)
-
-
-def write_json_atomic(path: str | Path, obj) -> None:
-    """Write JSON through a temp file and a rename."""
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2, default=_json_default) + "\n"))
-
-
-def write_bytes_atomic(path: str | Path, payload: bytes) -> None:
-    """Write bytes through a temp file and a rename."""
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_bytes(payload))
-
-
-def _json_default(obj):
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
 def describe(ref: DatasetRef) -> dict:

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from probe import datasets
 from probe.segments import SegmentIndex
+from probe import io as pio
 
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
@@ -93,8 +93,8 @@ def cached_embed(model, key: dict, cache_dir: Path, data: dict, index: SegmentIn
     seconds = time.perf_counter() - t0
     buf = io.BytesIO()
     np.save(buf, emb)
-    datasets.write_bytes_atomic(npy, buf.getvalue())
-    datasets.write_json_atomic(key_path, key)
+    pio.write_bytes_atomic(npy, buf.getvalue())
+    pio.write_json_atomic(key_path, key)
     return emb, {"cached": False, "seconds": round(seconds, 3), "path": str(npy),
                  "segments_per_s": round(len(index) / max(seconds, 1e-9), 1)}
 
@@ -108,7 +108,7 @@ def run_embeddings(run_dir: Path, data: dict, dataset_sha256: str, *, progress: 
     run_dir = Path(run_dir)
     model, cfg = load_method(run_dir)
     index = SegmentIndex(data, cfg["k"], cfg["stride"])
-    key = {"encoder": cfg["method"], "checkpoint_sha256": datasets.sha256_file(run_dir / "checkpoint.pt"),
+    key = {"encoder": cfg["method"], "checkpoint_sha256": pio.sha256_file(run_dir / "checkpoint.pt"),
            "dataset_sha256": dataset_sha256}
     emb, info = cached_embed(model, key, run_dir, data, index, progress=progress, device=device,
                              desc=f"embed {cfg['method']}")

@@ -17,17 +17,14 @@ import torch
 
 from probe import datasets
 from probe.errors import ProbeError
+from probe import io as pio
 
 
 def make_env(env_name: str):
     """An OGBench evaluation env by id (``pointmaze-medium-v0``; see :func:`probe.datasets.env_name_for`)."""
-    import gymnasium
-    import ogbench  # noqa: F401  (registers the envs)
+    from probe import envs
 
-    try:
-        return gymnasium.make(env_name)
-    except gymnasium.error.Error as exc:
-        raise ProbeError(f"cannot make OGBench env {env_name!r}: {exc}") from None
+    return envs.make_env(env_name)
 
 
 def episode_seed(seed: int, task_id: int, episode: int) -> int:
@@ -127,7 +124,7 @@ def write_trajectories(path: Path, recorded: list[dict]) -> None:
     for i, r in enumerate(recorded):
         arrays[f"states_{i}"] = r["states"].astype(np.float32)
         arrays[f"subgoals_{i}"] = r["subgoals"].astype(np.float32)
-    datasets.write_npz_atomic(path, arrays)
+    pio.write_npz_atomic(path, arrays)
 
 
 def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
@@ -186,7 +183,7 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
             recorder.abort()
         raise
     result.update(dataset=cfg["dataset"], agent=cfg["agent"], step=cfg["step"], run_dir=str(run_dir), train_seed=cfg["seed"])
-    datasets.write_json_atomic(run_dir / "eval.json", result)
+    pio.write_json_atomic(run_dir / "eval.json", result)
     return result
 
 

@@ -94,11 +94,9 @@ class Maze:
     @classmethod
     def from_env(cls, env_name: str) -> "Maze":
         """The maze of a real OGBench locomaze env (e.g. ``pointmaze-medium-v0``)."""
-        import gymnasium
+        from probe.envs import make_env
 
-        import ogbench.locomaze  # noqa: F401  (registers the envs)
-
-        env = gymnasium.make(env_name)
+        env = make_env(env_name)
         try:
             return cls.of(env)
         finally:

@@ -24,7 +24,7 @@ from collections import deque
 
 import numpy as np
 
-from probe import datasets
+from probe import io as pio
 
 ROOM = (
     "#########",
@@ -133,7 +133,7 @@ def generate(world: Rooms, rooms: list[int], episodes_per_room: int, episode_ste
 
 def write_dataset(path, data: dict) -> None:
     """Write OGBench-format arrays (``observations``, ``actions``, ``terminals``) atomically."""
-    datasets.write_npz_atomic(path, {k: data[k] for k in ("observations", "actions", "terminals")})
+    pio.write_npz_atomic(path, {k: data[k] for k in ("observations", "actions", "terminals")})
 
 
 def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:

@@ -18,11 +18,15 @@ import numpy as np
 import torch
 
 from models import Method, build_method
-from probe import datasets
 from probe.errors import ProbeError
 from probe.segments import SegmentBatcher, SegmentIndex
+from probe import io as pio
 
-CHECKPOINT_FORMAT = 1
+# Format 2 keeps only tensors and plain containers in the pickle (model, optimiser) and
+# everything else (sampler RNG, step, config) as one JSON string, so that every checkpoint
+# loads with ``torch.load(weights_only=True)``: a checkpoint can never run code.
+CHECKPOINT_FORMAT = 2
+READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
 # Config entries that define a run: a checkpoint trained with other values is not resumed.
 IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
                  "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision")
@@ -38,26 +42,58 @@ def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
 
 
 def _jsonable(cfg: dict) -> dict:
-    return json.loads(json.dumps(cfg, default=datasets._json_default))
+    return json.loads(json.dumps(cfg, default=pio.json_default))
 
 
 def load_checkpoint(path: Path) -> dict:
-    """Load and sanity-check a checkpoint; corrupt files raise ProbeError (and stay untouched)."""
+    """Load and check a checkpoint with the safe (weights-only) unpickler.
+
+    Returns ``{"model", "optimizer", "rng", "step", "config"}``. A corrupt file, a file the
+    safe loader refuses (a crafted pickle, or an old checkpoint holding other objects) and a
+    checkpoint whose fields are malformed raise ProbeError; the file stays untouched and is
+    never unpickled unsafely.
+    """
+    import pickle
+
     path = Path(path)
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise ProbeError(f"refused checkpoint {path}: the safe loader rejects it ({first}); probe never runs "
+                         f"code from a checkpoint. If an older probe wrote it, remove {path.parent} and train it "
+                         "again") from None
     except Exception as exc:  # torch raises many types for truncated/corrupt zips
-        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or "model" not in ckpt:
+        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS or "model" not in ckpt:
         raise ProbeError(f"corrupt checkpoint {path}: not a probe checkpoint (format {CHECKPOINT_FORMAT})")
-    return ckpt
+    if ckpt["format"] >= 2:
+        try:
+            meta = json.loads(ckpt.get("meta"))
+        except (TypeError, ValueError):
+            raise ProbeError(f"corrupt checkpoint {path}: its meta record is not JSON") from None
+    else:
+        meta = ckpt
+    if not isinstance(meta, dict):
+        raise ProbeError(f"corrupt checkpoint {path}: its meta record is not a mapping")
+    out = {"model": ckpt["model"], "optimizer": ckpt.get("optimizer"), "rng": meta.get("rng"),
+           "step": meta.get("step"), "config": meta.get("config")}
+    if not isinstance(out["model"], dict):
+        raise ProbeError(f"corrupt checkpoint {path}: its model weights are not a state dict")
+    if not isinstance(out["config"], dict) or not (out["config"].get("method") or out["config"].get("agent")):
+        raise ProbeError(f"corrupt checkpoint {path}: missing or malformed config")
+    if isinstance(out["step"], bool) or not isinstance(out["step"], int) or out["step"] < 0:
+        raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")
+    return out
 
 
-def save_checkpoint(path: Path, ckpt: dict) -> None:
-    """torch.save into memory, then an atomic write."""
+def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_state: dict, step: int,
+                    cfg: dict) -> None:
+    """torch.save (tensors and plain containers only; the rest as JSON) into memory, then an atomic write."""
+    meta = json.dumps({"rng": rng_state, "step": int(step), "config": _jsonable(cfg)})
     buf = io.BytesIO()
-    torch.save(ckpt, buf)
-    datasets.write_bytes_atomic(path, buf.getvalue())
+    torch.save({"format": CHECKPOINT_FORMAT, "model": model_state, "optimizer": optimizer_state, "meta": meta}, buf)
+    pio.write_bytes_atomic(path, buf.getvalue())
 
 
 def _read_run(directory: Path) -> tuple[Path, dict]:
@@ -125,20 +161,19 @@ def _resume(directory: Path, cfg: dict, model, opt, rng, identity_keys, what: st
         try:
             model.load_state_dict(ckpt["model"])
             opt.load_state_dict(ckpt["optimizer"])
-        except (RuntimeError, ValueError, KeyError) as exc:
+            rng.bit_generator.state = ckpt["rng"]
+        except (RuntimeError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ProbeError(f"checkpoint {ckpt_path} does not match {what}: {str(exc).splitlines()[0]}") from None
-        rng.bit_generator.state = ckpt["rng"]
         step = int(ckpt["step"])
     metrics = _read_metrics(directory / "metrics.jsonl", step)
-    datasets.write_json_atomic(directory / "config.json", _jsonable(cfg))
+    pio.write_json_atomic(directory / "config.json", _jsonable(cfg))
     return step, metrics
 
 
 def _save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
     """Checkpoint (model, optimiser, sampler RNG, step, config) and metrics, both atomically."""
-    save_checkpoint(directory / "checkpoint.pt", {"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
-                                                  "optimizer": opt.state_dict(), "rng": rng.bit_generator.state,
-                                                  "step": step, "config": _jsonable(cfg)})
+    save_checkpoint(directory / "checkpoint.pt", model.state_dict(), opt.state_dict(), rng.bit_generator.state,
+                    step, cfg)
     _write_metrics(directory / "metrics.jsonl", metrics)
 
 
@@ -174,7 +209,7 @@ def _read_metrics(path: Path, upto_step: int) -> list[dict]:
 
 
 def _write_metrics(path: Path, rows: list[dict]) -> None:
-    datasets.write_bytes_atomic(path, "".join(json.dumps(r) + "\n" for r in rows).encode())
+    pio.write_bytes_atomic(path, "".join(json.dumps(r) + "\n" for r in rows).encode())
 
 
 def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from probe import datasets
 from probe.cli import main
+from probe import io as pio
 
 TINY = ["--steps", "20", "--batch-size", "32", "--k", "10", "--no-progress"]
 
@@ -43,7 +43,7 @@ def test_train_ablations_end_to_end_and_resume(tiny_runs, tiny_pointmaze, capsys
 def test_data_info_prints_facts(tiny_pointmaze, capsys):
     assert main(["data", "info", str(tiny_pointmaze)]) == 0
     out = capsys.readouterr().out
-    assert "1800 steps, 6 trajectories" in out and "generated" in out and datasets.sha256_file(tiny_pointmaze) in out
+    assert "1800 steps, 6 trajectories" in out and "generated" in out and pio.sha256_file(tiny_pointmaze) in out
 
 
 def test_console_script_exit_code_and_one_line_error():

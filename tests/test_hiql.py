@@ -11,7 +11,8 @@ from models.agents import build_agent
 from models.agents.common import GaussianActor, awr_weights, expectile_loss, length_normalize
 from models.objectives import info_nce
 from probe import config, datasets
-from probe.train import load_agent, load_encoder, load_method, train_agent
+from probe.train import load_agent, load_checkpoint, load_encoder, load_method, train_agent
+from probe import io as pio
 
 OBS, ACT, B = 2, 2, 5
 
@@ -167,7 +168,7 @@ def test_act_is_deterministic_at_temperature_zero():
 def _train_cfg(tiny_pointmaze, agent, steps):
     cfg = _cfg(agent)
     cfg.update(steps=steps, batch_size=16, seed=1, eval_interval=5, checkpoint_interval=5, eval_batches=1,
-               dataset="tiny", dataset_sha256=datasets.sha256_file(tiny_pointmaze), env_name="pointmaze-medium-v0")
+               dataset="tiny", dataset_sha256=pio.sha256_file(tiny_pointmaze), env_name="pointmaze-medium-v0")
     return cfg
 
 
@@ -178,8 +179,8 @@ def test_resume_matches_uninterrupted(tmp_path, tiny_pointmaze):
     train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 12), full, progress=False)
     train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 5), parts, progress=False)
     train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 12), parts, progress=False)
-    a = torch.load(full / "checkpoint.pt", weights_only=False)
-    b = torch.load(parts / "checkpoint.pt", weights_only=False)
+    a = load_checkpoint(full / "checkpoint.pt")
+    b = load_checkpoint(parts / "checkpoint.pt")
     assert a["step"] == b["step"] == 12 and a["rng"] == b["rng"]
     for key in a["model"]:
         assert torch.equal(a["model"][key], b["model"][key]), key

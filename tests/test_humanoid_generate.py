@@ -14,6 +14,7 @@ import pytest
 from probe import datasets
 from probe.errors import ProbeError
 from probe.generate import humanoid as H
+from probe import io as pio
 
 NAME = "humanoidmaze-medium-navigate-v0"
 TINY = dict(samples=6, iterations=1, horizon=8)
@@ -47,8 +48,8 @@ def test_tiny_generation_is_ogbench_format(tiny):
     m = json.loads(meta.read_text())
     assert m["source"] == "generated" and m["note"] == H.NOTE and m["seed"] == 3
     assert m["params"]["planner"]["samples"] == TINY["samples"] and m["params"]["episode_steps"] == STEPS
-    assert m["sha256"][train.name] == datasets.sha256_file(train)
-    assert m["sha256"][val.name] == datasets.sha256_file(val)
+    assert m["sha256"][train.name] == pio.sha256_file(train)
+    assert m["sha256"][val.name] == pio.sha256_file(val)
     assert m["wall_time_s"] >= 0 and m["partial"] is False
     assert m["behaviour_stats"]["transitions"] == STEPS
 

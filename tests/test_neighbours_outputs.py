@@ -14,6 +14,7 @@ from test_neighbours_data import TINY_K, tiny_humanoid_file, tiny_humanoid_runs
 from probe import datasets
 from probe.cli import main
 from probe.segments import SegmentIndex
+from probe import io as pio
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +155,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     from probe import embed
 
     data = datasets.load_dataset(humanoid_file)
-    sha = datasets.sha256_file(humanoid_file)
+    sha = pio.sha256_file(humanoid_file)
     run = tmp_path / "run"
     shutil.copytree(humanoid_runs / "humanoidmaze-medium-navigate-v0" / "carl" / "seed0", run)
     for f in ("embeddings.npy", "embeddings.json"):
@@ -164,7 +165,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     emb2, info2, _ = embed.run_embeddings(run, data, sha, progress=False)
     assert info2["cached"] and np.array_equal(emb, emb2)
     # the embedding is phi(s_t, s_{t+k}) with the goal cut at trajectory ends
-    from probe.train import load_method
+    from probe.train import load_checkpoint, load_method, save_checkpoint
     import torch
 
     model, _ = load_method(run)
@@ -174,9 +175,9 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     obs = torch.as_tensor(data["observations"])
     np.testing.assert_allclose(emb[rows], model.embed(obs[t], obs[g]).numpy(), atol=1e-5)
     # a changed checkpoint invalidates the cache
-    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    ckpt = load_checkpoint(run / "checkpoint.pt")
     ckpt["model"] = {k: v + 0.01 if v.is_floating_point() else v for k, v in ckpt["model"].items()}
-    torch.save(ckpt, run / "checkpoint.pt")
+    save_checkpoint(run / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"], ckpt["config"])
     emb3, info3, _ = embed.run_embeddings(run, data, sha, progress=False)
     assert not info3["cached"] and not np.allclose(emb3, emb)
     # k is part of the key

@@ -6,6 +6,7 @@ import numpy as np
 
 from probe import datasets
 from probe.generate import pointmaze
+from probe import io as pio
 
 
 def test_actions_are_clipped_oracle_directions_plus_noise_and_goals_renew():
@@ -41,8 +42,8 @@ def test_generate_writes_train_val_and_metadata(tiny_pointmaze):
     val = datasets.val_path_for(tiny_pointmaze)
     meta = json.loads(datasets.metadata_path(tiny_pointmaze).read_text())
     assert meta["seed"] == 0 and meta["params"]["noise_std"] == 0.5 and meta["source"] == "generated"
-    assert meta["sha256"][tiny_pointmaze.name] == datasets.sha256_file(tiny_pointmaze)
-    assert meta["sha256"][val.name] == datasets.sha256_file(val)
+    assert meta["sha256"][tiny_pointmaze.name] == pio.sha256_file(tiny_pointmaze)
+    assert meta["sha256"][val.name] == pio.sha256_file(val)
     train = datasets.load_dataset(tiny_pointmaze)
     assert train["observations"].shape == (6 * 300, 2) and train["actions"].dtype == np.float32
     with np.load(tiny_pointmaze) as raw:
@@ -55,4 +56,4 @@ def test_same_seed_same_file(tmp_path, tiny_pointmaze):
     from probe.generate import run_generator
 
     again = run_generator("pointmaze-medium-navigate-v0", tmp_path, seed=0, episodes=6, episode_steps=300, progress=False)
-    assert datasets.sha256_file(again[0]) == datasets.sha256_file(tiny_pointmaze)
+    assert pio.sha256_file(again[0]) == pio.sha256_file(tiny_pointmaze)

@@ -7,19 +7,20 @@ import torch
 
 from probe import config, datasets
 from probe.errors import ProbeError
-from probe.train import final_losses, load_method, train_method
+from probe.train import final_losses, load_checkpoint, load_method, save_checkpoint, train_method
+from probe import io as pio
 
 
 def _cfg(tiny_pointmaze, steps):
     cfg = config.config_for("pointmaze")
     cfg.update(steps=steps, batch_size=32, k=5, seed=1, eval_interval=10, checkpoint_interval=10,
                phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
-               dataset="tiny", dataset_sha256=datasets.sha256_file(tiny_pointmaze))
+               dataset="tiny", dataset_sha256=pio.sha256_file(tiny_pointmaze))
     return cfg
 
 
 def _state(directory):
-    return torch.load(directory / "checkpoint.pt", weights_only=False)
+    return load_checkpoint(directory / "checkpoint.pt")
 
 
 def _assert_same(a, b):
@@ -84,7 +85,8 @@ def test_run_saved_before_precision_existed_resumes_as_fp32_only(tmp_path, tiny_
     train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 10), directory, progress=False)
     ckpt = _state(directory)
     del ckpt["config"]["precision"]  # as written before the precision option
-    torch.save(ckpt, directory / "checkpoint.pt")
+    save_checkpoint(directory / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"],
+                    ckpt["config"])
     with pytest.raises(ProbeError, match="precision: 'fp32' in the run, 'bf16' now"):
         train_method("single-action-idm", data, None, dict(_cfg(tiny_pointmaze, 20), precision="bf16"), directory,
                      progress=False)

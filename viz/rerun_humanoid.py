@@ -47,14 +47,9 @@ def neighbour_color(rank: int) -> tuple[int, int, int]:
 @functools.lru_cache(maxsize=4)
 def env_model(env_name: str = DEFAULT_ENV) -> mujoco.MjModel:
     """The MuJoCo model of an OGBench humanoid env (``env.unwrapped.model``)."""
-    import gymnasium
+    from probe.envs import make_env
 
-    import ogbench.locomaze  # noqa: F401  (registers the envs)
-
-    try:
-        env = gymnasium.make(env_name)
-    except Exception as exc:  # gymnasium raises several error types for unknown ids
-        raise ProbeError(f"cannot make env {env_name!r}: {exc}") from None
+    env = make_env(env_name)
     model = env.unwrapped.model
     env.close()
     return model
@@ -63,11 +58,9 @@ def env_model(env_name: str = DEFAULT_ENV) -> mujoco.MjModel:
 @functools.lru_cache(maxsize=4)
 def env_dt(env_name: str = DEFAULT_ENV) -> float:
     """Seconds between two dataset steps of an env (MuJoCo timestep x frame skip)."""
-    import gymnasium
+    from probe.envs import make_env
 
-    import ogbench.locomaze  # noqa: F401
-
-    env = gymnasium.make(env_name)
+    env = make_env(env_name)
     dt = float(env.unwrapped.dt)
     env.close()
     return dt

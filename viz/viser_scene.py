@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from probe import datasets
 from viz.rerun_humanoid import DEFAULT_ENV, FLOOR_HALF, HumanoidKinematics
+from probe import io as pio
 
 GROUP_SPACING = 2 * FLOOR_HALF + 1.0  # m between group origins along +x
 
@@ -109,9 +109,9 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
-    datasets.write_bytes_atomic(viser_path, payload)
+    pio.write_bytes_atomic(viser_path, payload)
     if html_path is not None:
-        datasets.write_bytes_atomic(html_path, scene_html(payload).encode())
+        pio.write_bytes_atomic(html_path, scene_html(payload).encode())
     return {"path": str(viser_path), "frames": int(frames), "duration_s": frames * dt, "bytes": len(payload)}
 
 

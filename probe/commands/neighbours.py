@@ -12,6 +12,7 @@ import numpy as np
 from probe import datasets
 from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
 from probe.errors import ProbeError
+from probe import io as pio
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -49,7 +50,7 @@ def load_humanoid_dataset(args) -> tuple[datasets.DatasetRef, dict, str]:
     if "qpos" not in data or data["qpos"].shape[1] != 28:
         shape = None if "qpos" not in data else data["qpos"].shape
         raise ProbeError(f"{ref.train_path}: replays need humanoid qpos (T, 28), got {shape}")
-    return ref, data, datasets.sha256_file(ref.train_path)
+    return ref, data, pio.sha256_file(ref.train_path)
 
 
 def parse_reference(text: str) -> tuple[str, int | None]:
@@ -301,7 +302,7 @@ def run(args) -> int:
                     base_rates=base),
         methods=results, outputs={k2: v["path"] for k2, v in written.items()}, timings_s=timings,
     )
-    datasets.write_json_atomic(out_dir / "neighbours.json", report)
+    pio.write_json_atomic(out_dir / "neighbours.json", report)
     print("\nwrote:")
     for v in list(written.values()) + [{"path": str(out_dir / "neighbours.json")}]:
         print(f"  {v['path']}")

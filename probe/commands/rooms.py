@@ -7,6 +7,7 @@ from pathlib import Path
 from probe import config, datasets
 from probe.commands._common import parse_list, print_table
 from probe.errors import ProbeError
+from probe import io as pio
 
 NAME = "rooms"
 HELP = "train HIQL and HIQL+CARL in the training rooms, evaluate zero-shot in every room; print rooms solved"
@@ -52,8 +53,8 @@ def run(args) -> int:
                 cfg[key] = value
         aux = config.split_agent(agent_name)[1] is not None
         cfg.update(dataset=name, dataset_path=str(paths["train"]), dataset_source="generated",
-                   dataset_sha256=datasets.sha256_file(paths["train"]), env_name=None, seed=args.seed,
-                   aux_dataset_sha256=datasets.sha256_file(paths["all"]) if aux else None)
+                   dataset_sha256=pio.sha256_file(paths["train"]), env_name=None, seed=args.seed,
+                   aux_dataset_sha256=pio.sha256_file(paths["all"]) if aux else None)
         directory = run_dir(Path(args.out), name, agent_name, args.seed)
         train_agent(agent_name, train_data, None, cfg, directory, progress=not args.no_progress,
                     device=args.device, aux_data=all_data if aux else None)
@@ -68,7 +69,7 @@ def run(args) -> int:
                      "held_out_success": sum(r["success"] for r in held) / len(held)})
     out = {"world": name, "train_rooms": list(spec["train_rooms"]), "tasks": [list(map(list, t)) for t in rooms.TASKS],
            "max_steps": rooms.MAX_STEPS, "solved_at": rooms.SOLVED_AT, "seed": args.seed, "agents": results}
-    datasets.write_json_atomic(root / f"rooms-seed{args.seed}.json", out)
+    pio.write_json_atomic(root / f"rooms-seed{args.seed}.json", out)
     print("\nwrote:")
     print(f"  {paths['train']}, {paths['all']}")
     for agent_name in agents:

@@ -8,6 +8,7 @@ from pathlib import Path
 from probe import config, datasets
 from probe.commands._common import add_data_options, add_run_options, print_table
 from probe.errors import ProbeError
+from probe import io as pio
 
 NAME = "train"
 HELP = "train HIQL, HIQL+CARL, HGCBC, HGCBC+CARL or HIQL+<ablation> on one dataset (resumable)"
@@ -53,7 +54,7 @@ def run(args) -> int:
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
     cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
-               dataset_sha256=datasets.sha256_file(ref.train_path), env_name=datasets.env_name_for(name),
+               dataset_sha256=pio.sha256_file(ref.train_path), env_name=datasets.env_name_for(name),
                seed=args.seed)
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     directory = run_dir(Path(args.out), ref.name, args.agent, args.seed)

@@ -12,6 +12,7 @@ from models import TRAINED_METHODS
 from probe import config, datasets
 from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
 from probe.errors import ProbeError
+from probe import io as pio
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -74,7 +75,7 @@ def run(args) -> int:
     if args.surface:
         base["interior"] = False
     base.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
-                dataset_sha256=datasets.sha256_file(ref.train_path))
+                dataset_sha256=pio.sha256_file(ref.train_path))
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     tasks = [(method, seed) for seed in seeds for method in methods]
     jobs = max(1, min(args.jobs, len(tasks)))

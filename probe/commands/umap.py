@@ -17,6 +17,7 @@ from models import TRAINED_METHODS
 from probe import datasets, probes
 from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
 from probe.errors import ProbeError
+from probe import io as pio
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -168,7 +169,7 @@ def load_models(args, ref) -> tuple[dict[str, tuple], dict[str, Path], list[str]
             msg = f"no run of {method} under {Path(args.out) / ref.name}; create it with `{_train_command(args, ref, method, ref_cfg)}`"
             warnings.append(msg)
             print(f"warning: {msg}")
-    sha = datasets.sha256_file(ref.train_path)
+    sha = pio.sha256_file(ref.train_path)
     for method, (_m, cfg) in models.items():
         if cfg.get("dataset_sha256") not in (None, sha):
             msg = f"{method} was trained on another {ref.name} file (sha256 {str(cfg.get('dataset_sha256'))[:12]}...)"
@@ -242,7 +243,7 @@ def run(args) -> int:
                          **{key: metrics[key] for key in probes.METRICS}})
         out["methods"][method] = entry
     out["wall_s"] = round(time.perf_counter() - start, 2)
-    datasets.write_json_atomic(mjs, out)
+    pio.write_json_atomic(mjs, out)
     print("\nwrote:")
     for path in (png, rrd, mjs):
         print(f"  {path}")

@@ -26,8 +26,8 @@ import time
 
 import numpy as np
 
-from probe import datasets
 from probe.errors import ProbeError
+from probe import io as pio
 
 GENERATOR = "probe.generate.humanoid (predictive-sampling MPC expert)"
 NOTE = "probe MPC sample, not OGBench's dataset"
@@ -64,10 +64,9 @@ def env_id_for(name: str) -> str:
 
 def make_env(env_id: str, episode_steps: int):
     """The real OGBench env, as OGBench's data generation makes it."""
-    import gymnasium
-    import ogbench  # noqa: F401  (registers the envs)
+    from probe import envs
 
-    return gymnasium.make(env_id, terminate_at_goal=False, max_episode_steps=episode_steps)
+    return envs.make_env(env_id, terminate_at_goal=False, max_episode_steps=episode_steps)
 
 
 def maze_cells(env) -> tuple[list, list]:
@@ -219,7 +218,7 @@ def _run_tasks(job: dict, tasks: list, on_steps, on_episode) -> None:
         ep = run_episode(env, planner, expert, job["episode_steps"], episode_seed(job["seed"], split, index),
                          progress=on_steps)
         ep["wall_time_s"] = np.float64(time.time() - t0)
-        datasets.write_npz_atomic(path, ep)
+        pio.write_npz_atomic(path, ep)
         on_episode()
     env.close()
 
@@ -284,7 +283,7 @@ def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int |
             raise ProbeError(f"{work} holds a run with different parameters ({', '.join(diff)}); "
                              "use another --out or delete it")
     else:
-        datasets.write_json_atomic(params_path, params)
+        pio.write_json_atomic(params_path, params)
     job = dict(params, work=str(work))
 
     t_start = time.time()
@@ -362,9 +361,9 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
                 gen_wall += float(z["wall_time_s"])
         arrays = {k: np.concatenate(v) for k, v in arrays.items()}
         path = pathlib.Path(out_dir) / f"{name}{suffix}.npz"
-        datasets.write_npz_atomic(path, arrays)
+        pio.write_npz_atomic(path, arrays)
         paths.append(path)
-        sha[path.name] = datasets.sha256_file(path)
+        sha[path.name] = pio.sha256_file(path)
         counts[split] = dict(episodes=len(eps), transitions=int(len(arrays["terminals"])))
     meta = dict(
         generator=GENERATOR,
@@ -394,6 +393,6 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
     except Exception as e:  # noqa: BLE001 - stats are informative, never block writing the data
         meta["behaviour_stats_error"] = repr(e)
     meta_path = pathlib.Path(out_dir) / f"{name}.meta.json"
-    datasets.write_json_atomic(meta_path, meta)
+    pio.write_json_atomic(meta_path, meta)
     paths.append(meta_path)
     return paths

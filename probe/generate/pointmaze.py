@@ -18,6 +18,7 @@ import numpy as np
 
 from probe import datasets
 from probe.errors import ProbeError
+from probe import io as pio
 
 DEFAULT_EPISODES = 1000  # OGBench: 1000 train episodes (+ 10% validation)
 DEFAULT_EPISODE_STEPS = 1001  # OGBench: max_episode_steps=1001
@@ -41,11 +42,9 @@ def maze_cells(maze_map: np.ndarray) -> tuple[list, list]:
 
 def make_env(name: str, episode_steps: int):
     """The OGBench env for a dataset name, set up as OGBench's generator does."""
-    import gymnasium
+    from probe import envs
 
-    import ogbench.locomaze  # noqa: F401  (registers the envs)
-
-    return gymnasium.make(datasets.env_name_for(name), terminate_at_goal=False, max_episode_steps=episode_steps)
+    return envs.make_env(datasets.env_name_for(name), terminate_at_goal=False, max_episode_steps=episode_steps)
 
 
 def rollout_episode(env, cells: tuple[list, list], noise_std: float = NOISE_STD) -> dict:
@@ -126,17 +125,17 @@ def generate(name: str, out_dir: Path, *, seed: int = 0, episodes: int | None = 
     out_dir = Path(out_dir)
     train_path = out_dir / f"{name}.npz"
     val_path = datasets.val_path_for(train_path)
-    datasets.write_npz_atomic(val_path, _stack(rolled[episodes:]))
-    datasets.write_npz_atomic(train_path, _stack(rolled[:episodes]))
+    pio.write_npz_atomic(val_path, _stack(rolled[episodes:]))
+    pio.write_npz_atomic(train_path, _stack(rolled[:episodes]))
     meta = {
         "generator": "probe.generate.pointmaze (OGBench generate_locomaze.py protocol, navigate, noisy oracle)",
         "source": "generated",
         "params": {"env": datasets.env_name_for(name), "episodes": episodes, "val_episodes": val_episodes,
                    "episode_steps": episode_steps, "noise_std": NOISE_STD, "terminate_at_goal": False},
         "seed": seed,
-        "sha256": {p.name: datasets.sha256_file(p) for p in (train_path, val_path)},
+        "sha256": {p.name: pio.sha256_file(p) for p in (train_path, val_path)},
         "wall_time_s": round(time.time() - start, 2),
     }
     meta_path = datasets.metadata_path(train_path)
-    datasets.write_json_atomic(meta_path, meta)
+    pio.write_json_atomic(meta_path, meta)
     return [train_path, val_path, meta_path]
