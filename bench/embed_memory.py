@@ -22,7 +22,7 @@ from probe import config
 from probe.embed import embed_segments
 from probe.neighbours import bin_search, normalise
 from probe.segments import SegmentIndex
-from probe.train import random_encoder
+from probe.runs import random_encoder
 
 
 def peak_rss_gb() -> float:

@@ -103,7 +103,7 @@ def run_embeddings(run_dir: Path, data: dict, dataset_sha256: str, *, progress: 
                    device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment for a trained run (its own k), cached in the run directory.
     Returns (embeddings, info, segment index); info holds the config and cache facts."""
-    from probe.train import load_method
+    from probe.runs import load_method
 
     run_dir = Path(run_dir)
     model, cfg = load_method(run_dir)
@@ -119,7 +119,7 @@ def random_embeddings(cache_dir: Path, family_cfg: dict, data: dict, k: int, dat
                       seed: int = 0, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment under the random encoder (φ at its seeded initialisation),
     cached in ``cache_dir`` (keyed by the sha256 of its parameters)."""
-    from probe.train import random_encoder
+    from probe.runs import random_encoder
 
     obs_dim = int(data["observations"].shape[1])
     action_dim = int(data["actions"].shape[1])

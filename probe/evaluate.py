@@ -142,7 +142,7 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
     checked, the decoding dataset included, before the first episode runs.
     """
     from probe import subgoal_decode
-    from probe.train import load_agent
+    from probe.runs import load_agent
 
     decode_every = subgoal_decode.DEFAULT_EVERY if decode_every is None else int(decode_every)
     decode_candidates = subgoal_decode.DEFAULT_CANDIDATES if decode_candidates is None else int(decode_candidates)

@@ -16,7 +16,7 @@ import torch
 from probe import envs
 from probe.cli import main
 from probe.errors import ProbeError
-from probe.train import load_checkpoint
+from probe.runs import load_checkpoint
 
 HUMANOID = "humanoidmaze-medium-navigate-v0"
 
@@ -111,7 +111,7 @@ def test_env_id_from_a_run_config_must_be_a_known_ogbench_id(tmp_path, tiny_poin
                  "--batch-size", "16", "--no-progress"]) == 0
     run = out / name / "hgcbc" / "seed0"
     ckpt = load_checkpoint(run / "checkpoint.pt")
-    from probe.train import save_checkpoint
+    from probe.runs import save_checkpoint
 
     save_checkpoint(run / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"],
                     dict(ckpt["config"], env_name="this:Zen-v0"))

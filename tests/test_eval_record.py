@@ -11,7 +11,7 @@ import torch
 from probe.cli import main
 from probe.datasets import val_path_for
 from probe.subgoal_decode import decode_subgoals, load_waypoints
-from probe.train import load_agent
+from probe.runs import load_agent
 from viz.eval_video import frames_per_episode
 from viz.render import count_frames
 from viz.rerun_eval import episode_entity, maze_geometry, read_eval_recording

@@ -11,7 +11,8 @@ from models.agents import build_agent
 from models.agents.common import GaussianActor, awr_weights, expectile_loss, length_normalize
 from models.objectives import info_nce
 from probe import config, datasets
-from probe.train import load_agent, load_checkpoint, load_encoder, load_method, train_agent
+from probe.runs import load_agent, load_checkpoint, load_encoder, load_method
+from probe.train import train_agent
 from probe import io as pio
 
 OBS, ACT, B = 2, 2, 5

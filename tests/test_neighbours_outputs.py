@@ -165,7 +165,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     emb2, info2, _ = embed.run_embeddings(run, data, sha, progress=False)
     assert info2["cached"] and np.array_equal(emb, emb2)
     # the embedding is phi(s_t, s_{t+k}) with the goal cut at trajectory ends
-    from probe.train import load_checkpoint, load_method, save_checkpoint
+    from probe.runs import load_checkpoint, load_method, save_checkpoint
     import torch
 
     model, _ = load_method(run)

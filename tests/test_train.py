@@ -7,7 +7,8 @@ import torch
 
 from probe import config, datasets
 from probe.errors import ProbeError
-from probe.train import final_losses, load_checkpoint, load_method, save_checkpoint, train_method
+from probe.runs import final_losses, load_checkpoint, load_method, save_checkpoint
+from probe.train import train_method
 from probe import io as pio
 
 

@@ -125,7 +125,7 @@ def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list
 
 def _method_embeddings(methods, out: Path, ref, data, sha, family_cfg, seed, progress, device):
     from probe import embed
-    from probe.train import find_runs
+    from probe.runs import find_runs
 
     runs = find_runs(out, ref.name)
     result, timings = {}, {}

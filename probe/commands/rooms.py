@@ -29,7 +29,8 @@ def configure(p) -> None:
 def run(args) -> int:
     """Generate (once) the data, train each agent (resumable), evaluate every room, write rooms.json."""
     from probe import rooms
-    from probe.train import load_agent, run_dir, train_agent
+    from probe.runs import load_agent, run_dir
+    from probe.train import train_agent
 
     agents = parse_list(args.agents, "agent")
     bad = [a for a in agents if a not in config.AGENTS]

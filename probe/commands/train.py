@@ -38,7 +38,8 @@ def resolve(args):
 
 def run(args) -> int:
     """Train one agent and seed; print the final losses."""
-    from probe.train import final_losses, run_dir, train_agent
+    from probe.runs import final_losses, run_dir
+    from probe.train import train_agent
 
     if args.steps is not None and args.steps < 1:
         raise ProbeError(f"--steps must be at least 1, got {args.steps}")

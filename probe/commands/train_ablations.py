@@ -48,7 +48,7 @@ def resolve_methods(text: str) -> list[str]:
 
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
-    from probe.train import final_losses, run_dir
+    from probe.runs import final_losses, run_dir
 
     methods = resolve_methods(args.methods)
     try:

@@ -80,7 +80,7 @@ def load_run(directory: Path) -> tuple:
     """
     import json
 
-    from probe.train import load_method
+    from probe.runs import load_method
 
     cfg_path = Path(directory) / "config.json"
     try:
@@ -88,7 +88,7 @@ def load_run(directory: Path) -> tuple:
     except json.JSONDecodeError:
         is_agent = False
     if is_agent:
-        from probe.train import load_encoder
+        from probe.runs import load_encoder
 
         return load_encoder(directory)
     return load_method(directory)
@@ -142,7 +142,7 @@ def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], 
 def load_models(args, ref) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
     """Trained methods (and the random encoder) to embed with; warnings for missing runs."""
     from probe import config
-    from probe.train import find_runs, random_encoder
+    from probe.runs import find_runs, random_encoder
 
     runs = find_runs(Path(args.out), ref.name)
     if not runs:

@@ -1,0 +1,190 @@
+"""Run directories: layout, checkpoints, metrics files and the loaders (DESIGN §2, §5).
+
+A run lives in ``<out>/<dataset>/<method or agent>/seed<S>/`` with ``config.json``,
+``checkpoint.pt`` and ``metrics.jsonl``, all written atomically. Checkpoints load with
+the safe (weights-only) unpickler only. Everything that reads a run (probe umap,
+neighbours, eval, rooms, sweeps, notebooks) goes through the loaders here.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import torch
+
+from models import Method, build_method
+from probe import io as pio
+from probe.errors import ProbeError
+
+# Format 2 keeps only tensors and plain containers in the pickle (model, optimiser) and
+# everything else (sampler RNG, step, config) as one JSON string, so that every checkpoint
+# loads with ``torch.load(weights_only=True)``: a checkpoint can never run code.
+CHECKPOINT_FORMAT = 2
+READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
+# Config entries that define a run: a checkpoint trained with other values is not resumed.
+IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
+                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision")
+# Identity keys added after runs already existed: a saved config without one was trained with this value.
+LATER_IDENTITY_DEFAULTS = {"precision": "fp32"}
+
+def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
+    """``<out>/<dataset>/<method>/seed<S>``."""
+    return Path(out) / dataset_name / method / f"seed{seed}"
+
+
+def jsonable_config(cfg: dict) -> dict:
+    """``cfg`` as plain JSON types, as config.json and the checkpoint store it."""
+    return pio.jsonable(cfg)
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Load and check a checkpoint with the safe (weights-only) unpickler.
+
+    Returns ``{"model", "optimizer", "rng", "step", "config"}``. A corrupt file, a file the
+    safe loader refuses (a crafted pickle, or an old checkpoint holding other objects) and a
+    checkpoint whose fields are malformed raise ProbeError; the file stays untouched and is
+    never unpickled unsafely.
+    """
+    import pickle
+
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise ProbeError(f"refused checkpoint {path}: the safe loader rejects it ({first}); probe never runs "
+                         f"code from a checkpoint. If an older probe wrote it, remove {path.parent} and train it "
+                         "again") from None
+    except Exception as exc:  # torch raises many types for truncated/corrupt zips
+        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS or "model" not in ckpt:
+        raise ProbeError(f"corrupt checkpoint {path}: not a probe checkpoint (format {CHECKPOINT_FORMAT})")
+    if ckpt["format"] >= 2:
+        try:
+            meta = json.loads(ckpt.get("meta"))
+        except (TypeError, ValueError):
+            raise ProbeError(f"corrupt checkpoint {path}: its meta record is not JSON") from None
+    else:
+        meta = ckpt
+    if not isinstance(meta, dict):
+        raise ProbeError(f"corrupt checkpoint {path}: its meta record is not a mapping")
+    out = {"model": ckpt["model"], "optimizer": ckpt.get("optimizer"), "rng": meta.get("rng"),
+           "step": meta.get("step"), "config": meta.get("config")}
+    if not isinstance(out["model"], dict):
+        raise ProbeError(f"corrupt checkpoint {path}: its model weights are not a state dict")
+    if not isinstance(out["config"], dict) or not (out["config"].get("method") or out["config"].get("agent")):
+        raise ProbeError(f"corrupt checkpoint {path}: missing or malformed config")
+    if isinstance(out["step"], bool) or not isinstance(out["step"], int) or out["step"] < 0:
+        raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")
+    return out
+
+
+def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_state: dict, step: int,
+                    cfg: dict) -> None:
+    """torch.save (tensors and plain containers only; the rest as JSON) into memory, then an atomic write."""
+    meta = json.dumps({"rng": rng_state, "step": int(step), "config": jsonable_config(cfg)})
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "model": model_state, "optimizer": optimizer_state, "meta": meta}, buf)
+    pio.write_bytes_atomic(path, buf.getvalue())
+
+
+def read_run(directory: Path) -> tuple[Path, dict]:
+    """A run directory's checkpoint path and its loaded checkpoint."""
+    ckpt_path = Path(directory) / "checkpoint.pt"
+    if not ckpt_path.exists():
+        raise ProbeError(f"no checkpoint in {directory}")
+    return ckpt_path, load_checkpoint(ckpt_path)
+
+
+def restored(model, ckpt: dict, ckpt_path: Path):
+    """``model`` with the checkpoint's weights, in eval mode, and the run's config with ``step``."""
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise ProbeError(f"checkpoint {ckpt_path} does not match its config: {str(exc).splitlines()[0]}") from None
+    model.eval()
+    return model, dict(ckpt["config"], step=ckpt["step"])
+
+
+def load_method(directory: Path) -> tuple[Method, dict]:
+    """The trained method and its config from a run directory (for embedding)."""
+    ckpt_path, ckpt = read_run(directory)
+    cfg = ckpt["config"]
+    if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
+        return load_encoder(directory)
+    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg), ckpt, ckpt_path)
+
+
+def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
+    """Checkpoint (model, optimiser, sampler RNG, step, config) and metrics, both atomically."""
+    save_checkpoint(directory / "checkpoint.pt", model.state_dict(), opt.state_dict(), rng.bit_generator.state,
+                    step, cfg)
+    write_metrics(directory / "metrics.jsonl", metrics)
+
+
+def read_metrics(path: Path, upto_step: int) -> list[dict]:
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line from a crashed write; the checkpoint decides what is kept
+        if row.get("step", 0) <= upto_step:
+            rows.append(row)
+    return rows
+
+
+def write_metrics(path: Path, rows: list[dict]) -> None:
+    pio.write_bytes_atomic(path, "".join(json.dumps(r) + "\n" for r in rows).encode())
+
+
+def final_losses(directory: Path) -> dict:
+    """Last train and val loss recorded in a run's metrics.jsonl."""
+    rows = read_metrics(Path(directory) / "metrics.jsonl", 1 << 62)
+    train = next((r["train_loss"] for r in reversed(rows) if "train_loss" in r), None)
+    val = next((r["val_loss"] for r in reversed(rows) if r.get("val_loss") is not None), None)
+    step = rows[-1]["step"] if rows else 0
+    wall = rows[-1].get("wall_s") if rows else None
+    return {"step": step, "train_loss": train, "val_loss": val, "wall_s": wall}
+
+
+def find_runs(out: Path, dataset_name: str) -> dict[str, list[Path]]:
+    """Every run directory with a checkpoint under ``<out>/<dataset>/``, by method name."""
+    root = Path(out) / dataset_name
+    runs: dict[str, list[Path]] = {}
+    if not root.is_dir():
+        return runs
+    for ckpt in sorted(root.glob("*/seed*/checkpoint.pt")):
+        runs.setdefault(ckpt.parent.parent.name, []).append(ckpt.parent)
+    return runs
+
+
+def random_encoder(family_cfg: dict, obs_dim: int, action_dim: int, seed: int = 0) -> tuple[Method, dict]:
+    """The paper's random baseline: φ at its initialisation (seeded), never trained."""
+    cfg = dict(family_cfg, method="random", seed=seed, obs_dim=obs_dim, action_dim=action_dim, step=0)
+    torch.manual_seed(seed)
+    model = build_method("random", obs_dim, action_dim, cfg)
+    model.eval()
+    return model, cfg
+
+
+def load_agent(directory: Path, device: str = "cpu"):
+    """The trained hierarchical agent and its config (with ``step``) from a ``probe train`` run directory."""
+    from models.agents import build_agent
+
+    ckpt_path, ckpt = read_run(directory)
+    cfg = ckpt["config"]
+    if not cfg.get("agent"):
+        raise ProbeError(f"{directory} is a {cfg.get('method')} encoder run, not an agent (probe train) run")
+    agent, cfg = restored(build_agent(cfg["obs_dim"], cfg["action_dim"], cfg), ckpt, ckpt_path)
+    return agent.to(device), cfg
+
+
+def load_encoder(directory: Path):
+    """φ of an agent run (a module with ``embed(s, g)``) and its config: what probe umap/neighbours embed with."""
+    agent, cfg = load_agent(directory)
+    return agent.encoder, cfg
