@@ -70,7 +70,7 @@ def bench(shape: str, method: str, precision: str, batch_size: int, steps: int,
     data = synthetic_dataset(spec["obs"], spec["act"])
     batcher = SegmentBatcher(data, SegmentIndex(data, cfg["k"], cfg["stride"]))
     torch.manual_seed(0)
-    model = build_method(method, spec["obs"], spec["act"], cfg)
+    model = build_method(method, spec["obs"], spec["act"], cfg, window_len=batcher.index.window_len)
     opt = (make_optimizer(model.parameters(), cfg) if optimizer == "fused"
            else torch.optim.Adam(model.parameters(), lr=cfg["lr"], foreach=True))
     rng = np.random.default_rng(0)

@@ -4,7 +4,7 @@
 |--------------------|----------------------|---------------------------------------|
 | carl               | action window a_k    | InfoNCE, cosine score / τ             |
 | single-action-carl | first action a_t     | InfoNCE, cosine score / τ             |
-| multi-action-idm   | action window a_k    | ‖ξ(φ(s, g)) − a_k‖² (mean over dims)  |
+| multi-action-idm   | action window a_k    | ‖ξ(φ(s, g)) − a_k‖² (idm_reduction)   |
 | single-action-idm  | first action a_t     | ‖ξ(φ(s, g)) − a_t‖²                   |
 | random             | —                    | φ at initialisation, never trained    |
 
@@ -21,6 +21,7 @@ from models.encoders import MLP, ActionEncoder, StateGoalEncoder
 
 TRAINED_METHODS = ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
 METHODS = TRAINED_METHODS + ("random",)
+IDM_REDUCTIONS = ("mean", "sum")  # of the IDM regression loss; see probe.config's ``idm_reduction``
 
 
 def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Tensor, dict]:
@@ -47,6 +48,10 @@ class Method(nn.Module):
         self.single = name.startswith("single-action")
         self.contrastive = name.endswith("carl")
         self.tau = float(cfg["tau"])
+        # Runs saved before the key existed were trained with "mean" (probe.runs.LATER_IDENTITY_DEFAULTS).
+        self.idm_reduction = cfg.get("idm_reduction", "mean")
+        if self.idm_reduction not in IDM_REDUCTIONS:
+            raise ValueError(f"idm_reduction must be one of {IDM_REDUCTIONS}, got {self.idm_reduction!r}")
         self.phi = StateGoalEncoder(obs_dim, tuple(cfg["phi_hidden"]), cfg["rep_dim"], cfg["layer_norm"])
         if name == "random":
             self.psi = self.head = None
@@ -64,7 +69,10 @@ class Method(nn.Module):
             return info_nce(z, self.psi(batch["a"]), self.tau)
         if self.head is None:
             raise RuntimeError("the random encoder has no objective; it is never trained")
-        loss = F.mse_loss(self.head(z), batch["a"])
+        if self.idm_reduction == "mean":  # mean over the batch and the window × action entries
+            loss = F.mse_loss(self.head(z), batch["a"])
+        else:  # "sum": the squared L2 norm of each sample's error, averaged over the batch
+            loss = (self.head(z) - batch["a"]).square().sum(dim=-1).mean()
         return loss, {"loss": loss.item()}
 
     @torch.no_grad()
@@ -73,7 +81,12 @@ class Method(nn.Module):
         return self.phi(s, g)
 
 
-def build_method(name: str, obs_dim: int, action_dim: int, cfg: dict) -> Method:
-    """Build a method for observation/action sizes and a config (see probe.config)."""
-    window = 1 if name.startswith("single-action") else cfg["k"] // cfg["stride"]
+def build_method(name: str, obs_dim: int, action_dim: int, cfg: dict, *, window_len: int) -> Method:
+    """Build a method for observation/action sizes and a config (see probe.config).
+
+    ``window_len``: actions per segment window, :attr:`probe.segments.SegmentIndex.window_len`
+    of the index the method trains on (``probe.segments.window_len(k, stride)`` when a saved
+    run is rebuilt without its data); single-action methods see the first action only.
+    """
+    window = 1 if name.startswith("single-action") else int(window_len)
     return Method(name, obs_dim, window * action_dim, cfg)

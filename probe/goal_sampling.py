@@ -1,13 +1,13 @@
 """OGBench's goal sampling for hierarchical agents (its ``GCDataset``/``HGCDataset``).
 
-OGBench trains HIQL on its *regular* dataset layout (``compact_dataset=False``): the last
-state s_L of each trajectory exists only as a ``next_observation``, so transition starts,
-random goals and "final states" all range over s_0 .. s_{L-1}. probe loads the compact
-layout (``valids`` = 0 on s_L); this module maps OGBench's definitions onto it:
+OGBench trains HIQL on its *compact* dataset layout (``compact_dataset=True`` in
+``impls/utils/env_utils.py``), the layout probe loads too (:func:`probe.datasets.load_dataset`):
+no ``next_observations``; ``valids`` = 0 on each trajectory's last state s_L, and
+``terminals`` = 1 on both s_{L-1} and s_L. So in OGBench and here alike:
 
 - transition starts t: uniform over valid states (every state but each trajectory's last);
 - ``final[t]``: the last *valid* state of t's trajectory (s_{L-1}), OGBench's
-  ``terminal_locs[searchsorted(terminal_locs, idxs)]`` in the regular layout;
+  ``terminal_locs[searchsorted(terminal_locs, idxs)]`` (the first terminal at or after t);
 - random goals: uniform over valid states.
 
 Value goals: the current state with p_cur, else a future state of the trajectory with
@@ -18,13 +18,13 @@ future state (uniform between t+1 and ``final``) or, with p_random, a random sta
 its target ``min(t + subgoal_steps, goal)`` (``min(t + subgoal_steps, final)`` for
 random goals).
 """
-
 from __future__ import annotations
 
 import numpy as np
 
 from probe.datasets import dataset_bounds
 from probe.errors import ProbeError
+from probe.segments import SegmentBatcher, SegmentIndex, rows
 
 
 class HGCSampler:
@@ -93,68 +93,55 @@ class HGCSampler:
 class AgentBatcher:
     """Tensor batches for the hierarchical agents: OGBench's goals plus a CARL segment per start.
 
-    The segment part (for the auxiliary objective, paper Algorithm 2) reuses the starts
-    t of the HIQL part: goal s_{t+i} with i ~ U{1..k} (or i = k without ``interior``),
-    the action window a_t, a_{t+stride}, ... padded at trajectory ends
-    (:class:`probe.segments.SegmentIndex`).
+    The segment part (for the auxiliary objective, paper Algorithm 2) is drawn by a
+    :class:`probe.segments.SegmentBatcher` at the starts t of the HIQL part: goal s_{t+i}
+    with i ~ U{1..k} (or i = k without ``interior``), the action window a_t, a_{t+stride},
+    ... padded at trajectory ends. With ``aux_data``, segments come from that dataset
+    instead, at their own uniform starts.
     """
 
     def __init__(self, data: dict, cfg: dict, device: str = "cpu", with_segments: bool = True,
                  aux_data: dict | None = None):
         import torch
 
-        from probe.segments import SegmentBatcher, SegmentIndex
-
         self.cfg = cfg
         self.sampler = HGCSampler(data, cfg)
-        self.segments = SegmentIndex(data, cfg["k"], cfg["stride"]) if with_segments else None
-        # Segments from another dataset (own starts), when given.
-        self.aux_batcher = None
-        if with_segments and aux_data is not None:
-            self.aux_batcher = SegmentBatcher(aux_data, SegmentIndex(aux_data, cfg["k"], cfg["stride"]), device)
-        self.obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
-        self.actions = torch.as_tensor(data["actions"], dtype=torch.float32, device=device)
+        self.segments = None  # segments of ``data`` at the HIQL starts
+        self.aux_batcher = None  # segments from another dataset (own starts), when given
+        if with_segments:
+            self.segments = SegmentBatcher(data, SegmentIndex(data, cfg["k"], cfg["stride"]), device)
+            if aux_data is not None:
+                self.aux_batcher = SegmentBatcher(aux_data, SegmentIndex(aux_data, cfg["k"], cfg["stride"]), device)
+            self.obs, self.actions = self.segments.obs, self.segments.actions
+        else:
+            self.obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
+            self.actions = torch.as_tensor(data["actions"], dtype=torch.float32, device=device)
         self.device = device
 
-    def gather(self, idx: dict, aux_goals: np.ndarray | None = None, single: bool = False) -> dict:
-        """Tensors for index arrays from :meth:`HGCSampler.sample` (and segment goals)."""
+    def gather(self, idx: dict) -> dict:
+        """Tensors for the index arrays of :meth:`HGCSampler.sample`."""
         import torch
 
-        def obs(key):
-            return self.obs[torch.from_numpy(np.asarray(idx[key], dtype=np.int64)).to(self.device)]
-
-        t = torch.from_numpy(idx["t"]).to(self.device)
-        batch = {
-            "observations": self.obs[t], "next_observations": obs("next"), "actions": self.actions[t],
-            "value_goals": obs("value_goals"), "low_goals": obs("low_goals"),
-            "high_goals": obs("high_goals"), "high_targets": obs("high_targets"),
-            "rewards": torch.as_tensor(idx["rewards"], dtype=torch.float32, device=self.device),
-            "masks": torch.as_tensor(idx["masks"], dtype=torch.float32, device=self.device),
-        }
-        if aux_goals is not None:
-            a_idx = torch.from_numpy(self.segments.action_indices(idx["t"], single)).to(self.device)
-            batch["aux_goals"] = obs_at(self.obs, aux_goals, self.device)
-            batch["aux_actions"] = self.actions[a_idx].flatten(1)
+        batch = {"observations": rows(self.obs, idx["t"]), "next_observations": rows(self.obs, idx["next"]),
+                 "actions": rows(self.actions, idx["t"])}
+        batch.update({key: rows(self.obs, idx[key]) for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
+        batch.update({key: torch.as_tensor(idx[key], dtype=torch.float32, device=self.device)
+                      for key in ("rewards", "masks")})
         return batch
 
     def sample(self, rng: np.random.Generator, batch_size: int, aux: bool = False, single: bool = False) -> dict:
-        """One training batch; with ``aux``, the segment part too."""
+        """One training batch; with ``aux``, the segment part too (``aux_goals``, ``aux_actions``)."""
         idx = self.sampler.sample(rng, batch_size)
-        aux_goals = None
-        if aux and self.aux_batcher is not None:
-            batch = self.gather(idx)
-            seg = self.aux_batcher.sample(rng, batch_size, single=single, interior=self.cfg.get("interior", True))
-            batch.update(aux_observations=seg["s"], aux_goals=seg["g"], aux_actions=seg["a"])
+        batch = self.gather(idx)
+        if not aux:
             return batch
-        if aux:
-            k = self.segments.k
-            i = rng.integers(1, k + 1, size=batch_size) if self.cfg.get("interior", True) else k
-            aux_goals = self.segments.goal_indices(idx["t"], i)
-        return self.gather(idx, aux_goals, single)
-
-
-def obs_at(obs, indices: np.ndarray, device: str):
-    """Rows of an observation tensor at integer indices."""
-    import torch
-
-    return obs[torch.from_numpy(np.asarray(indices, dtype=np.int64)).to(device)]
+        if self.segments is None:
+            raise ProbeError("this batcher was built without segments (with_segments=False): no auxiliary part")
+        interior = self.cfg.get("interior", True)
+        if self.aux_batcher is not None:
+            seg = self.aux_batcher.sample(rng, batch_size, single=single, interior=interior)
+            batch["aux_observations"] = seg["s"]
+        else:
+            seg = self.segments.sample_at(rng, idx["t"], single=single, interior=interior)
+        batch.update(aux_goals=seg["g"], aux_actions=seg["a"])
+        return batch

@@ -17,6 +17,7 @@ import torch
 from models import Method, build_method
 from probe import io as pio
 from probe.errors import ProbeError
+from probe.segments import window_len
 
 # Format 2 keeps only tensors and plain containers in the pickle (model, optimiser) and
 # everything else (sampler RNG, step, config) as one JSON string, so that every checkpoint
@@ -114,7 +115,8 @@ def load_method(directory: Path) -> tuple[Method, dict]:
     cfg = ckpt["config"]
     if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
         return load_encoder(directory)
-    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg), ckpt, ckpt_path)
+    window = window_len(cfg["k"], cfg["stride"])
+    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window), ckpt, ckpt_path)
 
 
 def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
@@ -167,7 +169,7 @@ def random_encoder(family_cfg: dict, obs_dim: int, action_dim: int, seed: int = 
     """The paper's random baseline: φ at its initialisation (seeded), never trained."""
     cfg = dict(family_cfg, method="random", seed=seed, obs_dim=obs_dim, action_dim=action_dim, step=0)
     torch.manual_seed(seed)
-    model = build_method("random", obs_dim, action_dim, cfg)
+    model = build_method("random", obs_dim, action_dim, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
     model.eval()
     return model, cfg
 

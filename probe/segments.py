@@ -18,6 +18,20 @@ from probe.datasets import dataset_bounds
 from probe.errors import ProbeError
 
 
+def window_len(k: int, stride: int) -> int:
+    """Number of actions in a segment's window, a_t, a_{t+stride}, ..., a_{t+k-stride} (k // stride).
+
+    The one place this is computed: :class:`SegmentIndex` uses it, and so does anything that
+    rebuilds a model from a saved config (``k``, ``stride``) without a dataset at hand.
+    """
+    return len(range(0, int(k), int(stride)))
+
+
+def rows(tensor: torch.Tensor, indices) -> torch.Tensor:
+    """Rows of ``tensor`` at integer ``indices`` (a numpy array), on the tensor's device."""
+    return tensor[torch.from_numpy(np.asarray(indices, dtype=np.int64)).to(tensor.device)]
+
+
 class SegmentIndex:
     """Index of every valid segment start of a dataset, with per-step trajectory ends."""
 
@@ -48,8 +62,8 @@ class SegmentIndex:
 
     @property
     def window_len(self) -> int:
-        """Number of actions the action encoder sees (k // stride)."""
-        return len(self.offsets)
+        """Number of actions the action encoder sees: the module's :func:`window_len` (k // stride)."""
+        return window_len(self.k, self.stride)  # the module-level function (class scope is not searched)
 
     def goal_indices(self, t: np.ndarray, i: np.ndarray | int) -> np.ndarray:
         """Index of the goal s_{t+i}, truncated to the trajectory's last state."""
@@ -61,11 +75,15 @@ class SegmentIndex:
         last_action = self.end_of[t].astype(np.int64) - 1
         return np.minimum(t[:, None] + offsets[None, :], last_action[:, None])
 
+    def sample_goals(self, rng: np.random.Generator, t: np.ndarray, interior: bool = True) -> np.ndarray:
+        """Goal indices for given starts ``t``: s_{t+i}, i ~ U{1..k} (interior) or i = k (surface), clipped."""
+        i = rng.integers(1, self.k + 1, size=len(t)) if interior else self.k
+        return self.goal_indices(t, i)
+
     def sample(self, rng: np.random.Generator, batch_size: int, interior: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Draw (t, goal index) for a batch; interior goals i ~ U{1..k}, else i = k."""
+        """Draw (t, goal index) for a batch: uniform starts, then :meth:`sample_goals`."""
         t = self.starts[rng.integers(0, len(self.starts), size=batch_size)]
-        i = rng.integers(1, self.k + 1, size=batch_size) if interior else self.k
-        return t, self.goal_indices(t, i)
+        return t, self.sample_goals(rng, t, interior)
 
 
 class SegmentBatcher:
@@ -79,12 +97,14 @@ class SegmentBatcher:
 
     def gather(self, t: np.ndarray, g: np.ndarray, single: bool = False) -> dict:
         """Batch dict: ``s`` (B, obs), ``g`` (B, obs), ``a`` (B, window * act) flattened."""
-        a_idx = torch.from_numpy(self.index.action_indices(t, single)).to(self.device)
-        t_t = torch.from_numpy(t).to(self.device)
-        g_t = torch.from_numpy(np.asarray(g, dtype=np.int64)).to(self.device)
-        return {"s": self.obs[t_t], "g": self.obs[g_t], "a": self.actions[a_idx].flatten(1)}
+        a = rows(self.actions, self.index.action_indices(t, single)).flatten(1)
+        return {"s": rows(self.obs, t), "g": rows(self.obs, g), "a": a}
 
     def sample(self, rng: np.random.Generator, batch_size: int, single: bool = False, interior: bool = True) -> dict:
-        """Sample and gather one training batch."""
+        """Sample and gather one training batch (its own uniform starts)."""
         t, g = self.index.sample(rng, batch_size, interior)
         return self.gather(t, g, single)
+
+    def sample_at(self, rng: np.random.Generator, t: np.ndarray, single: bool = False, interior: bool = True) -> dict:
+        """Segments at given starts ``t`` (another sampler's): draw their goals, gather the batch."""
+        return self.gather(t, self.index.sample_goals(rng, t, interior), single)

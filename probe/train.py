@@ -111,7 +111,7 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
     cfg["action_dim"] = int(train_data["actions"].shape[1])
 
     torch.manual_seed(cfg["seed"])
-    model = build_method(method, cfg["obs_dim"], cfg["action_dim"], cfg).to(device)
+    model = build_method(method, cfg["obs_dim"], cfg["action_dim"], cfg, window_len=index.window_len).to(device)
     opt = make_optimizer(model.parameters(), cfg)
     rng = np.random.default_rng(cfg["seed"])
     precision = autocast(cfg, device)  # checks cfg['precision'] before the run directory is touched

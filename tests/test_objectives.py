@@ -8,6 +8,7 @@ import torch
 
 from models import TRAINED_METHODS, build_method, info_nce
 from probe import config
+from probe.segments import window_len
 
 
 def test_info_nce_matches_hand_computation():
@@ -38,7 +39,7 @@ def test_each_objective_learns_a_small_problem(method):
     """Actions are a deterministic function of (s, g): every loss must drop clearly."""
     cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(64, 64), psi_hidden=(64,), head_hidden=(64,), rep_dim=16)
     torch.manual_seed(0)
-    model = build_method(method, 2, 2, cfg)
+    model = build_method(method, 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     gen = torch.Generator().manual_seed(0)
 
@@ -62,7 +63,7 @@ def test_each_objective_learns_a_small_problem(method):
 
 def test_random_encoder_has_no_objective():
     cfg = config.config_for("pointmaze")
-    model = build_method("random", 2, 2, cfg)
+    model = build_method("random", 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
     with pytest.raises(RuntimeError):
         model.loss({"s": torch.zeros(2, 2), "g": torch.zeros(2, 2), "a": torch.zeros(2, 50)})
     assert model.embed(torch.zeros(3, 2), torch.ones(3, 2)).shape == (3, 100)

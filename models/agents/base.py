@@ -12,6 +12,7 @@ from torch import nn
 
 from models.agents.common import GaussianActor, GoalRep, length_normalize, ogbench_init
 from models.objectives import build_method
+from probe.segments import window_len
 
 
 class HierarchicalAgent(nn.Module):
@@ -30,7 +31,7 @@ class HierarchicalAgent(nn.Module):
         self.aux = None
         if self.aux_name:
             aux_cfg = dict(cfg, phi_hidden=tuple(cfg["value_hidden"]))
-            self.aux = build_method(self.aux_name, obs_dim, action_dim, aux_cfg)
+            self.aux = build_method(self.aux_name, obs_dim, action_dim, aux_cfg, window_len=window_len(cfg["k"], cfg["stride"]))
             del self.aux.phi  # replaced by the shared φ below (one set of weights)
         ogbench_init(self)
         self.high_actor.reset_parameters()
