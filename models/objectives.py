@@ -8,7 +8,9 @@
 | single-action-idm  | first action a_t     | ‖ξ(φ(s, g)) − a_t‖²                   |
 | random             | —                    | φ at initialisation, never trained    |
 
-Every loss returns ``(loss, info)`` with ``info`` a dict of floats.
+Every loss returns ``(loss, info)`` with ``info`` a dict of detached 0-d tensors: a
+training step never waits for the device; the training loop converts them to floats
+when it logs (probe.train.fit).
 """
 
 from __future__ import annotations
@@ -25,8 +27,14 @@ IDM_REDUCTIONS = ("mean", "sum")  # of the IDM regression loss; see probe.config
 
 
 def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Tensor, dict]:
-    """InfoNCE over the batch, positives on the diagonal, score ⟨φ/‖φ‖, ψ/‖ψ‖⟩ / τ (paper App. A)."""
-    logits = F.normalize(phi, dim=-1) @ F.normalize(psi, dim=-1).T / tau
+    """InfoNCE over the batch, positives on the diagonal, score ⟨φ/‖φ‖, ψ/‖ψ‖⟩ / τ (paper App. A).
+
+    The normalised dot products are computed in fp32 also under bf16 autocast: in bf16 the
+    logits near 1/τ are spaced about 0.06 apart, so ties inflate the accuracy and the train
+    loss would not be comparable with the (fp32) validation loss.
+    """
+    with torch.autocast(phi.device.type, enabled=False):
+        logits = F.normalize(phi.float(), dim=-1) @ F.normalize(psi.float(), dim=-1).T / tau
     labels = torch.arange(len(logits), device=logits.device)
     loss = F.cross_entropy(logits, labels)
     with torch.no_grad():
@@ -34,7 +42,7 @@ def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Te
         # ties), but argmax over a 1024×1024 matrix costs ~10 % of a step (bench/RESULTS.md)
         accuracy = (logits.diagonal() >= logits.amax(dim=1)).float().mean()
         pos = logits.diagonal().mean() * tau
-    return loss, {"loss": loss.item(), "accuracy": accuracy.item(), "positive_cosine": pos.item()}
+    return loss, {"loss": loss.detach(), "accuracy": accuracy, "positive_cosine": pos}
 
 
 class Method(nn.Module):
@@ -73,7 +81,7 @@ class Method(nn.Module):
             loss = F.mse_loss(self.head(z), batch["a"])
         else:  # "sum": the squared L2 norm of each sample's error, averaged over the batch
             loss = (self.head(z) - batch["a"]).square().sum(dim=-1).mean()
-        return loss, {"loss": loss.item()}
+        return loss, {"loss": loss.detach()}
 
     @torch.no_grad()
     def embed(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:

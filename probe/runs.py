@@ -25,9 +25,17 @@ from probe.segments import window_len
 CHECKPOINT_FORMAT = 2
 READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
 # Config entries that define a run: a checkpoint trained with other values is not resumed.
+# IDENTITY_KEYS for the encoders of train-ablations, AGENT_IDENTITY_KEYS for probe train's agents.
 IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
                  "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision")
-# Identity keys added after runs already existed: a saved config without one was trained with this value.
+AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
+                       "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
+                       "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha", "adv_clip",
+                       "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
+                       "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
+                       "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision")
+# Identity keys added after runs already existed: a saved config (or a config) without one
+# means this value.
 LATER_IDENTITY_DEFAULTS = {"precision": "fp32"}
 
 def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
@@ -126,7 +134,44 @@ def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: li
     write_metrics(directory / "metrics.jsonl", metrics)
 
 
+def check_identity(cfg: dict, saved: dict, where: Path, keys: tuple[str, ...]) -> None:
+    """Raise ProbeError unless ``cfg`` and a run's ``saved`` config agree on every identity key."""
+    def value(config, k):
+        return config.get(k, LATER_IDENTITY_DEFAULTS.get(k))
+
+    diffs = [f"{k}: {value(saved, k)!r} in the run, {value(cfg, k)!r} now" for k in keys
+             if jsonable_config({k: value(saved, k)}) != jsonable_config({k: value(cfg, k)})]
+    if diffs:
+        raise ProbeError(f"checkpoint in {where} was trained with other settings ({'; '.join(diffs[:3])}); "
+                         "use another --out or remove that run")
+
+
+def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple[str, ...]) -> tuple[int, list[dict]]:
+    """Restore model, optimiser and sampler RNG from ``directory``'s checkpoint, if any, after
+    :func:`check_identity`; write config.json; return (step, the metrics rows up to that step).
+
+    The inverse of :func:`save_run`.
+    """
+    ckpt_path = Path(directory) / "checkpoint.pt"
+    step = 0
+    if ckpt_path.exists():
+        ckpt = load_checkpoint(ckpt_path)
+        check_identity(cfg, ckpt["config"], directory, identity_keys)
+        try:
+            model.load_state_dict(ckpt["model"])
+            opt.load_state_dict(ckpt["optimizer"])
+            rng.bit_generator.state = ckpt["rng"]
+        except (RuntimeError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise ProbeError(f"checkpoint {ckpt_path} does not match {cfg['method']}: "
+                             f"{str(exc).splitlines()[0]}") from None
+        step = int(ckpt["step"])
+    metrics = read_metrics(Path(directory) / "metrics.jsonl", step)
+    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
+    return step, metrics
+
+
 def read_metrics(path: Path, upto_step: int) -> list[dict]:
+    """The rows of a metrics.jsonl up to ``upto_step`` (none if the file is missing; torn lines skipped)."""
     if not path.exists():
         return []
     rows = []
@@ -141,6 +186,7 @@ def read_metrics(path: Path, upto_step: int) -> list[dict]:
 
 
 def write_metrics(path: Path, rows: list[dict]) -> None:
+    """Write metrics rows as JSON lines, atomically."""
     pio.write_bytes_atomic(path, "".join(json.dumps(r) + "\n" for r in rows).encode())
 
 

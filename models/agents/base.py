@@ -3,6 +3,8 @@
 The auxiliary objective (CARL or an ablation) is a :class:`models.Method` whose φ is the
 agent's own subgoal representation, so ``Method.loss`` trains the shared φ. The total
 loss is ``(1 - λ_aux) · L_agent + λ_aux · L_aux`` (paper App. A, "Auxiliary Loss Weighting").
+Every loss returns ``(loss, info)`` with ``info`` a dict of detached 0-d tensors (no host
+sync inside a training step; the training loop converts them when it logs).
 """
 
 from __future__ import annotations
@@ -65,12 +67,12 @@ class HierarchicalAgent(nn.Module):
     def loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """(1 - λ_aux) · L_agent + λ_aux · L_aux; ``info['loss']`` is the total."""
         loss, info = self.agent_loss(batch)
-        info["agent_loss"] = loss.item()
+        info["agent_loss"] = loss.detach()
         if self.aux is not None:
             aux, aux_info = self.aux_loss(batch)
             info.update({f"aux_{k}": v for k, v in aux_info.items()})
             loss = (1.0 - self.lambda_aux) * loss + self.lambda_aux * aux
-        info["loss"] = loss.item()
+        info["loss"] = loss.detach()
         return loss, info
 
     def update_target(self) -> None:
@@ -83,15 +85,20 @@ class HierarchicalAgent(nn.Module):
 
         As OGBench's ``sample_actions``: sample z ~ π^h(s, g) with std ``temperature``,
         length-normalise it, then a ~ π^ℓ(s, z) with std ``temperature``. The evaluation
-        default, temperature 0, takes both means.
+        default, temperature 0, takes both means. The noise is drawn on ``generator``'s
+        device (on the model's without one) and added on the model's device.
         """
+        def noise(x: torch.Tensor) -> torch.Tensor:
+            device = generator.device if generator is not None else x.device
+            return torch.randn(x.shape, generator=generator, dtype=x.dtype, device=device).to(x.device)
+
         z = self.high_actor(torch.cat([obs, goal], dim=-1))
         if temperature > 0:
-            z = z + temperature * torch.randn(z.shape, generator=generator, dtype=z.dtype)
+            z = z + temperature * noise(z)
         z = length_normalize(z)
         a = self.low_actor(torch.cat([obs, z], dim=-1))
         if temperature > 0:
-            a = a + temperature * torch.randn(a.shape, generator=generator, dtype=a.dtype)
+            a = a + temperature * noise(a)
         return a.clamp(-1.0, 1.0), z
 
     def high_actor_bc(self, batch: dict, weights: torch.Tensor | None) -> tuple[torch.Tensor, dict]:
@@ -102,8 +109,8 @@ class HierarchicalAgent(nn.Module):
         log_prob = GaussianActor.log_prob(mean, target)
         w = torch.ones_like(log_prob) if weights is None else weights
         loss = -(w * log_prob).mean()
-        return loss, {"actor_loss": loss.item(), "bc_log_prob": log_prob.mean().item(),
-                      "mse": ((mean - target) ** 2).mean().item()}
+        return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
+                      "mse": ((mean - target) ** 2).detach().mean()}
 
     def low_actor_bc(self, batch: dict, weights: torch.Tensor | None, rep_grad: bool,
                      z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
@@ -118,5 +125,5 @@ class HierarchicalAgent(nn.Module):
         log_prob = GaussianActor.log_prob(mean, batch["actions"])
         w = torch.ones_like(log_prob) if weights is None else weights
         loss = -(w * log_prob).mean()
-        return loss, {"actor_loss": loss.item(), "bc_log_prob": log_prob.mean().item(),
-                      "mse": ((mean - batch["actions"]) ** 2).mean().item()}
+        return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
+                      "mse": ((mean - batch["actions"]) ** 2).detach().mean()}

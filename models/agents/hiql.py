@@ -49,8 +49,8 @@ class HIQL(HierarchicalAgent):
         v1, v2 = self.value(batch["observations"], z)
         loss = expectile_loss(adv, q1 - v1, kappa).mean() + expectile_loss(adv, q2 - v2, kappa).mean()
         v = (v1 + v2) / 2
-        return loss, {"value_loss": loss.item(), "v_mean": v.mean().item(), "v_max": v.max().item(),
-                      "v_min": v.min().item()}
+        v = v.detach()
+        return loss, {"value_loss": loss.detach(), "v_mean": v.mean(), "v_max": v.max(), "v_min": v.min()}
 
     @torch.no_grad()
     def advantage(self, s: torch.Tensor, s_next: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -65,13 +65,13 @@ class HIQL(HierarchicalAgent):
         adv, z = self.advantage(batch["observations"], batch["next_observations"], batch["low_goals"])
         loss, info = self.low_actor_bc(batch, awr_weights(adv, self.cfg["low_alpha"], self.cfg["adv_clip"]),
                                        bool(self.cfg["low_actor_rep_grad"]), z)
-        return loss, dict(info, adv=adv.mean().item())
+        return loss, dict(info, adv=adv.mean())  # adv: computed without gradient
 
     def high_actor_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """AWR on the subgoal representation φ(s, s_target) given [s; g]."""
         adv, _ = self.advantage(batch["observations"], batch["high_targets"], batch["high_goals"])
         loss, info = self.high_actor_bc(batch, awr_weights(adv, self.cfg["high_alpha"], self.cfg["adv_clip"]))
-        return loss, dict(info, adv=adv.mean().item())
+        return loss, dict(info, adv=adv.mean())  # adv: computed without gradient
 
     def agent_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
         """L_value + L_low + L_high."""
