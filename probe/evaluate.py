@@ -189,7 +189,8 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
 
 def _write_recording(run_dir: Path, env_name: str, result: dict, decoded: list[dict], decode_every: int,
                      candidates: int, decode_s: float) -> None:
-    from viz.rerun_eval import maze_geometry, write_eval_recording
+    from probe.maze import maze_geometry
+    from viz.rerun_eval import write_eval_recording
 
     recorded = result.pop("recorded")
     write_trajectories(run_dir / "eval_trajectories.npz", recorded)

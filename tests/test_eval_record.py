@@ -14,7 +14,8 @@ from probe.subgoal_decode import decode_subgoals, load_waypoints
 from probe.runs import load_agent
 from viz.eval_video import frames_per_episode
 from viz.render import count_frames
-from viz.rerun_eval import episode_entity, maze_geometry, read_eval_recording
+from probe.maze import maze_geometry
+from viz.rerun_eval import episode_entity, read_eval_recording
 
 DECODE_EVERY = 25
 VIDEO_EVERY = 5

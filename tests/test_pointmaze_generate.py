@@ -6,6 +6,7 @@ import numpy as np
 
 from probe import datasets
 from probe.generate import pointmaze
+from probe.maze import maze_cells
 from probe import io as pio
 
 
@@ -13,7 +14,7 @@ def test_actions_are_clipped_oracle_directions_plus_noise_and_goals_renew():
     np.random.seed(3)
     env = pointmaze.make_env("pointmaze-medium-navigate-v0", 1001)
     env.reset(seed=3)
-    cells = pointmaze.maze_cells(env.unwrapped.maze_map)
+    cells = maze_cells(env.unwrapped.maze_map)
     ep = pointmaze.rollout_episode(env, cells)
     assert len(ep["actions"]) == 1001 and ep["terminals"][-1] and not ep["terminals"][:-1].any()
     # oracle directions are unit vectors; actions are their noisy, clipped versions

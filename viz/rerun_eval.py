@@ -35,35 +35,6 @@ FLOOR_COLOR = (40, 48, 70)
 PATH_Z, MARKER_Z = 0.05, 0.15  # heights above the floor, so lines and points draw over it
 
 
-def maze_geometry(env) -> dict:
-    """The maze layout of an OGBench locomaze env (``env.unwrapped`` is read).
-
-    Returns ``grid`` (the :class:`probe.probes.Maze`: map, cell size, offsets, ``xy_to_ij``),
-    ``maze_map`` (rows i along y, columns j along x; 1 = wall), ``unit`` (cell size),
-    ``offset`` (x, y) with cell (i, j) centred at (j·unit - offset_x, i·unit - offset_y),
-    ``wall_height``, ``walls`` and ``free`` (n, 2) cell centres, and ``bounds``
-    (x_min, x_max, y_min, y_max) of the whole map.
-    """
-    from probe.generate.pointmaze import maze_cells
-    from probe.probes import Maze
-
-    grid = Maze.of(env)
-    maze_map, unit = grid.maze_map, grid.unit
-    off = np.array([grid.offset_x, grid.offset_y])
-    free, _ = maze_cells(maze_map)
-    walls = [(i, j) for i in range(maze_map.shape[0]) for j in range(maze_map.shape[1]) if maze_map[i, j] == 1]
-
-    def centres(cells):
-        ij = np.asarray(cells, np.float64).reshape(-1, 2)
-        return np.stack([ij[:, 1] * unit - off[0], ij[:, 0] * unit - off[1]], axis=1)
-
-    rows, cols = maze_map.shape
-    return {"grid": grid, "maze_map": maze_map, "unit": unit, "offset": off,
-            "wall_height": float(env.unwrapped._maze_height) * unit, "walls": centres(walls), "free": centres(free),
-            "bounds": (-off[0] - unit / 2, (cols - 1) * unit - off[0] + unit / 2,
-                       -off[1] - unit / 2, (rows - 1) * unit - off[1] + unit / 2)}
-
-
 def episode_entity(task_id: int, episode: int, success: float) -> str:
     """Entity path of one episode, its outcome in the name (``episodes/task3/ep0_success``)."""
     return f"episodes/task{int(task_id)}/ep{int(episode)}_{'success' if success > 0.5 else 'failure'}"
@@ -127,7 +98,7 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
                          application_id: str = "probe_eval") -> dict:
     """Save an .rrd of evaluation episodes on the maze (through a temp file and a rename).
 
-    ``maze`` from :func:`maze_geometry`; ``episodes`` as ``probe.evaluate.evaluate(record=True)``
+    ``maze`` from :func:`probe.maze.maze_geometry`; ``episodes`` as ``probe.evaluate.evaluate(record=True)``
     returns them (``states``, ``goal``, ``task_id``, ``episode``, ``success``); ``decoded[i]``
     the :func:`probe.subgoal_decode.decode_subgoals` of episode i (None: no subgoals drawn).
     Returns facts: ``path`` and the episode ``entities``.

@@ -28,6 +28,7 @@ import numpy as np
 
 from probe.errors import ProbeError
 from probe import io as pio
+from probe.maze import maze_cells
 
 GENERATOR = "probe.generate.humanoid (predictive-sampling MPC expert)"
 NOTE = "probe MPC sample, not OGBench's dataset"
@@ -69,13 +70,6 @@ def make_env(env_id: str, episode_steps: int):
     return envs.make_env(env_id, terminate_at_goal=False, max_episode_steps=episode_steps)
 
 
-def maze_cells(env) -> tuple[list, list]:
-    """(all free cells, vertex cells) as OGBench's generate_locomaze.py defines them."""
-    from probe.generate.pointmaze import maze_cells as cells_of_map
-
-    return cells_of_map(env.unwrapped.maze_map)
-
-
 def subgoal_direction(env) -> np.ndarray:
     """Unit vector from the agent to OGBench's oracle subgoal (the goal itself inside its cell)."""
     u = env.unwrapped
@@ -110,7 +104,7 @@ def run_episode(env, planner, expert: ExpertConfig, episode_steps: int, ss: np.r
     # OGBench's env draws its goal noise from the global numpy RNG.
     np.random.seed(s_np.generate_state(1)[0])
     env.action_space.seed(int(s_act.generate_state(1)[0]))
-    all_cells, vertex_cells = maze_cells(env)
+    all_cells, vertex_cells = maze_cells(env.unwrapped.maze_map)
     init_ij = all_cells[rng.integers(len(all_cells))]
     goal_ij = vertex_cells[rng.integers(len(vertex_cells))]
     ob, _ = env.reset(seed=int(s_env.generate_state(1)[0]),

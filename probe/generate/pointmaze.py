@@ -18,26 +18,12 @@ import numpy as np
 
 from probe import datasets
 from probe.errors import ProbeError
+from probe.maze import maze_cells
 from probe import io as pio
 
 DEFAULT_EPISODES = 1000  # OGBench: 1000 train episodes (+ 10% validation)
 DEFAULT_EPISODE_STEPS = 1001  # OGBench: max_episode_steps=1001
 NOISE_STD = 0.5  # OGBench README: pointmaze navigate uses action noise 0.5
-
-
-def maze_cells(maze_map: np.ndarray) -> tuple[list, list]:
-    """(all free cells, vertex cells) of a maze map, with OGBench's hallway rule."""
-    all_cells, vertex_cells = [], []
-    for i in range(maze_map.shape[0]):
-        for j in range(maze_map.shape[1]):
-            if maze_map[i, j] != 0:
-                continue
-            all_cells.append((i, j))
-            vertical_hall = maze_map[i - 1, j] == 0 and maze_map[i + 1, j] == 0 and maze_map[i, j - 1] == 1 and maze_map[i, j + 1] == 1
-            horizontal_hall = maze_map[i, j - 1] == 0 and maze_map[i, j + 1] == 0 and maze_map[i - 1, j] == 1 and maze_map[i + 1, j] == 1
-            if not (vertical_hall or horizontal_hall):
-                vertex_cells.append((i, j))
-    return all_cells, vertex_cells
 
 
 def make_env(name: str, episode_steps: int):
