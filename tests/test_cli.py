@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from probe.cli import main
+from probe.runs import load_checkpoint, read_metrics
 from probe import io as pio
 
 TINY = ["--steps", "20", "--batch-size", "32", "--k", "10", "--no-progress"]
@@ -37,7 +38,11 @@ def test_train_ablations_end_to_end_and_resume(tiny_runs, tiny_pointmaze, capsys
     rc = main(["train-ablations", "--dataset", str(tiny_pointmaze), "--methods", "carl", "--out", str(runs),
                "--steps", "70", "--batch-size", "64", "--k", "10", "--no-progress"])
     out = capsys.readouterr().out
-    assert rc == 0 and "carl" in out and "70" in out
+    run = runs / root.name / "carl" / "seed0"
+    assert rc == 0 and "carl" in out and load_checkpoint(run / "checkpoint.pt")["step"] == 70
+    steps = [r["step"] for r in read_metrics(run / "metrics.jsonl", 1 << 62)]
+    assert steps[0] == 0 and steps[-1] == 70 and 60 in steps  # resumed at the fixture's 60 steps
+    assert load_checkpoint(runs / root.name / "single-action-idm" / "seed0" / "checkpoint.pt")["step"] == 60
 
 
 def test_data_info_prints_facts(tiny_pointmaze, capsys):

@@ -3,7 +3,6 @@
 import json
 import math
 
-import numpy as np
 import pytest
 import torch
 
@@ -77,7 +76,7 @@ def test_value_loss_by_hand():
             expected += (w * diff**2).mean()
     loss, info = agent.value_loss(b)
     torch.testing.assert_close(loss, expected)
-    assert info["value_loss"] == pytest.approx(expected.item())
+    assert info["value_loss"].item() == pytest.approx(expected.item())
 
 
 def test_actor_losses_by_hand():
@@ -133,7 +132,7 @@ def test_total_loss_weighting_and_shared_phi():
         nce, _ = info_nce(agent.goal_rep(b["observations"], b["aux_goals"]), agent.aux.psi(b["aux_actions"]), agent.aux.tau)
         loss, info = agent.loss(b)
     torch.testing.assert_close(loss, (1 - lam) * parts + lam * nce)
-    assert info["loss"] == pytest.approx(loss.item()) and "aux_accuracy" in info
+    assert info["loss"].item() == pytest.approx(loss.item()) and "aux_accuracy" in info
     assert len(list(agent.parameters())) == len({id(p) for p in agent.parameters()})
 
 
@@ -157,13 +156,53 @@ def test_target_update_is_polyak():
         torch.testing.assert_close(t1, 0.005 * p + 0.995 * t0)
 
 
-def test_act_is_deterministic_at_temperature_zero():
+def _act_by_hand(agent, s, g, noise_z=0.0, noise_a=0.0):
+    """OGBench's sample_actions written out: z ~ π^h(s, g), length-normalised, then a ~ π^ℓ(s, z), clipped."""
+    with torch.no_grad():
+        z = agent.high_actor(torch.cat([s, g], -1)) + noise_z
+        z = z / z.norm(dim=-1, keepdim=True) * math.sqrt(z.shape[-1])
+        return (agent.low_actor(torch.cat([s, z], -1)) + noise_a).clamp(-1, 1), z
+
+
+def test_act_takes_both_means_at_temperature_zero_and_samples_with_the_generator():
     agent = _agent()
-    s, g = torch.randn(3, OBS), torch.randn(3, OBS)
-    a1, z1 = agent.act(s, g)
-    a2, _ = agent.act(s, g)
-    assert torch.equal(a1, a2) and a1.abs().max() <= 1
-    torch.testing.assert_close(z1.norm(dim=-1), torch.full((3,), 2.0))
+    agent.low_actor.mean.weight.data.mul_(300.0)  # large actions, so that clipping is exercised
+    s, g = torch.randn(6, OBS), torch.randn(6, OBS)
+    a, z = agent.act(s, g)
+    a_ref, z_ref = _act_by_hand(agent, s, g)
+    torch.testing.assert_close(a, a_ref)
+    torch.testing.assert_close(z, z_ref)
+    assert a.abs().max() == 1 and not torch.equal(a, agent.low_actor(torch.cat([s, z], -1)))  # clipped
+    torch.testing.assert_close(z.norm(dim=-1), torch.full((6,), 2.0))
+    temp, gen = 0.5, torch.Generator().manual_seed(7)
+    a_t, z_t = agent.act(s, g, temperature=temp, generator=gen)
+    ref = torch.Generator().manual_seed(7)
+    noise_z = temp * torch.randn(z.shape, generator=ref)
+    noise_a = temp * torch.randn(a.shape, generator=ref)
+    a_ref, z_ref = _act_by_hand(agent, s, g, noise_z, noise_a)
+    torch.testing.assert_close(z_t, z_ref)
+    torch.testing.assert_close(a_t, a_ref)
+    assert not torch.allclose(z_t, z)
+
+
+def test_act_samples_on_the_models_device():
+    """Noise is drawn on the model's device (the meta device stands in for CUDA: a CPU tensor fails there)."""
+    agent = _agent().to("meta")
+    s = torch.empty(3, OBS, device="meta")
+    a, z = agent.act(s, s, temperature=1.0)
+    assert a.device.type == z.device.type == "meta" and a.shape == (3, ACT)
+
+
+def test_losses_return_detached_tensors():
+    """No .item() inside a step: every info value is a 0-d tensor without a graph (probe.train converts them)."""
+    for name in ("hiql+carl", "hiql+multi-action-idm", "hgcbc+carl"):
+        agent = _agent(name)
+        b = _batch(5, aux_window=1 if agent.single else 3)
+        loss, info = agent.loss(b)
+        assert loss.requires_grad and {"loss", "agent_loss", "aux_loss"} <= set(info)
+        for key, value in info.items():
+            assert isinstance(value, torch.Tensor) and value.dim() == 0 and not value.requires_grad, key
+        assert info["loss"].item() == loss.item()
 
 
 def _train_cfg(tiny_pointmaze, agent, steps):
@@ -201,4 +240,12 @@ def test_load_encoder_and_load_method(tmp_path, tiny_pointmaze):
     assert emb.shape == (7, 4) and torch.allclose(emb.norm(dim=-1), torch.full((7,), 2.0))
     model, cfg3 = load_method(tmp_path / "run")  # probe umap/neighbours go through load_method
     assert torch.equal(model.embed(s, s.flip(0)), emb) and cfg3["k"] == 3 and cfg3["stride"] == 1
-    np.testing.assert_array_equal(agent.act(s, s)[0], agent.act(s, s)[0])
+    torch.manual_seed(1)  # the run's seed: the agent as initialised, before its 3 steps
+    fresh = build_agent(cfg["obs_dim"], cfg["action_dim"], cfg)
+    g = s.flip(0)
+    assert not agent.training and not torch.equal(agent.act(s, g)[1], fresh.act(s, g)[1])  # trained weights
+    for net in ("high_actor", "low_actor", "goal_rep"):  # restored exactly from the checkpoint
+        saved = {k.split(".", 1)[1]: v for k, v in load_checkpoint(tmp_path / "run" / "checkpoint.pt")["model"].items()
+                 if k.startswith(net + ".")}
+        assert all(torch.equal(v, saved[k]) for k, v in getattr(agent, net).state_dict().items())
+    torch.testing.assert_close(agent.act(s, g)[0], _act_by_hand(agent, s, g)[0])

@@ -2,7 +2,6 @@
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
@@ -21,7 +20,7 @@ def test_info_nce_matches_hand_computation():
     l1 = -math.log(math.exp(c / tau) / (math.exp(0) + math.exp(c / tau)))
     loss, info = info_nce(phi, psi, tau)
     assert loss.item() == pytest.approx((l0 + l1) / 2, rel=1e-6)
-    assert info["accuracy"] == 1.0
+    assert info["accuracy"].item() == 1.0
 
 
 def test_info_nce_accuracy_is_top1_accuracy():
@@ -31,7 +30,32 @@ def test_info_nce_accuracy_is_top1_accuracy():
     _, info = info_nce(phi, psi, 0.1)
     logits = torch.nn.functional.normalize(phi, dim=-1) @ torch.nn.functional.normalize(psi, dim=-1).T
     expected = (logits.argmax(dim=1) == torch.arange(64)).float().mean().item()
-    assert info["accuracy"] == pytest.approx(expected) and 20 / 64 <= expected < 1
+    assert info["accuracy"].item() == pytest.approx(expected) and 20 / 64 <= expected < 1
+
+
+def test_info_nce_logits_are_fp32_under_bf16_autocast():
+    """bf16 logits near 1/τ are 0.06 apart (ties, a loss unlike the fp32 validation loss): they stay fp32."""
+    torch.manual_seed(0)
+    phi, psi = torch.randn(64, 8), torch.randn(64, 8)
+    psi[:20] = phi[:20] + 0.01 * torch.randn(20, 8)
+    ref_loss, ref_info = info_nce(phi, psi, 0.1)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss, info = info_nce(phi, psi, 0.1)
+        loss_bf, _ = info_nce(phi.bfloat16(), psi.bfloat16(), 0.1)  # as an autocast MLP hands them over
+    assert loss.dtype == torch.float32 and torch.equal(loss, ref_loss)
+    assert all(torch.equal(info[k], ref_info[k]) for k in ref_info)
+    assert torch.equal(loss_bf, info_nce(phi.bfloat16().float(), psi.bfloat16().float(), 0.1)[0])
+
+
+def test_losses_return_detached_tensors():
+    """No .item() inside a step: info holds 0-d tensors without a graph (probe.train converts them when it logs)."""
+    cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(8,), psi_hidden=(8,), head_hidden=(8,), rep_dim=4)
+    for method in TRAINED_METHODS:
+        model = build_method(method, 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
+        a = torch.zeros(3, 2 if model.single else 8)
+        loss, info = model.loss({"s": torch.zeros(3, 2), "g": torch.ones(3, 2), "a": a})
+        assert loss.requires_grad and "loss" in info and info["loss"].item() == loss.item()
+        assert all(isinstance(v, torch.Tensor) and v.dim() == 0 and not v.requires_grad for v in info.values())
 
 
 @pytest.mark.parametrize("method", TRAINED_METHODS)
@@ -53,7 +77,7 @@ def test_each_objective_learns_a_small_problem(method):
     first = model.loss(fixed)[0].item()
     for _ in range(150):
         loss, info = model.loss(batch())
-        assert set(info) >= {"loss"} and np.isfinite(info["loss"])
+        assert set(info) >= {"loss"} and torch.isfinite(info["loss"])
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -12,6 +12,7 @@ from models import TRAINED_METHODS
 from probe import config, datasets
 from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
 from probe.errors import ProbeError
+from probe.segments import SegmentIndex
 from probe import io as pio
 
 NAME = "train-ablations"
@@ -77,6 +78,7 @@ def run(args) -> int:
     base.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
                 dataset_sha256=pio.sha256_file(ref.train_path))
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
+    SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
     tasks = [(method, seed) for seed in seeds for method in methods]
     jobs = max(1, min(args.jobs, len(tasks)))
     directories = [run_dir(Path(args.out), ref.name, m, s) for m, s in tasks]
