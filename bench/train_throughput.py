@@ -107,7 +107,7 @@ def main() -> None:
     p.add_argument("--methods", default=",".join(TRAINED_METHODS))
     p.add_argument("--precisions", default="fp32,bf16")
     p.add_argument("--optimizers", default="fused", help="fused (probe's) and/or foreach (PyTorch's default Adam)")
-    p.add_argument("--compile", action="store_true", help="torch.compile the loss (its .item() calls break the graph)")
+    p.add_argument("--compile", action="store_true", help="torch.compile the loss (one graph: the losses make no .item() call)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     roof = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
