@@ -1,0 +1,44 @@
+"""``probe sweep``: run every trial of a sweep spec on Ray (local by default, ``--address`` for a cluster)."""
+
+from __future__ import annotations
+
+from probe.commands._common import print_table
+
+NAME = "sweep"
+HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray; resumable, skips finished trials"
+
+
+def configure(p) -> None:
+    """Options of ``probe sweep``."""
+    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (see studies/*.toml and probe.sweep_spec)")
+    p.add_argument("--address", default=None,
+                   help="an existing Ray cluster to attach to ('auto' inside a job that ran `ray start`); "
+                        "default: start a local Ray instance")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local Ray CPUs = trials at once, one torch thread each (default: every core)")
+    p.add_argument("--out", default=None, metavar="DIR", help="runs directory (default: the spec's `out`)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device of every trial")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress line")
+
+
+def run(args) -> int:
+    """Run the sweep; print one row per trial and the failures."""
+    from probe.errors import ProbeError
+    from probe.sweep import run_sweep
+    from probe.sweep_spec import load_spec
+
+    if args.workers is not None and args.workers < 1:
+        raise ProbeError(f"--workers must be at least 1, got {args.workers}")
+    spec = load_spec(args.spec, out=args.out)
+    summary = run_sweep(spec, address=args.address, workers=args.workers, device=args.device,
+                        progress=not args.no_progress)
+    rows = [{"arm": r["arm"], "seed": r["seed"], "step": r["steps"], **r["final"], "train_wall_s": r["train_wall_s"]}
+            for r in summary["records"]]
+    print(f"\nsweep {spec.name}: {summary['done']}/{summary['trials']} trials done "
+          f"({summary['skipped']} already finished, {summary['ran']} run now, {len(summary['failed'])} failed)")
+    if rows:
+        print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
+    for label, error in summary["failed"].items():
+        print(f"failed: {label}: {error}")
+    print(f"next: probe report {spec.out / summary['dataset']}")
+    return 1 if summary["failed"] else 0

@@ -1,0 +1,247 @@
+"""``probe sweep``: run every trial of a spec (:mod:`probe.sweep_spec`) as Ray tasks.
+
+Why Ray core tasks rather than Ray Tune: a sweep here is a fixed grid of independent
+trials with no search algorithm, scheduler or early stopping, and each trial already is an
+ordinary, resumable run directory (:mod:`probe.runs`). Tune would add a second experiment
+state and checkpoint layout beside ours; one ``@ray.remote(num_cpus=1)`` task per trial
+gives the same local and cluster execution (``ray.init(address=...)``) with nothing to
+keep in sync.
+
+Per trial (:func:`run_trial`, plain Python, usable without Ray): train to each evaluation
+step in turn (resuming the run's checkpoint), evaluate at that step into
+``eval_step<N>.json``, and write ``trial.json`` when the budget is reached. A rerun skips
+trials whose ``trial.json`` records the same trial key, resumes the others from their
+checkpoints, and gives the same files as an uninterrupted sweep. With ``results`` set, each
+finished trial's small files (config, metrics, evaluations, trial.json) are copied there, so
+that a study can be committed and resumed on a fresh machine from them alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from probe import config, datasets
+from probe import io as pio
+from probe.errors import ProbeError
+from probe.sweep_spec import SweepSpec, Trial, trial_key
+
+SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.json
+
+
+def dataset_for(spec: SweepSpec, progress: bool = True) -> tuple[datasets.DatasetRef, str]:
+    """The spec's dataset (generated once when it is the default pointmaze and missing) and its family name."""
+    ref = datasets.resolve_dataset(spec.env, spec.dataset, generate_if_missing=True, progress=progress)
+    name = ref.name
+    if datasets.env_family(name) not in config.FAMILIES:  # a --dataset file with a name of its own
+        name = datasets.canonical_name(spec.env or "pointmaze")
+    return ref, name
+
+
+def trial_dir(trial: Trial, dataset_name: str) -> Path:
+    """``<out>/<dataset>/<arm>/seed<S>``: an ordinary run directory."""
+    return trial.spec.out / dataset_name / trial.arm.name / f"seed{trial.seed}"
+
+
+def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str) -> dict:
+    """The run config of a trial: the agent's or method's defaults, the spec's budget and overrides."""
+    spec = trial.spec
+    if spec.kind == "agent":
+        cfg = config.agent_config(trial.arm.target, family_name, spec.preset)
+    else:
+        cfg = config.config_for(datasets.env_family(family_name), spec.preset)
+    cfg.update(steps=spec.steps, batch_size=spec.batch_size)
+    for key, value in {**spec.overrides, **trial.arm.overrides}.items():
+        if key not in cfg:
+            raise ProbeError(f"arm {trial.arm.name!r}: override {key!r} is not a config key of {trial.arm.target}")
+        cfg[key] = value
+    cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source, dataset_sha256=sha256,
+               seed=trial.seed)
+    if spec.kind == "agent":
+        cfg["env_name"] = datasets.env_name_for(family_name)
+    return cfg
+
+
+def _finished(directory: Path, key: dict) -> dict | None:
+    path = directory / "trial.json"
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    return record if record.get("key") == key and record.get("status") == "done" else None
+
+
+def finished_trial(trial: Trial, dataset_name: str, sha256: str, results: Path | None) -> dict | None:
+    """The trial.json of a finished trial with this key (in the run directory or the results copy), or None."""
+    key = trial_key(trial, sha256)
+    for root in [trial.spec.out / dataset_name] + ([results] if results is not None else []):
+        record = _finished(root / trial.arm.name / f"seed{trial.seed}", key)
+        if record is not None:
+            return record
+    return None
+
+
+def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
+    """The evaluation record at ``step`` of a trial whose checkpoint is at that step."""
+    from probe.runs import final_losses, load_agent
+
+    spec = trial.spec
+    if spec.kind != "agent":
+        return dict(final_losses(directory), step=step)
+    from probe.evaluate import evaluate
+
+    agent, cfg = load_agent(directory)
+    if cfg["step"] != step:
+        raise ProbeError(f"{directory}: checkpoint at step {cfg['step']}, expected {step}")
+    tasks = list(spec.eval_tasks) if spec.eval_tasks else None
+    result = evaluate(agent, cfg["env_name"], spec.eval_episodes, tasks, seed=spec.eval_seed, progress=False)
+    return dict(result, step=step, agent=cfg["agent"], arm=trial.arm.name, train_seed=trial.seed)
+
+
+def run_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
+              results: Path | None = None) -> dict:
+    """Train and evaluate one trial to its budget (resuming whatever exists); returns its trial.json record."""
+    from probe.runs import read_metrics
+    from probe.train import train_agent, train_method
+
+    directory = trial_dir(trial, ref.name)
+    key = trial_key(trial, sha256)
+    done = _finished(directory, key)
+    if done is not None:
+        return done
+    t0 = time.perf_counter()
+    train_data = datasets.load_dataset(ref.train_path)
+    val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
+    cfg = trial_config(trial, ref, family_name, sha256)
+    evals = {}
+    for step in trial.spec.eval_steps():
+        cfg["steps"] = step
+        if trial.spec.kind == "agent":
+            train_agent(trial.arm.target, train_data, val_data, cfg, directory, progress=False, device=device)
+        else:
+            train_method(trial.arm.target, train_data, val_data, cfg, directory, progress=False, device=device)
+        path = directory / f"eval_step{step}.json"
+        record = json.loads(path.read_text()) if path.exists() else None
+        if record is None or record.get("step") != step or record.get("episodes_per_task", trial.spec.eval_episodes) \
+                != trial.spec.eval_episodes:
+            record = _evaluate_step(trial, directory, step)
+            pio.write_json_atomic(path, record)
+        evals[step] = record
+    rows = read_metrics(directory / "metrics.jsonl", trial.spec.steps)
+    final = evals[trial.spec.steps]
+    out = {"status": "done", "key": key, "arm": trial.arm.name, "target": trial.arm.target, "seed": trial.seed,
+           "steps": trial.spec.steps, "batch_size": trial.spec.batch_size, "dataset": ref.name,
+           "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
+           "train_wall_s": rows[-1].get("wall_s") if rows else None,
+           "this_run_s": round(time.perf_counter() - t0, 2), "run_dir": str(directory)}
+    pio.write_json_atomic(directory / "trial.json", out)
+    if results is not None:
+        copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
+    return out
+
+
+def copy_small_files(directory: Path, dest: Path) -> None:
+    """Copy a trial's config, metrics, evaluations and trial.json (not its checkpoint) to ``dest``."""
+    names = [n for n in SMALL_FILES if (directory / n).exists()]
+    names += sorted(p.name for p in directory.glob("eval_step*.json"))
+    for name in names:
+        pio.write_bytes_atomic(dest / name, (directory / name).read_bytes())
+
+
+def _ray_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
+               results: Path | None) -> dict:
+    """A Ray task: one torch thread (Ray also sets OMP_NUM_THREADS to the task's one CPU)."""
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return run_trial(trial, ref, family_name, sha256, device, results)
+
+
+def _error_line(exc: BaseException) -> str:
+    cause = getattr(exc, "cause", None) or exc
+    text = str(cause).strip().splitlines()
+    return f"{type(cause).__name__}: {text[0] if text else ''}"[:300]
+
+
+def progress_line(name: str, total: int, done: int, failed: int, pending: int, slots: int, elapsed: float,
+                  ran: int) -> str:
+    """``sweep NAME: D/T done, R running, F failed, ETA …`` (ETA from this session's trials per second)."""
+    eta = "-"
+    if ran and pending:
+        seconds = elapsed / ran * pending
+        eta = f"{int(seconds // 3600)}h{int(seconds % 3600 // 60):02d}m" if seconds >= 3600 else \
+            f"{int(seconds // 60)}m{int(seconds % 60):02d}s"
+    return (f"sweep {name}: {done}/{total} done, {min(pending, slots)} running, {failed} failed, "
+            f"{elapsed / 60:.1f} min elapsed, ETA {eta}")
+
+
+def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None = None, device: str = "cpu",
+              results: Path | None = None, progress: bool = True) -> dict:
+    """Run every unfinished trial of ``spec`` on Ray; returns counts, each trial's record and each failure.
+
+    ``address``: an existing Ray cluster (``auto`` inside a Slurm/Kubernetes allocation whose
+    job script started ``ray start``); by default a local Ray instance with ``workers`` CPUs
+    (default: every core), one trial per CPU. A trial that fails is reported with its error
+    and does not stop the others.
+    """
+    import ray
+
+    results = results if results is not None else spec.results
+    ref, family_name = dataset_for(spec, progress)
+    sha = pio.sha256_file(ref.train_path)
+    trials = spec.trials()
+    for trial in trials:  # check every trial's config before any runs
+        trial_config(trial, ref, family_name, sha)
+    dataset_name = ref.name
+    records, failed = {}, {}
+    todo = []
+    for trial in trials:
+        record = finished_trial(trial, dataset_name, sha, results)
+        if record is not None:
+            records[trial.label] = record
+        else:
+            todo.append(trial)
+    summary = {"spec": spec.name, "dataset": ref.name, "trials": len(trials), "skipped": len(records), "ran": 0}
+    if todo:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                     object_store_memory=200 * 1024 * 1024)
+        try:
+            task = ray.remote(num_cpus=1, max_retries=0)(_ray_trial)
+            pending = {task.remote(t, ref, family_name, sha, device, results): t for t in todo}
+            slots = workers or int(ray.cluster_resources().get("CPU", 1))
+            if progress:
+                print(f"sweep {spec.name}: {len(trials)} trials, {len(records)} already finished, {len(todo)} to run "
+                      f"on {slots} CPUs ({'Ray cluster at ' + address if address else 'local Ray'})", flush=True)
+            t0, ran = time.perf_counter(), 0
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
+                for ref_ in ready:
+                    trial = pending.pop(ref_)
+                    ran += 1
+                    try:
+                        records[trial.label] = ray.get(ref_)
+                        summary["ran"] += 1
+                    except Exception as exc:  # one failing trial never stops the others
+                        failed[trial.label] = _error_line(exc)
+                        print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
+                    if progress:
+                        print(progress_line(spec.name, len(trials), len(records), len(failed), len(pending),
+                                            slots, time.perf_counter() - t0, ran), flush=True)
+        finally:
+            ray.shutdown()
+    summary.update(done=len(records), failed=failed,
+                   records=[records[t.label] for t in trials if t.label in records])
+    pio.write_json_atomic(spec.out / dataset_name / f"sweep-{spec.name}.json", summary)
+    if results is not None:
+        pio.write_json_atomic(Path(results) / f"sweep-{spec.name}.json",
+                              {k: v for k, v in summary.items() if k != "records"})
+    return summary
+

@@ -1,0 +1,176 @@
+"""probe sweep on local Ray and probe report: resume after a kill, an isolated failure, statistics by hand."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from probe import report
+from probe.errors import ProbeError
+from probe.runs import load_checkpoint
+from probe.sweep_spec import load_spec, parse_seeds
+
+DATASET = "pointmaze-medium-navigate-v0"
+
+
+def _spec(tmp_path: Path, dataset: Path, name: str, out: Path, extra_arms: str = "") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f"""
+name = "{name}"
+kind = "agent"
+env = "pointmaze"
+dataset = "{dataset}"
+seeds = "0-1"
+steps = 50
+batch_size = 32
+eval_every = 25
+eval_episodes = 1
+eval_tasks = [1]
+out = "{out}"
+compare = ["hgcbc+carl", "hgcbc"]
+agents = ["hgcbc", "hgcbc+carl"]
+{extra_arms}
+""")
+    return path
+
+
+def _sweep(spec: Path, timeout: float = 600, **popen):
+    return subprocess.Popen([sys.executable, "-m", "probe.cli", "sweep", str(spec), "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, OMP_NUM_THREADS="1"), **popen)
+
+
+def _files(out: Path) -> dict:
+    """Every trial's evaluation records and checkpoint weights."""
+    found = {}
+    for trial in sorted((out / DATASET).glob("*/seed*")):
+        evals = {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
+                 for p in sorted(trial.glob("eval_step*.json"))}
+        found[f"{trial.parent.name}/{trial.name}"] = (evals, load_checkpoint(trial / "checkpoint.pt")["model"])
+    return found
+
+
+def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointmaze):
+    bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\noverrides = { k = 100000 }\n'
+    # uninterrupted, with one arm whose every trial fails (k longer than every trajectory)
+    full = tmp_path / "full"
+    spec_full = _spec(tmp_path, tiny_pointmaze, "full", full, bad_arm)
+    proc = _sweep(spec_full)
+    out, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 1, out
+    assert out.count("failed: hgcbc-badk/seed") >= 2 and "4/6 done" in out, out
+    assert "Traceback" not in out
+    # killed mid-way, then rerun
+    killed = tmp_path / "killed"
+    spec_killed = _spec(tmp_path, tiny_pointmaze, "killed", killed)
+    proc = _sweep(spec_killed, start_new_session=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and not list((killed / DATASET).glob("*/seed*/eval_step25.json")):
+        time.sleep(0.5)
+    assert list((killed / DATASET).glob("*/seed*/eval_step25.json")), "no trial got to its first evaluation"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    time.sleep(2)
+    finished_before = len(list((killed / DATASET).glob("*/seed*/trial.json")))
+    assert finished_before < 4
+    proc = _sweep(spec_killed)
+    out, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 0, out
+    assert f"{finished_before} already finished" in out and "4/4 done" in out, out
+    # the same results as the uninterrupted sweep, bit for bit
+    a, b = _files(full), _files(killed)
+    assert set(b) == {"hgcbc/seed0", "hgcbc/seed1", "hgcbc+carl/seed0", "hgcbc+carl/seed1"} <= set(a)
+    for label in b:
+        assert a[label][0] == b[label][0], label
+        for key in b[label][1]:
+            assert torch.equal(a[label][1][key], b[label][1][key]), (label, key)
+    # a third run skips every finished trial and still reports the failing ones
+    proc = _sweep(spec_full)
+    out, _ = proc.communicate(timeout=900)
+    assert "4 already finished, 2 to run" in out and proc.returncode == 1, out
+    # the report reads the trials
+    rep = report.build_report(report.find_trials([killed]), ("hgcbc+carl", "hgcbc"))
+    assert rep["final_step"] == 50 and rep["difference"]["n"] == 2
+
+
+def _write_trial(root: Path, arm: str, seed: int, successes: dict[int, float]) -> None:
+    d = root / DATASET / arm / f"seed{seed}"
+    d.mkdir(parents=True)
+    for step, s in successes.items():
+        tasks = [{"task_id": 1, "success": s}, {"task_id": 2, "success": s}]
+        (d / f"eval_step{step}.json").write_text(json.dumps({"step": step, "overall_success": s, "tasks": tasks}))
+    (d / "trial.json").write_text(json.dumps({"status": "done", "arm": arm, "seed": seed, "train_wall_s": 10.0}))
+
+
+def test_report_statistics_match_a_hand_computation(tmp_path):
+    a = [0.10, 0.30, 0.20, 0.45]
+    b = [0.05, 0.10, 0.20, 0.15]
+    for seed, (x, y) in enumerate(zip(a, b)):
+        _write_trial(tmp_path, "carl", seed, {100: x / 2, 200: x})
+        _write_trial(tmp_path, "base", seed, {100: y / 2, 200: y})
+    rep = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), {"carl": (30.0, 5.0), "base": (0.0, 1.0)})
+    # per-arm mean and t interval, by hand: mean ± t_{0.975, n-1} · sd / sqrt(n)
+    t3 = 3.182446305284263  # Student t 0.975 quantile, 3 degrees of freedom
+    xs = [100 * v for v in a]
+    mean = sum(xs) / 4
+    sd = math.sqrt(sum((v - mean) ** 2 for v in xs) / 3)
+    stat = rep["summary"]["carl"]["200"]
+    assert stat["mean"] == pytest.approx(mean) and stat["sd"] == pytest.approx(sd)
+    assert stat["half_width"] == pytest.approx(t3 * sd / 2)
+    # paired difference
+    d = [100 * (x - y) for x, y in zip(a, b)]
+    dm = sum(d) / 4
+    dsd = math.sqrt(sum((v - dm) ** 2 for v in d) / 3)
+    diff = rep["difference"]
+    assert diff["mean"] == pytest.approx(dm) and diff["n"] == 4
+    assert diff["t_ci"] == pytest.approx([dm - t3 * dsd / 2, dm + t3 * dsd / 2])
+    lo, hi = diff["bootstrap_ci"]
+    assert min(d) <= lo < dm < hi <= max(d)  # a bootstrap interval of the mean lies within the data
+    assert diff["paper_effect"] == 30.0
+    assert diff["verdict"] == report.verdict(diff["t_ci"], 30.0, "carl", "base")
+    assert rep["tasks"]["carl"]["task1"]["mean"] == pytest.approx(mean)
+    md = report.report_markdown(rep, "hand")
+    assert f"{dm:+.1f} points" in md and "30.0 ± 5.0" in md
+
+
+def test_verdict_rules():
+    assert report.verdict([1.0, 5.0], 10.0, "A", "B").startswith("A better")
+    assert report.verdict([-5.0, -1.0], 10.0, "A", "B").startswith("A worse")
+    assert report.verdict([-3.0, 12.0], 10.0, "A", "B").startswith("uninformative")
+    assert report.verdict([-3.0, 4.0], 10.0, "A", "B").startswith("no effect of the paper's size")
+    assert report.verdict([0.0, 0.0], 10.0, "A", "B").startswith("degenerate")
+    assert report.verdict([None, None], 10.0, "A", "B").startswith("no interval")
+
+
+def test_spec_errors_are_one_line(tmp_path):
+    assert parse_seeds("0-3,7") == (0, 1, 2, 3, 7)
+    for bad in ("a,b", "3-1", "-1", "99999999999999999999"):
+        with pytest.raises(ProbeError):
+            parse_seeds(bad)
+    cases = {
+        'name = "x"\nsteps = 10\nagents = ["hiql", "nosuch"]\n': "unknown agent 'nosuch'",
+        'name = "x"\nsteps = 0\nagents = ["hiql"]\n': "steps must be an integer",
+        'name = "x"\nsteps = 10\nagents = ["hiql"]\n[overrides]\nseed = 3\n': "may not set 'seed'",
+        'name = "x"\nsteps = 10\n[[arms]]\nname = "../up"\nagent = "hiql"\n': "arm name",
+        'name = "x"\nsteps = 10\nagents = ["hiql"]\nbogus = 1\n': "unknown key 'bogus'",
+        'name = "x"\nsteps = 10\nagents = ["hiql"]\ncompare = ["hiql", "hgcbc"]\n': "compare must name two arms",
+        'steps = [': "not a valid TOML file",
+    }
+    for text, message in cases.items():
+        path = tmp_path / "s.toml"
+        path.write_text(text)
+        with pytest.raises(ProbeError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            load_spec(path)
+    with pytest.raises(ProbeError, match="sweep spec not found"):
+        load_spec(tmp_path / "missing.toml")
+    assert np.all(np.array(load_spec(_spec(tmp_path, Path("d.npz"), "ok", tmp_path)).eval_steps()) == [25, 50])
