@@ -2,13 +2,14 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
 from probe import config, datasets
 from probe.errors import ProbeError
 from probe.runs import final_losses, load_checkpoint, load_method, save_checkpoint
-from probe.train import train_method
+from probe.train import fit, train_method, window_means
 from probe import io as pio
 
 
@@ -98,3 +99,50 @@ def test_unknown_precision_is_a_clear_error(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     with pytest.raises(ProbeError, match="unknown precision 'fp16'"):
         train_method("carl", data, None, dict(_cfg(tiny_pointmaze, 10), precision="fp16"), tmp_path / "r", progress=False)
+
+
+class _Line(torch.nn.Module):
+    """y = w·x on batches drawn from the sampler RNG; info as the real losses return it."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(3))
+
+    def loss(self, batch):
+        err = (batch["x"] @ self.w - batch["y"]).square()
+        loss = err.mean()
+        return loss, {"loss": loss.detach(), "max_err": err.detach().max()}
+
+
+def _line_batch(rng):
+    x = torch.as_tensor(rng.standard_normal((8, 3)), dtype=torch.float32)
+    return {"x": x, "y": x @ torch.tensor([1.0, -2.0, 0.5])}
+
+
+def test_fit_calls_the_hook_every_step_logs_window_means_and_resumes(tmp_path):
+    cfg = dict(method="line", seed=3, steps=60, lr=0.05, eval_interval=30, checkpoint_interval=30, eval_batches=2)
+    calls = []
+    full = fit(_Line(), _line_batch, _line_batch, cfg, tmp_path / "full", ("method", "seed"),
+               after_step=lambda: calls.append(1), progress=False)
+    assert len(calls) == 60 and full["step"] == 60 and full["val_loss"] < 0.1
+    rows = [json.loads(line) for line in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [0, 30, 50, 60] and isinstance(rows[2]["train_max_err"], float)
+    assert fit(_Line(), _line_batch, None, dict(cfg, steps=20), tmp_path / "parts", ("method", "seed"),
+               progress=False)["step"] == 20
+    calls.clear()
+    fit(_Line(), _line_batch, _line_batch, cfg, tmp_path / "parts", ("method", "seed"),
+        after_step=lambda: calls.append(1), progress=False)
+    assert len(calls) == 40
+    _assert_same(_state(tmp_path / "full"), _state(tmp_path / "parts"))
+    with pytest.raises(ProbeError, match="seed: 3 in the run, 4 now"):
+        fit(_Line(), _line_batch, None, dict(cfg, seed=4, steps=70), tmp_path / "full", ("method", "seed"),
+            progress=False)
+
+
+def test_window_means_are_the_means_of_the_items():
+    window = [{"loss": torch.tensor(v, dtype=torch.float32), "acc": torch.tensor(v / 3, dtype=torch.bfloat16)}
+              for v in (0.1, 0.7, 2.3)]
+    means = window_means(window)
+    assert list(means) == ["loss", "acc"]
+    assert means["loss"] == float(np.mean([w["loss"].item() for w in window]))
+    assert means["acc"] == float(np.mean([w["acc"].item() for w in window]))
