@@ -27,16 +27,18 @@ READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe l
 # Config entries that define a run: a checkpoint trained with other values is not resumed.
 # IDENTITY_KEYS for the encoders of train-ablations, AGENT_IDENTITY_KEYS for probe train's agents.
 IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
-                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision")
+                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision",
+                 "idm_reduction")
 AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
                        "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
                        "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha", "adv_clip",
                        "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
                        "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
-                       "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision")
+                       "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision",
+                       "idm_reduction")
 # Identity keys added after runs already existed: a saved config (or a config) without one
 # means this value.
-LATER_IDENTITY_DEFAULTS = {"precision": "fp32"}
+LATER_IDENTITY_DEFAULTS = {"precision": "fp32", "idm_reduction": "mean"}
 
 def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
     """``<out>/<dataset>/<method>/seed<S>``."""

@@ -1,10 +1,14 @@
 """OGBench's HGCDataset goal sampling on probe's compact layout: definitions and proportions."""
 
+import json
+
 import numpy as np
 import ogbench
 import pytest
+import torch
 
 from probe import config, datasets
+from probe.errors import ProbeError
 from probe.goal_sampling import AgentBatcher, HGCSampler
 
 N = 200_000  # draws per proportion check: 4 sigma of a proportion is < 0.005
@@ -23,6 +27,23 @@ def cfg():
 def _traj_id(data):
     starts, ends = datasets.dataset_bounds(data)
     return np.repeat(np.arange(len(starts)), ends - starts + 1)
+
+
+def test_final_states_and_random_goals_match_ogbench_compact_layout(tiny_pointmaze, data, cfg):
+    """OGBench trains on the compact layout (impls/utils/env_utils.py, compact_dataset=True): its
+    final state terminal_locs[searchsorted(terminal_locs, idxs)] and random-goal set are ours."""
+    compact = ogbench.load_dataset(str(tiny_pointmaze), compact_dataset=True)
+    assert "next_observations" not in compact
+    np.testing.assert_array_equal(data["valids"], compact["valids"])
+    np.testing.assert_array_equal(data["terminals"], compact["terminals"])
+    terminal_locs = np.flatnonzero(compact["terminals"] > 0)  # s_{L-1} and s_L of every trajectory
+    valid_idxs = np.flatnonzero(compact["valids"] > 0)  # OGBench's Dataset.valid_idxs
+    sampler = HGCSampler(data, cfg)
+    np.testing.assert_array_equal(sampler.valid, valid_idxs)
+    np.testing.assert_array_equal(sampler.final[valid_idxs], terminal_locs[np.searchsorted(terminal_locs, valid_idxs)])
+    # Dataset.get_subset's next_observations: observations[min(idx + 1, size - 1)] = observations[idx + 1].
+    b = sampler.sample(np.random.default_rng(0), 4096)
+    np.testing.assert_array_equal(b["next"], np.minimum(b["t"] + 1, len(compact["observations"]) - 1))
 
 
 def test_final_states_match_ogbench_regular_layout(tiny_pointmaze, data, cfg):
@@ -118,3 +139,139 @@ def test_segment_part_uses_the_same_starts(data, cfg):
     b1 = batcher.sample(np.random.default_rng(5), 64, aux=True, single=True)
     assert b1["aux_actions"].shape == (64, 2)
     assert b1["aux_actions"].eq(b1["actions"]).all()  # a_t, the first action of the window
+
+
+def _indexed(lengths, obs_dim=2, act_dim=2):
+    """Compact-layout dataset whose observation and action rows hold their own index (actions + 1000)."""
+    n = sum(lengths)
+    valids = np.ones(n, np.float32)
+    valids[np.cumsum(lengths) - 1] = 0
+    obs = np.arange(n, dtype=np.float32)[:, None].repeat(obs_dim, 1)
+    actions = (np.arange(n, dtype=np.float32) + 1000)[:, None].repeat(act_dim, 1)
+    return {"observations": obs, "actions": actions, "valids": valids, "terminals": 1 - valids}
+
+
+def _ends(data):
+    starts, ends = datasets.dataset_bounds(data)
+    return np.repeat(ends, ends - starts + 1)  # the last state s_L of each index's trajectory
+
+
+@pytest.mark.parametrize("interior", [True, False])
+def test_auxiliary_goals_and_windows(cfg, interior):
+    """Auxiliary goals: s_{t+i}, i in 1..k (interior) or i = k (surface), clipped to the trajectory's
+    last state; the window a_t, a_{t+stride}, ... padded with the last recorded action."""
+    data = _indexed([60, 9, 3, 40])
+    k, stride = 8, 2
+    batcher = AgentBatcher(data, dict(cfg, k=k, stride=stride, interior=interior))
+    b = batcher.sample(np.random.default_rng(6), 4000, aux=True)
+    t = b["observations"][:, 0].numpy().astype(np.int64)
+    g = b["aux_goals"][:, 0].numpy().astype(np.int64)
+    end = _ends(data)[t]
+    assert "aux_observations" not in b  # the segments start at the HIQL starts t
+    if interior:
+        assert np.all((g > t) & (g <= np.minimum(t + k, end)))
+        far = end - t >= k
+        assert set(np.unique(g[far] - t[far])) == set(range(1, k + 1))
+        near = ~far
+        assert near.any() and set(np.unique(end[near] - g[near])) >= {0}  # clipped at s_L
+    else:
+        np.testing.assert_array_equal(g, np.minimum(t + k, end))
+    windows = b["aux_actions"].numpy().reshape(len(t), k // stride, 2)[:, :, 0].astype(np.int64) - 1000
+    np.testing.assert_array_equal(windows, np.minimum(t[:, None] + np.arange(0, k, stride), end[:, None] - 1))
+
+
+def test_auxiliary_segments_draw_after_the_hiql_part(cfg):
+    """The RNG order that keeps batches bit-identical: HGCSampler.sample, then one U{1..k} draw per start."""
+    data = _indexed([60, 9, 3, 40])
+    c = dict(cfg, k=8, stride=1)
+    batch = AgentBatcher(data, c).sample(np.random.default_rng(9), 256, aux=True)
+    rng = np.random.default_rng(9)
+    idx = HGCSampler(data, c).sample(rng, 256)
+    i = rng.integers(1, 9, size=256)
+    expected = np.minimum(idx["t"] + i, _ends(data)[idx["t"]])
+    np.testing.assert_array_equal(batch["observations"][:, 0].numpy(), idx["t"])
+    np.testing.assert_array_equal(batch["aux_goals"][:, 0].numpy(), expected)
+    np.testing.assert_array_equal(batch["high_goals"][:, 0].numpy(), idx["high_goals"])
+
+
+def test_auxiliary_segments_from_another_dataset(cfg):
+    data, aux_data = _indexed([60, 40]), _indexed([30, 30, 30])
+    aux_data["observations"] += 500  # tell the two datasets apart
+    batcher = AgentBatcher(data, dict(cfg, k=5), aux_data=aux_data)
+    b = batcher.sample(np.random.default_rng(1), 1000, aux=True)
+    s = b["aux_observations"][:, 0].numpy().astype(np.int64) - 500
+    g = b["aux_goals"][:, 0].numpy().astype(np.int64) - 500
+    assert np.all(b["observations"][:, 0].numpy() < 100) and np.all((s >= 0) & (s < 90))
+    assert np.all((g > s) & (g <= np.minimum(s + 5, _ends(aux_data)[s])))
+
+
+def test_no_auxiliary_part_without_segments(cfg):
+    batcher = AgentBatcher(_indexed([30]), cfg, with_segments=False)
+    assert "aux_goals" not in batcher.sample(np.random.default_rng(0), 8)
+    with pytest.raises(ProbeError, match="without segments"):
+        batcher.sample(np.random.default_rng(0), 8, aux=True)
+
+
+@pytest.mark.parametrize("agent", ["hiql+carl", "hiql+multi-action-idm", "hiql+single-action-carl"])
+def test_agent_auxiliary_window_matches_the_batches(agent):
+    """The agent's ψ/ξ, sized by window_len(k, stride), takes the AgentBatcher's windows (stride 4)."""
+    from models.agents import build_agent
+
+    cfg = dict(config.agent_config(agent, "humanoidmaze-medium-navigate-v0"), k=8, subgoal_steps=8,
+               actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), head_hidden=(16,))
+    data = _indexed([40, 30], obs_dim=3, act_dim=2)
+    rng = np.random.default_rng(0)  # (index-valued observations with equal columns make φ's norm vanish)
+    data.update(observations=rng.standard_normal((70, 3), dtype=np.float32), actions=rng.uniform(-1, 1, (70, 2)))
+    agent_model = build_agent(3, 2, cfg)
+    b = AgentBatcher(data, cfg).sample(np.random.default_rng(0), 32, aux=True, single=agent_model.single)
+    assert b["aux_actions"].shape == (32, (1 if agent_model.single else 2) * 2)
+    loss, _ = agent_model.loss(b)
+    assert torch.isfinite(loss)
+
+
+def test_unknown_env_family_is_refused():
+    with pytest.raises(ProbeError, match="unknown env family 'visual'"):
+        config.agent_config("hiql", "visual-antmaze-medium-navigate-v0")
+    with pytest.raises(ProbeError, match="unknown env family"):
+        config.config_for("antsoccer")
+
+
+def test_ogbench_dataset_type_overrides():
+    """OGBench's impls/hyperparameters.sh: HIQL on stitch and explore datasets; HGCBC keeps GCBC's defaults."""
+    nav = config.agent_config("hiql+carl", "antmaze-large-navigate-v0")
+    stitch = config.agent_config("hiql+carl", "antmaze-large-stitch-v0")
+    explore = config.agent_config("hiql", "antmaze-medium-explore-v0")
+    assert (nav["actor_p_trajgoal"], nav["actor_p_randomgoal"], nav["high_alpha"]) == (1.0, 0.0, 3.0)
+    assert (stitch["actor_p_trajgoal"], stitch["actor_p_randomgoal"], stitch["low_alpha"]) == (0.5, 0.5, 3.0)
+    assert (explore["actor_p_trajgoal"], explore["actor_p_randomgoal"]) == (0.0, 1.0)
+    assert explore["high_alpha"] == explore["low_alpha"] == 10.0
+    hgcbc = config.agent_config("hgcbc", "antmaze-large-stitch-v0")
+    assert (hgcbc["actor_p_trajgoal"], hgcbc["actor_p_randomgoal"]) == (1.0, 0.0)
+    for c in (stitch, explore):
+        HGCSampler(_indexed([30]), c)  # probabilities still sum to 1
+
+
+def test_configs_have_no_dead_keys_and_share_one_base():
+    for cfg in (config.config_for("pointmaze"), config.agent_config("hiql", "pointmaze-medium-navigate-v0")):
+        assert "const_std" not in cfg
+        assert {k: cfg[k] for k in config.SHARED if k not in ("steps", "batch_size")} == \
+            {k: v for k, v in config.SHARED.items() if k not in ("steps", "batch_size")}
+    rooms = config.rooms_config("hiql+carl")
+    assert "phi_hidden" not in config.ROOMS and tuple(rooms["phi_hidden"]) == tuple(rooms["value_hidden"]) == (256, 256)
+
+
+def test_agent_run_config_records_the_batch_size(tmp_path, data):
+    from probe.train import train_agent
+
+    cfg = dict(config.agent_config("hiql+carl", "pointmaze-medium-navigate-v0"), k=10, subgoal_steps=10, steps=1,
+               actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), batch_size=8, eval_interval=1, checkpoint_interval=1, dataset="tiny", dataset_sha256="x", seed=0)
+    train_agent("hiql+carl", data, None, cfg, tmp_path, progress=False)
+    assert json.loads((tmp_path / "config.json").read_text())["batch_size"] == 8
+
+
+def test_method_run_config_records_the_batch_size(tiny_runs):
+    from conftest import TINY_BATCH
+
+    configs = sorted(tiny_runs.glob("*/*/seed*/config.json"))
+    assert len(configs) == 4
+    assert all(json.loads(p.read_text())["batch_size"] == TINY_BATCH for p in configs)

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -91,3 +92,53 @@ def test_random_encoder_has_no_objective():
     with pytest.raises(RuntimeError):
         model.loss({"s": torch.zeros(2, 2), "g": torch.zeros(2, 2), "a": torch.zeros(2, 50)})
     assert model.embed(torch.zeros(3, 2), torch.ones(3, 2)).shape == (3, 100)
+
+
+@pytest.mark.parametrize("method", TRAINED_METHODS)
+@pytest.mark.parametrize(("k", "stride"), [(8, 4), (6, 1)])
+def test_build_method_window_is_the_index_window(method, k, stride):
+    """ψ's input / ξ's output width is SegmentIndex.window_len × action_dim (1 × for single-action)."""
+    from probe.segments import SegmentBatcher, SegmentIndex
+
+    n, act = 40, 3
+    valids = np.ones(n, np.float32)
+    valids[[19, 39]] = 0
+    data = {"observations": np.random.default_rng(0).standard_normal((n, 2), dtype=np.float32),
+            "actions": np.random.default_rng(1).uniform(-1, 1, (n, act)).astype(np.float32), "valids": valids}
+    index = SegmentIndex(data, k, stride)
+    cfg = dict(config.config_for("pointmaze"), k=k, stride=stride, phi_hidden=(8,), psi_hidden=(8,), head_hidden=(8,), rep_dim=4)
+    model = build_method(method, 2, act, cfg, window_len=index.window_len)
+    width = (1 if model.single else index.window_len) * act
+    first = (model.psi.net if model.psi is not None else model.head)
+    linears = [m for m in first.modules() if isinstance(m, torch.nn.Linear)]
+    assert (linears[0].in_features if model.psi is not None else linears[-1].out_features) == width
+    batch = SegmentBatcher(data, index).sample(np.random.default_rng(0), 16, single=model.single)
+    assert batch["a"].shape == (16, width)
+    assert torch.isfinite(model.loss(batch)[0])
+
+
+def test_idm_reduction_sum_is_mean_times_window_entries():
+    """idm_reduction="sum": the squared L2 norm per sample, averaged over the batch = mean × window·action_dim."""
+    k, act = 5, 2
+    cfg = dict(config.config_for("pointmaze"), k=k, phi_hidden=(8,), head_hidden=(8,), rep_dim=4)
+    assert cfg["idm_reduction"] == "mean"  # today's default
+    g = torch.Generator().manual_seed(0)
+    batch = {"s": torch.randn(7, 2, generator=g), "g": torch.randn(7, 2, generator=g), "a": torch.randn(7, k * act, generator=g)}
+    losses = {}
+    for reduction in ("mean", "sum"):
+        torch.manual_seed(0)
+        model = build_method("multi-action-idm", 2, act, dict(cfg, idm_reduction=reduction), window_len=k)
+        losses[reduction] = model.loss(batch)[0].item()
+        if reduction == "sum":
+            pred = model.head(model.phi(batch["s"], batch["g"]))
+            by_hand = ((pred - batch["a"]) ** 2).sum(dim=1).mean().item()
+    assert losses["sum"] == pytest.approx(losses["mean"] * k * act, rel=1e-6)
+    assert losses["sum"] == pytest.approx(by_hand, rel=1e-6)
+
+
+def test_idm_reduction_default_and_unknown_value():
+    cfg = dict(config.config_for("pointmaze"), phi_hidden=(8,), head_hidden=(8,), rep_dim=4)
+    del cfg["idm_reduction"]  # a run saved before the key existed
+    assert build_method("single-action-idm", 2, 2, cfg, window_len=25).idm_reduction == "mean"
+    with pytest.raises(ValueError, match="idm_reduction"):
+        build_method("multi-action-idm", 2, 2, dict(cfg, idm_reduction="l2"), window_len=25)

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
+import torch
 
 from probe.errors import ProbeError
-from probe.segments import SegmentBatcher, SegmentIndex
+from probe.segments import SegmentBatcher, SegmentIndex, rows, window_len
 
 
 def make_data(lengths, obs_dim=1, act_dim=1):
@@ -79,3 +80,39 @@ def test_index_memory_is_linear_in_steps():
     idx = SegmentIndex(make_data([1000] * (n // 1000), obs_dim=1), k=100, stride=4)
     total = idx.starts.nbytes + idx.end_of.nbytes + idx._end_t.nbytes
     assert total <= 24 * n  # a few integers per step, never n * k * action_dim windows
+
+
+@pytest.mark.parametrize(("k", "stride", "expected"), [(1, 1, 1), (10, 1, 10), (25, 1, 25), (100, 4, 25), (8, 4, 2)])
+def test_window_len_is_the_index_window(k, stride, expected):
+    """window_len(k, stride), what a saved run is rebuilt with, is the index's window length and width."""
+    idx = SegmentIndex(make_data([120]), k=k, stride=stride)
+    assert window_len(k, stride) == idx.window_len == expected
+    assert idx.action_indices(idx.starts[:3]).shape == (3, expected)
+
+
+def test_sample_goals_draws_what_sample_draws_at_its_starts():
+    """sample = uniform starts, then sample_goals: the same RNG stream gives the same goals."""
+    idx = SegmentIndex(make_data([40, 7, 30]), k=6)
+    for interior in (True, False):
+        t, g = idx.sample(np.random.default_rng(3), 500, interior)
+        rng = np.random.default_rng(3)
+        t2 = idx.starts[rng.integers(0, len(idx.starts), size=500)]
+        np.testing.assert_array_equal(t2, t)
+        np.testing.assert_array_equal(idx.sample_goals(rng, t2, interior), g)
+
+
+def test_sample_at_keeps_the_given_starts():
+    data = make_data([40, 7, 30], obs_dim=2, act_dim=1)
+    batcher = SegmentBatcher(data, SegmentIndex(data, k=6))
+    t = np.array([0, 38, 40, 44, 45, 70])  # starts: every state but a trajectory's last
+    b = batcher.sample_at(np.random.default_rng(0), t)
+    np.testing.assert_array_equal(b["s"][:, 0].numpy(), t)
+    off = b["g"][:, 0].numpy() - t
+    end = batcher.index.end_of[t]
+    assert np.all((off >= 1) & (off <= 6) & (t + off <= end))
+
+
+def test_rows_gathers_on_the_tensor_device():
+    x = torch.arange(10.0)[:, None]
+    assert rows(x, np.array([3, 0, 3])).tolist() == [[3.0], [0.0], [3.0]]
+    assert rows(x, [1, 2]).tolist() == [[1.0], [2.0]]
