@@ -22,6 +22,8 @@ from probe import io as pio
 
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
+# What the random baseline copies from the trained run beside it (probe umap, probe neighbours).
+ARCHITECTURE_KEYS = ("k", "stride", "tau", "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm")
 
 
 def segment_goals(index: SegmentIndex) -> np.ndarray:
@@ -30,30 +32,61 @@ def segment_goals(index: SegmentIndex) -> np.ndarray:
 
 
 @torch.no_grad()
-def embed_segments(model, data: dict, index: SegmentIndex, batch_size: int = EMBED_BATCH,
-                   progress: bool = True, device: str = "cpu", desc: str = "embed") -> np.ndarray:
-    """(len(index), rep_dim) float32 φ(s_t, s_{t+k}) for every segment, batched, with a
-    progress bar in segments/s."""
+def _embed_batches(model, n: int, batch, batch_size: int, progress: bool, device: str, desc: str) -> np.ndarray:
+    """(n, rep_dim) float32 ``model.embed(*batch(a, b))`` over consecutive row ranges [a, b),
+    with a progress bar in segments/s. The output is preallocated once its width is known:
+    no list of chunks plus a concatenated copy."""
     from tqdm import tqdm
 
     model = model.to(device).eval()
-    obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
-    starts = index.starts
-    goals = segment_goals(index)
-    out = None  # preallocated once the width is known: no list of chunks plus a concatenated copy
-    with tqdm(total=len(starts), desc=desc, unit="seg", unit_scale=True, disable=not progress,
-              dynamic_ncols=True) as bar:
-        for a in range(0, len(starts), batch_size):
-            s = obs[torch.from_numpy(starts[a:a + batch_size]).to(device)]
-            g = obs[torch.from_numpy(np.asarray(goals[a:a + batch_size], np.int64)).to(device)]
-            z = model.embed(s, g).float().cpu().numpy()
+    out = None
+    with tqdm(total=n, desc=desc, unit="seg", unit_scale=True, disable=not progress, dynamic_ncols=True) as bar:
+        for a in range(0, n, batch_size):
+            b = min(a + batch_size, n)
+            z = model.embed(*batch(a, b)).float().cpu().numpy()
             if out is None:
-                out = np.empty((len(starts), z.shape[1]), np.float32)
-            out[a:a + len(z)] = z
-            bar.update(len(s))
+                out = np.empty((n, z.shape[1]), np.float32)
+            out[a:b] = z
+            bar.update(b - a)
     if out is None:
         return np.zeros((0, 0), np.float32)
     return out
+
+
+def embed_segments(model, data: dict, index: SegmentIndex, batch_size: int = EMBED_BATCH,
+                   progress: bool = True, device: str = "cpu", desc: str = "embed") -> np.ndarray:
+    """(len(index), rep_dim) float32 φ(s_t, s_{t+k}) for every segment, batched (states gathered
+    per batch on ``device``), with a progress bar in segments/s."""
+    obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
+    starts = index.starts
+    goals = np.asarray(segment_goals(index), np.int64)
+
+    def batch(a: int, b: int):
+        """States and goals of rows a..b-1, as tensors on the device."""
+        return (obs[torch.from_numpy(starts[a:b]).to(device)], obs[torch.from_numpy(goals[a:b]).to(device)])
+
+    return _embed_batches(model, len(starts), batch, batch_size, progress, device, desc)
+
+
+def embed_pairs(model, s: np.ndarray, g: np.ndarray, batch_size: int = EMBED_BATCH, progress: bool = False,
+                device: str = "cpu", desc: str = "embed") -> np.ndarray:
+    """(n, rep_dim) float32 φ(s, g) for arrays of states and goals (n, obs_dim), batched."""
+
+    def batch(a: int, b: int):
+        """States and goals of rows a..b-1, as tensors on the device."""
+        return (torch.as_tensor(s[a:b], dtype=torch.float32, device=device),
+                torch.as_tensor(g[a:b], dtype=torch.float32, device=device))
+
+    return _embed_batches(model, len(s), batch, batch_size, progress, device, desc)
+
+
+def random_config(family_cfg: dict, run_cfg: dict | None) -> dict:
+    """The random baseline's config: the family defaults with the architecture (and k, stride,
+    τ) of the trained run it is compared with, so that only training differs."""
+    cfg = dict(family_cfg)
+    if run_cfg:
+        cfg.update({key: run_cfg[key] for key in ARCHITECTURE_KEYS if key in run_cfg})
+    return cfg
 
 
 def params_sha256(model) -> str:
