@@ -1,13 +1,15 @@
-"""Probe rules on hand-built trajectories and mazes; cluster metrics on embeddings with known answers."""
+"""Probe rules on hand-built trajectories and mazes; cluster metrics on embeddings with known answers;
+maze geometry on hand-built maps."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from probe import probes
+from probe import probe_metrics, probe_sets
 from probe.errors import ProbeError
-from probe.probes import DIRECTION_VECTORS, Maze
+from probe.maze import Maze, maze_cells
+from probe.probe_sets import CLEARANCE_FRAC, DIRECTION_VECTORS, PATH_STEP_FRAC
 from probe.segments import SegmentIndex
 
 # An open 10x10 room (walls on the border) plus one wall cell at (3, 3); unit 2, cell (1, 1) at xy (0, 0).
@@ -55,29 +57,29 @@ def test_path_free_blocks_walls_and_keeps_clearance():
     """A path into a wall cell or out of the map fails; a path grazing a wall within the clearance fails."""
     assert not ROOM.is_free(np.array([[4.0, 4.0]]))[0]  # the wall cell (3, 3) spans x, y in [3, 5]
     starts = np.array([[0.0, 4.0], [0.0, 6.0], [0.0, 5.1], [0.0, 5.5], [16.0, 0.0]])
-    ok = ROOM.path_free(starts, np.array([8.0, 0.0]))
+    ok = ROOM.path_free(starts, np.array([8.0, 0.0]), PATH_STEP_FRAC, CLEARANCE_FRAC)
     # through the wall; a row above it; 0.1 above the wall's top edge (5.0) < clearance 0.2; 0.5 above; off the map
     assert ok.tolist() == [False, True, False, True, False]
-    assert ROOM.path_free(np.array([[0.0, 0.0]]), np.array([0.0, 0.0])).tolist() == [True]
+    assert ROOM.path_free(np.array([[0.0, 0.0]]), np.array([0.0, 0.0]), PATH_STEP_FRAC, CLEARANCE_FRAC).tolist() == [True]
 
 
 def test_direction_of_angles():
     """Directions within 15° are labelled; 20° off and diagonals are rejected; N = +y, E = +x."""
     headings = [90, 0, 270, 180, 10, -14, 100, 20, 45, 135]
     delta = np.stack([[np.cos(np.deg2rad(h)), np.sin(np.deg2rad(h))] for h in headings])
-    assert probes.direction_of(delta).tolist() == [0, 1, 2, 3, 1, 1, 0, -1, -1, -1]
-    assert probes.direction_of(np.zeros((1, 2))).tolist() == [-1]
+    assert probe_sets.direction_of(delta).tolist() == [0, 1, 2, 3, 1, 1, 0, -1, -1, -1]
+    assert probe_sets.direction_of(np.zeros((1, 2))).tolist() == [-1]
 
 
 def test_spread_sample_round_robin_over_cells():
     """Every cell gives one candidate per round before any gives a second."""
     cells = np.array([0] * 100 + [1] * 10 + [2] * 1)
     cand = np.arange(len(cells))
-    pick = probes.spread_sample(cand, cells, 12, np.random.default_rng(0))
+    pick = probe_sets.spread_sample(cand, cells, 12, np.random.default_rng(0))
     counts = np.bincount(cells[pick], minlength=3)
     assert len(set(pick.tolist())) == 12
     assert counts[2] == 1 and sorted(counts[:2].tolist()) == [5, 6]
-    assert len(probes.spread_sample(cand[:5], cells[:5], 12, np.random.default_rng(0))) == 5
+    assert len(probe_sets.spread_sample(cand[:5], cells[:5], 12, np.random.default_rng(0))) == 5
 
 
 def hand_built_dataset():
@@ -103,7 +105,7 @@ def test_dataset_probe_rules_on_hand_built_segments():
     data = hand_built_dataset()
     k = 10
     index = SegmentIndex(data, k)
-    probe = probes.dataset_probe(data["observations"], index.starts, index.end_of, k, ROOM, 40,
+    probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, k, ROOM, 40,
                                  np.random.default_rng(0))
     assert len(probe) == 160 and np.bincount(probe.labels).tolist() == [40] * 4
     d = probe.displacement
@@ -127,7 +129,7 @@ def test_dataset_probe_balances_to_the_shortest_direction():
     """When a direction has fewer candidates than asked, every direction gets that many, with a warning."""
     data = hand_built_dataset()
     index = SegmentIndex(data, 10)
-    probe = probes.dataset_probe(data["observations"], index.starts, index.end_of, 10, ROOM, 10_000,
+    probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, 10, ROOM, 10_000,
                                  np.random.default_rng(0))
     counts = np.bincount(probe.labels)
     assert len(set(counts.tolist())) == 1 and counts[0] < 10_000
@@ -140,7 +142,7 @@ def test_fixed_probe_goals_and_free_paths():
     obs = data["observations"]
     index = SegmentIndex(data, 10)
     L = 1.5
-    probe = probes.fixed_probe(obs, index.starts, L, ROOM, 30, np.random.default_rng(1))
+    probe = probe_sets.fixed_probe(obs, index.starts, L, ROOM, 30, np.random.default_rng(1))
     assert np.bincount(probe.labels).tolist() == [30] * 4
     np.testing.assert_allclose(probe.displacement, DIRECTION_VECTORS[probe.labels] * L, atol=1e-5)
     np.testing.assert_array_equal(probe.s, obs[probe.start_index])
@@ -149,21 +151,21 @@ def test_fixed_probe_goals_and_free_paths():
     pts = probe.start_xy[:, None, :] + frac * probe.displacement[:, None, :]
     assert ROOM.is_free(pts).all()
     # a start 0.5 below the wall cell's bottom edge (y = 3) cannot go north by 1.5
-    blocked = ROOM.path_free(np.array([[4.0, 2.5]]), DIRECTION_VECTORS[0] * L)
+    blocked = ROOM.path_free(np.array([[4.0, 2.5]]), DIRECTION_VECTORS[0] * L, PATH_STEP_FRAC, CLEARANCE_FRAC)
     assert blocked.tolist() == [False]
     assert probe.info["start_cells"] >= 8
     with pytest.raises(ProbeError):
-        probes.fixed_probe(obs, index.starts, 0.0, ROOM, 30, np.random.default_rng(1))
+        probe_sets.fixed_probe(obs, index.starts, 0.0, ROOM, 30, np.random.default_rng(1))
 
 
 def test_build_probes_uses_dataset_median_for_fixed_length():
     """The fixed probe's L is the median length of the dataset probe's displacements."""
     data = hand_built_dataset()
     index = SegmentIndex(data, 10)
-    sets = probes.build_probes(data["observations"], index.starts, index.end_of, 10, ROOM, 20, seed=3)
+    sets = probe_sets.build_probes(data["observations"], index.starts, index.end_of, 10, ROOM, 20, seed=3)
     med = np.median(np.linalg.norm(sets["dataset"].displacement, axis=1))
     assert sets["fixed"].info["length"] == pytest.approx(med)
-    again = probes.build_probes(data["observations"], index.starts, index.end_of, 10, ROOM, 20, seed=3)
+    again = probe_sets.build_probes(data["observations"], index.starts, index.end_of, 10, ROOM, 20, seed=3)
     np.testing.assert_array_equal(again["fixed"].s, sets["fixed"].s)
 
 
@@ -180,7 +182,7 @@ def test_metrics_perfect_clusters():
     """Separated classes: kNN 1, far-neighbour agreement 1, silhouettes near 1."""
     emb, labels, xy = clustered()
     plane = DIRECTION_VECTORS[labels] * 10 + np.random.default_rng(1).normal(0, 0.1, (len(labels), 2))
-    m = probes.cluster_metrics(emb, labels, xy, maze_unit=2.0, umap_xy=plane)
+    m = probe_metrics.cluster_metrics(emb, labels, xy, maze_unit=2.0, umap_xy=plane)
     assert m["knn_accuracy"] == 1.0 and m["far_agreement"] == 1.0
     assert m["silhouette_embedding"] > 0.95
     assert m["silhouette_umap"] > 0.95
@@ -192,7 +194,7 @@ def test_metrics_random_embeddings_are_at_chance():
     labels = np.repeat(np.arange(4), 150)
     emb = rng.normal(size=(600, 16))
     xy = rng.uniform(0, 20, (600, 2))
-    m = probes.cluster_metrics(emb, labels, xy, maze_unit=2.0, umap_xy=rng.normal(size=(600, 2)))
+    m = probe_metrics.cluster_metrics(emb, labels, xy, maze_unit=2.0, umap_xy=rng.normal(size=(600, 2)))
     assert abs(m["knn_accuracy"] - 0.25) < 0.08 and abs(m["far_agreement"] - 0.25) < 0.08
     assert abs(m["silhouette_embedding"]) < 0.05 and abs(m["silhouette_umap"]) < 0.05
 
@@ -204,8 +206,8 @@ def test_far_agreement_removes_locality():
     labels = np.repeat(np.arange(4), 50)
     xy = centres[labels] + rng.uniform(-0.3, 0.3, (200, 2))
     emb = np.concatenate([xy + 100.0, np.ones((200, 1))], axis=1)  # position plus a constant: cosine ~ locality
-    assert probes.knn_vote_accuracy(emb, labels) == 1.0
-    far = probes.knn_vote_accuracy(emb, labels, allowed=probes.far_mask(xy, 2.0))
+    assert probe_metrics.knn_vote_accuracy(emb, labels) == 1.0
+    far = probe_metrics.knn_vote_accuracy(emb, labels, allowed=probe_metrics.far_mask(xy, 2.0))
     assert far == 0.0
 
 
@@ -217,16 +219,81 @@ def test_knn_tie_break_goes_to_nearest():
     # (the other queries vote as they may; check query 0 alone through a mask that only allows it)
     allowed = np.zeros((4, 4), dtype=bool)
     allowed[0, 1:3] = True
-    assert probes.knn_vote_accuracy(emb[:], labels, k=2, allowed=allowed) == 1.0
+    assert probe_metrics.knn_vote_accuracy(emb[:], labels, k=2, allowed=allowed) == 1.0
     allowed = np.zeros((4, 4), dtype=bool)
     allowed[2, [0, 1]] = True  # query 2 (class 1) sees only class-0 points -> wrong
-    assert probes.knn_vote_accuracy(emb, labels, k=2, allowed=allowed) == 0.0
+    assert probe_metrics.knn_vote_accuracy(emb, labels, k=2, allowed=allowed) == 0.0
 
 
-def test_rules_are_recorded():
-    """The rules dict names every threshold used, for metrics.json."""
-    r = probes.rules()
-    assert r["dataset_probe"]["max_angle_deg"] == probes.MAX_ANGLE_DEG
-    assert r["fixed_probe"]["clearance_cells"] == probes.CLEARANCE_FRAC
-    assert r["metrics"]["knn_k"] == 10 and r["metrics"]["primary"] == "silhouette_embedding"
-    assert r["umap"]["metric"] == "cosine"
+def test_angle_and_length_thresholds_are_the_recorded_ones():
+    """The dataset probe applies the recorded 15° and 0.5 x median, not other values: 14.9° in, 15.1° out,
+    and a pair at 0.49 of the median dropped while 0.51 is kept (hand-built two-length dataset)."""
+    rules = probe_sets.rules()
+    assert rules["dataset_probe"]["max_angle_deg"] == 15.0 and rules["dataset_probe"]["min_length_frac_of_median"] == 0.5
+    delta = np.array([[np.cos(np.deg2rad(a)), np.sin(np.deg2rad(a))] for a in (14.9, 15.1, 90 - 14.9, 90 + 15.1)])
+    assert probe_sets.direction_of(delta).tolist() == [1, -1, 0, -1]
+    # east runs moving 1.0 per window (the median) and one at 0.49, one at 0.51 of it: k = 1
+    trajs = [line((1.0, 1.0 + 0.2 * r), 0, 1.0, 2) for r in range(5)]
+    trajs += [line((1.0, 3.0), 0, 0.49, 2), line((1.0, 3.5), 0, 0.51, 2)]
+    trajs += [line((x, 1.0), 90, 1.0, 2) for x in (5.0, 6.0)] + [line((x, 9.0), 270, 1.0, 2) for x in (5.0, 6.0)]
+    trajs += [line((9.0, y), 180, 1.0, 2) for y in (5.0, 6.0)]
+    data = compact(trajs)
+    index = SegmentIndex(data, 1)
+    probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, 1, ROOM, 100,
+                                     np.random.default_rng(0))
+    assert probe.info["median_length_all_windows"] == pytest.approx(1.0)
+    assert probe.info["min_length"] == pytest.approx(0.5)
+    assert probe.info["candidates_per_direction"] == {"N": 2, "E": 6, "S": 2, "W": 2}  # 5 x 1.0 and the 0.51 one
+
+
+def test_silhouette_hand_computed():
+    """Two classes on a line, {0, 1} and {10, 11}: per-point (b - a) / b = 9.5/10.5, 8.5/9.5, 8.5/9.5, 9.5/10.5."""
+    x = np.array([[0.0], [1.0], [10.0], [11.0]])
+    want = (2 * 9.5 / 10.5 + 2 * 8.5 / 9.5) / 4
+    assert probe_metrics.silhouette(x, np.array([0, 0, 1, 1]), "euclidean") == pytest.approx(want)
+    assert np.isnan(probe_metrics.silhouette(x, np.zeros(4, int), "euclidean"))  # one class: undefined
+
+
+def test_knn_vote_hand_computed():
+    """Unit vectors at 0°, 10°, 20° (class 0), 15°, 90°, 100° (class 1), k = 3, by hand: the 15° point's three
+    nearest (10°, 20°, 0°) are all class 0, so it alone is wrong -> 5/6; the others vote right."""
+    angles = np.deg2rad([0.0, 10.0, 20.0, 15.0, 90.0, 100.0])
+    emb = np.stack([np.cos(angles), np.sin(angles)], axis=1) * np.array([[1.0], [2.0], [0.5], [3.0], [1.0], [7.0]])
+    labels = np.array([0, 0, 0, 1, 1, 1])
+    assert probe_metrics.knn_vote_accuracy(emb, labels, k=3) == pytest.approx(5 / 6)  # cosine: lengths do not count
+
+
+def test_far_mask_hand_computed():
+    """Starts (0, 0), (1, 0), (3, 0) with a minimum of 2: only the pairs 2 or more apart, the boundary included."""
+    got = probe_metrics.far_mask(np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]), 2.0)
+    assert got.tolist() == [[False, False, True], [False, False, True], [True, True, False]]
+
+
+def test_cluster_metrics_far_distance_is_one_maze_cell():
+    """Far agreement excludes neighbours closer than one maze cell (maze_unit). Class 0 starts at x = -1.5, 0,
+    1.5, class 1 at x = 10. Unit 1: every class-0 query keeps its two class-0 neighbours (3/4 right, the
+    class-1 point is outvoted). Unit 2: the middle one loses both (1.5 < 2) and is outvoted too (2/4)."""
+    emb = np.array([[1.0, 0.0], [1.0, 0.01], [1.0, -0.01], [0.0, 1.0]])
+    labels = np.array([0, 0, 0, 1])
+    xy = np.array([[0.0, 0.0], [1.5, 0.0], [-1.5, 0.0], [10.0, 0.0]])
+    assert probe_metrics.cluster_metrics(emb, labels, xy, maze_unit=1.0)["far_agreement"] == 0.75
+    assert probe_metrics.cluster_metrics(emb, labels, xy, maze_unit=2.0)["far_agreement"] == 0.5
+
+
+def test_maze_cells_hallways_and_vertices():
+    """A plus-shaped map: the centre and the arm ends are vertices, the straight arm cells are hallways."""
+    m = np.ones((7, 7), dtype=int)
+    m[3, 1:6] = 0
+    m[1:6, 3] = 0
+    free, vertex = maze_cells(m)
+    assert len(free) == 9
+    assert sorted(vertex) == [(1, 3), (3, 1), (3, 3), (3, 5), (5, 3)]
+
+
+def test_maze_cell_centres_and_bounds():
+    """Cell (i, j) centres at (j·unit - offset_x, i·unit - offset_y); bounds span the map's outer edges."""
+    maze = Maze(np.zeros((3, 4), dtype=int), unit=2.0, offset_x=1.0, offset_y=3.0)
+    np.testing.assert_allclose(maze.centres([(0, 0), (2, 3)]), [[-1.0, -3.0], [5.0, 1.0]])
+    assert maze.bounds == pytest.approx((-2.0, 6.0, -4.0, 2.0))
+    i, j = maze.xy_to_ij(maze.centres([(2, 3)]))
+    assert (int(i[0]), int(j[0])) == (2, 3)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from probe.cli import main
-from probe.probes import DIRECTIONS, METRICS, PROBES
+from probe.probe_metrics import METRICS
+from probe.probe_sets import DIRECTIONS, PROBES
 from viz.rerun_umap import entity_path, read_umap_recording
 
 PER_DIRECTION = 50

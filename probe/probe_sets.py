@@ -1,14 +1,13 @@
-"""Cardinal-direction probe sets for pointmaze and the cluster metrics of `probe umap`.
+"""Cardinal-direction probe sets for pointmaze (the state-goal pairs of `probe umap`).
 
 Paper Q3 ("Ablating CARL's Design") builds "state-goal pairs corresponding to motion in
 cardinal directions" and shows their UMAP by eye. This module makes the two probe sets
-of DESIGN §6 and the numbers the paper lacks. Every rule and threshold below was fixed
-before any method was compared with it (issue 3); they are written into ``metrics.json``
-through :func:`rules`.
+of DESIGN §6; :mod:`probe.probe_metrics` puts numbers on them. Every rule and threshold
+below was fixed before any method was compared with it (issue 3); they are written into
+``metrics.json`` through :func:`rules`.
 
 Conventions: positions are the first two observation coordinates (pointmaze's
-observation is exactly (x, y)); north is +y, east is +x. A maze cell (i, j) is row i
-(along y) and column j (along x), as OGBench's ``xy_to_ij``.
+observation is exactly (x, y)); north is +y, east is +x. Maze cells as :mod:`probe.maze`.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ import dataclasses
 import numpy as np
 
 from probe.errors import ProbeError
+from probe.maze import Maze
 
 DIRECTIONS = ("N", "E", "S", "W")
 DIRECTION_VECTORS = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, -1.0], [-1.0, 0.0]])
@@ -31,19 +31,9 @@ PATH_STEP_FRAC = 0.05  # fixed probe: the straight path is checked every 0.05 ma
 CLEARANCE_FRAC = 0.1  # fixed probe: ... and 0.1 maze cells to each side of it
 FIXED_CANDIDATE_CAP = 200_000  # fixed probe: starts drawn (seeded) from at most this many dataset states
 
-# --- metric rules (fixed before looking at any method) -------------------------------
-KNN_K = 10  # neighbours for kNN accuracy and far-neighbour agreement
-FAR_MIN_CELLS = 1.0  # far neighbours start at least this many maze cells (euclidean, start xy) away
-UMAP_PARAMS = dict(n_components=2, n_neighbors=15, min_dist=0.1, metric="cosine", compatibility_layout=True)
-# The ordering of the methods is read off the cosine silhouette in embedding space
-# (the primary metric); the UMAP-plane silhouette and far-neighbour agreement are
-# secondary; kNN accuracy is reported but is known to be saturated by locality.
-PRIMARY_METRIC = "silhouette_embedding"
-METRICS = ("knn_accuracy", "far_agreement", "silhouette_embedding", "silhouette_umap")
-
 
 def rules() -> dict:
-    """The probe and metric rules, as written into ``metrics.json``."""
+    """The probe rules, as written into ``metrics.json`` (before the metric rules)."""
     return {
         "directions": {d: v.tolist() for d, v in zip(DIRECTIONS, DIRECTION_VECTORS)},
         "position": "first two observation coordinates (x, y); N = +y, E = +x",
@@ -65,93 +55,9 @@ def rules() -> dict:
         "balance": "the same number of pairs per direction (the smallest direction's count if short); "
                    "within a direction, start cells are taken round-robin in a seeded random order, a random "
                    "candidate of each cell per round, so pairs spread over the whole maze",
-        "metrics": {
-            "knn_accuracy": f"leave-one-out majority vote of the {KNN_K} nearest by cosine in embedding space; "
-                            "ties go to the tied class with the nearest neighbour",
-            "far_agreement": f"the same vote, neighbours restricted to pairs whose start is at least "
-                             f"{FAR_MIN_CELLS} maze cell away from the query's start",
-            "silhouette_embedding": "sklearn silhouette_score by direction, metric cosine, embedding space",
-            "silhouette_umap": "sklearn silhouette_score by direction, euclidean, in the 2-D UMAP plane",
-            "knn_k": KNN_K,
-            "far_min_cells": FAR_MIN_CELLS,
-            "chance": {"knn_accuracy": 0.25, "far_agreement": 0.25, "silhouette": 0.0},
-            "primary": PRIMARY_METRIC,
-        },
-        "umap": dict(UMAP_PARAMS, random_state="--seed"),
     }
 
 
-# --- maze geometry -------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Maze:
-    """A maze map (1 = wall) with OGBench's cell size and offsets (``xy_to_ij`` conventions)."""
-
-    maze_map: np.ndarray
-    unit: float
-    offset_x: float
-    offset_y: float
-
-    @classmethod
-    def from_env(cls, env_name: str) -> "Maze":
-        """The maze of a real OGBench locomaze env (e.g. ``pointmaze-medium-v0``)."""
-        from probe.envs import make_env
-
-        env = make_env(env_name)
-        try:
-            return cls.of(env)
-        finally:
-            env.close()
-
-    @classmethod
-    def of(cls, env) -> "Maze":
-        """The maze of an open OGBench locomaze env (its ``unwrapped`` map, cell size and offsets)."""
-        u = env.unwrapped
-        return cls(np.array(u.maze_map), float(u._maze_unit), float(u._offset_x), float(u._offset_y))
-
-    def xy_to_ij(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Vectorised OGBench ``xy_to_ij``: (rows, columns) of positions (..., 2)."""
-        xy = np.asarray(xy, dtype=np.float64)
-        i = np.floor((xy[..., 1] + self.offset_y + 0.5 * self.unit) / self.unit).astype(np.int64)
-        j = np.floor((xy[..., 0] + self.offset_x + 0.5 * self.unit) / self.unit).astype(np.int64)
-        return i, j
-
-    def cell_id(self, xy: np.ndarray) -> np.ndarray:
-        """One integer per position naming its cell (i * columns + j)."""
-        i, j = self.xy_to_ij(xy)
-        return i * self.maze_map.shape[1] + j
-
-    def is_free(self, xy: np.ndarray) -> np.ndarray:
-        """True where a position lies in a free (0) cell inside the map."""
-        i, j = self.xy_to_ij(xy)
-        rows, cols = self.maze_map.shape
-        inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
-        free = np.zeros(i.shape, dtype=bool)
-        free[inside] = self.maze_map[i[inside], j[inside]] == 0
-        return free
-
-    def path_free(self, start: np.ndarray, delta: np.ndarray, step_frac: float = PATH_STEP_FRAC,
-                  clearance_frac: float = CLEARANCE_FRAC) -> np.ndarray:
-        """True where the straight path start -> start + delta (and its clearance band) is free.
-
-        ``start`` (n, 2), ``delta`` (n, 2) or (2,). Points are checked every
-        ``step_frac`` cells along the path, both ends included, on the centre line and
-        ``clearance_frac`` cells to each side.
-        """
-        start = np.asarray(start, dtype=np.float64).reshape(-1, 2)
-        delta = np.broadcast_to(np.asarray(delta, dtype=np.float64), start.shape)
-        length = np.linalg.norm(delta, axis=1)
-        n_pts = int(np.ceil(length.max(initial=0.0) / (step_frac * self.unit))) + 1
-        frac = np.linspace(0.0, 1.0, max(n_pts, 2))
-        unit_dir = delta / np.maximum(length, 1e-12)[:, None]
-        perp = np.stack([-unit_dir[:, 1], unit_dir[:, 0]], axis=1) * clearance_frac * self.unit
-        ok = np.ones(len(start), dtype=bool)
-        for side in (-1.0, 0.0, 1.0):
-            pts = start[:, None, :] + frac[None, :, None] * delta[:, None, :] + side * perp[:, None, :]
-            ok &= self.is_free(pts).all(axis=1)
-        return ok
-
-
-# --- probe sets ----------------------------------------------------------------------
 @dataclasses.dataclass
 class ProbeSet:
     """State-goal pairs labelled by cardinal direction (0..3 = N, E, S, W)."""
@@ -273,7 +179,7 @@ def fixed_probe(obs: np.ndarray, starts: np.ndarray, length: float, maze: Maze, 
     """Dataset starts paired with the goal start + ``length`` along each cardinal direction.
 
     A pair is kept only where the straight path (with its clearance band) stays in free
-    cells (:meth:`Maze.path_free`). The goal is the start observation with its (x, y)
+    cells (:meth:`probe.maze.Maze.path_free`). The goal is the start observation with its (x, y)
     moved, so pairs differ only by where the same local motion happens.
     """
     if not length > 0:
@@ -286,7 +192,7 @@ def fixed_probe(obs: np.ndarray, starts: np.ndarray, length: float, maze: Maze, 
     cells = maze.cell_id(xy)
     per_dir, free_masks = [], []
     for d in range(4):
-        free = maze.path_free(xy, DIRECTION_VECTORS[d] * length)
+        free = maze.path_free(xy, DIRECTION_VECTORS[d] * length, PATH_STEP_FRAC, CLEARANCE_FRAC)
         free_masks.append(free)
         per_dir.append(starts[free])
     n, warnings = _balance(per_dir, per_direction)
@@ -319,91 +225,3 @@ def build_probes(obs: np.ndarray, starts: np.ndarray, end_of: np.ndarray, k: int
     if "fixed" in which:
         out["fixed"] = fixed_probe(obs, starts, ds.info["median_length"], maze, per_direction, rng)
     return out
-
-
-# --- metrics -------------------------------------------------------------------------
-def _unit_rows(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
-
-
-def knn_vote_accuracy(emb: np.ndarray, labels: np.ndarray, k: int = KNN_K, allowed: np.ndarray | None = None) -> float:
-    """Leave-one-out kNN accuracy by cosine similarity, majority vote.
-
-    ``allowed`` (n, n) bool restricts which pairs may be neighbours (the diagonal is
-    always excluded). Ties go to the tied class holding the nearest neighbour. Queries
-    with no allowed neighbour are skipped.
-    """
-    labels = np.asarray(labels)
-    z = _unit_rows(emb)
-    n = len(z)
-    n_classes = int(labels.max()) + 1
-    correct = total = 0
-    for lo in range(0, n, 1024):
-        sim = z[lo:lo + 1024] @ z.T
-        rows = np.arange(lo, min(lo + 1024, n))
-        mask = np.ones_like(sim, dtype=bool) if allowed is None else np.asarray(allowed[lo:lo + 1024], dtype=bool).copy()
-        mask[np.arange(len(rows)), rows] = False
-        sim = np.where(mask, sim, -np.inf)
-        kk = min(k, n - 1)
-        nn = np.argpartition(-sim, kk - 1, axis=1)[:, :kk]
-        nn_sim = np.take_along_axis(sim, nn, axis=1)
-        order = np.argsort(-nn_sim, axis=1, kind="stable")
-        nn, nn_sim = np.take_along_axis(nn, order, axis=1), np.take_along_axis(nn_sim, order, axis=1)
-        valid = np.isfinite(nn_sim)
-        nn_lab = labels[nn]
-        votes = np.zeros((len(rows), n_classes))
-        for c in range(n_classes):
-            votes[:, c] = ((nn_lab == c) & valid).sum(axis=1)
-        # tie-break: among the classes with the most votes, the one whose first neighbour comes first
-        first_pos = np.full((len(rows), n_classes), np.inf)
-        for c in range(n_classes):
-            hit = (nn_lab == c) & valid
-            first_pos[:, c] = np.where(hit.any(axis=1), hit.argmax(axis=1), np.inf)
-        top = votes == votes.max(axis=1, keepdims=True)
-        pred = np.where(top, first_pos, np.inf).argmin(axis=1)
-        has = valid.any(axis=1)
-        correct += int((pred[has] == labels[rows][has]).sum())
-        total += int(has.sum())
-    return correct / total if total else float("nan")
-
-
-def far_mask(start_xy: np.ndarray, min_distance: float) -> np.ndarray:
-    """(n, n) True where two pairs start at least ``min_distance`` apart (euclidean)."""
-    xy = np.asarray(start_xy, dtype=np.float64)
-    d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-    return d2 >= min_distance ** 2
-
-
-def silhouette(x: np.ndarray, labels: np.ndarray, metric: str) -> float:
-    """sklearn's mean silhouette by label (``metric`` cosine or euclidean)."""
-    from sklearn.metrics import silhouette_score
-
-    labels = np.asarray(labels)
-    if len(np.unique(labels)) < 2:
-        return float("nan")
-    return float(silhouette_score(np.asarray(x, dtype=np.float64), labels, metric=metric))
-
-
-def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
-                    umap_xy: np.ndarray | None = None) -> dict:
-    """kNN accuracy, far-neighbour agreement, cosine silhouette and (given ``umap_xy``) the UMAP silhouette."""
-    out = {
-        "knn_accuracy": knn_vote_accuracy(emb, labels, KNN_K),
-        "far_agreement": knn_vote_accuracy(emb, labels, KNN_K, far_mask(start_xy, FAR_MIN_CELLS * maze_unit)),
-        "silhouette_embedding": silhouette(emb, labels, "cosine"),
-    }
-    out["silhouette_umap"] = silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None
-    return out
-
-
-def fit_umap(emb: np.ndarray, seed: int) -> np.ndarray:
-    """2-D UMAP of embeddings with :data:`UMAP_PARAMS` and ``random_state=seed`` (single-threaded, exact)."""
-    import warnings
-
-    import umap
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*n_jobs.*")
-        reducer = umap.UMAP(random_state=seed, **UMAP_PARAMS)
-        return reducer.fit_transform(np.asarray(emb, dtype=np.float32)).astype(np.float32)

@@ -1,0 +1,252 @@
+"""The paper's cluster figure (Q3) as a library: probe sets, embeddings, UMAPs, metrics, outputs.
+
+:func:`run_umap` is the one entry point (``probe umap`` calls it): it builds the
+cardinal-direction probe sets (:mod:`probe.probe_sets`), embeds them with φ of every
+trained method found under ``out`` plus the random encoder, fits a 2-D UMAP per method and
+probe, scores them (:mod:`probe.probe_metrics`) and writes ``umap.png``, ``umap.rrd`` and
+``metrics.json`` into ``<out>/<dataset>/umap/`` (or ``dest``). The steps it is made of
+(:func:`load_models`, :func:`resolve_k`, :func:`build_probe_sets`, :func:`study`,
+:func:`report`) are public, for notebooks.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+from models import TRAINED_METHODS
+from probe import datasets, probe_metrics, probe_sets
+from probe import io as pio
+from probe.errors import ProbeError
+from probe.maze import Maze
+
+MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
+EMBED_BATCH = 4096  # probe pairs per forward pass
+CONFIG_KEYS = ("k", "tau", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
+
+
+def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "pointmaze",
+                  dataset: str | Path | None = None) -> str:
+    """The command that creates a missing run (train-ablations, or probe train for an agent),
+    with the training options of ``cfg`` (a run it should match) when given."""
+    from probe import config
+
+    data = f"--dataset {dataset}" if dataset else f"--env {env}"
+    if method in config.AGENTS:
+        return f"probe train {data} --agent {method} --out {out}"
+    extra = ""
+    if cfg and not cfg.get("agent"):
+        extra = f" --k {cfg['k']} --steps {cfg['steps']} --batch-size {cfg['batch_size']} --tau {cfg['tau']}"
+        if not cfg.get("interior", True):
+            extra += " --surface"
+        extra += f" --seeds {cfg['seed']}"
+    return f"probe train-ablations {data} --methods {method}{extra} --out {out}"
+
+
+def select_runs(runs: dict[str, list[Path]], methods: list[str], run_seed: int | None) -> dict[str, Path]:
+    """One run directory per method: the one of ``run_seed`` (``seed<S>``), else the lowest seed."""
+    chosen = {}
+    for method in methods:
+        dirs = runs.get(method, [])
+        if not dirs:
+            continue
+        if run_seed is not None:
+            match = [d for d in dirs if d.name == f"seed{run_seed}"]
+            if match:
+                chosen[method] = match[0]
+            continue
+        chosen[method] = sorted(dirs, key=lambda d: int(d.name.removeprefix("seed")) if d.name[4:].isdigit() else 1 << 30)[0]
+    return chosen
+
+
+def default_methods(runs: dict[str, list[Path]]) -> list[str]:
+    """The four trained methods, any other method found among ``runs``, and random."""
+    return list(TRAINED_METHODS) + sorted(m for m in runs if m not in TRAINED_METHODS and m != "random") + ["random"]
+
+
+def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None = None,
+                run_seed: int | None = None, seed: int = 0, env: str = "pointmaze",
+                dataset: str | Path | None = None) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
+    """Trained methods (and the random encoder) to embed with, as ``{method: (model, cfg)}``;
+    the run directory of each trained one; warnings for missing runs and foreign datasets.
+
+    Encoder runs (train-ablations) and agent runs (probe train, embedding with the agent's
+    subgoal representation φ) both load through :func:`probe.runs.load_method`. The random
+    encoder copies the architecture of the first encoder run (:func:`probe.embed.random_config`);
+    ``env``/``dataset`` only word the training hints.
+    """
+    from probe import config
+    from probe.embed import random_config
+    from probe.runs import find_runs, load_method, random_encoder
+
+    root = Path(out) / ref.name
+    runs = find_runs(Path(out), ref.name)
+    if not runs:
+        raise ProbeError(f"no trained runs for {ref.name} under {root}; train them first with "
+                         f"`{train_command(','.join(TRAINED_METHODS), None, out, env, dataset)}`")
+    methods = list(methods) if methods else default_methods(runs)
+    chosen = select_runs(runs, [m for m in methods if m != "random"], run_seed)
+    models = {m: load_method(chosen[m]) for m in methods if m != "random" and m in chosen}
+    if not models:
+        seed_note = f" with seed {run_seed}" if run_seed is not None else ""
+        raise ProbeError(f"no runs{seed_note} of {', '.join(m for m in methods if m != 'random') or 'any trained method'} "
+                         f"under {root} (found: {', '.join(sorted(runs))})")
+    encoder_cfgs = [cfg for _m, cfg in models.values() if not cfg.get("agent")]
+    ref_cfg = encoder_cfgs[0] if encoder_cfgs else next(iter(models.values()))[1]
+    warnings = [f"no run of {m} under {root}; create it with `{train_command(m, ref_cfg, out, env, dataset)}`"
+                for m in methods if m != "random" and m not in chosen]
+    sha = pio.sha256_file(ref.train_path)
+    warnings += [f"{m} was trained on another {ref.name} file (sha256 {str(cfg.get('dataset_sha256'))[:12]}...)"
+                 for m, (_x, cfg) in models.items() if cfg.get("dataset_sha256") not in (None, sha)]
+    if "random" in methods:
+        family = datasets.env_family(ref.name)
+        family_cfg = config.config_for(family) if family in config.FAMILIES else {}
+        models["random"] = random_encoder(random_config(family_cfg, ref_cfg), ref_cfg["obs_dim"],
+                                          ref_cfg["action_dim"], seed)
+    ordered = {m: models[m] for m in methods if m in models}
+    return ordered, chosen, warnings
+
+
+def resolve_k(models: dict[str, tuple], k: int | None = None) -> int:
+    """The probe horizon: ``k`` when given, else the k the trained runs agree on."""
+    if k is not None:
+        if k < 1:
+            raise ProbeError(f"--k must be at least 1, got {k}")
+        return k
+    ks = {m: cfg["k"] for m, (_x, cfg) in models.items() if m != "random" and cfg.get("k") is not None}
+    if not ks:
+        raise ProbeError("the runs record no k; pass --k")
+    if len(set(ks.values())) > 1:
+        raise ProbeError(f"the runs disagree on k ({', '.join(f'{m} {v}' for m, v in ks.items())}); pass --k")
+    return int(next(iter(ks.values())))
+
+
+def probe_names(probe: str) -> list[str]:
+    """The probe sets of a ``--probe`` choice (``dataset``, ``fixed`` or ``both``)."""
+    return list(probe_sets.PROBES) if probe == "both" else [probe]
+
+
+def build_probe_sets(ref: datasets.DatasetRef, k: int, per_direction: int, seed: int,
+                     which: list[str] | tuple[str, ...] = probe_sets.PROBES) -> tuple[dict, Maze]:
+    """The probe sets named in ``which`` on the dataset of ``ref`` ({name: ProbeSet}) and its maze."""
+    from probe.segments import SegmentIndex
+
+    data = datasets.load_dataset(ref.train_path)
+    maze = Maze.from_env(datasets.env_name_for(ref.name))
+    index = SegmentIndex(data, k, 1)
+    sets = probe_sets.build_probes(data["observations"], index.starts, index.end_of, k, maze, per_direction, seed,
+                                   tuple(which))
+    return sets, maze
+
+
+def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], per_direction: int, seed: int,
+          k: int, device: str = "cpu", progress: bool = False) -> dict:
+    """Probe sets, embeddings, UMAPs and metrics for loaded ``models`` ({method: (model, cfg)}).
+
+    Returns ``{"probes": {name: ProbeSet}, "panels": {(probe, method): {...}}, "maze": Maze}``;
+    each panel has ``emb``, ``xy`` (UMAP), ``labels``, ``segment``, ``start_xy``, ``metrics``.
+    """
+    from tqdm import tqdm
+
+    from probe.embed import embed_pairs
+
+    sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    panels = {}
+    jobs = [(p, m) for p in which for m in models]
+    for probe_name, method in tqdm(jobs, desc="umap", unit="panel", disable=not progress):
+        probe = sets[probe_name]
+        emb = embed_pairs(models[method][0], probe.s, probe.g, EMBED_BATCH, device=device)
+        xy = probe_metrics.fit_umap(emb, seed)
+        metrics = probe_metrics.cluster_metrics(emb, probe.labels, probe.start_xy, maze.unit, xy)
+        panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels, "segment": probe.start_index,
+                                        "start_xy": probe.start_xy, "metrics": metrics}
+    return {"probes": sets, "panels": panels, "maze": maze}
+
+
+def probe_warnings(result: dict) -> list[str]:
+    """The probe sets' own warnings (short directions), prefixed by the probe's name."""
+    return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
+
+
+def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
+    """One row per method and probe: method, probe, step and the metrics."""
+    probes_done = list(result["probes"])
+    return [{"method": method, "probe": name, "step": cfg.get("step"),
+             **{key: result["panels"][(name, method)]["metrics"][key] for key in probe_metrics.METRICS}}
+            for method, (_model, cfg) in models.items() for name in probes_done]
+
+
+def report(ref: datasets.DatasetRef, out: str | Path, models: dict[str, tuple], chosen: dict[str, Path],
+           warnings: list[str], result: dict, k: int, seed: int, per_direction: int) -> dict:
+    """The ``metrics.json`` record of a study: dataset, rules, probe sets, per-method config and metrics."""
+    record = {
+        "dataset": {"name": ref.name, "path": str(ref.train_path), "source": ref.source},
+        "runs_dir": str(out), "k": k, "seed": seed, "per_direction_requested": per_direction,
+        "rules": {**probe_sets.rules(), **probe_metrics.rules()},
+        "probes": {name: {"n": len(p), **p.info} for name, p in result["probes"].items()},
+        "methods": {},
+        "warnings": warnings,
+    }
+    for method, (_model, cfg) in models.items():
+        record["methods"][method] = {
+            "run_dir": str(chosen[method]) if method in chosen else None, "step": cfg.get("step"),
+            "config": {key: cfg.get(key) for key in CONFIG_KEYS},
+            "probes": {name: result["panels"][(name, method)]["metrics"] for name in result["probes"]}}
+    return record
+
+
+def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict, k: int) -> tuple[Path, Path]:
+    """``umap.png`` (a panel per method and probe) and ``umap.rrd`` (the same points) in ``dest``."""
+    from viz.figures import umap_figure
+    from viz.rerun_umap import write_umap_recording
+
+    methods, which = list(models), list(result["probes"])
+    png, rrd = dest / "umap.png", dest / "umap.rrd"
+    steps = {m: cfg.get("step") for m, (_x, cfg) in models.items()}
+    umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
+                suptitle=f"{ref.name} · k={k} · steps " + ", ".join(f"{m} {s}" for m, s in steps.items() if m != "random"))
+    write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png)
+    return png, rrd
+
+
+def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str | Path = "runs",
+             methods: list[str] | None = None, probe: str = "both", per_direction: int = 500, seed: int = 0,
+             run_seed: int | None = None, k: int | None = None, dest: str | Path | None = None,
+             device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None) -> dict:
+    """Build probes, embed, fit UMAPs, compute metrics; write umap.png, umap.rrd, metrics.json.
+
+    ``methods`` None: the four trained methods, any other found, and random; ``run_seed``
+    None: each method's lowest seed; ``k`` None: the runs' k. ``log`` receives each warning
+    as it arises. Returns ``{"metrics": <metrics.json record>, "paths": {"png", "rrd",
+    "metrics"}, "rows": <one row per method and probe>, "result": <the study>}``.
+    """
+    log = log or (lambda _line: None)
+    if per_direction < 2:
+        raise ProbeError(f"--per-direction must be at least 2, got {per_direction}")
+    start = time.perf_counter()
+    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=False)
+    if datasets.env_family(ref.name) not in MAZE_FAMILIES:
+        raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
+                         f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
+    models, chosen, warnings = load_models(ref, out, methods, run_seed, seed, env, dataset)
+    for w in warnings:
+        log(f"warning: {w}")
+    k = resolve_k(models, k)
+    result = study(ref, models, probe_names(probe), per_direction, seed, k, device, progress=progress)
+    for w in probe_warnings(result):
+        log(f"warning: {w}")
+    dest = Path(dest) if dest else Path(out) / ref.name / "umap"
+    dest.mkdir(parents=True, exist_ok=True)
+    png, rrd = write_figures(dest, ref, models, result, k)
+    record = report(ref, out, models, chosen, warnings, result, k, seed, per_direction)
+    record["wall_s"] = round(time.perf_counter() - start, 2)
+    pio.write_json_atomic(dest / "metrics.json", record)
+    return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
+            "rows": table_rows(models, result), "result": result}
+
+
+def best_by(rows: list[dict], metric: str = probe_metrics.PRIMARY_METRIC) -> dict[str, dict]:
+    """Per probe, the row with the highest ``metric``."""
+    probes_done = dict.fromkeys(r["probe"] for r in rows)
+    return {p: max((r for r in rows if r["probe"] == p), key=lambda r: r[metric]) for p in probes_done}
