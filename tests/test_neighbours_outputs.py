@@ -260,3 +260,42 @@ def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
     chunks, _ = _chunks(out_dir / "replay.rrd")
     assert "/segment/reference/capsules" in {str(c.entity_path) for c in chunks}
     assert main(["replay", "fall", "--dataset", str(humanoid_file), "--out", str(tmp_path)]) == 2
+
+
+def test_random_config_copies_the_runs_architecture():
+    """The random baseline's config: the run's architecture, k, stride and τ over the family defaults;
+    nothing else of the run (its seed, lr, method) and the defaults alone when there is no run."""
+    from probe.embed import random_config
+
+    family = {"k": 100, "stride": 4, "tau": 0.1, "rep_dim": 100, "phi_hidden": (512, 512), "lr": 3e-4}
+    run = {"k": 16, "rep_dim": 8, "phi_hidden": [32], "layer_norm": False, "lr": 1.0, "seed": 7, "method": "carl"}
+    assert random_config(family, run) == {"k": 16, "stride": 4, "tau": 0.1, "rep_dim": 8, "phi_hidden": [32],
+                                          "lr": 3e-4, "layer_norm": False}
+    assert random_config(family, None) == family and random_config(family, None) is not family
+
+
+def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, humanoid_file):
+    """A CARL run with a small φ (rep_dim 8, hidden 32): neighbours' random encoder embeds with the same
+    widths (the family default rep_dim is 100), as probe umap's does."""
+    from models import build_method
+    from probe import config, neighbours
+    from probe.runs import jsonable_config, save_checkpoint
+    from probe.segments import window_len
+
+    data = datasets.load_dataset(humanoid_file)
+    sha = pio.sha256_file(humanoid_file)
+    family = config.config_for("humanoidmaze")
+    obs_dim, action_dim = data["observations"].shape[1], data["actions"].shape[1]
+    cfg = dict(family, method="carl", k=TINY_K, rep_dim=8, phi_hidden=(32,), psi_hidden=(32,), head_hidden=(32,),
+               obs_dim=obs_dim, action_dim=action_dim, seed=0, dataset_sha256=sha)
+    assert family["rep_dim"] != 8
+    run = tmp_path / "humanoidmaze-medium-navigate-v0" / "carl" / "seed0"
+    run.mkdir(parents=True)
+    model = build_method("carl", obs_dim, action_dim, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
+    save_checkpoint(run / "checkpoint.pt", model.state_dict(), {}, {}, 0, cfg)
+    (run / "config.json").write_text(json.dumps(jsonable_config(cfg)))
+    ref = datasets.resolve_dataset(None, humanoid_file)
+    per_method, _ = neighbours.method_embeddings(["carl", "random"], tmp_path, ref, data, sha, family, 0,
+                                                 progress=False)
+    assert per_method["carl"][0].shape[1] == per_method["random"][0].shape[1] == 8
+    assert per_method["random"][1]["k"] == TINY_K

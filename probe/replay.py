@@ -1,0 +1,163 @@
+"""Centred humanoid replays of k-step segments (rerun, viser, mp4), and the segment helpers
+that ``probe replay`` and ``probe neighbours`` share.
+
+:func:`replay_segment` is ``probe replay``'s entry point: one segment, centred at its start,
+written as ``replay.rrd``, ``.viser``/``.html`` and ``.mp4`` under
+``<out>/<dataset>/replay/index-<T>/``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from probe import datasets
+from probe import io as pio
+from probe.errors import ProbeError
+
+
+def load_humanoid_dataset(env: str = "humanoidmaze", dataset: str | Path | None = None
+                          ) -> tuple[datasets.DatasetRef, dict, str]:
+    """Resolve and load the dataset of ``env``/``dataset``; check it has humanoid qpos.
+    Returns (reference, arrays, sha256 of the train file)."""
+    ref = datasets.resolve_dataset(env, dataset)
+    data = datasets.load_dataset(ref.train_path)
+    if "qpos" not in data or data["qpos"].shape[1] != 28:
+        shape = None if "qpos" not in data else data["qpos"].shape
+        raise ProbeError(f"{ref.train_path}: replays need humanoid qpos (T, 28), got {shape}")
+    return ref, data, pio.sha256_file(ref.train_path)
+
+
+def parse_reference(text: str) -> tuple[str, int | None]:
+    """``index:T`` -> ("index", T); a behaviour name -> (name, None)."""
+    from probe.labels import LABELS
+
+    if text.startswith("index:"):
+        try:
+            t = int(text.split(":", 1)[1])
+        except ValueError:
+            raise ProbeError(f"--reference index:T needs an integer T, got {text!r}") from None
+        return "index", t
+    if text not in LABELS:
+        raise ProbeError(f"unknown reference {text!r}: use one of {', '.join(LABELS)} or index:T")
+    return text, None
+
+
+def row_of_index(index, t: int) -> int:
+    """Row of the segment that starts at dataset index t (ProbeError when none does)."""
+    n = len(index.end_of)
+    if not 0 <= t < n:
+        raise ProbeError(f"index:{t} is outside the dataset (0..{n - 1})")
+    row = int(np.searchsorted(index.starts, t))
+    if row >= len(index.starts) or index.starts[row] != t:
+        raise ProbeError(f"index:{t} is the last state of its trajectory: no segment starts there")
+    return row
+
+
+def where(data: dict, t: int) -> dict:
+    """Where dataset index t lies: trajectory number, step in it, start (x, y)."""
+    starts, _ = datasets.dataset_bounds(data)
+    traj = int(np.searchsorted(starts, t, side="right") - 1)
+    xy = data["qpos"][t, :2]
+    return {"dataset_index": int(t), "trajectory": traj, "step_in_trajectory": int(t - starts[traj]),
+            "start_xy": [round(float(xy[0]), 3), round(float(xy[1]), 3)]}
+
+
+def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
+    """Centred qpos of the k-step segment at t (states t .. min(t + k, trajectory end))."""
+    from probe.neighbours import segment_qpos
+
+    return segment_qpos(data["qpos"], int(t), int(min(t + k, index.end_of[t])))
+
+
+def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list[list[dict]] | None,
+                  env_name: str, summary: str | None, timings: dict) -> dict:
+    """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless ``video_rows`` is None) ``.mp4``
+    plus a PNG of its middle frame; fills ``timings`` (seconds per output)."""
+    from viz import render, rerun_humanoid, viser_scene
+
+    dt = rerun_humanoid.env_dt(env_name)
+    written = {}
+    t0 = time.perf_counter()
+    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, summary=summary, env_name=env_name)
+    timings["rrd_s"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    written["viser"] = viser_scene.write_viser(out_dir / f"{stem}.viser", out_dir / f"{stem}.html", groups, dt,
+                                               env_name=env_name)
+    written["html"] = {"path": str(out_dir / f"{stem}.html")}
+    timings["viser_s"] = round(time.perf_counter() - t0, 2)
+    if video_rows is not None:
+        t0 = time.perf_counter()
+        T = max(len(c["qpos"]) for row in video_rows for c in row)
+        written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=1.0 / dt, png_frame=T // 2,
+                                          png_path=out_dir / f"{stem}.png")
+        written["png"] = {"path": str(out_dir / f"{stem}.png"), "frame": T // 2}
+        timings["mp4_s"] = round(time.perf_counter() - t0, 2)
+    return written
+
+
+def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref: int, ref_labels: list[str],
+                     loc: dict, video_neighbours: int) -> tuple[list[dict], list[list[dict]]]:
+    """Replay groups (one per method: the reference, then its neighbours, each centred at its
+    own start over the method's own k) and the video rows (the reference and the first
+    ``video_neighbours`` neighbours, captioned) of ``probe neighbours``' results."""
+    from viz.rerun_humanoid import REFERENCE_COLOR, neighbour_color
+
+    groups, video_rows = [], []
+    for m, res in results.items():
+        humans = [dict(slot="reference", qpos=window_qpos(data, index, t_ref, ks[m]), color=REFERENCE_COLOR,
+                       info=dict(role="reference", dataset_index=t_ref, labels=ref_labels, start_xy=loc["start_xy"]))]
+        for n in res["neighbours"]:
+            humans.append(dict(slot=f"n{n['rank']:02d}", qpos=window_qpos(data, index, n["dataset_index"], ks[m]),
+                               color=neighbour_color(n["rank"] - 1),
+                               info=dict(role="neighbour", rank=n["rank"], dataset_index=n["dataset_index"],
+                                         similarity=n["similarity"], labels=n["labels"], start_xy=n["start_xy"])))
+        groups.append(dict(name=m, title=m, humanoids=humans))
+        video_rows.append([dict(qpos=h["qpos"], color=h["color"],
+                                caption=(f"{m} reference {t_ref}" if i == 0 else
+                                         f"#{i} idx {h['info']['dataset_index']} sim {h['info']['similarity']:.3f}")
+                                + ("\n" + ",".join(h["info"]["labels"]) if h["info"]["labels"] else ""))
+                           for i, h in enumerate(humans[:1 + video_neighbours])])
+    return groups, video_rows
+
+
+def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path | None = None, k: int | None = None,
+                   out: str | Path = "runs", video: bool = True) -> dict:
+    """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start.
+
+    Returns ``{"t", "k", "where", "labels", "scores", "states", "written" (output name ->
+    facts with ``path``), "timings_s"}``.
+    """
+    from probe import config, labels as labelling
+    from probe.segments import SegmentIndex
+    from viz import rerun_humanoid
+
+    kind, t = parse_reference(segment)
+    if kind != "index":
+        raise ProbeError(f"replay takes index:T, got {segment!r} (named behaviours: use probe neighbours)")
+    ref, data, _ = load_humanoid_dataset(env, dataset)
+    family = datasets.env_family(ref.name)
+    k = k or config.config_for(family if family in config.FAMILIES else "humanoidmaze")["k"]
+    if k < 1:
+        raise ProbeError(f"--k must be at least 1, got {k}")
+    index = SegmentIndex(data, k, 1)
+    row = row_of_index(index, t)
+    loc = where(data, t)
+    starts = index.starts[row:row + 1]
+    seg = labelling.label_windows(labelling.step_features(data["qpos"], data["qvel"], index.end_of),
+                                  starts, index.goal_indices(starts, k), k)
+    labs = seg.names_at(0)
+    qpos = window_qpos(data, index, t, k)
+    groups = [dict(name="segment", title=f"index:{t}", humanoids=[dict(
+        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR,
+        info=dict(dataset_index=t, labels=labs, start_xy=loc["start_xy"]))])]
+    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=f"index {t}\n{','.join(labs)}")]]
+    timings: dict = {}
+    t0 = time.perf_counter()
+    written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
+                            rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings)
+    timings["total_s"] = round(time.perf_counter() - t0, 2)
+    return {"t": t, "k": k, "where": loc, "labels": labs, "scores": seg.scores_at(0), "states": len(qpos),
+            "written": written, "timings_s": timings}
