@@ -89,6 +89,11 @@ AGENTS = ("hiql", "hiql+carl", "hgcbc", "hgcbc+carl",
           "hiql+single-action-carl", "hiql+multi-action-idm", "hiql+single-action-idm")
 HIQL_COMMON = dict(
     SHARED,
+    # "separate": every network initialised from its own (seed, name) generator and the
+    # auxiliary segments drawn from their own stream, so that two agents with one seed share
+    # weights and HIQL batches (common random numbers, issue 13). Runs made before this
+    # read as "shared" (one generator for everything) and are not resumed by this version.
+    random_streams="separate",
     actor_hidden=(512, 512, 512),  # OGBench actor_hidden_dims (its actors have a constant unit std, const_std)
     value_hidden=(512, 512, 512),  # OGBench value_hidden_dims; φ uses the same (paper: φ (512, 512, 512))
     tau_target=0.005,  # target network smoothing coefficient (paper table; OGBench tau)

@@ -129,8 +129,15 @@ class AgentBatcher:
                       for key in ("rewards", "masks")})
         return batch
 
-    def sample(self, rng: np.random.Generator, batch_size: int, aux: bool = False, single: bool = False) -> dict:
-        """One training batch; with ``aux``, the segment part too (``aux_goals``, ``aux_actions``)."""
+    def sample(self, rng: np.random.Generator, batch_size: int, aux: bool = False, single: bool = False,
+               aux_rng: np.random.Generator | None = None) -> dict:
+        """One training batch; with ``aux``, the segment part too (``aux_goals``, ``aux_actions``).
+
+        ``aux_rng``: the generator of the segment part's own draws (default ``rng``). Training
+        passes a stream of its own (:func:`aux_stream`), so that an agent with an auxiliary
+        objective sees the same HIQL batches as the same agent without it (common random
+        numbers for paired comparisons).
+        """
         idx = self.sampler.sample(rng, batch_size)
         batch = self.gather(idx)
         if not aux:
@@ -138,10 +145,24 @@ class AgentBatcher:
         if self.segments is None:
             raise ProbeError("this batcher was built without segments (with_segments=False): no auxiliary part")
         interior = self.cfg.get("interior", True)
+        aux_rng = rng if aux_rng is None else aux_rng
         if self.aux_batcher is not None:
-            seg = self.aux_batcher.sample(rng, batch_size, single=single, interior=interior)
+            seg = self.aux_batcher.sample(aux_rng, batch_size, single=single, interior=interior)
             batch["aux_observations"] = seg["s"]
         else:
-            seg = self.segments.sample_at(rng, idx["t"], single=single, interior=interior)
+            seg = self.segments.sample_at(aux_rng, idx["t"], single=single, interior=interior)
         batch.update(aux_goals=seg["g"], aux_actions=seg["a"])
         return batch
+
+
+AUX_STREAM = 0xA0C  # spawn key of the auxiliary sampler's stream (any constant other runs do not use)
+
+
+def aux_stream(seed: int, step: int) -> np.random.Generator:
+    """The auxiliary sampler's generator at one training step: a function of (seed, step) only.
+
+    Being stateless, it needs no checkpoint of its own: a resumed run draws the same segments
+    as an uninterrupted one, and the main sampler's stream is untouched by the auxiliary draws.
+    """
+    return np.random.default_rng([int(seed), AUX_STREAM, int(step)])
+

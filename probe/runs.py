@@ -35,10 +35,10 @@ AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "strid
                        "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
                        "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
                        "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision",
-                       "idm_reduction")
+                       "idm_reduction", "random_streams")
 # Identity keys added after runs already existed: a saved config (or a config) without one
 # means this value.
-LATER_IDENTITY_DEFAULTS = {"precision": "fp32", "idm_reduction": "mean"}
+LATER_IDENTITY_DEFAULTS = {"precision": "fp32", "idm_reduction": "mean", "random_streams": "shared"}
 
 def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
     """``<out>/<dataset>/<method>/seed<S>``."""

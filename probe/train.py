@@ -69,14 +69,15 @@ def validation_loss(model, batches: list[dict]) -> float | None:
     return float(np.mean(losses))
 
 
-def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator], dict],
+def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int], dict],
         sample_val: Callable[[np.random.Generator], dict] | None, cfg: dict, directory: Path,
         identity_keys: tuple[str, ...], after_step: Callable[[], None] | None = None, progress: bool = True,
         desc: str | None = None, position: int | None = None, device: str = "cpu") -> dict:
     """Train (or resume) ``model`` to ``cfg['steps']`` in ``directory``; returns the final metrics row.
 
     ``model.loss(batch)`` returns ``(loss, info)``, ``info`` a dict of detached 0-d tensors
-    with the total as ``info['loss']``. ``sample_batch(rng)`` draws a training batch from the
+    with the total as ``info['loss']``. ``sample_batch(rng, step)`` draws the training batch of
+    step ``step`` (0-based) from the
     run's sampler RNG (seeded by ``cfg['seed']``, checkpointed); ``sample_val(rng)`` draws one
     of the ``cfg['eval_batches']`` fixed validation batches (or None: no validation loss).
     ``after_step()`` runs after every optimiser step (the agents' target update).
@@ -111,7 +112,7 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator], di
                dynamic_ncols=True, position=position, leave=position is None)
     try:
         while step < total:
-            batch = sample_batch(rng)
+            batch = sample_batch(rng, step)
             with precision:
                 loss, info = model.loss(batch)
             opt.zero_grad(set_to_none=True)
@@ -178,7 +179,8 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
     model = build_method(method, cfg["obs_dim"], cfg["action_dim"], cfg, window_len=index.window_len).to(device)
 
     def sampler(source):
-        return lambda rng: source.sample(rng, cfg["batch_size"], single=model.single, interior=cfg["interior"])
+        return lambda rng, step=None: source.sample(rng, cfg["batch_size"], single=model.single,
+                                                    interior=cfg["interior"])
 
     return fit(model, sampler(batcher), sampler(val) if val is not None else None, cfg, directory, IDENTITY_KEYS,
                progress=progress, desc=f"{method} seed{cfg['seed']}", position=position, device=device)
@@ -195,7 +197,7 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
     goal sampler's RNG, so an interrupted run ends bit-identical to an uninterrupted one.
     """
     from models.agents import build_agent
-    from probe.goal_sampling import AgentBatcher
+    from probe.goal_sampling import AgentBatcher, aux_stream
 
     cfg = _with_sizes(cfg, train_data, agent=agent_name, method=agent_name)
     torch.manual_seed(cfg["seed"])
@@ -204,8 +206,14 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
     batcher = AgentBatcher(train_data, cfg, device, with_segments=aux, aux_data=aux_data)
     val = _validation_sampler(lambda: AgentBatcher(val_data, cfg, device, with_segments=aux), val_data)
 
-    def sampler(source):
-        return lambda rng: source.sample(rng, cfg["batch_size"], aux=aux, single=agent.single)
+    def sample_batch(rng, step):
+        # the auxiliary segments come from their own stream (common random numbers): an agent
+        # with an auxiliary objective sees the same HIQL batches as the agent without it
+        return batcher.sample(rng, cfg["batch_size"], aux=aux, single=agent.single,
+                              aux_rng=aux_stream(cfg["seed"], step) if aux else None)
 
-    return fit(agent, sampler(batcher), sampler(val) if val is not None else None, cfg, directory,
+    def sample_val(rng):
+        return val.sample(rng, cfg["batch_size"], aux=aux, single=agent.single)
+
+    return fit(agent, sample_batch, sample_val if val is not None else None, cfg, directory,
                AGENT_IDENTITY_KEYS, after_step=agent.update_target, progress=progress, desc=agent_name, device=device)

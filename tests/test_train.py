@@ -114,7 +114,7 @@ class _Line(torch.nn.Module):
         return loss, {"loss": loss.detach(), "max_err": err.detach().max()}
 
 
-def _line_batch(rng):
+def _line_batch(rng, step=None):
     x = torch.as_tensor(rng.standard_normal((8, 3)), dtype=torch.float32)
     return {"x": x, "y": x @ torch.tensor([1.0, -2.0, 0.5])}
 

@@ -8,11 +8,18 @@ from models.agents.hiql import HIQL
 
 
 def build_agent(obs_dim: int, action_dim: int, cfg: dict) -> HierarchicalAgent:
-    """The agent named by ``cfg['base']`` (``hiql`` or ``hgcbc``), auxiliary objective ``cfg['aux']``."""
+    """The agent named by ``cfg['base']`` (``hiql`` or ``hgcbc``), auxiliary objective ``cfg['aux']``.
+
+    With ``cfg['seed']``, every network is initialised from its own (seed, name) generator
+    (:meth:`HierarchicalAgent.initialise`).
+    """
     classes = {"hiql": HIQL, "hgcbc": HGCBC}
     if cfg["base"] not in classes:
         raise ValueError(f"unknown agent {cfg['base']!r}")
-    return classes[cfg["base"]](obs_dim, action_dim, cfg)
+    agent = classes[cfg["base"]](obs_dim, action_dim, cfg)
+    if cfg.get("seed") is not None:
+        agent.initialise(int(cfg["seed"]))  # per-network seeds: common random numbers across agents
+    return agent
 
 
 __all__ = ["HGCBC", "HIQL", "HierarchicalAgent", "build_agent"]

@@ -9,12 +9,19 @@ sync inside a training step; the training loop converts them when it logs).
 
 from __future__ import annotations
 
+import hashlib
+
 import torch
 from torch import nn
 
 from models.agents.common import GaussianActor, GoalRep, length_normalize, ogbench_init
 from models.objectives import build_method
 from probe.segments import window_len
+
+
+def component_seed(seed: int, name: str) -> int:
+    """A torch seed for one named network of a run with ``seed`` (stable across versions and platforms)."""
+    return int.from_bytes(hashlib.sha256(f"{int(seed)}/{name}".encode()).digest()[:8], "little") & (2**63 - 1)
 
 
 class HierarchicalAgent(nn.Module):
@@ -40,6 +47,28 @@ class HierarchicalAgent(nn.Module):
         self.low_actor.reset_parameters()
         if self.aux is not None:
             self.aux.phi = self.goal_rep
+
+    def components(self) -> dict[str, nn.Module]:
+        """The separately initialised networks, by name (the auxiliary objective's own heads
+        without the shared φ). Subclasses add theirs (HIQL: the value heads)."""
+        parts = {"goal_rep": self.goal_rep, "high_actor": self.high_actor, "low_actor": self.low_actor}
+        if self.aux is not None:
+            parts.update({f"aux_{n}": m for n, m in self.aux.named_children() if n != "phi" and m is not None})
+        return parts
+
+    def initialise(self, seed: int) -> None:
+        """OGBench's init for every component, each from its own generator seeded by (seed, name).
+
+        Common random numbers for paired comparisons: two agents built with the same seed start
+        from the same weights in every network they share with the same shape (HIQL and
+        HIQL+CARL at one rep_dim: φ, both actors, the value heads), whatever else either has.
+        """
+        for name, module in self.components().items():
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(component_seed(seed, name))
+                ogbench_init(module)
+                if isinstance(module, GaussianActor):
+                    module.reset_parameters()
 
     @property
     def single(self) -> bool:

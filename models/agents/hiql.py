@@ -30,6 +30,15 @@ class HIQL(HierarchicalAgent):
         self.target_value = copy.deepcopy(self.value)
         self.target_value.requires_grad_(False)
 
+    def components(self) -> dict:
+        """φ, the actors and the auxiliary heads (see the base class), plus the online value heads."""
+        return dict(super().components(), value=self.value)
+
+    def initialise(self, seed: int) -> None:
+        """The base class's per-component init; the target heads start as a copy of the online ones."""
+        super().initialise(seed)
+        self.target_value.load_state_dict(self.value.state_dict())
+
     def v(self, s: torch.Tensor, g: torch.Tensor, target: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """(V_1, V_2)(s, φ(s, g)) from the online or the target heads."""
         heads = self.target_value if target else self.value
