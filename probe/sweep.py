@@ -137,11 +137,26 @@ def run_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: 
            "steps": trial.spec.steps, "batch_size": trial.spec.batch_size, "dataset": ref.name,
            "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
            "train_wall_s": rows[-1].get("wall_s") if rows else None,
-           "this_run_s": round(time.perf_counter() - t0, 2), "run_dir": str(directory)}
+           "this_run_s": round(time.perf_counter() - t0, 2), "run_dir": str(directory), "code": code_version()}
     pio.write_json_atomic(directory / "trial.json", out)
     if results is not None:
         copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
     return out
+
+
+def code_version() -> dict:
+    """Where the running probe package lives and its git commit (None outside a git checkout)."""
+    import subprocess
+
+    import probe
+
+    root = Path(probe.__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"root": str(root), "commit": commit}
 
 
 def copy_small_files(directory: Path, dest: Path) -> None:
