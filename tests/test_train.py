@@ -120,7 +120,9 @@ def _line_batch(rng, step=None):
 
 
 def test_fit_calls_the_hook_every_step_logs_window_means_and_resumes(tmp_path):
-    cfg = dict(method="line", seed=3, steps=60, lr=0.05, eval_interval=30, checkpoint_interval=30, eval_batches=2)
+    # a config that a checkpoint reader accepts (a known method, k, stride and sizes); the model is a toy
+    cfg = dict(method="single-action-idm", k=1, stride=1, obs_dim=3, action_dim=1, seed=3, steps=60, lr=0.05,
+               eval_interval=30, checkpoint_interval=30, eval_batches=2)
     calls = []
     full = fit(_Line(), _line_batch, _line_batch, cfg, tmp_path / "full", ("method", "seed"),
                after_step=lambda: calls.append(1), progress=False)
