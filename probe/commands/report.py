@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from probe.commands._common import writable_dir
+
 NAME = "report"
-HELP = "report.md, report.json and curves.png from finished trials: mean ± 95 % CI over seeds, paired differences"
+HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-percent CI over seeds, paired differences"
 
 
 def configure(p) -> None:
@@ -12,7 +14,7 @@ def configure(p) -> None:
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="the sweep spec: its compare pair, the paper's numbers and its name as the title")
     p.add_argument("--compare", default=None, metavar="A,B", help="paired difference A − B (default: the spec's)")
-    p.add_argument("--dest", default=None, metavar="DIR", help="output directory (default: the first DIR)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: the first DIR)")
 
 
 def run(args) -> int:
