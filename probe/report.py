@@ -156,11 +156,18 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                 per_task.setdefault(f"task{row['task_id']}", []).append(100.0 * row["success"])
         tasks[arm] = {name: mean_ci(v) for name, v in sorted(per_task.items())}
     walls = [t["record"].get("train_wall_s") for t in trials if t["record"].get("train_wall_s") is not None]
+    per_step = [t["record"]["train_wall_s"] / t["record"]["steps"] * 1024 / t["record"]["batch_size"] for t in trials
+                if t["record"].get("train_wall_s") and t["record"].get("steps") and t["record"].get("batch_size")]
+    eval_s = [row.get("wall_s") for t in trials for row in t["evals"].values() if row.get("wall_s") is not None]
     out = {"confidence": CONFIDENCE, "interval": "two-sided Student t over seeds", "arms": arms, "steps": steps,
            "final_step": final_step, "summary": summary, "tasks": tasks,
            "seeds": {arm: sorted(t["seed"] for t in by_arm[arm]) for arm in arms},
            "wall": {"trials": len(walls), "train_wall_s_mean": float(np.mean(walls)) if walls else None,
-                    "train_wall_s_total": float(np.sum(walls)) if walls else None},
+                    "train_wall_s_total": float(np.sum(walls)) if walls else None,
+                    "eval_wall_s_mean": float(np.mean(eval_s)) if eval_s else None,
+                    # the paper's budget, 1M steps x batch 1024, assuming a step's cost grows linearly
+                    # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
+                    "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None},
            "paper": {k: list(v) for k, v in paper.items()}}
     if compare:
         a, b = compare
@@ -217,9 +224,16 @@ def report_markdown(rep: dict, title: str) -> str:
         lines.append(f"| {step} | " + " | ".join(_fmt(rep["summary"][arm][str(step)]) for arm in rep["arms"]) + " |")
     wall = rep["wall"]
     if wall["trials"]:
-        lines += ["", f"Training wall time: {wall['train_wall_s_mean']:.0f} s per trial on average, "
-                      f"{wall['train_wall_s_total'] / 3600:.2f} h summed over {wall['trials']} trials "
-                      "(evaluation not included)."]
+        lines += ["", "## Cost on this machine", "",
+                  f"- training: {wall['train_wall_s_mean']:.0f} s per trial on average, "
+                  f"{wall['train_wall_s_total'] / 3600:.2f} h summed over {wall['trials']} trials",
+                  f"- one evaluation (all tasks × episodes): {wall['eval_wall_s_mean']:.0f} s on average"
+                  if wall.get("eval_wall_s_mean") else "- evaluation: not timed"]
+        if wall.get("paper_budget_s_per_trial"):
+            days = wall["paper_budget_s_per_trial"] / 86400
+            lines.append(f"- the paper's budget (1M steps × batch 1024, step cost taken as linear in the batch): "
+                         f"~{days:.1f} days per trial, ~{days * len(rep['arms']) * 8:.0f} days for "
+                         f"{len(rep['arms'])} arms × 8 seeds, one trial per core")
     return "\n".join(lines) + "\n"
 
 
