@@ -59,15 +59,19 @@ def n_bins(n_segments: int, bin_size: int) -> int:
     return -(-n_segments // bin_size)
 
 
-def bin_search(sims: np.ndarray, ref_pos: int, bin_size: int, top: int) -> tuple[np.ndarray, np.ndarray]:
+def bin_search(sims: np.ndarray, ref_pos: int, bin_size: int, top: int,
+               allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Best row per bin of ``bin_size`` consecutive rows (the reference's bin excluded), then
     the ``top`` best of those; returns (rows, similarities), best first. Ties go to the
-    earlier row."""
+    earlier row. ``allowed`` (bool per row, e.g. full windows only) leaves the other rows out;
+    a bin with no allowed row gives no match."""
     if bin_size < 1:
         raise ProbeError(f"--bin must be at least 1, got {bin_size}")
     if top < 1:
         raise ProbeError(f"--top must be at least 1, got {top}")
     sims = np.asarray(sims, np.float64)
+    if allowed is not None:
+        sims = np.where(allowed, sims, -np.inf)
     n = len(sims)
     nb = n_bins(n, bin_size)
     padded = np.full(nb * bin_size, -np.inf)
@@ -76,7 +80,7 @@ def bin_search(sims: np.ndarray, ref_pos: int, bin_size: int, top: int) -> tuple
     best_in_bin = np.argmax(grid, axis=1)
     rows = np.arange(nb) * bin_size + best_in_bin
     vals = grid[np.arange(nb), best_in_bin]
-    keep = np.arange(nb) != ref_pos // bin_size
+    keep = (np.arange(nb) != ref_pos // bin_size) & np.isfinite(vals)
     rows, vals = rows[keep], vals[keep]
     order = np.lexsort((rows, -vals))[:top]  # by similarity, descending; ties: earlier row
     return rows[order], vals[order]
@@ -196,27 +200,44 @@ def bin_warnings(bins: int, bin_size: int, top: int, k: int, auto: bool) -> list
     return warnings
 
 
+def full_windows(index, k: int) -> np.ndarray:
+    """(segments,) bool: the segment's k-step window ends inside its trajectory (t + k at or
+    before the trajectory's last state), so it holds all k + 1 states."""
+    starts = np.asarray(index.starts, np.int64)
+    return starts + k <= np.asarray(index.end_of)[starts]
+
+
 def search(unit: np.ndarray, seg, index, qpos: np.ndarray, ref_row: int, bin_size: int,
-           top: int) -> tuple[list[dict], np.ndarray, int]:
+           top: int, allowed: np.ndarray | None = None, k: int | None = None) -> tuple[list[dict], np.ndarray, int]:
     """The top neighbours of ``ref_row`` in unit-length embeddings: report entries (rank, row,
-    dataset index, similarity, labels, overlap with the reference, start (x, y)), their rows,
-    and how many overlap the reference's window."""
-    rows, vals = bin_search(cosine_to(unit, ref_row), ref_row, bin_size, top)
+    dataset index, similarity, labels, overlap with the reference, start (x, y) and, with
+    ``k``, ``states`` in the window and ``truncated``), their rows, and how many overlap the
+    reference's window. ``allowed``: rows that may match (:func:`bin_search`)."""
+    rows, vals = bin_search(cosine_to(unit, ref_row), ref_row, bin_size, top, allowed)
     over = overlaps(seg.starts, seg.goals, ref_row, rows)
     neigh = [dict(rank=r + 1, row=int(row), dataset_index=int(index.starts[row]), similarity=round(float(v), 5),
                   labels=seg.names_at(int(row)), overlaps_reference=bool(o),
                   start_xy=[round(float(x), 3) for x in qpos[index.starts[row], :2]])
              for r, (row, v, o) in enumerate(zip(rows, vals, over))]
+    if k is not None:
+        from probe.replay import window_facts
+
+        for n in neigh:
+            facts = window_facts(index, n["dataset_index"], k)
+            n.update(states=facts["states"], truncated=facts["truncated"])
     return neigh, rows, int(over.sum())
 
 
 def label_agreement(unit: np.ndarray, seg, index, label: str, rows: np.ndarray, n_references: int, bin_size: int,
-                    top: int, base_rate: float) -> dict:
+                    top: int, base_rate: float, allowed: np.ndarray | None = None) -> dict:
     """Share of the neighbour ``rows`` carrying ``label``, and its spread over the ``n_references``
-    best-fitting references of the label (at most one per bin), against the base rate."""
+    best-fitting references of the label (at most one per bin; only ``allowed`` rows, when
+    given, as references and as matches), against the base rate."""
     j = seg.column(label)
-    refs = pick_references(seg.scores[:, j], seg.labels[:, j], n_references, bin_size)
-    scores = [agreement(seg.labels, bin_search(cosine_to(unit, int(r)), int(r), bin_size, top)[0], j) for r in refs]
+    labelled = seg.labels[:, j] if allowed is None else seg.labels[:, j] & allowed
+    refs = pick_references(seg.scores[:, j], labelled, n_references, bin_size)
+    scores = [agreement(seg.labels, bin_search(cosine_to(unit, int(r)), int(r), bin_size, top, allowed)[0], j)
+              for r in refs]
     return dict(agreement=agreement(seg.labels, rows, j), base_rate=base_rate, references=len(refs),
                 mean=float(np.mean(scores)), std=float(np.std(scores)), min=float(np.min(scores)),
                 max=float(np.max(scores)), reference_indices=[int(index.starts[r]) for r in refs],
@@ -224,11 +245,15 @@ def label_agreement(unit: np.ndarray, seg, index, label: str, rows: np.ndarray, 
 
 
 def summary_markdown(spec: str, t_ref: int, loc: dict, ref_labels: list[str], bin_size: int, results: dict,
-                     base: dict) -> str:
-    """The agreement table as markdown (shown beside the replays in the recording)."""
-    lines = [f"# neighbours of {spec}",
+                     base: dict, dataset: str = "") -> str:
+    """The agreement table as markdown (shown beside the replays in the recording), with the
+    dataset line and the count of truncated windows per method."""
+    truncated = {m: sum(bool(n.get("truncated")) for n in r["neighbours"]) for m, r in results.items()}
+    lines = [f"# neighbours of {spec}"] + ([f"dataset: {dataset}"] if dataset else []) + [
              f"reference: dataset index {t_ref} (trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}), "
              f"labels: {', '.join(ref_labels) or 'none'}; bins of {bin_size}; every replay centred at its own start.",
+             "truncated windows (run past their trajectory's end, shorter than k + 1 states): "
+             + ", ".join(f"{m} {c} of {len(results[m]['neighbours'])}" for m, c in truncated.items()),
              "", "| method | label | agreement | mean over references | base rate |", "|---|---|---|---|---|"]
     for m, res in results.items():
         for lab, a in res["label_agreement"].items():
@@ -256,18 +281,23 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                     methods: tuple[str, ...] | list[str] = ("carl", "random"), top: int = 30,
                     bin_option: int | str = PAPER_BIN, references: int = 20, seed: int = 0, out: str | Path = "runs",
                     device: str = "cpu", progress: bool = False, video: bool = True,
+                    full_windows_only: bool = False, fps: float | None = None,
                     log: Callable[[str], None] | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
-    ``bin_option`` an integer or ``auto``. ``log`` receives progress lines (dataset,
-    reference, warnings, bins) as they arise. Returns ``{"report": <neighbours.json>,
-    "table": <one row per method and label>, "written": <output name -> facts with path>,
-    "json": <path of neighbours.json>}``.
+    ``bin_option`` an integer or ``auto``. By default every segment may match and windows
+    that run past their trajectory's end are marked ``truncated`` (json, captions, viewers);
+    ``full_windows_only`` searches (and picks references among) full k-step windows only, as
+    the paper's "every k step segment" reads. ``fps`` None: the mp4 plays in real time.
+    ``log`` receives progress lines (dataset, reference, warnings, bins) as they arise.
+    Returns ``{"report": <neighbours.json>, "table": <one row per method and label>,
+    "written": <output name -> facts with path>, "json": <path of neighbours.json>,
+    "groups": <the replay groups>, "env_name": <the env replaying them>}``.
     """
     from probe import config, datasets, labels as labelling
     from probe.replay import load_humanoid_dataset, neighbour_groups, parse_reference, row_of_index, where, \
-        write_replays
+        window_facts, write_replays
     from viz.rerun_humanoid import humanoid_env_for
 
     log = log or (lambda _line: None)
@@ -320,10 +350,13 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     t0 = time.perf_counter()
     base = seg.base_rates()
     results, table = {}, []
+    allowed = full_windows(index, k) if full_windows_only else None
+    if allowed is not None:
+        log(f"full windows only: {int(allowed.sum())} of {n_seg} segments hold all k + 1 = {k + 1} states")
     for m, (emb, info, _) in per_method.items():
         unit = normalise(emb)
-        neigh, rows, n_over = search(unit, seg, index, data["qpos"], ref_row, bin_size, top)
-        agree = {lab: label_agreement(unit, seg, index, lab, rows, references, bin_size, top, base[lab])
+        neigh, rows, n_over = search(unit, seg, index, data["qpos"], ref_row, bin_size, top, allowed, ks[m])
+        agree = {lab: label_agreement(unit, seg, index, lab, rows, references, bin_size, top, base[lab], allowed)
                  for lab in target_labels}
         table += [{"method": m, "label": lab, "agreement": a["agreement"], "references": a["references"],
                    "mean_agreement": a["mean"], "std": a["std"], "base_rate": base[lab]} for lab, a in agree.items()]
@@ -332,22 +365,26 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
 
     groups, video_rows = neighbour_groups(results, {m: v[1]["k"] for m, v in per_method.items()}, data, index,
                                           t_ref, seg.names_at(ref_row), loc, VIDEO_NEIGHBOURS)
-    summary = summary_markdown(reference, t_ref, loc, seg.names_at(ref_row), bin_size, results, base)
+    dataset_line = f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}"
+    summary = summary_markdown(reference, t_ref, loc, seg.names_at(ref_row), bin_size, results, base, dataset_line)
     out_dir = out / ref.name / "neighbours" / ref_name
     written = write_replays(out_dir, "neighbours", groups, video_rows if video else None, humanoid_env_for(ref.name),
-                            summary, timings)
+                            summary, timings, fps=fps, progress=progress)
 
     timings["total_s"] = round(time.perf_counter() - t_start, 2)
     report = dict(
         dataset=dict(name=ref.name, path=str(ref.train_path), source=ref.source, sha256=sha,
                      steps=int(len(data["observations"]))),
         reference=dict(spec=reference, row=ref_row, k=k, labels=seg.names_at(ref_row),
-                       scores=seg.scores_at(ref_row), **loc),
+                       scores=seg.scores_at(ref_row), **loc, **window_facts(index, t_ref, k)),
         search=dict(segments=n_seg, bin_size=bin_size, bin_option=bin_option, bins=bins, top=top,
-                    references=references, rule=SEARCH_RULE, warnings=warnings),
+                    references=references, rule=SEARCH_RULE, warnings=warnings, full_windows_only=full_windows_only,
+                    full_windows=int(full_windows(index, k).sum()),
+                    truncated_neighbours={m: sum(n["truncated"] for n in r["neighbours"]) for m, r in results.items()}),
         labels=dict(names=list(labelling.LABELS), thresholds=labelling.THRESHOLDS, counts=seg.counts(),
                     base_rates=base),
         methods=results, outputs={k2: v["path"] for k2, v in written.items()}, timings_s=timings,
     )
     pio.write_json_atomic(out_dir / "neighbours.json", report)
-    return {"report": report, "table": table, "written": written, "json": out_dir / "neighbours.json"}
+    return {"report": report, "table": table, "written": written, "json": out_dir / "neighbours.json",
+            "groups": groups, "env_name": humanoid_env_for(ref.name)}

@@ -72,29 +72,48 @@ def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
     return segment_qpos(data["qpos"], int(t), int(min(t + k, index.end_of[t])))
 
 
+def window_facts(index, t: int, k: int) -> dict:
+    """``states`` a k-step window at t holds, ``of`` (k + 1) and ``truncated`` (it runs past its
+    trajectory's end, so it holds fewer than k + 1 states)."""
+    states = int(min(t + k, index.end_of[t]) - t + 1)
+    return {"states": states, "of": int(k + 1), "truncated": states < k + 1}
+
+
+
+REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_replays may write, per stem
+
+
 def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list[list[dict]] | None,
-                  env_name: str, summary: str | None, timings: dict) -> dict:
+                  env_name: str, summary: str | None, timings: dict, fps: float | None = None,
+                  progress: bool = False) -> dict:
     """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless ``video_rows`` is None) ``.mp4``
-    plus a PNG of its middle frame; fills ``timings`` (seconds per output)."""
+    plus a PNG of its middle frame; fills ``timings`` (seconds per output).
+
+    ``fps`` None plays the mp4 in real time (one frame per dataset step, 1 / dt). Files of
+    ``stem`` an earlier run wrote and this one does not (the mp4 and png under ``--no-video``)
+    are removed, so the directory only holds what the new json lists."""
     from viz import render, rerun_humanoid, viser_scene
+    from viz.outputs import prune_outputs
 
     dt = rerun_humanoid.env_dt(env_name)
     written = {}
     t0 = time.perf_counter()
-    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, summary=summary, env_name=env_name)
+    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, summary=summary, env_name=env_name,
+                                              progress=progress)
     timings["rrd_s"] = round(time.perf_counter() - t0, 2)
     t0 = time.perf_counter()
     written["viser"] = viser_scene.write_viser(out_dir / f"{stem}.viser", out_dir / f"{stem}.html", groups, dt,
-                                               env_name=env_name)
+                                               env_name=env_name, progress=progress)
     written["html"] = {"path": str(out_dir / f"{stem}.html")}
     timings["viser_s"] = round(time.perf_counter() - t0, 2)
     if video_rows is not None:
         t0 = time.perf_counter()
         T = max(len(c["qpos"]) for row in video_rows for c in row)
-        written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=1.0 / dt, png_frame=T // 2,
-                                          png_path=out_dir / f"{stem}.png")
+        written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=fps or 1.0 / dt, png_frame=T // 2,
+                                          png_path=out_dir / f"{stem}.png", progress=progress)
         written["png"] = {"path": str(out_dir / f"{stem}.png"), "frame": T // 2}
         timings["mp4_s"] = round(time.perf_counter() - t0, 2)
+    prune_outputs(out_dir, [f"{stem}{s}" for s in REPLAY_SUFFIXES], [Path(v["path"]).name for v in written.values()])
     return written
 
 
@@ -108,24 +127,36 @@ def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref
     groups, video_rows = [], []
     for m, res in results.items():
         humans = [dict(slot="reference", qpos=window_qpos(data, index, t_ref, ks[m]), color=REFERENCE_COLOR,
-                       info=dict(role="reference", dataset_index=t_ref, labels=ref_labels, start_xy=loc["start_xy"]))]
+                       info=dict(role="reference", dataset_index=t_ref, labels=ref_labels, start_xy=loc["start_xy"],
+                                 **window_facts(index, t_ref, ks[m])))]
         for n in res["neighbours"]:
             humans.append(dict(slot=f"n{n['rank']:02d}", qpos=window_qpos(data, index, n["dataset_index"], ks[m]),
                                color=neighbour_color(n["rank"] - 1),
                                info=dict(role="neighbour", rank=n["rank"], dataset_index=n["dataset_index"],
-                                         similarity=n["similarity"], labels=n["labels"], start_xy=n["start_xy"])))
+                                         similarity=n["similarity"], labels=n["labels"], start_xy=n["start_xy"],
+                                         **window_facts(index, n["dataset_index"], ks[m]))))
         groups.append(dict(name=m, title=m, humanoids=humans))
-        video_rows.append([dict(qpos=h["qpos"], color=h["color"],
-                                caption=(f"{m} reference {t_ref}" if i == 0 else
-                                         f"#{i} idx {h['info']['dataset_index']} sim {h['info']['similarity']:.3f}")
-                                + ("\n" + ",".join(h["info"]["labels"]) if h["info"]["labels"] else ""))
-                           for i, h in enumerate(humans[:1 + video_neighbours])])
+        video_rows.append([dict(qpos=h["qpos"], color=h["color"], caption=caption(m, h["info"]))
+                           for h in humans[:1 + video_neighbours]])
     return groups, video_rows
 
 
+def caption(method: str, info: dict) -> str:
+    """Caption of one replay: method and reference index, or rank, index and similarity; its
+    labels; and ``truncated: n of k + 1 states`` when its window runs past its trajectory's end."""
+    head = (f"{method} reference {info['dataset_index']}" if info.get("role") == "reference" else
+            f"#{info['rank']} idx {info['dataset_index']} sim {info['similarity']:.3f}")
+    lines = [head] + ([",".join(info["labels"])] if info.get("labels") else [])
+    if info.get("truncated"):
+        lines.append(f"truncated: {info['states']} of {info['of']} states")
+    return "\n".join(lines)
+
+
 def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path | None = None, k: int | None = None,
-                   out: str | Path = "runs", video: bool = True) -> dict:
-    """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start.
+                   out: str | Path = "runs", video: bool = True, fps: float | None = None,
+                   progress: bool = False) -> dict:
+    """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start;
+    ``fps`` None plays the mp4 in real time.
 
     Returns ``{"t", "k", "where", "labels", "scores", "states", "written" (output name ->
     facts with ``path``), "timings_s"}``.
@@ -150,14 +181,16 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
                                   starts, index.goal_indices(starts, k), k)
     labs = seg.names_at(0)
     qpos = window_qpos(data, index, t, k)
+    facts = window_facts(index, t, k)
+    info = dict(role="reference", dataset_index=t, labels=labs, start_xy=loc["start_xy"], **facts)
     groups = [dict(name="segment", title=f"index:{t}", humanoids=[dict(
-        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR,
-        info=dict(dataset_index=t, labels=labs, start_xy=loc["start_xy"]))])]
-    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=f"index {t}\n{','.join(labs)}")]]
+        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, info=info)])]
+    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=caption("segment", info))]]
     timings: dict = {}
     t0 = time.perf_counter()
     written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
-                            rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings)
+                            rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings,
+                            fps=fps, progress=progress)
     timings["total_s"] = round(time.perf_counter() - t0, 2)
     return {"t": t, "k": k, "where": loc, "labels": labs, "scores": seg.scores_at(0), "states": len(qpos),
-            "written": written, "timings_s": timings}
+            "truncated": facts["truncated"], "written": written, "timings_s": timings}

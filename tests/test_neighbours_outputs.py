@@ -42,7 +42,8 @@ def _groups(qpos):
                 dict(slot="reference", qpos=qpos, color=REFERENCE_COLOR, info=dict(dataset_index=5, labels=["fall"])),
                 dict(slot="n01", qpos=qpos[:-3], color=neighbour_color(0), info=dict(similarity=0.9, labels=[]))]),
             dict(name="random", title="random", humanoids=[
-                dict(slot="reference", qpos=qpos, color=REFERENCE_COLOR)])]
+                dict(slot="reference", qpos=qpos, color=REFERENCE_COLOR),
+                dict(slot="n01", qpos=qpos[:-6], color=neighbour_color(0), info=dict(similarity=0.1, labels=[]))])]
 
 
 def _mujoco_geom_poses(qpos_row):
@@ -87,13 +88,15 @@ def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
     chunks, reader = _chunks(path)
     assert reader.blueprints(), "no blueprint in the recording"
     paths = {str(c.entity_path) for c in chunks}
-    for ent in ("/carl/reference/capsules", "/carl/reference/spheres", "/carl/n01/capsules", "/random/reference/spheres",
-                "/carl/reference", "/carl/floor", "/summary"):
-        assert ent in paths, (ent, sorted(paths))
-    temporal = [c for c in chunks if str(c.entity_path) == "/carl/reference/capsules" and not c.is_static]
+    for view in ("overlay", "grid"):
+        for ent in ("/carl/{v}/reference/capsules", "/carl/{v}/reference/spheres", "/carl/{v}/n01/capsules",
+                    "/random/{v}/reference/spheres", "/carl/{v}/reference", "/carl/{v}/floor"):
+            assert ent.format(v=view) in paths, (ent, sorted(paths))
+    assert {"/summary", "/carl/grid/n01/label", "/carl/grid/n01/cell"} <= paths
+    temporal = [c for c in chunks if str(c.entity_path) == "/carl/overlay/reference/capsules" and not c.is_static]
     frames = sorted(f for c in temporal for f in _column(c, "frame"))
     assert frames == list(range(TINY_K + 1))
-    short = [c for c in chunks if str(c.entity_path) == "/carl/n01/capsules" and not c.is_static]
+    short = [c for c in chunks if str(c.entity_path) == "/carl/grid/n01/capsules" and not c.is_static]
     assert sum(c.num_rows for c in short) == TINY_K + 1 - 3
 
     f = 7
@@ -109,13 +112,75 @@ def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
         np.testing.assert_allclose(t_got, pos - half * zaxis, atol=1e-5)  # rerun capsule origin at one end
         q_xyzw = np.r_[q_wxyz[1:], q_wxyz[:1]]
         assert min(np.abs(q_got - q_xyzw).max(), np.abs(q_got + q_xyzw).max()) < 1e-5
-    static = [c for c in chunks if str(c.entity_path) == "/carl/reference/capsules" and c.is_static][0]
+    static = [c for c in chunks if str(c.entity_path) == "/carl/overlay/reference/capsules" and c.is_static][0]
     np.testing.assert_allclose(_column(static, "Capsules3D:lengths")[0], [2 * c[4] for c in caps], rtol=1e-6)
-    sph_chunk = [c for c in chunks if str(c.entity_path) == "/carl/reference/spheres" and not c.is_static][0]
+    sph_chunk = [c for c in chunks if str(c.entity_path) == "/carl/overlay/reference/spheres" and not c.is_static][0]
     centres = np.array(_column(sph_chunk, "Ellipsoids3D:centers")[_column(sph_chunk, "frame").index(f)])
     np.testing.assert_allclose(centres, [s[1] for s in sphs], atol=1e-5)
-    info = [c for c in chunks if str(c.entity_path) == "/carl/reference" and c.is_static][0]
+    info = [c for c in chunks if str(c.entity_path) == "/carl/overlay/reference" and c.is_static][0]
     assert _column(info, "dataset_index")[0] == [5] and _column(info, "labels")[0] == ["fall"]
+    # the grid places each humanoid in its cell by a static transform of its entity
+    cell = facts["cell_m"]["carl"]
+    tr = [c for c in chunks if str(c.entity_path) == "/carl/grid/n01" and "Transform3D:translation" in
+          c.to_record_batch().schema.names][0]
+    np.testing.assert_allclose(_column(tr, "Transform3D:translation")[0][0], [cell, 0, 0], atol=1e-6)
+
+
+def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, qpos_window):
+    """Read the blueprint back: a Tabs container whose active tab holds the overlay view of each
+    method (origin /<m>/overlay) and whose other tab holds the grid views (origin /<m>/grid)."""
+    from viz.rerun_humanoid import env_dt, write_rrd
+    from viz.rrd_file import read_blueprint
+
+    write_rrd(tmp_path / "x.rrd", _groups(qpos_window), env_dt(), summary="# test")
+    bp = read_blueprint(tmp_path / "x.rrd")
+    tabs = [v for v in bp.values() if v["kind"] == "tabs"]
+    assert len(tabs) == 1 and len(tabs[0]["contents"]) == 2
+    overlay, grid = (bp[c] for c in tabs[0]["contents"])
+    assert tabs[0]["active_tab"] == tabs[0]["contents"][0]
+    assert "overlay" in overlay["name"] and "grid" in grid["name"]
+    assert [bp[v]["origin"] for v in overlay["contents"]] == ["/carl/overlay", "/random/overlay"]
+    assert [bp[v]["origin"] for v in grid["contents"]] == ["/carl/grid", "/random/grid"]
+    assert "reference + top 1" in bp[overlay["contents"][0]]["name"]
+    assert any(v["kind"] == "view" and v["origin"] == "/summary" for v in bp.values())
+
+
+def _spread_groups(data, n=7, steps=40):
+    """One method with n humanoids from far-apart windows of the tiny file, centred at their starts."""
+    from probe.neighbours import segment_qpos
+    from viz.rerun_humanoid import neighbour_color
+
+    starts = np.linspace(0, len(data["qpos"]) - steps - 2, n).astype(int)
+    return [dict(name="carl", humanoids=[dict(slot=f"n{i:02d}", qpos=segment_qpos(data["qpos"], int(t), int(t) + steps),
+                                              color=neighbour_color(i), info=dict(role="neighbour", rank=i + 1,
+                                              dataset_index=int(t), similarity=0.5, labels=[]))
+                                         for i, t in enumerate(starts)])]
+
+
+def test_viser_grid_keeps_every_humanoid_in_its_own_cell(tmp_path, humanoid_file):
+    """Read the .viser file back: in the grid, every humanoid's root (torso) stays in its own cell at
+    every frame, more than BODY_REACH inside its edges, so no two roots come within 2 x BODY_REACH +
+    CELL_GAP of each other and no two bodies overlap; the overlay shares one start."""
+    from viz.rerun_humanoid import BODY_REACH, CELL_GAP, env_dt
+    from viz.viser_scene import node_property, read_viser, scene_layout, write_viser
+
+    groups = _spread_groups(datasets.load_dataset(humanoid_file))
+    facts = write_viser(tmp_path / "g.viser", None, groups, env_dt())
+    cell = facts["cell_m"]["carl"]
+    centres = scene_layout(groups)[0]["grid"]
+    header = read_viser(tmp_path / "g.viser")
+    frames = node_property(header, "/carl/grid/geom00_torso")
+    assert len(frames) == facts["frames"] and frames[0].shape == (7, 3)
+    roots = np.stack(frames)  # (T, H, 3)
+    inside = np.abs(roots[:, :, :2] - centres[None, :, :2]).max(axis=2)
+    assert inside.max() <= cell / 2 - BODY_REACH + 1e-4
+    gaps = np.linalg.norm(roots[:, :, None, :2] - roots[:, None, :, :2], axis=3)
+    gaps[:, np.arange(7), np.arange(7)] = np.inf
+    assert gaps.min() >= 2 * BODY_REACH + CELL_GAP - 1e-4
+    cd = np.abs(centres[:, None, :2] - centres[None, :, :2]).max(axis=2) + np.eye(7) * 1e9
+    assert cd.min() == pytest.approx(cell)  # neighbouring cells are one cell width apart
+    overlay = node_property(header, "/carl/overlay/geom00_torso")[0]
+    assert overlay.shape == (4, 3) and np.allclose(overlay[:, :2], overlay[0, :2], atol=1e-6)  # shared start
 
 
 def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
@@ -133,7 +198,8 @@ def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
     kinds = {m["type"] for _, m in header["messages"]}
     assert "BatchedMeshesMessage" in kinds
     meshes = [m for _, m in header["messages"] if m["type"] == "BatchedMeshesMessage"]
-    assert len(meshes) == 2 * 19 and all(m["name"].startswith(("/carl/", "/random/")) for m in meshes)
+    assert len(meshes) == 4 * 19 and all(m["name"].startswith(("/carl/overlay/", "/carl/grid/", "/random/overlay/",
+                                                                "/random/grid/")) for m in meshes)
     html = (tmp_path / "x.html").read_text()
     assert "__VISER_EMBED_DATA__" in html and html.rstrip().endswith("</html>")
 
@@ -223,15 +289,22 @@ def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
     assert count_frames(out_dir / "neighbours.mp4") == TINY_K + 1
     chunks, _ = _chunks(out_dir / "neighbours.rrd")
     paths = {str(c.entity_path) for c in chunks}
-    assert {"/carl/reference/capsules", "/carl/n04/capsules", "/random/n01/spheres"} <= paths
+    assert {"/carl/overlay/reference/capsules", "/carl/overlay/n03/capsules", "/carl/grid/n04/capsules",
+            "/random/grid/n01/spheres"} <= paths
+    assert "/carl/overlay/n04/capsules" not in paths  # the overlay holds the top three only
     for f in ("neighbours.html", "neighbours.png"):
         assert (out_dir / f).stat().st_size > 1000
-    # a second run reuses the cached embeddings
+    assert set(report["outputs"]) == {"rrd", "viser", "html", "mp4", "png"}
+    # a second run reuses the cached embeddings; --no-video removes the first run's mp4 and png
     assert main(args + ["--no-video"]) == 0
     again = json.loads((out_dir / "neighbours.json").read_text())
     assert again["methods"]["carl"]["run"]["cached"] and again["methods"]["random"]["run"]["cached"]
     assert [n["row"] for n in again["methods"]["carl"]["neighbours"]] == \
         [n["row"] for n in report["methods"]["carl"]["neighbours"]]
+    assert set(again["outputs"]) == {"rrd", "viser", "html"}
+    assert not (out_dir / "neighbours.mp4").exists() and not (out_dir / "neighbours.png").exists()
+    assert sorted(p.name for p in out_dir.iterdir()) == ["neighbours.html", "neighbours.json", "neighbours.rrd",
+                                                          "neighbours.viser"]
 
 
 def test_neighbours_bad_input(humanoid_file, humanoid_runs, tmp_path, capsys):
@@ -258,7 +331,8 @@ def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
     out_dir = tmp_path / "humanoidmaze-medium-navigate-v0" / "replay" / "index-3"
     assert count_frames(out_dir / "replay.mp4") == 9
     chunks, _ = _chunks(out_dir / "replay.rrd")
-    assert "/segment/reference/capsules" in {str(c.entity_path) for c in chunks}
+    paths = {str(c.entity_path) for c in chunks}
+    assert "/segment/overlay/reference/capsules" in paths and not any("/grid" in p for p in paths)
     assert main(["replay", "fall", "--dataset", str(humanoid_file), "--out", str(tmp_path)]) == 2
 
 
@@ -292,10 +366,56 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
     run = tmp_path / "humanoidmaze-medium-navigate-v0" / "carl" / "seed0"
     run.mkdir(parents=True)
     model = build_method("carl", obs_dim, action_dim, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
-    save_checkpoint(run / "checkpoint.pt", model.state_dict(), {}, {}, 0, cfg)
+    save_checkpoint(run / "checkpoint.pt", model.state_dict(), {}, np.random.default_rng(0).bit_generator.state, 0, cfg)
     (run / "config.json").write_text(json.dumps(jsonable_config(cfg)))
     ref = datasets.resolve_dataset(None, humanoid_file)
     per_method, _ = neighbours.method_embeddings(["carl", "random"], tmp_path, ref, data, sha, family, 0,
                                                  progress=False)
     assert per_method["carl"][0].shape[1] == per_method["random"][0].shape[1] == 8
     assert per_method["random"][1]["k"] == TINY_K
+
+
+def test_truncated_windows_are_marked(humanoid_file):
+    """A window that runs past its trajectory's end is marked in the facts, the mp4 caption and the
+    grid label; a full one is not."""
+    from probe.replay import caption, window_facts, window_qpos
+    from viz.rerun_humanoid import grid_label
+
+    data = datasets.load_dataset(humanoid_file)
+    index = SegmentIndex(data, TINY_K, 1)
+    end = int(index.end_of[0])  # last state of the first trajectory
+    late, early = end - 5, 3
+    assert window_facts(index, early, TINY_K) == {"states": TINY_K + 1, "of": TINY_K + 1, "truncated": False}
+    facts = window_facts(index, late, TINY_K)
+    assert facts == {"states": 6, "of": TINY_K + 1, "truncated": True}
+    assert len(window_qpos(data, index, late, TINY_K)) == facts["states"]
+    info = dict(role="neighbour", rank=2, dataset_index=late, similarity=0.8, labels=["fall"], **facts)
+    assert f"truncated: 6 of {TINY_K + 1} states" in caption("carl", info)
+    assert f"TRUNCATED 6/{TINY_K + 1}" in grid_label(info)
+    full = dict(info, **window_facts(index, early, TINY_K))
+    assert "truncated" not in caption("carl", full).lower() and "TRUNCATED" not in grid_label(full)
+
+
+def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_out(humanoid_file, humanoid_runs):
+    """Every neighbour in neighbours.json says whether its window is truncated (t + k past its
+    trajectory's end) and how many states it holds; --full-windows matches full windows only."""
+    from probe.neighbours import find_neighbours
+
+    data = datasets.load_dataset(humanoid_file)
+    index = SegmentIndex(data, TINY_K, 1)
+    for full in (False, True):
+        r = find_neighbours("fall", dataset=humanoid_file, methods=["carl", "random"], top=12, bin_option=TINY_K,
+                            references=2, out=humanoid_runs, video=False, full_windows_only=full)
+        assert r["report"]["reference"]["k"] == TINY_K
+        neigh = r["report"]["methods"]["random"]["neighbours"]
+        for n in neigh:
+            t = n["dataset_index"]
+            assert n["truncated"] == (t + TINY_K > index.end_of[t])
+            assert n["states"] == min(t + TINY_K, index.end_of[t]) - t + 1
+        count = r["report"]["search"]["truncated_neighbours"]["random"]
+        assert count == sum(n["truncated"] for n in neigh)
+        assert r["report"]["search"]["full_windows_only"] is full
+        if full:
+            assert count == 0
+        summary = [g for g in r["groups"] if g["name"] == "random"][0]
+        assert [h["info"]["truncated"] for h in summary["humanoids"][1:]] == [n["truncated"] for n in neigh]

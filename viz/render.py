@@ -6,8 +6,10 @@ Shadows, reflections and multisampling are turned off (measured here: 56 ms -> 2
 
 The scene is the plain OGBench humanoid model (floor, lights; no maze walls), since every
 replay is centred at its own start. A video is a grid of tiles: one row per group
-(method), one column per humanoid (the reference, then its top neighbours); every tile
-uses the same fixed camera looking at the start, so displacements compare across tiles.
+(method), one column per humanoid (the reference, then its top neighbours). Each tile's
+camera follows its humanoid's root in the plane (same distance, azimuth and elevation in
+every tile), so no humanoid walks out of its tile; the floor's checker pattern shows the
+displacement.
 """
 
 from __future__ import annotations
@@ -73,9 +75,11 @@ class TileRenderer:
         self.camera.elevation = CAMERA["elevation"]
         self.width, self.height = width, height
 
-    def render(self, qpos: np.ndarray, color, caption: str = "") -> np.ndarray:
-        """(H, W, 3) uint8 image of the humanoid at ``qpos`` in ``color`` (RGB 0-255)."""
+    def render(self, qpos: np.ndarray, color, caption: str = "", follow: bool = True) -> np.ndarray:
+        """(H, W, 3) uint8 image of the humanoid at ``qpos`` in ``color`` (RGB 0-255); with
+        ``follow`` the camera looks at the root's (x, y), else at the start (0, 0)."""
         m, d = self.model, self.data
+        self.camera.lookat[:2] = qpos[:2] if follow else CAMERA["lookat"][:2]
         rgba = np.append(np.asarray(color[:3], np.float32) / 255.0, 1.0)
         m.geom_rgba[self.body_geoms] = rgba
         d.qpos[:] = qpos
@@ -106,7 +110,7 @@ def add_caption(img: np.ndarray, text: str) -> np.ndarray:
 
 def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE):
     """Yield (H, W, 3) frames of a grid: ``rows[r][c]`` = {"qpos": (T, nq), "color", "caption"}.
-    Shorter replays hold their last pose; the video lasts as long as the longest."""
+    Shorter replays hold their last pose, captioned so; the video lasts as long as the longest."""
     r = TileRenderer(*tile)
     try:
         ncols = max(len(row) for row in rows)
@@ -116,7 +120,8 @@ def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE):
             lines = []
             for row in rows:
                 tiles = [r.render(c["qpos"][min(t, len(c["qpos"]) - 1)], c["color"],
-                                  c.get("caption", "") + (f"\nframe {t}" if j == 0 else ""))
+                                  c.get("caption", "") + (f"\nframe {t}" if j == 0 else "")
+                                  + ("\nwindow ended: last pose held" if t >= len(c["qpos"]) else ""))
                          for j, c in enumerate(row)]
                 tiles += [blank] * (ncols - len(tiles))
                 lines.append(np.concatenate(tiles, axis=1))
@@ -126,9 +131,11 @@ def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE):
 
 
 def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[int, int] = TILE,
-              png_frame: int | None = None, png_path: str | Path | None = None) -> dict:
+              png_frame: int | None = None, png_path: str | Path | None = None, progress: bool = False) -> dict:
     """Render the grid to an H.264 mp4 (through a temp file and a rename); optionally save one
-    frame as a PNG. Returns facts (frames, size)."""
+    frame as a PNG; ``progress`` shows a bar over the frames. Returns facts (frames, size, fps)."""
+    from tqdm import tqdm
+
     import imageio.v2 as imageio
 
     path = Path(path)
@@ -138,7 +145,9 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=8,
                                 ffmpeg_log_level="error")
     try:
-        for i, frame in enumerate(grid_frames(rows, tile)):
+        T = max(len(c["qpos"]) for row in rows for c in row)
+        frames = tqdm(grid_frames(rows, tile), total=T, desc="mp4", unit="frame", disable=not progress, leave=False)
+        for i, frame in enumerate(frames):
             writer.append_data(frame)
             if png_path is not None and i == (png_frame or 0):
                 imageio.imwrite(str(png_path), frame)
@@ -146,7 +155,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     finally:
         writer.close()
     tmp.replace(path)
-    return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None}
+    return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None,
+            "fps": float(fps)}
 
 
 def count_frames(path: str | Path) -> int:

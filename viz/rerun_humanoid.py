@@ -4,11 +4,19 @@ Geometry poses come from MuJoCo's kinematics (``mj_kinematics``) on the env's ow
 for each qpos. Shapes are logged once (static); poses per frame with ``send_columns`` on
 the ``frame`` (sequence) and ``time`` (seconds) timelines.
 
-A *group* is one view (a method): ``{"name": "carl", "title": "CARL", "humanoids":
-[{"slot": "reference", "qpos": (T, nq), "color": (r, g, b), "info": {...}}, ...]}``.
-Entities: ``/<group>/<slot>`` (per-humanoid data as AnyValues), ``/<group>/<slot>/capsules``
-(Capsules3D) and ``/<group>/<slot>/spheres`` (Ellipsoids3D), ``/<group>/floor``, and a
-``/summary`` text document.
+A *group* is one method: ``{"name": "carl", "title": "CARL", "humanoids":
+[{"slot": "reference", "qpos": (T, nq), "color": (r, g, b), "info": {...}}, ...]}``, the
+reference first, every replay centred at its own start. Each group is drawn twice:
+
+* ``/<group>/overlay``: the paper's figure, the reference and its top three neighbours
+  (grey, blue, yellow, red) sharing the reference's start;
+* ``/<group>/grid``: every humanoid in its own square cell (:func:`grid_cells`: wide enough
+  that no root leaves its cell), with a text label (rank, similarity, labels, truncation).
+
+Entities: ``/<group>/<view>/<slot>`` (per-humanoid data as AnyValues; in the grid also its
+cell's Transform3D), ``.../capsules`` (Capsules3D), ``.../spheres`` (Ellipsoids3D),
+``/<group>/grid/<slot>/label`` (a labelled point), ``/<group>/<view>/floor`` and a
+``/summary`` text document. The blueprint opens on the overlays, with the grids one tab away.
 
 rerun capsules run from their origin along +z; MuJoCo's are centred on the geom frame, so
 each capsule's translation is the geom position minus half its length along its z axis.
@@ -31,6 +39,9 @@ REFERENCE_COLOR = (115, 115, 115)  # grey; MuJoCo lighting brightens it
 # Top three as in the paper's figure (blue, yellow, red), then distinct hues.
 TOP_COLORS = [(31, 119, 180), (235, 190, 30), (214, 39, 40)]
 FLOOR_HALF = 2.5  # m, half width of the floor tile drawn under each view
+OVERLAY_HUMANOIDS = 4  # the paper's figure: the reference and its top three neighbours
+BODY_REACH = 0.9  # m a limb can reach from the root in the plane (a fallen humanoid lies ~1.6 m long)
+CELL_GAP = 0.3  # m of floor between two cells' reach
 
 
 def neighbour_color(rank: int) -> tuple[int, int, int]:
@@ -73,6 +84,35 @@ def humanoid_env_for(dataset_name: str) -> str:
     if env_family(dataset_name) == "humanoidmaze" and dataset_name.endswith("-v0") and dataset_name.count("-") >= 3:
         return env_name_for(dataset_name)
     return DEFAULT_ENV
+
+
+def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
+    """Cell width and (n, 3) cell centres of a grid holding every humanoid in its own cell.
+
+    Each replay is centred at its own start, so its root stays within ``reach`` (the largest
+    |x| or |y| of any root over any frame) of its cell's centre; a cell of width
+    ``2 (reach + BODY_REACH) + CELL_GAP`` keeps every body inside its own cell. Cells run in
+    rows of ceil(sqrt(n)), left to right, top to bottom (rank order)."""
+    n = len(humanoids)
+    reach = max(float(np.abs(np.asarray(h["qpos"])[:, :2]).max()) for h in humanoids) if n else 0.0
+    cell = 2 * (reach + BODY_REACH) + CELL_GAP
+    cols = max(1, int(np.ceil(np.sqrt(n))))
+    i = np.arange(n)
+    centres = np.stack([(i % cols) * cell, -(i // cols) * cell, np.zeros(n)], axis=1)
+    return float(cell), centres
+
+
+def grid_label(info: dict | None) -> str:
+    """The text shown beside a humanoid in the grid: rank (or reference), similarity, index,
+    labels, and the truncation of its window."""
+    info = info or {}
+    if info.get("role") == "neighbour":
+        head = f"#{info['rank']} sim {info['similarity']:.3f} idx {info['dataset_index']}"
+    else:
+        head = f"reference idx {info.get('dataset_index', '?')}"
+    labels = ", ".join(info.get("labels") or []) or "no label"
+    tail = f" | TRUNCATED {info['states']}/{info['of']} states" if info.get("truncated") else ""
+    return f"{head} | {labels}{tail}"
 
 
 class HumanoidKinematics:
@@ -176,40 +216,77 @@ def log_humanoid(rec, path: str, kin: HumanoidKinematics, qpos: np.ndarray, colo
 
 
 def write_rrd(path: str | Path, groups: list[dict], dt: float, *, summary: str | None = None,
-              env_name: str = DEFAULT_ENV, app_id: str = "probe-neighbours") -> dict:
-    """Write a rerun recording of humanoid groups (one 3D view per group) to ``path``.
+              env_name: str = DEFAULT_ENV, app_id: str = "probe-neighbours", progress: bool = False) -> dict:
+    """Write a rerun recording of humanoid groups to ``path``: per group an overlay view (the
+    reference and its top three) and a grid view (every humanoid in its own cell), as two tabs
+    of the blueprint (overlays first). ``progress`` shows a bar over the humanoids logged.
 
-    Returns facts: entity paths of the humanoids, frames (the longest replay)."""
-    import rerun as rr
-    import rerun.blueprint as rrb
-
+    Returns facts: entity paths of the humanoids, frames (the longest replay), cell width per group."""
     path = Path(path)
     kin = HumanoidKinematics(env_name)
     with atomic_recording(path, app_id, recording_id=f"{app_id}-{path.parent.name}") as rec:
-        facts = _log_groups(rec, groups, kin, dt, summary)
+        facts = _log_groups(rec, groups, kin, dt, summary, progress)
     return dict(path=str(path), **facts)
 
 
-def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None) -> dict:
+def _floor(rec, path: str, centre, half: float) -> None:
+    import rerun as rr
+
+    rec.log(path, rr.Boxes3D(centers=[[centre[0], centre[1], -0.005]], half_sizes=[[half, half, 0.005]],
+                             colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid), static=True)
+
+
+def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
+                progress: bool = False) -> dict:
     import rerun as rr
     import rerun.blueprint as rrb
+    from tqdm import tqdm
 
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    entities, frames = [], 0
+    entities, frames, cells = [], 0, {}
+    total = sum(min(OVERLAY_HUMANOIDS, len(g["humanoids"])) + len(g["humanoids"]) * (len(g["humanoids"]) > 1)
+                for g in groups)
+    bar = tqdm(total=total, desc="rrd", unit="humanoid", disable=not progress, leave=False)
+    overlays, grids = [], []
     for group in groups:
-        g = group["name"]
-        rec.log(f"/{g}/floor", rr.Boxes3D(centers=[[0, 0, -0.005]], half_sizes=[[FLOOR_HALF, FLOOR_HALF, 0.005]],
-                                          colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid),
-                static=True)
-        for h in group["humanoids"]:
-            ent = f"/{g}/{h['slot']}"
+        g, hs = group["name"], group["humanoids"]
+        title = group.get("title", g)
+        _floor(rec, f"/{g}/overlay/floor", (0.0, 0.0), FLOOR_HALF)
+        for h in hs[:OVERLAY_HUMANOIDS]:
+            ent = f"/{g}/overlay/{h['slot']}"
             frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
             entities.append(ent)
+            bar.update()
+        if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
+            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title))
+            continue
+        cell, centres = grid_cells(hs)
+        cells[g] = cell
+        lo, hi = centres.min(axis=0), centres.max(axis=0)
+        _floor(rec, f"/{g}/grid/floor", (lo + hi)[:2] / 2, float((hi - lo)[:2].max()) / 2 + cell / 2)
+        for h, c in zip(hs, centres):
+            ent = f"/{g}/grid/{h['slot']}"
+            rec.log(ent, rr.Transform3D(translation=c), static=True)
+            rec.log(f"{ent}/cell", rr.LineStrips3D([[[x * cell / 2, y * cell / 2, 0.01] for x, y in
+                                                    ((-1, -1), (1, -1), (1, 1), (-1, 1), (-1, -1))]],
+                                                  colors=[[150, 150, 160, 255]], radii=0.01), static=True)
+            rec.log(f"{ent}/label", rr.Points3D([[-cell / 2 + 0.1, cell / 2 - 0.1, 0.05]], radii=0.04,
+                                                colors=[h["color"]], labels=[grid_label(h.get("info"))],
+                                                show_labels=True), static=True)
+            frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
+            entities.append(ent)
+            bar.update()
+        overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
+                                          name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
+                                               "(grey; blue, yellow, red)"))
+        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each"))
+    bar.close()
     if summary:
         rec.log("/summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
-    views = [rrb.Spatial3DView(origin=f"/{grp['name']}", name=grp.get("title", grp["name"])) for grp in groups]
-    layout = rrb.Horizontal(*views)
+    layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
+    if grids:
+        layout = rrb.Tabs(layout, rrb.Horizontal(*grids, name="grid (every neighbour)"), active_tab=0, name="views")
     if summary:
         layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
     rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded")))
-    return {"entities": entities, "frames": int(frames)}
+    return {"entities": entities, "frames": int(frames), "cell_m": cells}

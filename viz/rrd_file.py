@@ -40,3 +40,33 @@ def record_batches(path: str | Path):
     for chunk in rr.chunk.RrdReader(str(path)).stream():
         batch = chunk.to_record_batch()
         yield str(chunk.entity_path), batch.schema.names, batch
+
+
+CONTAINER_KINDS = {1: "tabs", 2: "horizontal", 3: "vertical", 4: "grid"}  # rerun's ContainerKind values
+
+
+def read_blueprint(path: str | Path) -> dict[str, dict]:
+    """The blueprint of an .rrd file: for each container and view (by blueprint entity path)
+    its ``kind`` (tabs, horizontal, vertical, grid, or ``view``), ``name``, ``contents``
+    (child paths), ``active_tab`` and, for a view, ``origin``."""
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    out: dict[str, dict] = {}
+    first = lambda batch, name: batch.column(name).to_pylist()[-1][0] if name in batch.schema.names else None  # noqa: E731
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            ent, batch = str(chunk.entity_path), chunk.to_record_batch()
+            names = batch.schema.names
+            if "ContainerBlueprint:container_kind" in names:
+                contents = batch.column("ContainerBlueprint:contents").to_pylist()[-1] \
+                    if "ContainerBlueprint:contents" in names else []
+                out[ent] = dict(kind=CONTAINER_KINDS.get(first(batch, "ContainerBlueprint:container_kind"), "?"),
+                                name=first(batch, "ContainerBlueprint:display_name"),
+                                contents=["/" + c.lstrip("/") for c in contents or []],
+                                active_tab=("/" + first(batch, "ContainerBlueprint:active_tab").lstrip("/"))
+                                if "ContainerBlueprint:active_tab" in names else None)
+            elif "ViewBlueprint:space_origin" in names:
+                out[ent] = dict(kind="view", name=first(batch, "ViewBlueprint:display_name"),
+                                origin=first(batch, "ViewBlueprint:space_origin"), contents=[], active_tab=None)
+    return out

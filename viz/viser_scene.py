@@ -2,10 +2,17 @@
 
 A viser server runs on 127.0.0.1 with a free port and no browser; its scene serializer
 records the scene: static meshes once, then per frame the poses of every geom, with an
-``insert_sleep(dt)`` between frames. Each group (method) is laid out side by side along
-+x, ``GROUP_SPACING`` apart, with a floor grid and a label. Per group there is one batched
-mesh per humanoid geom whose instances are the group's humanoids (reference and
-neighbours), coloured per instance. viser quaternions are wxyz, like MuJoCo's.
+``insert_sleep(dt)`` between frames. Each group (method) is a column along +x; in it, on
+top, the paper's overlay (the reference and its top three neighbours sharing the start,
+grey, blue, yellow, red) and below it the grid: every humanoid in its own cell
+(:func:`viz.rerun_humanoid.grid_cells`), each with a floor grid and a text label (rank,
+similarity, labels, truncation). Per section there is one batched mesh per humanoid geom
+whose instances are the section's humanoids, coloured per instance. viser quaternions are
+wxyz, like MuJoCo's.
+
+A recorded scene carries no GUI (viser leaves GUI messages out of ``.viser`` files and
+embedded pages); :func:`serve_scene` serves the same scene live, with a dropdown for the
+method and the view and a slider for the neighbour.
 
 The ``.viser`` format (viser 1.1): 8 bytes inner size, then a zstd stream of [8 bytes
 msgpack length][msgpack {durationSeconds, messages, viserVersion, binaryBufferLengths}]
@@ -21,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rerun_humanoid import DEFAULT_ENV, FLOOR_HALF, HumanoidKinematics
+from viz.rerun_humanoid import DEFAULT_ENV, OVERLAY_HUMANOIDS, HumanoidKinematics, grid_cells, grid_label
 from probe import io as pio
 
-GROUP_SPACING = 2 * FLOOR_HALF + 1.0  # m between group origins along +x
+GROUP_GAP = 1.5  # m of empty floor between two methods' columns
 
 
 def capsule_mesh(radius: float, half_length: float, n_lon: int = 12, n_lat: int = 6) -> tuple[np.ndarray, np.ndarray]:
@@ -62,48 +69,91 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False) -> str:
     return html[:head_end] + inject + html[head_end:]
 
 
+def scene_layout(groups: list[dict]) -> list[dict]:
+    """Where each group's sections sit: per group ``{"name", "cell", "overlay": (3,) centre,
+    "grid": (n, 3) cell centres}``; columns along +x, the overlay one cell above the grid."""
+    out, x0 = [], 0.0
+    for group in groups:
+        cell, centres = grid_cells(group["humanoids"])
+        centres = centres + [x0, 0.0, 0.0]
+        out.append(dict(name=group["name"], cell=cell, overlay=np.array([x0, cell, 0.0]), grid=centres))
+        x0 = float(centres[:, 0].max()) + cell + GROUP_GAP
+    return out
+
+
+def _poses(kin: HumanoidKinematics, humanoids: list[dict], T: int, offsets: np.ndarray):
+    """(T, H, G, 3) positions (plus each humanoid's offset) and (T, H, G, 4) quaternions;
+    shorter replays hold their last pose."""
+    per = [kin.poses(h["qpos"]) for h in humanoids]
+    pos = np.stack([np.concatenate([p, np.repeat(p[-1:], T - len(p), 0)]) for p, _ in per], 1)
+    quat = np.stack([np.concatenate([q, np.repeat(q[-1:], T - len(q), 0)]) for _, q in per], 1)
+    return pos + np.asarray(offsets)[None, :, None, :], quat
+
+
+def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[list[dict], int]:
+    """Add every group's overlay and grid (floors, labels, batched geom meshes at frame 0) to a
+    viser scene. Returns the sections (``{"group", "view", "handles", "pos", "quat", "nodes"}``,
+    ``pos``/``quat`` per geom (T, H, 3/4)) and the frame count."""
+    scene.set_up_direction("+z")
+    meshes = [capsule_mesh(float(r), float(h)) for r, h in zip(kin.radius, kin.half_length)]
+    frames = max(len(h["qpos"]) for g in groups for h in g["humanoids"])
+    sections = []
+    for group, lay in zip(groups, scene_layout(groups)):
+        g, hs, cell = group["name"], group["humanoids"], lay["cell"]
+        title = group.get("title", g)
+        over = hs[:OVERLAY_HUMANOIDS]
+        parts = [("overlay", over, np.repeat(lay["overlay"][None], len(over), 0))]
+        if len(hs) > 1:  # a single replay (probe replay) has no grid
+            parts.append(("grid", hs, lay["grid"]))
+        for view, members, offsets in parts:
+            nodes = []
+            for i, (h, c) in enumerate(zip(members, offsets)):
+                if view == "grid" or i == 0:
+                    nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=cell, height=cell,
+                                                position=tuple(c), cell_size=0.5, section_size=cell))
+                if view == "grid":
+                    nodes.append(scene.add_label(f"/{g}/{view}/label{i:02d}", grid_label(h.get("info")),
+                                                 position=tuple(c + [-cell / 2, cell / 2, 0.05])))
+            nodes.append(scene.add_label(
+                f"/{g}/{view}/title", f"{title}: " + (f"reference + top {len(members) - 1} (paper figure)"
+                                                      if view == "overlay" else f"all {len(hs) - 1} neighbours"),
+                position=tuple(offsets[0] + [-cell / 2, cell / 2 + 0.4, 0.05])))
+            pos, quat = _poses(kin, members, frames, offsets)
+            colors = np.array([h["color"][:3] for h in members], np.uint8)
+            handles = [scene.add_batched_meshes_simple(
+                f"/{g}/{view}/geom{j:02d}_{kin.names[j]}", verts, faces, batched_wxyzs=quat[0, :, j],
+                batched_positions=pos[0, :, j], batched_colors=colors, lod="off", cast_shadow=False,
+                receive_shadow=False) for j, (verts, faces) in enumerate(meshes)]
+            sections.append(dict(group=g, view=view, handles=handles, nodes=nodes, pos=pos, quat=quat,
+                                 offsets=np.asarray(offsets, np.float64)))
+    return sections, frames
+
+
+def set_frame(sections: list[dict], t: int) -> None:
+    """Pose every section's humanoids at frame ``t``."""
+    for sec in sections:
+        for j, handle in enumerate(sec["handles"]):
+            handle.batched_positions = sec["pos"][t, :, j]
+            handle.batched_wxyzs = sec["quat"][t, :, j]
+
+
 def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: list[dict], dt: float, *,
-                env_name: str = DEFAULT_ENV) -> dict:
-    """Record the groups' humanoids into a ``.viser`` file (and an ``.html`` page); returns facts
-    (frames, duration, bytes)."""
+                env_name: str = DEFAULT_ENV, progress: bool = False) -> dict:
+    """Record the groups' humanoids (overlay and grid per group, :func:`build_scene`) into a
+    ``.viser`` file (and an ``.html`` page); ``progress`` shows a bar over the frames. Returns
+    facts (frames, duration, bytes, cell width per group)."""
     import viser
+    from tqdm import tqdm
 
     kin = HumanoidKinematics(env_name)
     with contextlib.redirect_stdout(io.StringIO()):  # the server's banner: nobody opens it
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         ser = server.get_scene_serializer()
-        scene = server.scene
-        scene.set_up_direction("+z")
-        meshes = [capsule_mesh(float(r), float(h)) for r, h in zip(kin.radius, kin.half_length)]
-        handles, poses = [], []
-        frames = 0
-        for gi, group in enumerate(groups):
-            origin = np.array([gi * GROUP_SPACING, 0.0, 0.0])
-            g = group["name"]
-            scene.add_grid(f"/{g}/floor", width=2 * FLOOR_HALF, height=2 * FLOOR_HALF, position=tuple(origin))
-            scene.add_label(f"/{g}/title", group.get("title", g), position=tuple(origin + [0, FLOOR_HALF, 0.05]))
-            hs = group["humanoids"]
-            per = [kin.poses(h["qpos"]) for h in hs]
-            T = max(len(h["qpos"]) for h in hs)
-            frames = max(frames, T)
-            # (T, H, G, 3/4): shorter replays hold their last pose.
-            pos = np.stack([np.concatenate([p, np.repeat(p[-1:], T - len(p), 0)]) for p, _ in per], 1) + origin
-            quat = np.stack([np.concatenate([q, np.repeat(q[-1:], T - len(q), 0)]) for _, q in per], 1)
-            colors = np.array([h["color"][:3] for h in hs], np.uint8)
-            for j, (verts, faces) in enumerate(meshes):
-                handle = scene.add_batched_meshes_simple(
-                    f"/{g}/geom{j:02d}_{kin.names[j]}", verts, faces,
-                    batched_wxyzs=quat[0, :, j], batched_positions=pos[0, :, j], batched_colors=colors,
-                    lod="off", cast_shadow=False, receive_shadow=False)
-                handles.append(handle)
-                poses.append((pos[:, :, j], quat[:, :, j]))
-        for t in range(1, frames):
+        sections, frames = build_scene(server.scene, groups, kin)
+        for t in tqdm(range(1, frames), desc="viser", unit="frame", disable=not progress, leave=False):
             ser.insert_sleep(dt)
-            for handle, (p, q) in zip(handles, poses):
-                tt = min(t, len(p) - 1)
-                handle.batched_positions = p[tt]
-                handle.batched_wxyzs = q[tt]
+            set_frame(sections, t)
         ser.insert_sleep(dt)
         payload = ser.serialize()
     finally:
@@ -112,7 +162,63 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
     pio.write_bytes_atomic(viser_path, payload)
     if html_path is not None:
         pio.write_bytes_atomic(html_path, scene_html(payload).encode())
-    return {"path": str(viser_path), "frames": int(frames), "duration_s": frames * dt, "bytes": len(payload)}
+    return {"path": str(viser_path), "frames": int(frames), "duration_s": frames * dt, "bytes": len(payload),
+            "cell_m": {lay["name"]: lay["cell"] for lay in scene_layout(groups)}}
+
+
+def serve_scene(groups: list[dict], dt: float, *, env_name: str = DEFAULT_ENV, host: str = "127.0.0.1",
+                port: int = 8080, seconds: float | None = None) -> None:
+    """Serve the scene live (until Ctrl-C, or ``seconds``), looping the replays, with a GUI: a
+    dropdown for the method (or all), one for the view (overlay, grid, both) and a slider for
+    the neighbour (0: the top three; r: only neighbour r beside the reference, in the overlay)."""
+    import time
+
+    import viser
+
+    kin = HumanoidKinematics(env_name)
+    server = viser.ViserServer(host=host, port=port)
+    sections, frames = build_scene(server.scene, groups, kin)
+    names = [g["name"] for g in groups]
+    method = server.gui.add_dropdown("method", ["all", *names], initial_value="all")
+    view = server.gui.add_dropdown("view", ["overlay", "grid", "both"], initial_value="overlay")
+    most = max(len(g["humanoids"]) - 1 for g in groups)
+    rank = server.gui.add_slider("neighbour", 0, most, 1, 0, hint="0: the top three; r: neighbour r alone")
+    info = server.gui.add_markdown("")
+    full = {id(sec): (sec["pos"], sec["quat"]) for sec in sections}
+    grid_of = {sec["group"]: sec for sec in sections if sec["view"] == "grid"}
+
+    def refresh(_event=None) -> None:
+        r = int(rank.value)
+        for sec in sections:
+            shown = method.value in ("all", sec["group"]) and view.value in ("both", sec["view"])
+            for node in sec["handles"] + sec["nodes"]:
+                node.visible = shown
+            pos, quat = full[id(sec)]
+            if sec["view"] == "overlay" and r > 0:  # the reference and neighbour r, both at the overlay
+                g = grid_of[sec["group"]]
+                k = min(r, g["pos"].shape[1] - 1)
+                rows = [0, k] + [0] * (pos.shape[1] - 2)  # the spare instances hide inside the reference
+                local = g["pos"][:, rows] - g["offsets"][rows][None, :, None, :]
+                sec["pos"] = local + sec["offsets"][:1][None, :, None, :]
+                sec["quat"] = g["quat"][:, rows]
+            else:
+                sec["pos"], sec["quat"] = pos, quat
+        info.content = (f"neighbour {r}: " + "; ".join(grid_label(grp["humanoids"][min(r, len(grp["humanoids"]) - 1)]
+                                                                  .get("info")) for grp in groups)
+                        if r > 0 else "the reference (grey) and its top three neighbours (blue, yellow, red)")
+
+    for handle in (method, view, rank):
+        handle.on_update(refresh)
+    refresh()
+    start = time.perf_counter()
+    t = 0
+    try:
+        while seconds is None or time.perf_counter() - start < seconds:
+            set_frame(sections, t)
+            t = (t + 1) % frames
+            time.sleep(dt)
+    finally:
+        server.stop()
 
 
 def read_viser(path: str | Path) -> dict:
@@ -127,7 +233,30 @@ def read_viser(path: str | Path) -> dict:
     n = int.from_bytes(inner[:8], "little")
     header = msgspec.msgpack.decode(inner[8:8 + n])
     header["inner_size"] = inner_size
+    buffers, offset = [], 8 + n
+    for length in header.get("binaryBufferLengths", ()):
+        offset += (8 - offset % 8) % 8  # each buffer is 8-byte aligned
+        buffers.append(memoryview(inner)[offset:offset + length])
+        offset += length
+    header["buffers"] = buffers
     return header
+
+
+def node_property(header: dict, name: str, prop: str = "batched_positions", width: int = 3) -> list[np.ndarray]:
+    """Every value a node's array property takes in a decoded ``.viser`` file, in time order:
+    the value it was created with, then each update (arrays of shape (instances, width))."""
+    def decode(value):
+        return np.frombuffer(header["buffers"][value["__binary_index"]], np.dtype(value["dtype"])).reshape(-1, width)
+
+    out = []
+    for _t, msg in header["messages"]:
+        if not isinstance(msg, dict) or msg.get("name") != name:
+            continue
+        value = (msg.get("props") or {}).get(prop) if msg.get("type") != "SceneNodeUpdateMessage" \
+            else (msg.get("updates") or {}).get(prop)
+        if isinstance(value, dict) and "__binary_index" in value:
+            out.append(decode(value))
+    return out
 
 
 def frame_times(header: dict, prop: str = "batched_positions") -> list[float]:

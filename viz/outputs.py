@@ -1,0 +1,19 @@
+"""Output directories that hold only what the latest run wrote."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def prune_outputs(directory: str | Path, known: list[str], kept: list[str]) -> list[Path]:
+    """Remove the files named in ``known`` (a command's possible outputs) that the run which
+    just finished did not write (``kept``): an earlier run's mp4 beside a ``--no-video`` json,
+    for instance. Files of other names are never touched. Returns the removed paths."""
+    directory = Path(directory)
+    removed = []
+    for name in known:
+        path = directory / name
+        if name not in kept and path.is_file():
+            path.unlink()
+            removed.append(path)
+    return removed
