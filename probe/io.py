@@ -6,6 +6,7 @@ Nothing here knows about datasets or runs; :mod:`probe.datasets`, :mod:`probe.ru
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -14,25 +15,57 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.errors import ProbeError
+
+# Write failures that are the user's situation (full disk, read-only mount, no permission), not a bug.
+_USER_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EISDIR,
+                errno.ENOENT, errno.EEXIST)
+
 
 def atomic_write(path: str | Path, write) -> None:
     """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it into place.
 
     The temp file is removed on any error (KeyboardInterrupt included), so a failed write
-    leaves ``path`` as it was.
+    leaves ``path`` as it was. A full disk, a read-only or missing place raises ProbeError.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as exc:
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno in _USER_ERRNOS:
+            raise ProbeError(f"cannot write {path}: {exc.strerror or exc} ({path} is kept as it was)") from None
         raise
+
+
+def check_writable_dir(path: str | Path, what: str = "--out") -> Path:
+    """``path`` when it is, or can be made, a writable directory: a file, a missing parent that is
+    not a directory, a read-only or full place gives a ProbeError naming ``what``. Nothing is
+    created but a probe file, removed at once, in ``path`` or its nearest existing parent."""
+    path = Path(path).expanduser()
+    if path.exists() and not path.is_dir():
+        raise ProbeError(f"{what} {path} is not a directory (a file is there)")
+    probe_dir = path
+    while not probe_dir.exists():
+        if probe_dir.parent == probe_dir:
+            break
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise ProbeError(f"{what} {path} cannot be made: {probe_dir} is not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=probe_dir, prefix=".probe-write-check.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ProbeError(f"{what} {path} is not writable: {exc.strerror or exc} in {probe_dir}") from None
+    return path
 
 
 def _umask() -> int:
