@@ -2,7 +2,8 @@
 
 The cache sits beside the run: ``<run>/embeddings.npy`` and its key ``embeddings.json``
 (checkpoint sha256, k, dataset sha256, number of segments). A changed checkpoint, k or
-dataset invalidates it. The random encoder has no checkpoint; its cache lives under
+dataset invalidates it, and so does a cache that is not float32 (segments, the model's
+width) or holds a non-finite value (:func:`cache_fits`). The random encoder has no checkpoint; its cache lives under
 ``<out>/<dataset>/random/seed<S>/`` keyed by the sha256 of its parameters.
 """
 
@@ -106,6 +107,18 @@ def _read_key(path: Path) -> dict | None:
         return None
 
 
+def cache_fits(emb: np.ndarray, model, data: dict, index: SegmentIndex, device: str = "cpu") -> bool:
+    """Whether a cached embedding array can be trusted: float32, (segments, the model's width), finite.
+    The width is the model's output on the first segment (one row embedded)."""
+    if emb.dtype != np.float32 or emb.ndim != 2 or emb.shape[0] != len(index) or not np.isfinite(emb).all():
+        return False
+    if len(index) == 0:
+        return True
+    t = index.starts[:1]
+    obs = np.asarray(data["observations"])
+    return embed_pairs(model, obs[t], obs[index.goal_indices(t, index.k)], device=device).shape[1] == emb.shape[1]
+
+
 def cached_embed(model, key: dict, cache_dir: Path, data: dict, index: SegmentIndex, *, progress: bool = True,
                  device: str = "cpu", desc: str = "embed") -> tuple[np.ndarray, dict]:
     """Embeddings from ``cache_dir`` when its key equals ``key`` (plus format, k, segment
@@ -117,8 +130,8 @@ def cached_embed(model, key: dict, cache_dir: Path, data: dict, index: SegmentIn
     t0 = time.perf_counter()
     if npy.exists() and _read_key(key_path) == json.loads(json.dumps(key)):
         try:
-            emb = np.load(npy)
-            if emb.shape[0] == len(index):
+            emb = np.load(npy, allow_pickle=False)
+            if cache_fits(emb, model, data, index, device):
                 return emb, {"cached": True, "seconds": round(time.perf_counter() - t0, 3), "path": str(npy)}
         except (OSError, ValueError):
             pass  # unreadable cache: embed again

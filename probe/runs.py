@@ -4,12 +4,22 @@ A run lives in ``<out>/<dataset>/<method or agent>/seed<S>/`` with ``config.json
 ``checkpoint.pt`` and ``metrics.jsonl``, all written atomically. Checkpoints load with
 the safe (weights-only) unpickler only. Everything that reads a run (probe umap,
 neighbours, eval, rooms, sweeps, notebooks) goes through the loaders here.
+
+One validation layer for runs: :func:`load_checkpoint` checks every field of a checkpoint
+(config with a known method or agent, k, stride and widths; the RNG state; the step;
+finite weights), :func:`check_layout` checks that a run's method and env family are the
+ones its place in ``<out>/<dataset>/<method>/seed<S>`` names, and :func:`lock_run` takes
+a lock per run directory (``<run>/.lock``, released by the OS when the process dies)
+before anything in it is written; stale temp files of a killed write are removed then.
+A config.json is written after its checkpoint, never ahead of it.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
+import re
 from pathlib import Path
 
 import torch
@@ -87,9 +97,65 @@ def load_checkpoint(path: Path) -> dict:
         raise ProbeError(f"corrupt checkpoint {path}: its model weights are not a state dict")
     if not isinstance(out["config"], dict) or not (out["config"].get("method") or out["config"].get("agent")):
         raise ProbeError(f"corrupt checkpoint {path}: missing or malformed config")
-    if isinstance(out["step"], bool) or not isinstance(out["step"], int) or out["step"] < 0:
+    if not _is_int(out["step"], 0):
         raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")
+    _check_config(out["config"], path)
+    rng = out["rng"]
+    if not (isinstance(rng, dict) and isinstance(rng.get("bit_generator"), str) and isinstance(rng.get("state"), dict)):
+        raise ProbeError(f"corrupt checkpoint {path}: its sampler RNG state is missing or malformed")
+    for name, tensor in out["model"].items():
+        if not isinstance(tensor, torch.Tensor):
+            raise ProbeError(f"corrupt checkpoint {path}: weight {name!r} is not a tensor")
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise ProbeError(f"corrupt checkpoint {path}: weight {name!r} has non-finite values (NaN or inf)")
     return out
+
+
+def _is_int(value, minimum: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= minimum
+
+
+def _check_config(cfg: dict, path: Path) -> None:
+    """A checkpoint's config names a known method or agent, with positive integer k, stride and widths."""
+    from models import METHODS
+    from probe.config import AGENTS
+
+    agent, method = cfg.get("agent"), cfg.get("method")
+    if agent is not None and agent not in AGENTS:
+        raise ProbeError(f"corrupt checkpoint {path}: unknown agent {agent!r} (known: {', '.join(AGENTS)})")
+    if agent is None and method not in METHODS:
+        raise ProbeError(f"corrupt checkpoint {path}: unknown method {method!r} (known: {', '.join(METHODS)})")
+    for key in ("k", "stride", "obs_dim", "action_dim"):
+        if not _is_int(cfg.get(key), 1):
+            raise ProbeError(f"corrupt checkpoint {path}: config {key} is {cfg.get(key)!r}, expected a positive integer")
+
+
+def check_layout(directory: Path, cfg: dict) -> None:
+    """ProbeError unless a run in ``<out>/<dataset>/<method>/seed<S>`` holds that method (or agent)
+    and a run of that dataset's env family (name and observation width). Run directories
+    outside that layout (a copy elsewhere) are not checked."""
+    from models import METHODS
+    from probe import datasets
+    from probe.config import AGENTS
+
+    directory = Path(directory)
+    if not re.fullmatch(r"seed\d+", directory.name):
+        return
+    named = directory.parent.name
+    found = cfg.get("agent") or cfg.get("method")
+    if (named in METHODS or named in AGENTS) and found != named:
+        raise ProbeError(f"{directory} holds a {found!r} run, not {named!r} as its directory says; "
+                         "remove it or train it again")
+    family = datasets.env_family(directory.parent.parent.name)
+    if family in datasets.FAMILY_WIDTHS:
+        run_family = datasets.env_family(str(cfg.get("dataset", "")))
+        if run_family in datasets.FAMILY_WIDTHS and run_family != family:
+            raise ProbeError(f"{directory} holds a run trained on {cfg.get('dataset')!r} ({run_family}), not a "
+                             f"{family} run; remove it or train it again")
+        width = datasets.FAMILY_WIDTHS[family]["observations"]
+        if cfg.get("obs_dim") != width:
+            raise ProbeError(f"{directory}: its run has observation width {cfg.get('obs_dim')}, but {family} "
+                             f"expects {width}; remove it or train it again")
 
 
 def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_state: dict, step: int,
@@ -102,11 +168,13 @@ def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_st
 
 
 def read_run(directory: Path) -> tuple[Path, dict]:
-    """A run directory's checkpoint path and its loaded checkpoint."""
+    """A run directory's checkpoint path and its loaded checkpoint (checked against the directory's place)."""
     ckpt_path = Path(directory) / "checkpoint.pt"
     if not ckpt_path.exists():
         raise ProbeError(f"no checkpoint in {directory}")
-    return ckpt_path, load_checkpoint(ckpt_path)
+    ckpt = load_checkpoint(ckpt_path)
+    check_layout(Path(directory), ckpt["config"])
+    return ckpt_path, ckpt
 
 
 def restored(model, ckpt: dict, ckpt_path: Path):
@@ -130,10 +198,81 @@ def load_method(directory: Path) -> tuple[Method, dict]:
 
 
 def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
-    """Checkpoint (model, optimiser, sampler RNG, step, config) and metrics, both atomically."""
+    """Checkpoint (model, optimiser, sampler RNG, step, config), then config.json and metrics, each
+    atomically: config.json is never ahead of the checkpoint."""
     save_checkpoint(directory / "checkpoint.pt", model.state_dict(), opt.state_dict(), rng.bit_generator.state,
                     step, cfg)
+    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
     write_metrics(directory / "metrics.jsonl", metrics)
+
+
+_HELD_LOCKS: dict[Path, int] = {}  # run directory -> open lock file descriptor, in this process
+
+
+def lock_run(directory: Path) -> Path:
+    """Take ``<directory>/.lock`` (fcntl.flock, exclusive, not waiting) for this process, then
+    remove stale temp files of a killed write. A second process gets a ProbeError naming the
+    holder. Taking a lock this process holds is a no-op; the OS releases it when the process dies.
+    """
+    import fcntl
+
+    directory = Path(directory)
+    key = directory.resolve()
+    if key in _HELD_LOCKS:
+        return directory
+    directory.mkdir(parents=True, exist_ok=True)
+    lock_path = directory / ".lock"
+    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise ProbeError(f"run directory {directory} is in use by {holder} (lock {lock_path}); wait for it "
+                         "to finish or use another --out") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
+    _HELD_LOCKS[key] = fd
+    for stale in directory.glob(".*.tmp"):  # a write killed between its temp file and the rename
+        stale.unlink(missing_ok=True)
+    return directory
+
+
+def release_run(directory: Path) -> None:
+    """Release this process's lock on ``directory`` (no-op when not held)."""
+    fd = _HELD_LOCKS.pop(Path(directory).resolve(), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux prctl PR_SET_PDEATHSIG;
+    a no-op elsewhere): worker processes never outlive the command that started them."""
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    PR_SET_PDEATHSIG = 1
+    libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() == 1:  # the parent died before the prctl
+        os._exit(1)
+
+
+def check_finite_row(row: dict, directory: Path) -> None:
+    """ProbeError when a metrics row's train or val loss is not finite: the run stops before it
+    checkpoints, so the last good checkpoint in ``directory`` is kept."""
+    import math
+
+    bad = [k for k in ("train_loss", "val_loss") if isinstance(row.get(k), float) and not math.isfinite(row[k])]
+    if bad:
+        ckpt = Path(directory) / "checkpoint.pt"
+        kept = f"the last good checkpoint (step {load_checkpoint(ckpt)['step']}) is kept" if ckpt.exists() else \
+            "no checkpoint was written"
+        raise ProbeError(f"training diverged at step {row['step']}: {bad[0]} is {row[bad[0]]} (mean over the logged "
+                         f"window); {kept} in {directory}; check the dataset's values or lower lr/--tau")
 
 
 def check_identity(cfg: dict, saved: dict, where: Path, keys: tuple[str, ...]) -> None:
@@ -152,12 +291,16 @@ def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple
     """Restore model, optimiser and sampler RNG from ``directory``'s checkpoint, if any, after
     :func:`check_identity`; write config.json; return (step, the metrics rows up to that step).
 
-    The inverse of :func:`save_run`.
+    The inverse of :func:`save_run`. Takes the run directory's lock first (:func:`lock_run`;
+    released by :func:`release_run`). config.json is written now only for a run without a
+    checkpoint; otherwise :func:`save_run` rewrites it after the next checkpoint.
     """
+    lock_run(directory)
     ckpt_path = Path(directory) / "checkpoint.pt"
     step = 0
     if ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path)
+        check_layout(Path(directory), ckpt["config"])
         check_identity(cfg, ckpt["config"], directory, identity_keys)
         try:
             model.load_state_dict(ckpt["model"])
@@ -168,7 +311,8 @@ def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple
                              f"{str(exc).splitlines()[0]}") from None
         step = int(ckpt["step"])
     metrics = read_metrics(Path(directory) / "metrics.jsonl", step)
-    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
+    if not ckpt_path.exists():
+        pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
     return step, metrics
 
 
