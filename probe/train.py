@@ -23,7 +23,7 @@ import torch
 
 from models import build_method
 from probe.errors import ProbeError
-from probe.runs import AGENT_IDENTITY_KEYS, IDENTITY_KEYS, resume_run, save_run
+from probe.runs import AGENT_IDENTITY_KEYS, IDENTITY_KEYS, check_finite_row, release_run, resume_run, save_run
 from probe.segments import SegmentBatcher, SegmentIndex
 
 PRECISIONS = ("fp32", "bf16")
@@ -97,6 +97,7 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
     total = int(cfg["steps"])
     last = metrics[-1] if metrics else {"step": step}
     if step >= total:
+        release_run(directory)
         return last
     val_rng = np.random.default_rng(VAL_SEED_OFFSET + cfg["seed"])
     val_batches = [sample_val(val_rng) for _ in range(cfg["eval_batches"])] if sample_val is not None else []
@@ -132,6 +133,7 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
                 row = row or {"step": step}
                 row["val_loss"] = validation_loss(model, val_batches)
             if row is not None:
+                check_finite_row(row, directory)  # the logged window means: no extra host sync
                 elapsed = time.perf_counter() - t0
                 row["wall_s"] = round(wall0 + elapsed, 3)
                 row["cpu_s"] = round(cpu0 + time.process_time() - c0, 3)  # all threads' CPU time
@@ -143,6 +145,7 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
                 save_run(directory, model, opt, rng, step, cfg, metrics)
     finally:
         bar.close()
+        release_run(directory)
     return metrics[-1]
 
 
