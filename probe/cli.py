@@ -25,13 +25,15 @@ def _command_modules():
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser, with every sub-command registered."""
-    parser = argparse.ArgumentParser(
+    from probe.commands._common import OneLineParser
+
+    parser = OneLineParser(
         prog="probe",
         description="Representation analysis and probing for offline goal-conditioned RL (CARL and its ablations).",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules():
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP,
+        p = sub.add_parser(module.NAME, help=module.HELP.replace("%", "%%"), description=module.HELP,
                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
         module.configure(p)
         p.set_defaults(_run=module.run)
@@ -41,7 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``probe`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (one line, exit 2) or --help (exit 0)
+        return int(exc.code or 0)
     try:
         return int(args._run(args) or 0)
     except ProbeError as exc:

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from probe import datasets, generate
+from probe.commands._common import positive_int, seed, writable_dir
 from probe.errors import ProbeError
 
 NAME = "data"
@@ -17,12 +18,12 @@ def configure(p) -> None:
     sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     g = sub.add_parser("generate", help="generate a dataset (train, -val and metadata files)")
     g.add_argument("name", help="dataset name or env short name, e.g. pointmaze-medium-navigate-v0 or pointmaze")
-    g.add_argument("--episodes", type=int, default=None, help="train episodes (pointmaze default 1000; +10%% val)")
-    g.add_argument("--transitions", type=int, default=None, help="train transitions (humanoid generator)")
-    g.add_argument("--episode-steps", type=int, default=None, help="steps per episode (default: the generator's)")
-    g.add_argument("--workers", type=int, default=None, help="worker processes (humanoid generator)")
-    g.add_argument("--seed", type=int, default=0, help="random seed")
-    g.add_argument("--out", default=None, metavar="DIR", help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
+    g.add_argument("--episodes", type=positive_int, default=None, help="train episodes (pointmaze default 1000; +10%% val)")
+    g.add_argument("--transitions", type=positive_int, default=None, help="train transitions (humanoid generator)")
+    g.add_argument("--episode-steps", type=positive_int, default=None, help="steps per episode (default: the generator's)")
+    g.add_argument("--workers", type=positive_int, default=None, help="worker processes (humanoid generator)")
+    g.add_argument("--seed", type=seed, default=0, help="random seed")
+    g.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     i = sub.add_parser("info", help="steps, trajectories, shapes, source and sha256 of a dataset")
     i.add_argument("name", help="dataset name, env short name, or a path to an .npz")

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from probe.commands._common import parse_list, print_table
+from probe.commands._common import int_list, nonneg_float, nonneg_int, positive_int, print_table, seed, writable_dir
 from probe.errors import ProbeError
 
 NAME = "eval"
@@ -15,23 +15,23 @@ HELP = "evaluate a trained agent on its env's five evaluation tasks (success per
 
 def configure(p) -> None:
     """Options of eval."""
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by `probe train`")
-    p.add_argument("--episodes", type=int, default=20, help="episodes per task (paper: 20)")
-    p.add_argument("--tasks", default=None, help="comma-separated task ids (default: all of the env's tasks)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the episodes' initial states")
-    p.add_argument("--temperature", type=float, default=0.0,
+    p.add_argument("run_dir", metavar="RUN_DIR", type=writable_dir, help="a run directory written by `probe train`")
+    p.add_argument("--episodes", type=positive_int, default=20, help="episodes per task (paper: 20)")
+    p.add_argument("--tasks", default=None, type=int_list, help="comma-separated task ids (default: all of the env's tasks)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the episodes' initial states")
+    p.add_argument("--temperature", type=nonneg_float, default=0.0,
                    help="std of both actors' Gaussians (0: their means, OGBench's evaluation default)")
     p.add_argument("--record", action="store_true",
                    help="also write eval_trajectories.npz (every episode's states and proposed subgoal representations) "
                         "and eval.rrd (a rerun recording of the episodes on the maze with their decoded subgoals)")
-    p.add_argument("--decode-every", type=int, default=None, metavar="N",
+    p.add_argument("--decode-every", type=positive_int, default=None, metavar="N",
                    help="with --record: decode the proposed subgoal every N steps (default 25)")
-    p.add_argument("--decode-candidates", type=int, default=None, metavar="M",
+    p.add_argument("--decode-candidates", type=positive_int, default=None, metavar="M",
                    help="with --record: candidate waypoints sampled from the run's dataset to decode subgoals among "
                         "(default 2000)")
-    p.add_argument("--video", type=int, default=0, metavar="N",
+    p.add_argument("--video", type=nonneg_int, default=0, metavar="N",
                    help="also write eval_video.mp4 of the first N episodes (offscreen, top-down; default 0: none)")
-    p.add_argument("--video-every", type=int, default=None, metavar="K",
+    p.add_argument("--video-every", type=positive_int, default=None, metavar="K",
                    help="with --video: a frame every K steps (default 4)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
@@ -43,14 +43,7 @@ def run(args) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ProbeError(f"no run directory {run_dir}")
-    tasks = None
-    if args.tasks is not None:
-        try:
-            tasks = [int(t) for t in parse_list(args.tasks, "task")]
-        except ValueError:
-            raise ProbeError(f"--tasks must be comma-separated integers, got {args.tasks!r}") from None
-    if args.temperature < 0:
-        raise ProbeError(f"--temperature must be >= 0, got {args.temperature}")
+    tasks = args.tasks  # int_list, nonneg_float and the other types checked the numbers
     # --video, --video-every and the decoding options are checked by evaluate_run before any episode runs
     result = evaluate_run(run_dir, args.episodes, tasks, args.seed, args.temperature, progress=not args.no_progress,
                           record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from probe import config, datasets
-from probe.commands._common import parse_list, print_table
+from probe.commands._common import int_at_least, parse_list, positive_int, print_table, seed, writable_dir
 from probe.errors import ProbeError
 from probe import io as pio
 
@@ -18,10 +18,10 @@ def configure(p) -> None:
     p.add_argument("--rooms", type=int, default=5, choices=[5, 20],
                    help="5: train in room 0, test in rooms 1-4; 20: train in rooms 0-3, test in 4-19")
     p.add_argument("--agents", default="hiql,hiql+carl", help="comma-separated agents")
-    p.add_argument("--steps", type=int, default=None, help=f"gradient steps (default {config.ROOMS['steps']})")
-    p.add_argument("--batch-size", type=int, default=None, help=f"batch size (default {config.ROOMS['batch_size']})")
-    p.add_argument("--seed", type=int, default=0, help="seed of data, weights and sampler")
-    p.add_argument("--out", default="runs", metavar="DIR", help="runs directory")
+    p.add_argument("--steps", type=positive_int, default=None, help=f"gradient steps (default {config.ROOMS['steps']})")
+    p.add_argument("--batch-size", type=int_at_least(2), default=None, help=f"batch size (default {config.ROOMS['batch_size']})")
+    p.add_argument("--seed", type=seed, default=0, help="seed of data, weights and sampler")
+    p.add_argument("--out", default="runs", metavar="DIR", type=writable_dir, help="runs directory")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 

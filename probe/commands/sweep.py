@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from probe.commands._common import print_table
+from probe.commands._common import positive_int, print_table, writable_dir
 
 NAME = "sweep"
 HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray; resumable, skips finished trials"
@@ -14,21 +14,18 @@ def configure(p) -> None:
     p.add_argument("--address", default=None,
                    help="an existing Ray cluster to attach to ('auto' inside a job that ran `ray start`); "
                         "default: start a local Ray instance")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="local Ray CPUs = trials at once, one torch thread each (default: every core)")
-    p.add_argument("--out", default=None, metavar="DIR", help="runs directory (default: the spec's `out`)")
+    p.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="runs directory (default: the spec's `out`)")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device of every trial")
     p.add_argument("--no-progress", action="store_true", help="hide the progress line")
 
 
 def run(args) -> int:
     """Run the sweep; print one row per trial and the failures."""
-    from probe.errors import ProbeError
     from probe.sweep import run_sweep
     from probe.sweep_spec import load_spec
 
-    if args.workers is not None and args.workers < 1:
-        raise ProbeError(f"--workers must be at least 1, got {args.workers}")
     spec = load_spec(args.spec, out=args.out)
     summary = run_sweep(spec, address=args.address, workers=args.workers, device=args.device,
                         progress=not args.no_progress)

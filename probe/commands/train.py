@@ -6,8 +6,7 @@ import time
 from pathlib import Path
 
 from probe import config, datasets
-from probe.commands._common import add_data_options, add_run_options, print_table
-from probe.errors import ProbeError
+from probe.commands._common import add_data_options, add_run_options, int_at_least, positive_int, print_table, seed
 from probe import io as pio
 
 NAME = "train"
@@ -18,9 +17,9 @@ def configure(p) -> None:
     """Options of train."""
     add_data_options(p)
     p.add_argument("--agent", default="hiql", choices=config.AGENTS, help="agent to train")
-    p.add_argument("--steps", type=int, default=None, help="gradient steps (default: the preset's)")
-    p.add_argument("--batch-size", type=int, default=None, help="batch size (default: the preset's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the weights and the goal sampler")
+    p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
+    p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the weights and the goal sampler")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
                    help=f"cpu: {config.AGENT_CPU_BUDGET['steps']} steps at batch {config.AGENT_CPU_BUDGET['batch_size']}; "
                         "paper: 1M steps at batch 1024")
@@ -41,10 +40,6 @@ def run(args) -> int:
     from probe.runs import final_losses, run_dir
     from probe.train import train_agent
 
-    if args.steps is not None and args.steps < 1:
-        raise ProbeError(f"--steps must be at least 1, got {args.steps}")
-    if args.batch_size is not None and args.batch_size < 2:
-        raise ProbeError(f"--batch-size must be at least 2, got {args.batch_size}")
     ref, name = resolve(args)
     cfg = config.agent_config(args.agent, name, args.preset)
     for key, value in (("steps", args.steps), ("batch_size", args.batch_size)):

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from models import TRAINED_METHODS
 from probe import config, datasets
-from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
+from probe.commands._common import (add_data_options, add_run_options, int_at_least, parse_list, positive_float,
+                                    positive_int, print_table, seed_list)
 from probe.errors import ProbeError
 from probe.segments import SegmentIndex
 from probe import io as pio
@@ -23,17 +24,17 @@ def configure(p) -> None:
     """Options of train-ablations."""
     add_data_options(p)
     p.add_argument("--methods", default=",".join(TRAINED_METHODS), help="comma-separated methods to train")
-    p.add_argument("--steps", type=int, default=None, help="gradient steps (default: the preset's)")
-    p.add_argument("--batch-size", type=int, default=None, help="batch size (default: the preset's)")
-    p.add_argument("--seeds", default="0", help="comma-separated seeds")
-    p.add_argument("--k", type=int, default=None, help="segment horizon k (default: the env family's)")
-    p.add_argument("--tau", type=float, default=None, help="InfoNCE temperature (default: the env family's)")
+    p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
+    p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
+    p.add_argument("--seeds", default="0", type=seed_list, help="comma-separated seeds")
+    p.add_argument("--k", type=positive_int, default=None, help="segment horizon k (default: the env family's)")
+    p.add_argument("--tau", type=positive_float, default=None, help="InfoNCE temperature (default: the env family's)")
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
                    help="cpu: the measured CPU budget; paper: 1M steps at batch 1024")
     p.add_argument("--precision", default=None, choices=("fp32", "bf16"),
                    help="forward-pass precision (default: the config's; bf16 = autocast, fp32 weights)")
-    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+    p.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1),
                    help="methods trained at once, each in its own process with cores/jobs torch threads")
     add_run_options(p)
 
@@ -51,15 +52,8 @@ def run(args) -> int:
     """Train every requested method and seed; print final losses."""
     from probe.runs import final_losses, run_dir
 
-    methods = resolve_methods(args.methods)
-    try:
-        seeds = [int(s) for s in parse_list(args.seeds, "seed")]
-    except ValueError:
-        raise ProbeError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from None
-    if args.steps is not None and args.steps < 1:
-        raise ProbeError(f"--steps must be at least 1, got {args.steps}")
-    if args.batch_size is not None and args.batch_size < 2:
-        raise ProbeError(f"--batch-size must be at least 2, got {args.batch_size}")
+    methods = list(dict.fromkeys(resolve_methods(args.methods)))  # carl,carl is one run
+    seeds = list(dict.fromkeys(args.seeds))  # checked by seed_list; a repeated seed is one run
     ref = datasets.resolve_dataset(args.env, args.dataset, generate_if_missing=True, progress=not args.no_progress)
     family = datasets.env_family(ref.name)
     if family not in config.FAMILIES:  # a --dataset file with a name of its own: take --env's family
@@ -104,7 +98,12 @@ def run(args) -> int:
 
 
 def _worker_init(threads: int) -> None:
+    """A spawn worker: dies with its parent (probe.runs.die_with_parent), ``threads`` torch threads."""
     import torch
+
+    from probe.runs import die_with_parent
+
+    die_with_parent()
 
     torch.set_num_threads(threads)
 

@@ -7,7 +7,8 @@ or ``--dest``).
 
 from __future__ import annotations
 
-from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
+from probe.commands._common import (add_data_options, add_run_options, parse_list, positive_int, print_table, seed,
+                                    writable_dir)
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -20,11 +21,11 @@ def configure(p) -> None:
                    help="comma-separated methods (default: the four trained methods, any other method found "
                         "in the runs directory, and random)")
     p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
-    p.add_argument("--per-direction", type=int, default=500, help="probe pairs per cardinal direction")
-    p.add_argument("--seed", type=int, default=0, help="seed of the probe sampling, UMAP and the random encoder")
-    p.add_argument("--run-seed", type=int, default=None, help="training seed of the runs to use (default: the lowest found)")
-    p.add_argument("--k", type=int, default=None, help="probe horizon (default: the runs' k, which must agree)")
-    p.add_argument("--dest", default=None, metavar="DIR", help="output directory (default: <out>/<dataset>/umap)")
+    p.add_argument("--per-direction", type=positive_int, default=500, help="probe pairs per cardinal direction")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
+    p.add_argument("--run-seed", type=seed, default=None, help="training seed of the runs to use (default: the lowest found)")
+    p.add_argument("--k", type=positive_int, default=None, help="probe horizon (default: the runs' k, which must agree)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: <out>/<dataset>/umap)")
     add_run_options(p)
 
 
