@@ -297,3 +297,48 @@ def test_maze_cell_centres_and_bounds():
     assert maze.bounds == pytest.approx((-2.0, 6.0, -4.0, 2.0))
     i, j = maze.xy_to_ij(maze.centres([(2, 3)]))
     assert (int(i[0]), int(j[0])) == (2, 3)
+
+
+def test_separation_metrics_on_planted_clusters():
+    """Issue 14's metrics against hand-made cases: a perfect and a shuffled clustering."""
+    from probe import probe_metrics as pm
+
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(4), 40)
+    centres = np.eye(4) * 10.0
+    emb = centres[labels] + rng.normal(0, 0.1, (160, 4))
+    ari, nmi = pm.kmeans_agreement(emb, labels)
+    assert ari == pytest.approx(1.0) and nmi == pytest.approx(1.0)
+    shuffled = rng.permutation(labels)
+    ari_s, _ = pm.kmeans_agreement(emb, shuffled)
+    assert abs(ari_s) < 0.1  # chance level
+    xy = np.array([[0.0, 0.0], [30.0, 0.0], [0.0, 30.0], [30.0, 30.0]])[labels] + rng.normal(0, 0.5, (160, 2))
+    n_clusters, h_ari = pm.hdbscan_plane(xy, labels)
+    assert n_clusters == 4 and h_ari == pytest.approx(1.0)
+    assert pm.knn_purity(xy, labels) == pytest.approx(1.0)
+    # kNN purity by hand: two interleaved classes on a line, each point's 2 neighbours are the other class
+    line = np.arange(6, dtype=float)[:, None] * np.array([[1.0, 0.0]])
+    assert pm.knn_purity(line, np.array([0, 1, 0, 1, 0, 1]), k=2) == pytest.approx((0 + 0 + 0 + 0 + 0.5 + 0.5) / 6)
+    assert pm.plane_trustworthiness(emb, emb[:, :2] + emb[:, 2:] * 7) > 0.9
+
+
+def test_far_map_and_position_leakage_by_hand():
+    from probe import probe_metrics as pm
+
+    # 4 queries, cosine ranks fixed by construction; all pairs allowed
+    emb = np.array([[1.0, 0.0], [0.9, 0.1], [0.0, 1.0], [0.1, 0.9]])
+    labels = np.array([0, 1, 0, 1])
+    allowed = np.ones((4, 4), dtype=bool)
+    # unit rows: e1 = (.994, .110), e3 = (.110, .994). Query 0 ranks 1, 3, 2: its one relevant item (2) is
+    # third, AP 1/3. Query 1 ranks 0, 3 (cos .220), 2: its relevant item (3) is second, AP 1/2. Queries 2
+    # and 3 mirror 0 and 1. Mean AP = (1/3 + 1/2 + 1/3 + 1/2) / 4 = 5/12.
+    assert pm.far_map(emb, labels, allowed) == pytest.approx(5 / 12)
+    # restricting candidates so that each query sees only its own label: AP 1
+    same = labels[:, None] == labels[None, :]
+    assert pm.far_map(emb, labels, same) == pytest.approx(1.0)
+    # leakage: φ that is the position itself is fully predictive on held-out cells; noise is not
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 10, (200, 2))
+    cells = np.floor(xy).astype(int) @ np.array([1, 100])
+    assert pm.position_leakage(np.c_[xy, rng.normal(size=(200, 3))], xy, cells) > 0.99
+    assert pm.position_leakage(rng.normal(size=(200, 5)), xy, cells) < 0.1
