@@ -136,25 +136,54 @@ def write_dataset(path, data: dict) -> None:
     pio.write_npz_atomic(path, {k: data[k] for k in ("observations", "actions", "terminals")})
 
 
-def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:
-    """Per room: success of every task with the agent's deterministic policy, and whether the room is solved."""
-    import torch
-
+def evaluate_policy(policy, world: Rooms, rooms: list[int]) -> list[dict]:
+    """Per room: success of every task under ``policy(xy, goal) -> action``, and whether the room is solved."""
     out = []
     for r in rooms:
         origin = room_origin(r, world.per_row)
         successes = []
         for start, goal in TASKS:
             xy, g = np.asarray(start) + origin, np.asarray(goal) + origin
-            gt = torch.as_tensor(g, dtype=torch.float32)[None]
             ok = False
             for _ in range(MAX_STEPS):
-                action, _z = agent.act(torch.as_tensor(xy, dtype=torch.float32)[None], gt)
-                xy = world.step(xy, action[0].numpy())
+                xy = world.step(xy, np.asarray(policy(xy, g), dtype=np.float64))
                 if np.array_equal(xy, g):
                     ok = True
                     break
             successes.append(float(ok))
         rate = float(np.mean(successes))
         out.append({"room": r, "success": rate, "solved": rate >= SOLVED_AT})
+    return out
+
+
+def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:
+    """Per room: success of every task with the agent's deterministic policy, and whether the room is solved."""
+    import torch
+
+    def policy(xy, goal):
+        action, _z = agent.act(torch.as_tensor(xy, dtype=torch.float32)[None],
+                               torch.as_tensor(goal, dtype=torch.float32)[None])
+        return action[0].numpy()
+
+    return evaluate_policy(policy, world, rooms)
+
+
+def floor_policies(seed: int = 0) -> dict:
+    """The trivial policies every result is read against (issue 14): each constant action, greedy
+    move-toward-goal along the axis of the larger remaining distance, and uniform random actions."""
+    rng = np.random.default_rng(seed)
+    policies = {f"constant {name}": (lambda d: lambda xy, goal: d.astype(np.float64))(d)
+                for name, d in zip(("+x", "-x", "+y", "-y"), DIRECTIONS)}
+    policies["greedy"] = lambda xy, goal: np.asarray(goal, dtype=np.float64) - np.asarray(xy, dtype=np.float64)
+    policies["random"] = lambda xy, goal: rng.uniform(-1.0, 1.0, 2)
+    return policies
+
+
+def floors(world: Rooms, rooms: list[int], seed: int = 0) -> dict:
+    """Mean success over ``rooms`` of each :func:`floor_policies` policy (and its rooms solved)."""
+    out = {}
+    for name, policy in floor_policies(seed).items():
+        per_room = evaluate_policy(policy, world, rooms)
+        out[name] = {"success": float(np.mean([r["success"] for r in per_room])),
+                     "solved": int(sum(r["solved"] for r in per_room)), "rooms": len(per_room)}
     return out

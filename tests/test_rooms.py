@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from probe import rooms
 from probe.cli import main
@@ -49,3 +50,18 @@ def test_probe_rooms_tiny_run(tmp_path, capsys):
     cfg = json.loads((tmp_path / "rooms5" / "hiql+carl" / "seed0" / "config.json").read_text())
     assert cfg["aux_dataset_sha256"] and cfg["k"] == 4 and cfg["rep_dim"] == 100
     assert "held_out_solved" in capsys.readouterr().out
+
+
+def test_floors_on_a_constructed_room():
+    """Hand-derived floors in ROOM: +x solves only task 4 ((2,2) -> (6,2)), -y only task 3 ((4,7) -> (4,1),
+    straight up through the doorway), -x and +y none; greedy stalls below the wall on tasks 1, 2 and 5."""
+    from probe import rooms
+
+    world = rooms.Rooms(5)
+    floors = rooms.floors(world, [1, 2, 3, 4])
+    assert floors["constant +x"]["success"] == pytest.approx(0.2)
+    assert floors["constant -y"]["success"] == pytest.approx(0.2)
+    assert floors["constant -x"]["success"] == 0.0 and floors["constant +y"]["success"] == 0.0
+    assert floors["greedy"]["success"] == pytest.approx(0.4)  # tasks 3 and 4: straight lines
+    assert floors["constant +x"]["solved"] == 0 and floors["greedy"]["rooms"] == 4
+    assert 0.0 <= floors["random"]["success"] <= 1.0

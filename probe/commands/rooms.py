@@ -68,8 +68,13 @@ def run(args) -> int:
                      "train_solved": f"{sum(r['solved'] for r in per_room if r['room'] in train_ids)}/{len(train_ids)}",
                      "held_out_solved": f"{sum(r['solved'] for r in held)}/{len(held)}",
                      "held_out_success": sum(r["success"] for r in held) / len(held)})
+    held_ids = [r for r in range(spec["rooms"]) if r not in set(spec["train_rooms"])]
+    floors = rooms.floors(world, held_ids, args.seed)  # what trivial policies score on the held-out rooms
+    rows += [{"agent": f"floor: {k}", "step": "-", "train_solved": "-", "held_out_solved": f"{v['solved']}/{v['rooms']}",
+              "held_out_success": v["success"]} for k, v in floors.items()]
     out = {"world": name, "train_rooms": list(spec["train_rooms"]), "tasks": [list(map(list, t)) for t in rooms.TASKS],
-           "max_steps": rooms.MAX_STEPS, "solved_at": rooms.SOLVED_AT, "seed": args.seed, "agents": results}
+           "max_steps": rooms.MAX_STEPS, "solved_at": rooms.SOLVED_AT, "seed": args.seed, "agents": results,
+           "floors": floors}
     pio.write_json_atomic(root / f"rooms-seed{args.seed}.json", out)
     print("\nwrote:")
     print(f"  {paths['train']}, {paths['all']}")
