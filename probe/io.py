@@ -10,6 +10,7 @@ import errno
 import hashlib
 import json
 import os
+import secrets
 import tempfile
 from pathlib import Path
 
@@ -29,16 +30,15 @@ def atomic_write(path: str | Path, write) -> None:
     leaves ``path`` as it was. A full disk, a read-only or missing place raises ProbeError.
     """
     path = Path(path)
-    tmp = None
+    # the name is chosen before the file exists, so that an interrupt at any point can remove it
+    tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the usual permissions (umask)
         write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException as exc:
-        if tmp is not None and os.path.exists(tmp):
+        if os.path.exists(tmp):
             os.unlink(tmp)
         if isinstance(exc, OSError) and exc.errno in _USER_ERRNOS:
             raise ProbeError(f"cannot write {path}: {exc.strerror or exc} ({path} is kept as it was)") from None
@@ -66,12 +66,6 @@ def check_writable_dir(path: str | Path, what: str = "--out") -> Path:
     except OSError as exc:
         raise ProbeError(f"{what} {path} is not writable: {exc.strerror or exc} in {probe_dir}") from None
     return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def write_npz_atomic(path: str | Path, arrays: dict) -> None:

@@ -57,7 +57,8 @@ def test_old_format_checkpoint_with_plain_fields_still_loads(tmp_path):
 
     rng = np.random.default_rng(3)
     old = {"format": 1, "model": {"w": torch.ones(2)}, "optimizer": {"state": {}, "param_groups": []},
-           "rng": rng.bit_generator.state, "step": 7, "config": {"method": "carl", "k": 5}}
+           "rng": rng.bit_generator.state, "step": 7,
+           "config": {"method": "carl", "k": 5, "stride": 1, "obs_dim": 2, "action_dim": 2}}
     torch.save(old, tmp_path / "checkpoint.pt")
     ckpt = load_checkpoint(tmp_path / "checkpoint.pt")
     assert ckpt["step"] == 7 and ckpt["rng"] == rng.bit_generator.state and ckpt["config"]["k"] == 5
