@@ -55,3 +55,16 @@ def test_auxiliary_draws_do_not_change_the_hiql_batches(tiny_pointmaze):
     assert aux_stream(7, 3).integers(1 << 30) == aux_stream(7, 3).integers(1 << 30)
     assert aux_stream(7, 3).integers(1 << 30) != aux_stream(7, 4).integers(1 << 30)
     assert aux_stream(7, 3).integers(1 << 30) != aux_stream(8, 3).integers(1 << 30)
+
+
+def test_probe_train_rep_dim_trains_the_matched_control_into_its_own_directory(tmp_path, tiny_pointmaze):
+    import json
+
+    from probe.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["train", "--agent", "hiql", "--rep-dim", "100", "--dataset", str(tiny_pointmaze), "--steps", "2",
+                 "--batch-size", "16", "--out", str(out), "--no-progress"]) == 0
+    run = out / tiny_pointmaze.name.removesuffix(".npz") / "hiql-rep100" / "seed0"
+    assert json.loads((run / "config.json").read_text())["rep_dim"] == 100
+    assert not (run.parent.parent / "hiql").exists()

@@ -20,6 +20,9 @@ def configure(p) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
     p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the weights and the goal sampler")
+    p.add_argument("--rep-dim", type=positive_int, default=None,
+                   help="width of φ (default: 10 for hiql/hgcbc, 100 with CARL or an ablation); a non-default "
+                        "width trains into <agent>-rep<N>/ (e.g. hiql --rep-dim 100, the paper's matched control)")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
                    help=f"cpu: {config.AGENT_CPU_BUDGET['steps']} steps at batch {config.AGENT_CPU_BUDGET['batch_size']}; "
                         "paper: 1M steps at batch 1024")
@@ -42,6 +45,9 @@ def run(args) -> int:
 
     ref, name = resolve(args)
     cfg = config.agent_config(args.agent, name, args.preset)
+    arm = args.agent
+    if args.rep_dim is not None and args.rep_dim != cfg["rep_dim"]:
+        cfg["rep_dim"], arm = args.rep_dim, f"{args.agent}-rep{args.rep_dim}"
     for key, value in (("steps", args.steps), ("batch_size", args.batch_size)):
         if value is not None:
             cfg[key] = value
@@ -53,10 +59,10 @@ def run(args) -> int:
                dataset_sha256=pio.sha256_file(ref.train_path), env_name=datasets.env_name_for(name),
                seed=args.seed)
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
-    directory = run_dir(Path(args.out), ref.name, args.agent, args.seed)
+    directory = run_dir(Path(args.out), ref.name, arm, args.seed)
     start = time.perf_counter()
     train_agent(args.agent, train_data, val_data, cfg, directory, progress=not args.no_progress, device=args.device)
-    row = {"agent": args.agent, "seed": args.seed, **final_losses(directory),
+    row = {"agent": arm, "seed": args.seed, **final_losses(directory),
            "this_run_s": round(time.perf_counter() - start, 1)}
     print("\nwrote:")
     print(f"  {directory}/{{config.json, checkpoint.pt, metrics.jsonl}}")
