@@ -4,7 +4,7 @@ centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESI
 
 from __future__ import annotations
 
-from probe.commands._common import add_data_options, add_run_options, parse_list, print_table
+from probe.commands._common import add_data_options, add_run_options, bin_size, parse_list, positive_int, print_table, seed
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -20,14 +20,14 @@ def configure(p) -> None:
                         "segment starting at dataset index T")
     p.add_argument("--methods", default="carl,random",
                    help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...) and random")
-    p.add_argument("--top", type=int, default=30, help="neighbours kept across bins")
-    p.add_argument("--bin", default="500", metavar="N|auto",
+    p.add_argument("--top", type=positive_int, default=30, help="neighbours kept across bins")
+    p.add_argument("--bin", default="500", type=bin_size, metavar="N|auto",
                    help="segments per bin (the paper's 500); auto: the largest bin (<= 500, >= k) leaving "
                         "10 x top bins")
-    p.add_argument("--references", type=int, default=20, metavar="N",
+    p.add_argument("--references", type=positive_int, default=20, metavar="N",
                    help="also average label agreement over the N best-fitting references of the label "
                         "(at most one per bin)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the trained runs to use, and of the random encoder")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the trained runs to use, and of the random encoder")
     p.add_argument("--no-video", action="store_true", help="skip the mp4 render")
     add_run_options(p)
 
