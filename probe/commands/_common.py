@@ -2,7 +2,7 @@
 
 Every numeric option of every command is checked here, once, by an argparse ``type``
 with a range (:func:`positive_int`, :func:`nonneg_int`, :func:`seed`, :func:`seed_list`,
-:func:`positive_float`, :func:`nonneg_float`, :func:`int_at_least`, :func:`bin_size`):
+:func:`positive_float`, :func:`nonneg_float`, :func:`int_at_least`, :func:`bin_size`, ``port``):
 a bad value exits 2 with one line before any work starts. Output directories are checked
 for writability the same way (:func:`writable_dir`).
 """
@@ -50,6 +50,7 @@ def int_at_least(minimum: int, maximum: int = MAX_COUNT):
 positive_int = int_at_least(1)
 nonneg_int = int_at_least(0)
 seed = int_at_least(0, MAX_SEED)
+port = int_at_least(1, 65535)
 
 
 def seed_list(text: str) -> list[int]:
