@@ -249,10 +249,10 @@ def summary_markdown(spec: str, t_ref: int, loc: dict, ref_labels: list[str], bi
     """The agreement table as markdown (shown beside the replays in the recording), with the
     dataset line and the count of truncated windows per method."""
     truncated = {m: sum(bool(n.get("truncated")) for n in r["neighbours"]) for m, r in results.items()}
-    lines = [f"# neighbours of {spec}"] + ([f"dataset: {dataset}"] if dataset else []) + [
-             f"reference: dataset index {t_ref} (trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}), "
-             f"labels: {', '.join(ref_labels) or 'none'}; bins of {bin_size}; every replay centred at its own start.",
-             "truncated windows (run past their trajectory's end, shorter than k + 1 states): "
+    lines = [f"# neighbours of {spec}", ""] + ([f"- dataset: {dataset}"] if dataset else []) + [
+             f"- reference: dataset index {t_ref} (trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}), "
+             f"labels: {', '.join(ref_labels) or 'none'}; bins of {bin_size}; every replay centred at its own start",
+             "- truncated windows (run past their trajectory's end, shorter than k + 1 states): "
              + ", ".join(f"{m} {c} of {len(results[m]['neighbours'])}" for m, c in truncated.items()),
              "", "| method | label | agreement | mean over references | base rate |", "|---|---|---|---|---|"]
     for m, res in results.items():

@@ -158,8 +158,8 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start;
     ``fps`` None plays the mp4 in real time.
 
-    Returns ``{"t", "k", "where", "labels", "scores", "states", "written" (output name ->
-    facts with ``path``), "timings_s"}``.
+    Returns ``{"dataset" (name, source, steps, path), "t", "k", "where", "labels", "scores",
+    "states", "truncated", "written" (output name -> facts with ``path``), "timings_s"}``.
     """
     from probe import config, labels as labelling
     from probe.segments import SegmentIndex
@@ -192,5 +192,7 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
                             rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings,
                             fps=fps, progress=progress)
     timings["total_s"] = round(time.perf_counter() - t0, 2)
-    return {"t": t, "k": k, "where": loc, "labels": labs, "scores": seg.scores_at(0), "states": len(qpos),
+    return {"dataset": dict(name=ref.name, source=ref.source, steps=int(len(data["observations"])),
+                            path=str(ref.train_path)),
+            "t": t, "k": k, "where": loc, "labels": labs, "scores": seg.scores_at(0), "states": len(qpos),
             "truncated": facts["truncated"], "written": written, "timings_s": timings}

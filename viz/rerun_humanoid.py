@@ -196,7 +196,8 @@ def log_humanoid(rec, path: str, kin: HumanoidKinematics, qpos: np.ndarray, colo
     seconds = rr.TimeColumn("time", duration=np.arange(T) * dt)
     if cap.any():
         rec.log(f"{path}/capsules", rr.Capsules3D(lengths=2 * kin.half_length[cap], radii=kin.radius[cap],
-                                                  colors=_rgba(color, int(cap.sum()))), static=True)
+                                                  colors=_rgba(color, int(cap.sum())),
+                                                  fill_mode=rr.components.FillMode.Solid), static=True)
         tr = capsule_origins(pos[:, cap], quat[:, cap], kin.half_length[cap]).astype(np.float32)
         q = wxyz_to_xyzw(quat[:, cap]).astype(np.float32)
         n = int(cap.sum())
@@ -236,29 +237,56 @@ def _floor(rec, path: str, centre, half: float) -> None:
                              colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid), static=True)
 
 
-def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
-                progress: bool = False) -> dict:
-    import rerun as rr
+def replay_blueprint(groups: list[dict], summary: bool, dt: float):
+    """The blueprint of a replay recording: per group an overlay view (the reference and its top
+    three), and, for groups of more than one humanoid, a grid view; overlays and grids are two
+    tabs (the overlays open), the summary text below; the frame timeline plays in real time
+    (1 / dt frames per second), looping."""
     import rerun.blueprint as rrb
-    from tqdm import tqdm
 
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    entities, frames, cells = [], 0, {}
-    total = sum(min(OVERLAY_HUMANOIDS, len(g["humanoids"])) + len(g["humanoids"]) * (len(g["humanoids"]) > 1)
-                for g in groups)
-    bar = tqdm(total=total, desc="rrd", unit="humanoid", disable=not progress, leave=False)
     overlays, grids = [], []
     for group in groups:
         g, hs = group["name"], group["humanoids"]
         title = group.get("title", g)
+        if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
+            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title))
+            continue
+        overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
+                                          name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
+                                               "(grey; blue, yellow, red)"))
+        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each"))
+    layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
+    if grids:
+        layout = rrb.Tabs(layout, rrb.Horizontal(*grids, name="grid (every neighbour)"), active_tab=0, name="views")
+    if summary:
+        layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
+    return rrb.Blueprint(layout, rrb.TimePanel(state="expanded", timeline="frame", play_state="playing", loop_mode="all",
+                                               fps=1.0 / dt),
+                         rrb.SelectionPanel(state="collapsed"))
+
+
+def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
+                progress: bool = False) -> dict:
+    import rerun as rr
+    from tqdm import tqdm
+
+    rec.send_blueprint(replay_blueprint(groups, bool(summary), dt))  # first: a viewer opens on the layout at once
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    if summary:
+        rec.log("/summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
+    entities, frames, cells = [], 0, {}
+    total = sum(min(OVERLAY_HUMANOIDS, len(g["humanoids"])) + len(g["humanoids"]) * (len(g["humanoids"]) > 1)
+                for g in groups)
+    bar = tqdm(total=total, desc="rrd", unit="humanoid", disable=not progress, leave=False)
+    for group in groups:
+        g, hs = group["name"], group["humanoids"]
         _floor(rec, f"/{g}/overlay/floor", (0.0, 0.0), FLOOR_HALF)
         for h in hs[:OVERLAY_HUMANOIDS]:
             ent = f"/{g}/overlay/{h['slot']}"
             frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
             entities.append(ent)
             bar.update()
-        if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
-            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title))
+        if len(hs) < 2:
             continue
         cell, centres = grid_cells(hs)
         cells[g] = cell
@@ -276,17 +304,5 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
             frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
             entities.append(ent)
             bar.update()
-        overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
-                                          name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
-                                               "(grey; blue, yellow, red)"))
-        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each"))
     bar.close()
-    if summary:
-        rec.log("/summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)
-    layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
-    if grids:
-        layout = rrb.Tabs(layout, rrb.Horizontal(*grids, name="grid (every neighbour)"), active_tab=0, name="views")
-    if summary:
-        layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
-    rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded")))
     return {"entities": entities, "frames": int(frames), "cell_m": cells}

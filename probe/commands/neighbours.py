@@ -4,7 +4,8 @@ centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESI
 
 from __future__ import annotations
 
-from probe.commands._common import add_data_options, add_run_options, bin_size, parse_list, positive_int, print_table, seed
+from probe.commands._common import (add_data_options, add_run_options, bin_size, parse_list, port, positive_float,
+                                    positive_int, print_table, seed)
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -28,7 +29,16 @@ def configure(p) -> None:
                    help="also average label agreement over the N best-fitting references of the label "
                         "(at most one per bin)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the trained runs to use, and of the random encoder")
-    p.add_argument("--no-video", action="store_true", help="skip the mp4 render")
+    p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
+    p.add_argument("--fps", type=positive_float, default=None,
+                   help="mp4 frame rate (default: real time, one frame per dataset step, 1/dt = 40 for humanoidmaze)")
+    p.add_argument("--full-windows", action="store_true",
+                   help="match only segments whose k-step window ends inside its trajectory (the paper embeds "
+                        "'every k step segment'); by default every segment may match and shorter windows are "
+                        "marked truncated")
+    p.add_argument("--serve", type=port, default=None, metavar="PORT",
+                   help="after writing, serve the scene live with viser on 127.0.0.1:PORT, with a GUI to pick the "
+                        "method, the view and the neighbour (Ctrl-C stops)")
     add_run_options(p)
 
 
@@ -39,7 +49,8 @@ def run(args) -> int:
     r = find_neighbours(args.reference, env=args.env, dataset=args.dataset,
                         methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
-                        progress=not args.no_progress, video=not args.no_video, log=print)
+                        progress=not args.no_progress, video=not args.no_video,
+                        full_windows_only=args.full_windows, fps=args.fps, log=print)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")
@@ -48,5 +59,15 @@ def run(args) -> int:
         print_table(r["table"], list(r["table"][0].keys()))
     else:
         print(f"the reference carries no label: no agreement to report (labels: {r['report']['labels']['counts']})")
+    truncated = r["report"]["search"]["truncated_neighbours"]
+    if any(truncated.values()):
+        print("truncated windows (past their trajectory's end; marked in the captions, json and viewers): "
+              + ", ".join(f"{m} {c}" for m, c in truncated.items()) + "; --full-windows leaves them out")
     print("\ntimings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["report"]["timings_s"].items()))
+    if args.serve is not None:
+        from viz.rerun_humanoid import env_dt
+        from viz.viser_scene import serve_scene
+
+        print(f"\nserving the scene on http://127.0.0.1:{args.serve} (Ctrl-C stops)")
+        serve_scene(r["groups"], env_dt(r["env_name"]), env_name=r["env_name"], port=args.serve)
     return 0
