@@ -23,6 +23,20 @@ def _command_modules():
             yield importlib.import_module(f"probe.commands.{info.name}")
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """The one help formatter of every command: an option's help gains ``(default: X)`` only
+    when X says something (not None, not a flag's False), the option is not required, and the
+    help does not already state its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        quiet = any(action.default is v for v in (None, False, argparse.SUPPRESS)) or action.required \
+            or not action.option_strings
+        if quiet or "default" in text.lower():
+            return text
+        return text + " (default: %(default)s)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser, with every sub-command registered."""
     from probe.commands._common import OneLineParser
@@ -34,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules():
         p = sub.add_parser(module.NAME, help=module.HELP.replace("%", "%%"), description=module.HELP,
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                           formatter_class=HelpFormatter)
         module.configure(p)
         p.set_defaults(_run=module.run)
     return parser

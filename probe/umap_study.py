@@ -24,6 +24,11 @@ from probe.maze import Maze
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
 EMBED_BATCH = 4096  # probe pairs per forward pass
 CONFIG_KEYS = ("k", "tau", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
+SATURATED = 0.99  # a metric at or above this leaves no room to separate methods
+ABBREVIATIONS = ("sil emb: silhouette of the directions in embedding space (cosine), the primary metric (*); "
+                 "umap: silhouette in the 2-D UMAP plane; kNN: leave-one-out 10-NN direction vote; "
+                 "far: the same vote among starts at least one maze cell away; "
+                 f"(sat) >= {SATURATED}, at ceiling; chance: kNN/far 0.25, silhouette 0")
 
 
 def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "pointmaze",
@@ -65,6 +70,30 @@ def default_methods(runs: dict[str, list[Path]]) -> list[str]:
     return list(TRAINED_METHODS) + sorted(m for m in runs if m not in TRAINED_METHODS and m != "random") + ["random"]
 
 
+def check_methods(methods: list[str] | None, runs: dict[str, list[Path]]) -> None:
+    """ProbeError for a method that is neither known (the trained methods, random, the agents)
+    nor found among ``runs``, or listed twice: checked before anything is loaded or written."""
+    from models import METHODS
+    from probe import config
+
+    if not methods:
+        return
+    known = list(METHODS) + list(config.AGENTS) + sorted(m for m in runs if m not in METHODS)
+    unknown = [m for m in methods if m not in known]
+    if unknown:
+        raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(known)}")
+    if len(set(methods)) != len(methods):
+        raise ProbeError(f"--methods lists a method twice: {','.join(methods)}")
+
+
+def dataset_steps(ref: datasets.DatasetRef) -> int:
+    """Transitions (steps) in the train file of ``ref`` (reads only its ``terminals``)."""
+    import numpy as np
+
+    with np.load(ref.train_path) as raw:
+        return int(len(raw["terminals"]))
+
+
 def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None = None,
                 run_seed: int | None = None, seed: int = 0, env: str = "pointmaze",
                 dataset: str | Path | None = None) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
@@ -82,6 +111,7 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
 
     root = Path(out) / ref.name
     runs = find_runs(Path(out), ref.name)
+    check_methods(methods, runs)
     if not runs:
         raise ProbeError(f"no trained runs for {ref.name} under {root}; train them first with "
                          f"`{train_command(','.join(TRAINED_METHODS), None, out, env, dataset)}`")
@@ -158,7 +188,8 @@ def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], 
         probe = sets[probe_name]
         emb = embed_pairs(models[method][0], probe.s, probe.g, EMBED_BATCH, device=device)
         xy = probe_metrics.fit_umap(emb, seed)
-        metrics = probe_metrics.cluster_metrics(emb, probe.labels, probe.start_xy, maze.unit, xy)
+        metrics = probe_metrics.cluster_metrics(emb, probe.labels, probe.start_xy, maze.unit, xy,
+                                                cells=maze.cell_id(probe.start_xy), seed=seed)
         panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels, "segment": probe.start_index,
                                         "start_xy": probe.start_xy, "metrics": metrics}
     return {"probes": sets, "panels": panels, "maze": maze}
@@ -179,9 +210,10 @@ def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
 
 def report(ref: datasets.DatasetRef, out: str | Path, models: dict[str, tuple], chosen: dict[str, Path],
            warnings: list[str], result: dict, k: int, seed: int, per_direction: int) -> dict:
-    """The ``metrics.json`` record of a study: dataset, rules, probe sets, per-method config and metrics."""
+    """The ``metrics.json`` record of a study: dataset, rules, probe sets, per-method config and
+    metrics, and the metrics saturated for every method (:func:`saturated_metrics`)."""
     record = {
-        "dataset": {"name": ref.name, "path": str(ref.train_path), "source": ref.source},
+        "dataset": {"name": ref.name, "path": str(ref.train_path), "source": ref.source, "steps": dataset_steps(ref)},
         "runs_dir": str(out), "k": k, "seed": seed, "per_direction_requested": per_direction,
         "rules": {**probe_sets.rules(), **probe_metrics.rules()},
         "probes": {name: {"n": len(p), **p.info} for name, p in result["probes"].items()},
@@ -193,7 +225,28 @@ def report(ref: datasets.DatasetRef, out: str | Path, models: dict[str, tuple], 
             "run_dir": str(chosen[method]) if method in chosen else None, "step": cfg.get("step"),
             "config": {key: cfg.get(key) for key in CONFIG_KEYS},
             "probes": {name: result["panels"][(name, method)]["metrics"] for name in result["probes"]}}
+    record["saturated"] = {"threshold": SATURATED, "metrics": saturated_metrics(result["panels"])}
     return record
+
+
+def saturated_metrics(panels: dict) -> dict[str, list[str]]:
+    """Per probe, the metrics at or above :data:`SATURATED` for every method drawn (random
+    included): they cannot order the methods."""
+    out: dict[str, list[str]] = {}
+    for probe in dict.fromkeys(p for p, _m in panels):
+        rows = [v["metrics"] for (p, _m), v in panels.items() if p == probe]
+        out[probe] = [key for key in probe_metrics.METRICS
+                      if rows and all(r.get(key) is not None and r[key] >= SATURATED for r in rows)]
+    return out
+
+
+def figure_title(ref: datasets.DatasetRef, models: dict[str, tuple], k: int, steps_in_data: int) -> str:
+    """The PNG's title: dataset (source, size), k, and each trained method's batch size and steps."""
+    trained = {m: cfg for m, (_x, cfg) in models.items() if m != "random"}
+    batches = sorted({cfg.get("batch_size") for cfg in trained.values()} - {None})
+    per = ", ".join(f"{m} {cfg.get('step')}" for m, cfg in trained.items())
+    return (f"{ref.name} ({ref.source}, {steps_in_data:,} steps) · k={k} · batch "
+            f"{'/'.join(str(b) for b in batches) or '-'} · training steps: {per}")
 
 
 def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict, k: int) -> tuple[Path, Path]:
@@ -203,10 +256,15 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
 
     methods, which = list(models), list(result["probes"])
     png, rrd = dest / "umap.png", dest / "umap.rrd"
-    steps = {m: cfg.get("step") for m, (_x, cfg) in models.items()}
+    title = figure_title(ref, models, k, dataset_steps(ref))
+    saturated = saturated_metrics(result["panels"])
+    sat_note = "; ".join(f"{p}: {', '.join(v)} saturated for every method, random included"
+                         for p, v in saturated.items() if v)
+    caption = ABBREVIATIONS + (f". {sat_note}" if sat_note else "")
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
-                suptitle=f"{ref.name} · k={k} · steps " + ", ".join(f"{m} {s}" for m, s in steps.items() if m != "random"))
-    write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png)
+                suptitle=title, caption=caption, primary=probe_metrics.PRIMARY_METRIC, saturated=SATURATED)
+    write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
+                         title=title, caption=caption)
     return png, rrd
 
 
@@ -229,6 +287,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     if datasets.env_family(ref.name) not in MAZE_FAMILIES:
         raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
                          f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
+    log(f"dataset {ref.name} ({ref.source}): {dataset_steps(ref)} steps from {ref.train_path}")
     models, chosen, warnings = load_models(ref, out, methods, run_seed, seed, env, dataset)
     for w in warnings:
         log(f"warning: {w}")

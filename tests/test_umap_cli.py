@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from probe.cli import main
-from probe.probe_metrics import METRICS
+from probe.probe_metrics import METRICS, SEPARATION_METRICS
 from probe.probe_sets import DIRECTIONS, PROBES
 from viz.rerun_umap import entity_path, read_umap_recording
 
@@ -58,8 +58,12 @@ def test_metrics_json(umap_out):
         assert entry["step"] == (0 if method == "random" else 60)
         for name in PROBES:
             metrics = entry["probes"][name]
-            assert set(metrics) == set(METRICS)
+            assert set(metrics) == set(METRICS) | set(SEPARATION_METRICS)
             assert 0.0 <= metrics["knn_accuracy"] <= 1.0 and 0.0 <= metrics["far_agreement"] <= 1.0
+            assert -0.5 <= metrics["kmeans_ari"] <= 1.0 and 0.0 <= metrics["kmeans_nmi"] <= 1.0
+            assert 0.0 <= metrics["far_map"] <= 1.0 and 0.0 <= metrics["knn_purity_umap"] <= 1.0
+            assert 0.0 <= metrics["trustworthiness"] <= 1.0 and metrics["hdbscan_clusters"] >= 0
+            assert metrics["position_r2"] <= 1.0
             assert -1.0 <= metrics["silhouette_embedding"] <= 1.0 and -1.0 <= metrics["silhouette_umap"] <= 1.0
 
 
@@ -125,24 +129,24 @@ def test_bad_inputs(tiny_pointmaze, tiny_runs, tmp_path, capsys):
     """Unknown method only, bad --per-direction, and a non-maze env are usage errors (exit 2)."""
     base = ["umap", "--dataset", str(tiny_pointmaze), "--out", str(tiny_runs), "--no-progress", "--dest", str(tmp_path)]
     assert main(base + ["--methods", "nonesuch"]) == 2
-    assert "no runs of nonesuch" in capsys.readouterr().err
+    assert "unknown method 'nonesuch'" in capsys.readouterr().err
     assert main(base + ["--per-direction", "1"]) == 2
     assert "--per-direction" in capsys.readouterr().err
     other = tmp_path / "humanoidmaze-medium-navigate-v0.npz"
     shutil.copy(tiny_pointmaze, other)
     assert main(["umap", "--dataset", str(other), "--out", str(tiny_runs), "--no-progress"]) == 2
-    assert "needs a maze env" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "needs a maze env" in err or "humanoidmaze expects" in err  # the dataset check may refuse it first
 
 
 def test_help_lists_options(capsys):
     """`probe umap --help` documents the options with their defaults."""
-    with pytest.raises(SystemExit) as exc:
-        main(["umap", "--help"])
-    assert exc.value.code == 0
+    assert main(["umap", "--help"]) == 0
     out = capsys.readouterr().out
     for opt in ("--methods", "--probe", "--per-direction", "--seed", "--out", "--dest", "--run-seed"):
         assert opt in out
     assert "default: 500" in out
+    assert "(default: None)" not in out and out.count("(default") == out.count("default")  # said once each
 
 
 def test_accepts_co_trained_agent_runs(tiny_pointmaze, tiny_runs, tmp_path, capsys):
@@ -162,3 +166,48 @@ def test_accepts_co_trained_agent_runs(tiny_pointmaze, tiny_runs, tmp_path, caps
     assert list(m["methods"]) == ["carl", "hiql+carl"] and m["methods"]["hiql+carl"]["step"] == 5
     rec = read_umap_recording(tmp_path / "umap" / "umap.rrd")
     assert rec["/" + entity_path("dataset", "hiql+carl")]["n_points"] == m["probes"]["dataset"]["n"]
+
+
+def test_unknown_method_exits_2_before_anything_is_written(tiny_pointmaze, tiny_runs, umap_out, tmp_path, capsys):
+    """``--methods carl,foo``: exit 2 with one line naming the known methods, no training command
+    suggested (``train-ablations --methods foo`` would itself be refused), and an earlier run's
+    outputs in the destination left exactly as they were."""
+    dest = tmp_path / "umap"
+    shutil.copytree(umap_out[0], dest)
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in dest.iterdir()}
+    rc = main(["umap", "--dataset", str(tiny_pointmaze), "--out", str(tiny_runs), "--methods", "carl,foo",
+               "--dest", str(dest), "--no-progress"])
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "unknown method 'foo'" in err and "carl" in err
+    assert "train-ablations" not in err + captured.out
+    assert {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in dest.iterdir()} == before
+
+
+def test_png_and_recording_explain_themselves(umap_out):
+    """The recording holds a legend (a labelled point per direction, in the annotation context's
+    colours), a text panel with the abbreviations and every metric, and panels named with the
+    primary metric; points are drawn y-up like the PNG; metrics.json lists saturated metrics and
+    the dataset's size."""
+    from viz.rrd_file import read_blueprint, record_batches
+
+    dest, _ = umap_out
+    m = json.loads((dest / "metrics.json").read_text())
+    assert m["dataset"]["steps"] > 0 and m["saturated"]["threshold"] == 0.99
+    for probe, keys in m["saturated"]["metrics"].items():
+        for key in keys:
+            assert all(entry["probes"][probe][key] >= 0.99 for entry in m["methods"].values())
+    rec = read_umap_recording(dest / "umap.rrd")
+    assert list(rec["/legend"]["class_ids"]) == list(range(len(DIRECTIONS)))
+    texts = [b.column("TextDocument:text").to_pylist()[0][0] for e, n, b in record_batches(dest / "umap.rrd")
+             if e == "/about" and "TextDocument:text" in n]
+    assert texts and "sil emb" in texts[0] and "primary" in texts[0] and "kNN" in texts[0]
+    names = [v["name"] for v in read_blueprint(dest / "umap.rrd").values() if v["kind"] == "view"]
+    assert any(n.startswith("carl · dataset · sil emb*") for n in names), names
+    assert "legend: direction of motion" in names
+    # y is negated in the recording (rerun draws +y down), so the picture matches the PNG
+    ys = [b.column("Points2D:positions").to_pylist()[0] for e, n, b in record_batches(dest / "umap.rrd")
+          if e == "/" + entity_path("dataset", "carl") and "Points2D:positions" in n][0]
+    umap_y = rec["/" + entity_path("dataset", "carl")].get("umap_y")
+    assert umap_y is not None and np.allclose([p[1] for p in ys], -np.asarray(umap_y), atol=1e-5)

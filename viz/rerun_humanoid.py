@@ -103,16 +103,15 @@ def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
 
 
 def grid_label(info: dict | None) -> str:
-    """The text shown beside a humanoid in the grid: rank (or reference), similarity, index,
-    labels, and the truncation of its window."""
+    """The text shown in a humanoid's grid cell, two short lines so that neighbouring cells'
+    labels do not overlap: ``#rank sim`` (or ``reference``) and the labels (``-`` for none),
+    with ``TRUNCATED n/k+1`` when its window runs past its trajectory's end. The dataset
+    index and the rest are in the entity's hover data."""
     info = info or {}
-    if info.get("role") == "neighbour":
-        head = f"#{info['rank']} sim {info['similarity']:.3f} idx {info['dataset_index']}"
-    else:
-        head = f"reference idx {info.get('dataset_index', '?')}"
-    labels = ", ".join(info.get("labels") or []) or "no label"
-    tail = f" | TRUNCATED {info['states']}/{info['of']} states" if info.get("truncated") else ""
-    return f"{head} | {labels}{tail}"
+    head = f"#{info['rank']} sim {info['similarity']:.3f}" if info.get("role") == "neighbour" else "reference"
+    labels = ", ".join(info.get("labels") or []) or "-"
+    tail = f"\nTRUNCATED {info['states']}/{info['of']}" if info.get("truncated") else ""
+    return f"{head}\n{labels}{tail}"
 
 
 class HumanoidKinematics:
@@ -253,8 +252,16 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float):
             continue
         overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
                                           name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
-                                               "(grey; blue, yellow, red)"))
-        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each"))
+                                               "(grey; blue, yellow, red)",
+                                          eye_controls=rrb.archetypes.EyeControls3D(
+                                              position=(4.5, -4.5, 3.0), look_target=(0.0, 0.0, 0.7), eye_up=(0, 0, 1))))
+        cell, centres = grid_cells(hs)
+        mid = (centres.min(axis=0) + centres.max(axis=0)) / 2
+        extent = float(np.ptp(centres[:, :2], axis=0).max()) + cell
+        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each",
+                                       eye_controls=rrb.archetypes.EyeControls3D(
+                                           position=tuple(mid + [0.0, -0.3 * extent, 1.05 * extent]),
+                                           look_target=tuple(mid), eye_up=(0, 0, 1))))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
     if grids:
         layout = rrb.Tabs(layout, rrb.Horizontal(*grids, name="grid (every neighbour)"), active_tab=0, name="views")
@@ -278,7 +285,7 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
     total = sum(min(OVERLAY_HUMANOIDS, len(g["humanoids"])) + len(g["humanoids"]) * (len(g["humanoids"]) > 1)
                 for g in groups)
     bar = tqdm(total=total, desc="rrd", unit="humanoid", disable=not progress, leave=False)
-    for group in groups:
+    for group in groups:  # every overlay first: the view a viewer opens on fills in first
         g, hs = group["name"], group["humanoids"]
         _floor(rec, f"/{g}/overlay/floor", (0.0, 0.0), FLOOR_HALF)
         for h in hs[:OVERLAY_HUMANOIDS]:
@@ -286,6 +293,8 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
             frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
             entities.append(ent)
             bar.update()
+    for group in groups:
+        g, hs = group["name"], group["humanoids"]
         if len(hs) < 2:
             continue
         cell, centres = grid_cells(hs)
