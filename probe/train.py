@@ -14,6 +14,7 @@ A training step never waits for the device: the losses return detached tensors i
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -109,7 +110,8 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
     t0, c0 = time.perf_counter(), time.process_time()
     window: list[dict] = []
     model.train()
-    bar = tqdm(total=total, initial=step, desc=desc or cfg["method"], unit="step", disable=not progress,
+    plain = progress and not sys.stderr.isatty()  # a log file, not a terminal: whole lines, no escape codes
+    bar = tqdm(total=total, initial=step, desc=desc or cfg["method"], unit="step", disable=not progress or plain,
                dynamic_ncols=True, position=position, leave=position is None)
     try:
         while step < total:
@@ -139,8 +141,13 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
                 row["cpu_s"] = round(cpu0 + time.process_time() - c0, 3)  # all threads' CPU time
                 row["steps_per_s"] = round((step - last["step"]) / max(elapsed, 1e-9), 2)
                 metrics.append(row)
-                bar.set_postfix(loss=f"{row.get('train_loss', float('nan')):.4f}",
-                                val=f"{row['val_loss']:.4f}" if row.get("val_loss") is not None else "-")
+                last_val = next((m["val_loss"] for m in reversed(metrics) if m.get("val_loss") is not None), None)
+                shown = dict(loss=f"{row.get('train_loss', float('nan')):.4f}",
+                             val=f"{last_val:.4f}" if last_val is not None else "-")
+                bar.set_postfix(**shown)
+                if plain and "val_loss" in row:  # one line per validation, not per log row
+                    print(f"{desc or cfg['method']}: step {step}/{total} loss {shown['loss']} val {shown['val']}",
+                          flush=True)
             if step % cfg["checkpoint_interval"] == 0 or step == total:
                 save_run(directory, model, opt, rng, step, cfg, metrics)
     finally:

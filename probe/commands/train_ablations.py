@@ -87,14 +87,23 @@ def run(args) -> int:
             futures = [pool.submit(_train_one, m, dict(base, seed=s), d, None, None, progress, args.device, i % jobs)
                        for i, ((m, s), d) in enumerate(zip(tasks, directories))]
             times = [f.result() for f in futures]
-    rows = [{"method": m, "seed": s, **final_losses(d), "this_run_s": t} for (m, s), d, t in zip(tasks, directories, times)]
+    rows = [{"method": m, "seed": s, "loss": loss_kind(m, base), **final_losses(d), "this_run_s": t}
+            for (m, s), d, t in zip(tasks, directories, times)]
     written = directories
     print("\nwrote:")
     for d in written:
         print(f"  {d}/{{config.json, checkpoint.pt, metrics.jsonl}}")
     print()
-    print_table(rows, ["method", "seed", "step", "train_loss", "val_loss", "wall_s", "this_run_s"])
+    print_table(rows, ["method", "seed", "loss", "step", "train_loss", "val_loss", "wall_s", "this_run_s"])
+    print(f"loss: InfoNCE (nats; chance ln(batch) = ln {base['batch_size']}) for the CARL variants, action regression "
+          f"(MSE) for the IDMs: the two columns do not compare across kinds. dataset {ref.name} ({ref.source}), "
+          f"{len(train_data['observations'])} steps")
     return 0
+
+
+def loss_kind(method: str, cfg: dict) -> str:
+    """The training loss of a method, for the summary table: InfoNCE or an MSE regression (with its reduction)."""
+    return "InfoNCE" if method.endswith("carl") else f"MSE ({cfg.get('idm_reduction', 'mean')})"
 
 
 def _worker_init(threads: int) -> None:
