@@ -155,6 +155,8 @@ def find_dataset(env_or_name: str | None = None, dataset_path: str | Path | None
         name = safe_name(path.name.removesuffix(".npz"))
         val = val_path_for(path)
         source = (read_metadata(metadata_path(path)) or {}).get("source", "user")
+        if path.resolve().parent == SAMPLES_DIR.resolve():  # the shipped sample, named one way everywhere
+            source = "sample"
         return DatasetRef(name, path, val if val.exists() else None, str(source))
     name = canonical_name(env_or_name or "pointmaze")
     for directory, source in ((ogbench_dir(), "official"), (data_dir(), "generated"), (SAMPLES_DIR, "sample")):
