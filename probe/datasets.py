@@ -297,10 +297,13 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
     missing = [k for k in REQUIRED_KEYS if k not in headers]
     if missing:
         raise ProbeError(f"{path}: missing keys {missing} (an OGBench file has {list(REQUIRED_KEYS)})")
-    rows = headers["observations"][0][:1]
+    def rows(key):
+        shape = headers[key][0]
+        return shape[0] if shape else "no"
+
     for key in REQUIRED_KEYS + VALUE_KEYS:
-        if key in headers and headers[key][0][:1] != rows:
-            raise ProbeError(f"{path}: {key} has {headers[key][0][:1] or 'no'} rows but observations has {rows}")
+        if key in headers and rows(key) != rows("observations"):
+            raise ProbeError(f"{path}: {key} has {rows(key)} rows but observations has {rows('observations')}")
     return headers
 
 

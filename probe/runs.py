@@ -199,10 +199,12 @@ def load_method(directory: Path) -> tuple[Method, dict]:
 
 def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
     """Checkpoint (model, optimiser, sampler RNG, step, config), then config.json and metrics, each
-    atomically: config.json is never ahead of the checkpoint."""
+    atomically: config.json is never ahead of the checkpoint. config.json also records the torch
+    thread count (``torch_threads``): CPU results are bit-identical only at one thread count, so
+    :func:`resume_run` warns when a run resumes with another (it is not an identity key)."""
     save_checkpoint(directory / "checkpoint.pt", model.state_dict(), opt.state_dict(), rng.bit_generator.state,
                     step, cfg)
-    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
+    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(dict(cfg, torch_threads=torch.get_num_threads())))
     write_metrics(directory / "metrics.jsonl", metrics)
 
 
@@ -310,10 +312,22 @@ def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple
             raise ProbeError(f"checkpoint {ckpt_path} does not match {cfg['method']}: "
                              f"{str(exc).splitlines()[0]}") from None
         step = int(ckpt["step"])
+        _warn_thread_count(Path(directory))
     metrics = read_metrics(Path(directory) / "metrics.jsonl", step)
     if not ckpt_path.exists():
         pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
     return step, metrics
+
+
+def _warn_thread_count(directory: Path) -> None:
+    """Print a warning when the run's config.json records another torch thread count than now."""
+    try:
+        saved = json.loads((directory / "config.json").read_text()).get("torch_threads")
+    except (OSError, ValueError, AttributeError):
+        return
+    if saved is not None and saved != torch.get_num_threads():
+        print(f"warning: {directory} was trained with {saved} torch threads, resumed with {torch.get_num_threads()}: "
+              "the result will not be bit-identical to an uninterrupted run (pass the same --jobs)")
 
 
 def read_metrics(path: Path, upto_step: int) -> list[dict]:

@@ -193,7 +193,7 @@ DATASET_CASES = {
     "header_claims_1e12_rows": "claims 1000000000000 rows",
     "truncated_zip": "not a readable npz",
     "missing_key": "missing keys ['actions']",
-    "length_mismatch": "actions has (39,) rows but observations has (40,)",
+    "length_mismatch": "actions has 39 rows but observations has 40",
     "obs_width": "observations has shape (40, 3), but pointmaze expects (steps, 2)",
     "action_width": "actions has shape (40, 5), but pointmaze expects (steps, 2)",
     "qpos_width": "qpos has shape (40, 7), but pointmaze expects (steps, 2)",
