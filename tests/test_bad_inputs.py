@@ -221,11 +221,12 @@ def dataset_argv(command: str, path: Path, out: Path, runs: Path) -> list[str]:
         "umap": ["umap", "--dataset", str(path), "--out", str(runs), "--dest", str(out), "--methods", "carl",
                  "--no-progress"],
         "replay": ["replay", "index:0", *common, "--k", "5", "--no-video"],
+        "neighbours": ["neighbours", "--reference", "index:0", *common, "--no-video", "--no-progress"],
         "data-info": ["data", "info", str(path)],
     }[command]
 
 
-DATASET_COMMANDS = ("train-ablations", "train", "umap", "replay", "data-info")
+DATASET_COMMANDS = ("train-ablations", "train", "umap", "replay", "neighbours", "data-info")
 
 
 @pytest.mark.parametrize("command", DATASET_COMMANDS)
