@@ -232,6 +232,7 @@ DATASET_COMMANDS = ("train-ablations", "train", "umap", "replay", "neighbours", 
 @pytest.mark.parametrize("command", DATASET_COMMANDS)
 @pytest.mark.parametrize("case", sorted(DATASET_CASES))
 def test_bad_dataset(capsys, tmp_path, small, case, command):
+    """Each bad dataset file, through every command that reads datasets: refused before any run directory exists."""
     path = make_dataset(case, tmp_path / "data")
     out = tmp_path / "runs"
     out.mkdir()
@@ -360,6 +361,7 @@ CHECKPOINT_CASES = {
 @pytest.mark.parametrize("command", ("train-ablations", "umap", "train", "eval"))
 @pytest.mark.parametrize("case", sorted(CHECKPOINT_CASES))
 def test_bad_checkpoint(capsys, tmp_path, small, case, command):
+    """Each crafted or foreign checkpoint in a run directory, through every command that reads runs; never unpickled."""
     import shutil
 
     marker = tmp_path / "pwned"
@@ -389,6 +391,7 @@ def test_bad_checkpoint(capsys, tmp_path, small, case, command):
 
 
 def test_stale_temp_file_of_a_killed_write_is_removed(small, tmp_path):
+    """A temp file left by a SIGKILL during a checkpoint write is removed when the run is next locked."""
     import shutil
 
     out = tmp_path / "runs"
@@ -401,6 +404,7 @@ def test_stale_temp_file_of_a_killed_write_is_removed(small, tmp_path):
 
 
 def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path):
+    """An embedding cache full of NaN, or of another width, is recomputed even when its key matches."""
     from probe import datasets
     from probe.embed import run_embeddings
 
@@ -535,6 +539,7 @@ def option_argv(command: str, extra: list[str], small: dict, out: Path) -> list[
 @pytest.mark.parametrize("command, extra, expect", OPTION_CASES,
                          ids=[f"{c}{''.join(e)}" for c, e, _ in OPTION_CASES])
 def test_bad_option(capsys, tmp_path, small, command, extra, expect):
+    """Each bad option value: refused at parse time (or by the library check it names) before anything is written."""
     out = tmp_path / "out"
     refused(capsys, option_argv(command, extra, small, out), expect, small["runs"], small["agents"], small["data"])
     assert not out.exists() or command in ("umap",), f"{out} was written for a refused option"
@@ -574,6 +579,7 @@ OUT_COMMANDS = {
 @pytest.mark.parametrize("command", sorted(OUT_COMMANDS))
 @pytest.mark.parametrize("kind", ("file", "dev_null", "proc", "under_a_file"))
 def test_unwritable_output(capsys, tmp_path, small, command, kind):
+    """--out/--dest (eval: its run directory) that cannot be a writable directory: refused before any work."""
     target = _unwritable(kind, tmp_path)
     refused(capsys, OUT_COMMANDS[command](small, target), "directory", tmp_path, small["runs"])
 
@@ -675,6 +681,7 @@ def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, si
 
 
 def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
+    """SIGINT after probe train's first checkpoint, then the same command: equal to an uninterrupted run."""
     from probe.runs import load_checkpoint
 
     argv = ["train", "--dataset", str(small["data"]), "--agent", "hgcbc", "--steps", "200", "--batch-size", "8",
@@ -692,6 +699,7 @@ def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
 
 
 def test_killed_data_generate_resumes_to_the_same_files(tmp_path):
+    """SIGKILL during probe data generate, then the same command: the files equal an uninterrupted generation."""
     argv = ["data", "generate", "pointmaze", "--episodes", "4", "--episode-steps", "100", "--seed", "3", "--no-progress"]
     part, full = tmp_path / "part", tmp_path / "full"
     proc = subprocess.Popen(_cli(*argv, "--out", str(part)), env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL,
@@ -745,6 +753,7 @@ def test_two_identical_train_ablations_at_once_never_interleave(capsys, tmp_path
 
 
 def test_duplicate_methods_train_one_directory_once(capsys, tmp_path, small):
+    """--methods carl,carl --jobs 2 trains carl/seed0 once, not twice at once."""
     assert main(["train-ablations", "--dataset", str(small["data"]), "--out", str(tmp_path), "--methods", "carl,carl",
                  "--steps", "2", "--batch-size", "8", "--k", "5", "--jobs", "2", "--no-progress"]) == 0
     assert capsys.readouterr().out.count("carl/seed0/{config.json") == 1
