@@ -128,19 +128,20 @@ def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
 
 def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, qpos_window):
     """Read the blueprint back: a Tabs container whose active tab holds the overlay view of each
-    method (origin /<m>/overlay) and whose other tab holds the grid views (origin /<m>/grid)."""
+    method (origin /<m>/overlay) and whose other tabs are the methods' grid views (/<m>/grid)."""
     from viz.rerun_humanoid import env_dt, write_rrd
     from viz.rrd_file import read_blueprint
 
     write_rrd(tmp_path / "x.rrd", _groups(qpos_window), env_dt(), summary="# test")
     bp = read_blueprint(tmp_path / "x.rrd")
     tabs = [v for v in bp.values() if v["kind"] == "tabs"]
-    assert len(tabs) == 1 and len(tabs[0]["contents"]) == 2
-    overlay, grid = (bp[c] for c in tabs[0]["contents"])
+    assert len(tabs) == 1 and len(tabs[0]["contents"]) == 3
+    overlay, *grids = (bp[c] for c in tabs[0]["contents"])
     assert tabs[0]["active_tab"] == tabs[0]["contents"][0]
-    assert "overlay" in overlay["name"] and "grid" in grid["name"]
+    assert overlay["kind"] == "horizontal" and "overlay" in overlay["name"]
     assert [bp[v]["origin"] for v in overlay["contents"]] == ["/carl/overlay", "/random/overlay"]
-    assert [bp[v]["origin"] for v in grid["contents"]] == ["/carl/grid", "/random/grid"]
+    assert [g["kind"] for g in grids] == ["view", "view"] and all(g["name"].startswith("grid") for g in grids)
+    assert [g["origin"] for g in grids] == ["/carl/grid", "/random/grid"]
     assert "reference + top 1" in bp[overlay["contents"][0]]["name"]
     assert any(v["kind"] == "view" and v["origin"] == "/summary" for v in bp.values())
 
@@ -391,7 +392,7 @@ def test_truncated_windows_are_marked(humanoid_file):
     assert len(window_qpos(data, index, late, TINY_K)) == facts["states"]
     info = dict(role="neighbour", rank=2, dataset_index=late, similarity=0.8, labels=["fall"], **facts)
     assert f"truncated: 6 of {TINY_K + 1} states" in caption("carl", info)
-    assert f"TRUNCATED 6/{TINY_K + 1}" in grid_label(info)
+    assert f"TRUNCATED 6/{TINY_K + 1}" in grid_label(info) and "\n" not in grid_label(info)
     full = dict(info, **window_facts(index, early, TINY_K))
     assert "truncated" not in caption("carl", full).lower() and "TRUNCATED" not in grid_label(full)
 

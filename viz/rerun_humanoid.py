@@ -11,7 +11,8 @@ reference first, every replay centred at its own start. Each group is drawn twic
 * ``/<group>/overlay``: the paper's figure, the reference and its top three neighbours
   (grey, blue, yellow, red) sharing the reference's start;
 * ``/<group>/grid``: every humanoid in its own square cell (:func:`grid_cells`: wide enough
-  that no root leaves its cell), with a text label (rank, similarity, labels, truncation).
+  that no root leaves its cell), with a text label (rank, similarity, labels, truncation),
+  one tab per method.
 
 Entities: ``/<group>/<view>/<slot>`` (per-humanoid data as AnyValues; in the grid also its
 cell's Transform3D), ``.../capsules`` (Capsules3D), ``.../spheres`` (Ellipsoids3D),
@@ -92,26 +93,27 @@ def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
     Each replay is centred at its own start, so its root stays within ``reach`` (the largest
     |x| or |y| of any root over any frame) of its cell's centre; a cell of width
     ``2 (reach + BODY_REACH) + CELL_GAP`` keeps every body inside its own cell. Cells run in
-    rows of ceil(sqrt(n)), left to right, top to bottom (rank order)."""
+    rows of ceil(sqrt(2 n)) (a grid twice as wide as tall fits a viewer's window), left to
+    right, top to bottom (rank order)."""
     n = len(humanoids)
     reach = max(float(np.abs(np.asarray(h["qpos"])[:, :2]).max()) for h in humanoids) if n else 0.0
     cell = 2 * (reach + BODY_REACH) + CELL_GAP
-    cols = max(1, int(np.ceil(np.sqrt(n))))
+    cols = max(1, int(np.ceil(np.sqrt(2 * n))))
     i = np.arange(n)
     centres = np.stack([(i % cols) * cell, -(i // cols) * cell, np.zeros(n)], axis=1)
     return float(cell), centres
 
 
 def grid_label(info: dict | None) -> str:
-    """The text shown in a humanoid's grid cell, two short lines so that neighbouring cells'
-    labels do not overlap: ``#rank sim`` (or ``reference``) and the labels (``-`` for none),
-    with ``TRUNCATED n/k+1`` when its window runs past its trajectory's end. The dataset
-    index and the rest are in the entity's hover data."""
+    """The one-line text shown in a humanoid's grid cell, short so that neighbouring cells'
+    labels do not overlap: ``#rank sim labels`` (or ``reference labels``; ``-`` for no label),
+    then ``TRUNCATED n/k+1`` when its window runs past its trajectory's end. The dataset index
+    and the rest are in the entity's hover data."""
     info = info or {}
-    head = f"#{info['rank']} sim {info['similarity']:.3f}" if info.get("role") == "neighbour" else "reference"
-    labels = ", ".join(info.get("labels") or []) or "-"
-    tail = f"\nTRUNCATED {info['states']}/{info['of']}" if info.get("truncated") else ""
-    return f"{head}\n{labels}{tail}"
+    head = f"#{info['rank']} {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"
+    labels = ",".join(info.get("labels") or []) or "-"
+    tail = f" TRUNCATED {info['states']}/{info['of']}" if info.get("truncated") else ""
+    return f"{head} {labels}{tail}"
 
 
 class HumanoidKinematics:
@@ -216,16 +218,18 @@ def log_humanoid(rec, path: str, kin: HumanoidKinematics, qpos: np.ndarray, colo
 
 
 def write_rrd(path: str | Path, groups: list[dict], dt: float, *, summary: str | None = None,
-              env_name: str = DEFAULT_ENV, app_id: str = "probe-neighbours", progress: bool = False) -> dict:
+              env_name: str = DEFAULT_ENV, app_id: str = "probe-neighbours", progress: bool = False,
+              active_tab: int = 0) -> dict:
     """Write a rerun recording of humanoid groups to ``path``: per group an overlay view (the
     reference and its top three) and a grid view (every humanoid in its own cell), as two tabs
-    of the blueprint (overlays first). ``progress`` shows a bar over the humanoids logged.
+    of the blueprint (``active_tab`` 0, the overlays, opens). ``progress`` shows a bar over the
+    humanoids logged.
 
     Returns facts: entity paths of the humanoids, frames (the longest replay), cell width per group."""
     path = Path(path)
     kin = HumanoidKinematics(env_name)
     with atomic_recording(path, app_id, recording_id=f"{app_id}-{path.parent.name}") as rec:
-        facts = _log_groups(rec, groups, kin, dt, summary, progress)
+        facts = _log_groups(rec, groups, kin, dt, summary, progress, active_tab)
     return dict(path=str(path), **facts)
 
 
@@ -236,11 +240,12 @@ def _floor(rec, path: str, centre, half: float) -> None:
                              colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid), static=True)
 
 
-def replay_blueprint(groups: list[dict], summary: bool, dt: float):
+def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: int = 0):
     """The blueprint of a replay recording: per group an overlay view (the reference and its top
-    three), and, for groups of more than one humanoid, a grid view; overlays and grids are two
-    tabs (the overlays open), the summary text below; the frame timeline plays in real time
-    (1 / dt frames per second), looping."""
+    three), and, for groups of more than one humanoid, a grid view; the overlays share the
+    first tab (open), each grid has a tab of its own, the summary text below; the frame timeline plays in real time
+    (1 / dt frames per second), looping. ``active_tab`` picks the tab that opens (0: the
+    overlays; 1: the first method's grid)."""
     import rerun.blueprint as rrb
 
     overlays, grids = [], []
@@ -258,13 +263,13 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float):
         cell, centres = grid_cells(hs)
         mid = (centres.min(axis=0) + centres.max(axis=0)) / 2
         extent = float(np.ptp(centres[:, :2], axis=0).max()) + cell
-        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: all {len(hs) - 1} neighbours, a cell each",
+        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"grid: {title}, all {len(hs) - 1} neighbours",
                                        eye_controls=rrb.archetypes.EyeControls3D(
-                                           position=tuple(mid + [0.0, -0.3 * extent, 1.05 * extent]),
+                                           position=tuple(mid + [0.0, -0.25 * extent, 0.75 * extent]),
                                            look_target=tuple(mid), eye_up=(0, 0, 1))))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
-    if grids:
-        layout = rrb.Tabs(layout, rrb.Horizontal(*grids, name="grid (every neighbour)"), active_tab=0, name="views")
+    if grids:  # one tab per method's grid: a whole window for its cells
+        layout = rrb.Tabs(layout, *grids, active_tab=active_tab, name="views")
     if summary:
         layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
     return rrb.Blueprint(layout, rrb.TimePanel(state="expanded", timeline="frame", play_state="playing", loop_mode="all",
@@ -273,11 +278,12 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float):
 
 
 def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
-                progress: bool = False) -> dict:
+                progress: bool = False, active_tab: int = 0) -> dict:
     import rerun as rr
     from tqdm import tqdm
 
-    rec.send_blueprint(replay_blueprint(groups, bool(summary), dt))  # first: a viewer opens on the layout at once
+    # the blueprint first: a viewer opens on the layout at once, while the data streams in
+    rec.send_blueprint(replay_blueprint(groups, bool(summary), dt, active_tab))
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     if summary:
         rec.log("/summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)

@@ -129,6 +129,19 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
     return sections, frames
 
 
+def frame_camera(server, groups: list[dict]) -> None:
+    """Point the initial camera (recorded in ``.viser`` files, and "Reset View") at the whole
+    scene: above and in front of the middle of every overlay and grid."""
+    lays = scene_layout(groups)
+    pts = np.concatenate([np.vstack([lay["overlay"][None], lay["grid"]]) for lay in lays])
+    cell = max(lay["cell"] for lay in lays)
+    lo, hi = pts.min(axis=0) - cell / 2, pts.max(axis=0) + cell / 2
+    mid, extent = (lo + hi) / 2, float((hi - lo)[:2].max())
+    server.initial_camera.up = (0.0, 0.0, 1.0)
+    server.initial_camera.look_at = tuple(mid)
+    server.initial_camera.position = tuple(mid + [0.0, -0.55 * extent, 0.75 * extent])
+
+
 def set_frame(sections: list[dict], t: int) -> None:
     """Pose every section's humanoids at frame ``t``."""
     for sec in sections:
@@ -151,6 +164,7 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
     try:
         ser = server.get_scene_serializer()
         sections, frames = build_scene(server.scene, groups, kin)
+        frame_camera(server, groups)
         for t in tqdm(range(1, frames), desc="viser", unit="frame", disable=not progress, leave=False):
             ser.insert_sleep(dt)
             set_frame(sections, t)
@@ -178,6 +192,7 @@ def serve_scene(groups: list[dict], dt: float, *, env_name: str = DEFAULT_ENV, h
     kin = HumanoidKinematics(env_name)
     server = viser.ViserServer(host=host, port=port)
     sections, frames = build_scene(server.scene, groups, kin)
+    frame_camera(server, groups)
     names = [g["name"] for g in groups]
     method = server.gui.add_dropdown("method", ["all", *names], initial_value="all")
     view = server.gui.add_dropdown("view", ["overlay", "grid", "both"], initial_value="overlay")
