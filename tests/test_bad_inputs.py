@@ -672,8 +672,10 @@ def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, si
     if sig == signal.SIGINT and res.returncode == 130:
         lines = [line for line in res.stderr.splitlines() if line.strip()]
         assert lines == ["probe: interrupted; rerun the same command to resume"], res.stderr
-    assert not list(part.rglob("*.tmp"))
+    if sig == signal.SIGINT:  # an interrupt cleans up; a SIGKILL mid-write may leave a temp file ...
+        assert not list(part.rglob("*.tmp"))
     assert main([*argv, "--out", str(part)]) == 0
+    assert not list(part.rglob("*.tmp"))  # ... which the next start removes
     assert main([*argv, "--out", str(full)]) == 0
     a, b = load_checkpoint(ckpt), load_checkpoint(full / ckpt.relative_to(part))
     assert a["step"] == b["step"] == 300 and a["rng"] == b["rng"]

@@ -54,7 +54,7 @@ def test_wrote_block_names_the_recording_and_the_video(recorded):
     wrote = out.split("wrote:")[1].split("\n\n")[0]
     for name in ("eval.json", "eval_trajectories.npz", "eval.rrd", "eval_video.mp4"):
         assert f"  {run / name}" in wrote and (run / name).stat().st_size > 0
-    assert not [p.name for p in run.iterdir() if p.name.startswith(".")]  # no temp file left behind
+    assert not [p.name for p in run.iterdir() if p.name.startswith(".") and p.name != ".lock"]  # no temp file left
 
 
 def test_recording_holds_maze_path_and_decoded_subgoals(recorded):
@@ -146,7 +146,7 @@ def test_bad_video_and_missing_decoding_dataset_are_one_line_errors(hiql_run, ti
     capsys.readouterr()
     assert main(["eval", str(hiql_run), "--episodes", "1", "--video", "-1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "--video must be >= 0" in err and "\n" not in err
+    assert "argument --video" in err and "got -1" in err and "\n" not in err
 
     data = tmp_path / "data" / tiny_pointmaze.name
     data.parent.mkdir()
