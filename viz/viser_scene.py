@@ -139,7 +139,7 @@ def frame_camera(server, groups: list[dict]) -> None:
     mid, extent = (lo + hi) / 2, float((hi - lo)[:2].max())
     server.initial_camera.up = (0.0, 0.0, 1.0)
     server.initial_camera.look_at = tuple(mid)
-    server.initial_camera.position = tuple(mid + [0.0, -0.55 * extent, 0.75 * extent])
+    server.initial_camera.position = tuple(mid + [0.0, -0.3 * extent, 0.42 * extent])
 
 
 def set_frame(sections: list[dict], t: int) -> None:
