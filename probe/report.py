@@ -132,8 +132,13 @@ def verdict(ci: list[float | None], paper_effect: float | None, a: str, b: str) 
     return "no effect of the paper's size (interval covers 0 and excludes the paper's effect)"
 
 
-def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None) -> dict:
-    """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict."""
+def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None,
+                 planned: dict | None = None) -> dict:
+    """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict.
+
+    ``planned``: the study's pre-registered ``{"trials": n, "steps": budget}``; a report on
+    fewer finished trials, or short of the budget, is marked interim and gives no verdict.
+    """
     if not trials:
         raise ProbeError("no finished trials found (looked for trial.json / eval_step*.json in seed<S> directories)")
     paper = paper or {}
@@ -175,8 +180,12 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
             raise ProbeError(f"cannot compare {a} and {b}: the trials hold arms {', '.join(arms)}")
         diff = paired_difference(values(a, final_step), values(b, final_step))
         effect = paper[a][0] - paper[b][0] if a in paper and b in paper else None
+        finished = sum(1 for t in trials if t["record"].get("status") == "done")
+        interim = planned is not None and (finished < planned["trials"] or final_step < planned["steps"])
         diff.update(a=a, b=b, step=final_step, paper_effect=effect,
-                    verdict=verdict(diff["t_ci"], effect, a, b),
+                    verdict=(f"interim: {finished} of {planned['trials']} pre-registered trials finished; no verdict "
+                             f"until all have (the interval so far: {verdict(diff['t_ci'], effect, a, b)})")
+                    if interim else verdict(diff["t_ci"], effect, a, b),
                     curve={str(s): paired_difference(values(a, s), values(b, s)) for s in steps})
         out["difference"] = diff
     return out
@@ -238,11 +247,11 @@ def report_markdown(rep: dict, title: str) -> str:
 
 
 def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, str] | None = None,
-                 paper: dict | None = None, title: str = "probe report") -> dict:
+                 paper: dict | None = None, title: str = "probe report", planned: dict | None = None) -> dict:
     """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``."""
     from viz.report_plots import learning_curves
 
-    rep = build_report(find_trials(dirs), compare, paper)
+    rep = build_report(find_trials(dirs), compare, paper, planned)
     out = Path(out)
     pio.write_json_atomic(out / "report.json", rep)
     pio.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(rep, title)))

@@ -141,6 +141,11 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     assert rep["tasks"]["carl"]["task1"]["mean"] == pytest.approx(mean)
     md = report.report_markdown(rep, "hand")
     assert f"{dm:+.1f} points" in md and "30.0 ± 5.0" in md
+    # fewer finished trials than pre-registered: interim, no verdict
+    interim = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), None, {"trials": 16, "steps": 200})
+    assert interim["difference"]["verdict"].startswith("interim: 8 of 16")
+    done = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), None, {"trials": 8, "steps": 200})
+    assert not done["difference"]["verdict"].startswith("interim")
 
 
 def test_verdict_rules():

@@ -31,7 +31,8 @@ def run(args) -> int:
             raise ProbeError(f"--compare must be two arms A,B, got {args.compare!r}")
         compare = tuple(parts)
     title = f"{spec.name}" if spec else "probe report"
-    out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title)
+    planned = {"trials": len(spec.trials()), "steps": spec.steps} if spec else None
+    out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title, planned)
     print(report_markdown(out["report"], title))
     print("wrote:")
     for path in out["paths"]:
