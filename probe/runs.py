@@ -38,7 +38,7 @@ READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe l
 # IDENTITY_KEYS for the encoders of train-ablations, AGENT_IDENTITY_KEYS for probe train's agents.
 IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
                  "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision",
-                 "idm_reduction")
+                 "idm_reduction", "drop_xy")
 AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
                        "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
                        "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha", "adv_clip",
