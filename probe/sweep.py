@@ -23,9 +23,10 @@ import os
 import time
 from pathlib import Path
 
-from probe import config, datasets
+from probe import datasets
 from probe import io as pio
 from probe.errors import ProbeError
+from probe.run_config import build_run_config, resolve_run_dataset
 from probe.sweep_spec import SweepSpec, Trial, trial_key
 
 SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.json
@@ -33,11 +34,7 @@ SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.
 
 def dataset_for(spec: SweepSpec, progress: bool = True) -> tuple[datasets.DatasetRef, str]:
     """The spec's dataset (generated once when it is the default pointmaze and missing) and its family name."""
-    ref = datasets.resolve_dataset(spec.env, spec.dataset, generate_if_missing=True, progress=progress)
-    name = ref.name
-    if datasets.env_family(name) not in config.FAMILIES:  # a --dataset file with a name of its own
-        name = datasets.canonical_name(spec.env or "pointmaze")
-    return ref, name
+    return resolve_run_dataset(spec.env, spec.dataset, progress)
 
 
 def trial_dir(trial: Trial, dataset_name: str) -> Path:
@@ -48,20 +45,9 @@ def trial_dir(trial: Trial, dataset_name: str) -> Path:
 def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str) -> dict:
     """The run config of a trial: the agent's or method's defaults, the spec's budget and overrides."""
     spec = trial.spec
-    if spec.kind == "agent":
-        cfg = config.agent_config(trial.arm.target, family_name, spec.preset)
-    else:
-        cfg = config.config_for(datasets.env_family(family_name), spec.preset)
-    cfg.update(steps=spec.steps, batch_size=spec.batch_size)
-    for key, value in {**spec.overrides, **trial.arm.overrides}.items():
-        if key not in cfg:
-            raise ProbeError(f"arm {trial.arm.name!r}: override {key!r} is not a config key of {trial.arm.target}")
-        cfg[key] = value
-    cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source, dataset_sha256=sha256,
-               seed=trial.seed)
-    if spec.kind == "agent":
-        cfg["env_name"] = datasets.env_name_for(family_name)
-    return cfg
+    overrides = {"steps": spec.steps, "batch_size": spec.batch_size, **spec.overrides, **trial.arm.overrides}
+    return build_run_config(spec.kind, trial.arm.target, ref, family_name, seed=trial.seed, preset=spec.preset,
+                            overrides=overrides, sha256=sha256, where=f"arm {trial.arm.name!r}")
 
 
 def _finished(directory: Path, key: dict) -> dict | None:

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from probe import config, datasets
 from probe.commands._common import add_data_options, add_run_options, int_at_least, positive_int, print_table, seed
-from probe import io as pio
 
 NAME = "train"
 HELP = "train HIQL, HIQL+CARL, HGCBC, HGCBC+CARL or HIQL+<ablation> on one dataset (resumable)"
@@ -29,35 +28,20 @@ def configure(p) -> None:
     add_run_options(p)
 
 
-def resolve(args):
-    """Dataset reference, its env family and OGBench env id, for --env/--dataset."""
-    ref = datasets.resolve_dataset(args.env, args.dataset, generate_if_missing=True, progress=not args.no_progress)
-    name = ref.name
-    if datasets.env_family(name) not in config.FAMILIES:  # a --dataset file with a name of its own: take --env's
-        name = datasets.canonical_name(args.env)
-    return ref, name
-
-
 def run(args) -> int:
     """Train one agent and seed; print the final losses."""
+    from probe.run_config import agent_arm, build_run_config, resolve_run_dataset
     from probe.runs import final_losses, run_dir
     from probe.train import train_agent
 
-    ref, name = resolve(args)
-    cfg = config.agent_config(args.agent, name, args.preset)
-    arm = args.agent
-    if args.rep_dim is not None and args.rep_dim != cfg["rep_dim"]:
-        cfg["rep_dim"], arm = args.rep_dim, f"{args.agent}-rep{args.rep_dim}"
-    for key, value in (("steps", args.steps), ("batch_size", args.batch_size)):
-        if value is not None:
-            cfg[key] = value
+    ref, name = resolve_run_dataset(args.env, args.dataset, progress=not args.no_progress)
+    arm, overrides = agent_arm(args.agent, args.rep_dim, name, args.preset)
+    overrides.update({k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size)) if v is not None})
+    cfg = build_run_config("agent", args.agent, ref, name, seed=args.seed, preset=args.preset, overrides=overrides)
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
-               dataset_sha256=pio.sha256_file(ref.train_path), env_name=datasets.env_name_for(name),
-               seed=args.seed)
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     directory = run_dir(Path(args.out), ref.name, arm, args.seed)
     start = time.perf_counter()

@@ -14,7 +14,6 @@ from probe.commands._common import (add_data_options, add_run_options, int_at_le
                                     positive_int, print_table, seed_list)
 from probe.errors import ProbeError
 from probe.segments import SegmentIndex
-from probe import io as pio
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -50,27 +49,23 @@ def resolve_methods(text: str) -> list[str]:
 
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
+    from probe.run_config import build_run_config, resolve_run_dataset
     from probe.runs import final_losses, run_dir
 
     methods = list(dict.fromkeys(resolve_methods(args.methods)))  # carl,carl is one run
     seeds = list(dict.fromkeys(args.seeds))  # checked by seed_list; a repeated seed is one run
-    ref = datasets.resolve_dataset(args.env, args.dataset, generate_if_missing=True, progress=not args.no_progress)
-    family = datasets.env_family(ref.name)
-    if family not in config.FAMILIES:  # a --dataset file with a name of its own: take --env's family
-        family = datasets.env_family(datasets.canonical_name(args.env))
+    ref, family_name = resolve_run_dataset(args.env, args.dataset, progress=not args.no_progress)
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    base = config.config_for(family, args.preset)
-    for key, value in (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k), ("tau", args.tau),
-                       ("precision", args.precision)):
-        if value is not None:
-            base[key] = value
+    overrides = {key: value for key, value in (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k),
+                                               ("tau", args.tau), ("precision", args.precision)) if value is not None}
     if args.surface:
-        base["interior"] = False
-    base.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
-                dataset_sha256=pio.sha256_file(ref.train_path))
+        overrides["interior"] = False
+    # One config per method differs only in the seed; the method itself is not a config key.
+    base = build_run_config("method", methods[0], ref, family_name, seed=seeds[0], preset=args.preset,
+                            overrides=overrides)
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
     tasks = [(method, seed) for seed in seeds for method in methods]
