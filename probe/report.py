@@ -145,8 +145,9 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
     arms = sorted({t["arm"] for t in trials})
     steps = sorted({s for t in trials for s in t["evals"]})
     by_arm = {arm: [t for t in trials if t["arm"] == arm] for arm in arms}
-    final_step = max(s for s in steps if all(any(s in t["evals"] for t in by_arm[a]) for a in arms)) \
-        if any(all(any(s in t["evals"] for t in by_arm[a]) for a in arms) for s in steps) else max(steps)
+    # The latest step that every arm has evaluated (the latest step of all when no step is shared).
+    shared = [s for s in steps if all(any(s in t["evals"] for t in by_arm[a]) for a in arms)]
+    final_step = max(shared or steps)
 
     def values(arm, step):
         return {t["seed"]: value_of(t["evals"][step]) for t in by_arm[arm]

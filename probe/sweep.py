@@ -226,7 +226,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
                 for ref_ in ready:
                     trial = pending.pop(ref_)
-                    ran += 1
+                    ran += 1  # finished or failed: the ETA's rate counts both
                     try:
                         records[trial.label] = ray.get(ref_)
                         summary["ran"] += 1
