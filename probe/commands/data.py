@@ -24,6 +24,9 @@ def configure(p) -> None:
     g.add_argument("--workers", type=positive_int, default=None, help="worker processes (humanoid generator)")
     g.add_argument("--seed", type=seed, default=0, help="random seed")
     g.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
+    g.add_argument("--force", action="store_true",
+                   help="allow a non-default generation (other --episodes, --transitions, --episode-steps or --seed) "
+                        "under the default name in the default data directory, replacing the default dataset")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     i = sub.add_parser("info", help="steps, trajectories, shapes, source and sha256 of a dataset")
     i.add_argument("name", help="dataset name, env short name, or a path to an .npz")
@@ -37,7 +40,7 @@ def run(args) -> int:
         out = Path(args.out).expanduser() if args.out else datasets.data_dir()
         paths = generate.run_generator(name, out, seed=args.seed, episodes=args.episodes, transitions=args.transitions,
                                        episode_steps=args.episode_steps, workers=args.workers,
-                                       progress=not args.no_progress)
+                                       progress=not args.no_progress, force=args.force)
         print("wrote:")
         for path in paths:
             print(f"  {path}")

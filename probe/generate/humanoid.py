@@ -230,6 +230,22 @@ def _job_params(name, seed, train_episodes, val_episodes, episode_steps, planner
     )
 
 
+def changed_options(*, seed: int = 0, episodes: int | None = None, transitions: int | None = None,
+                    episode_steps: int | None = None, **_unused) -> list[str]:
+    """The options that make a generation differ from the default (the shipped sample's: seed 0,
+    ceil(30,000 / 1001) = 30 train episodes of 1001 steps), as ``--option value, default d``."""
+    steps = int(episode_steps or DEFAULT_EPISODE_STEPS)
+    default_episodes = math.ceil(DEFAULT_TRANSITIONS / DEFAULT_EPISODE_STEPS)
+    train = int(episodes) if episodes is not None else math.ceil(int(transitions or DEFAULT_TRANSITIONS) / steps)
+    out = [f"--seed {seed}, default 0"] if int(seed) != 0 else []
+    if steps != DEFAULT_EPISODE_STEPS:
+        out.append(f"--episode-steps {steps}, default {DEFAULT_EPISODE_STEPS}")
+    if train != default_episodes:
+        given = f"--episodes {episodes}" if episodes is not None else f"--transitions {transitions}"
+        out.append(f"{given}: {train} train episodes, default {default_episodes}")
+    return out
+
+
 def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int | None = None,
              transitions: int | None = None, episode_steps: int | None = None, workers: int | None = None,
              progress: bool = True, planner: dict | None = None, expert: dict | None = None,

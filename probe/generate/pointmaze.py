@@ -78,6 +78,15 @@ def _stack(episodes: list[dict]) -> dict:
     return {k: np.concatenate([ep[k] for ep in episodes]).astype(dt) for k, dt in DATASET_KEYS.items()}
 
 
+def changed_options(*, seed: int = 0, episodes: int | None = None, episode_steps: int | None = None,
+                    **_unused) -> list[str]:
+    """The options (as ``--option value, default d``) that make a generation differ from the default."""
+    given = {"--seed": (seed, 0), "--episodes": (episodes, DEFAULT_EPISODES),
+             "--episode-steps": (episode_steps, DEFAULT_EPISODE_STEPS)}
+    return [f"{opt} {value}, default {default}" for opt, (value, default) in given.items()
+            if value is not None and int(value) != default]
+
+
 def generate(name: str, out_dir: Path, *, seed: int = 0, episodes: int | None = None,
              episode_steps: int | None = None, progress: bool = True, **_unused) -> list[Path]:
     """Generate ``<name>.npz``, ``<name>-val.npz`` and ``<name>.meta.json`` in ``out_dir``.
