@@ -18,10 +18,12 @@ KINDS = ("agent", "method")
 def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: bool = True
                         ) -> tuple[datasets.DatasetRef, str]:
     """The dataset of ``--env``/``--dataset`` (the default pointmaze is generated once when missing), and the
-    dataset name whose family sets the config: the file's own name, or ``--env``'s canonical name when a
-    ``--dataset`` file is named outside every known family."""
+    dataset name whose family sets the config and the env: the source's name for a filtered copy (its
+    metadata's ``base_name``), else the file's own name, or ``--env``'s canonical name when a ``--dataset``
+    file is named outside every known family."""
     ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True, progress=progress)
-    name = ref.name
+    base = (ref.metadata() or {}).get("base_name")  # a filtered copy (probe data filter) trains as its source
+    name = datasets.canonical_name(str(base)) if base is not None else ref.name
     if datasets.env_family(name) not in config.FAMILIES:
         name = datasets.canonical_name(env or "pointmaze")
     return ref, name
