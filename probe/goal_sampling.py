@@ -24,6 +24,7 @@ import numpy as np
 
 from probe.datasets import dataset_bounds
 from probe.errors import ProbeError
+from probe.devices import to_device
 from probe.segments import SegmentBatcher, SegmentIndex, rows
 
 
@@ -125,7 +126,7 @@ class AgentBatcher:
         batch = {"observations": rows(self.obs, idx["t"]), "next_observations": rows(self.obs, idx["next"]),
                  "actions": rows(self.actions, idx["t"])}
         batch.update({key: rows(self.obs, idx[key]) for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
-        batch.update({key: torch.as_tensor(idx[key], dtype=torch.float32, device=self.device)
+        batch.update({key: to_device(np.asarray(idx[key], dtype=np.float32), self.device)
                       for key in ("rewards", "masks")})
         return batch
 

@@ -98,3 +98,15 @@ def writable_dir(text: str) -> str:
     except ProbeError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def device(text: str) -> str:
+    """An argparse type for ``--device``: auto, cpu or cuda, resolved by :func:`probe.devices.resolve_device`
+    (``auto`` becomes cuda or cpu; ``cuda`` without CUDA is a usage error)."""
+    from probe.devices import resolve_device
+    from probe.errors import ProbeError
+
+    try:
+        return resolve_device(text)
+    except ProbeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from probe.datasets import dataset_bounds
+from probe.devices import to_device
 from probe.errors import ProbeError
 
 
@@ -29,7 +30,7 @@ def window_len(k: int, stride: int) -> int:
 
 def rows(tensor: torch.Tensor, indices) -> torch.Tensor:
     """Rows of ``tensor`` at integer ``indices`` (a numpy array), on the tensor's device."""
-    return tensor[torch.from_numpy(np.asarray(indices, dtype=np.int64)).to(tensor.device)]
+    return tensor[to_device(np.asarray(indices, dtype=np.int64), tensor.device)]  # no host sync on CUDA
 
 
 class SegmentIndex:

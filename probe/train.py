@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from models import build_method
+from probe.devices import prepare
 from probe.errors import ProbeError
 from probe.runs import AGENT_IDENTITY_KEYS, IDENTITY_KEYS, check_finite_row, release_run, resume_run, save_run
 from probe.segments import SegmentBatcher, SegmentIndex
@@ -73,7 +74,7 @@ def validation_loss(model, batches: list[dict]) -> float | None:
 def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int], dict],
         sample_val: Callable[[np.random.Generator], dict] | None, cfg: dict, directory: Path,
         identity_keys: tuple[str, ...], after_step: Callable[[], None] | None = None, progress: bool = True,
-        desc: str | None = None, position: int | None = None, device: str = "cpu") -> dict:
+        desc: str | None = None, position: int | None = None, device: str = "cpu", compile: bool = False) -> dict:
     """Train (or resume) ``model`` to ``cfg['steps']`` in ``directory``; returns the final metrics row.
 
     ``model.loss(batch)`` returns ``(loss, info)``, ``info`` a dict of detached 0-d tensors
@@ -86,12 +87,16 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
     (:func:`probe.runs.check_identity`). ``cfg`` also needs ``lr``, ``precision`` (default
     fp32), ``eval_interval`` and ``checkpoint_interval``; it is written to config.json.
     Train losses are window means over ``TRAIN_LOG_INTERVAL`` steps; the validation loss is
-    computed in fp32 and eval mode.
+    computed in fp32 and eval mode. ``device``: where ``model`` and the batches live (set up by
+    :func:`probe.devices.prepare`: TF32 on CUDA). ``compile``: the training loss runs through
+    ``torch.compile`` (opt-in; not an identity key: it changes speed, not the model).
     """
     from tqdm import tqdm
 
     directory = Path(directory)
     precision = autocast(cfg, device)  # checks cfg['precision'] before the run directory is touched
+    prepare(device)
+    train_loss = torch.compile(model.loss, dynamic=False) if compile else model.loss
     opt = make_optimizer(model.parameters(), cfg)
     rng = np.random.default_rng(cfg["seed"])
     step, metrics = resume_run(directory, cfg, model, opt, rng, identity_keys)
@@ -117,7 +122,7 @@ def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int
         while step < total:
             batch = sample_batch(rng, step)
             with precision:
-                loss, info = model.loss(batch)
+                loss, info = train_loss(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -174,11 +179,11 @@ def _with_sizes(cfg: dict, train_data: dict, **identity) -> dict:
 
 
 def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,
-                 progress: bool = True, device: str = "cpu", position: int | None = None) -> dict:
+                 progress: bool = True, device: str = "cpu", position: int | None = None, compile: bool = False) -> dict:
     """Train (or resume) one method to ``cfg['steps']``; returns the final metrics row.
 
     ``cfg`` must hold the dataset identity (``dataset``, ``dataset_sha256``), ``seed``,
-    ``method`` and every hyperparameter of :mod:`probe.config`.
+    ``method`` and every hyperparameter of :mod:`probe.config`. ``compile``: see :func:`fit`.
     """
     index = SegmentIndex(train_data, cfg["k"], cfg["stride"])
     batcher = SegmentBatcher(train_data, index, device)
@@ -193,11 +198,13 @@ def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict
                                                     interior=cfg["interior"])
 
     return fit(model, sampler(batcher), sampler(val) if val is not None else None, cfg, directory, IDENTITY_KEYS,
-               progress=progress, desc=f"{method} seed{cfg['seed']}", position=position, device=device)
+               progress=progress, desc=f"{method} seed{cfg['seed']}", position=position, device=device,
+               compile=compile)
 
 
 def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,
-                progress: bool = True, device: str = "cpu", aux_data: dict | None = None) -> dict:
+                progress: bool = True, device: str = "cpu", aux_data: dict | None = None,
+                compile: bool = False) -> dict:
     """Train (or resume) a hierarchical agent to ``cfg['steps']``; returns the final metrics row.
 
     ``cfg`` is :func:`probe.config.agent_config` plus the dataset identity and ``seed``.
@@ -205,6 +212,7 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
     ``train_data`` (the five-rooms experiment); its identity belongs in ``cfg``.
     Resuming restores the agent (target heads included), the optimiser, the step and the
     goal sampler's RNG, so an interrupted run ends bit-identical to an uninterrupted one.
+    ``compile``: see :func:`fit`.
     """
     from models.agents import build_agent
     from probe.goal_sampling import AgentBatcher, aux_stream
@@ -226,4 +234,5 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
         return val.sample(rng, cfg["batch_size"], aux=aux, single=agent.single)
 
     return fit(agent, sample_batch, sample_val if val is not None else None, cfg, directory,
-               AGENT_IDENTITY_KEYS, after_step=agent.update_target, progress=progress, desc=agent_name, device=device)
+               AGENT_IDENTITY_KEYS, after_step=agent.update_target, progress=progress, desc=agent_name, device=device,
+               compile=compile)

@@ -107,6 +107,10 @@ class HierarchicalAgent(nn.Module):
     def update_target(self) -> None:
         """Soft target update after each optimiser step (no-op without a target network)."""
 
+    def target_pairs(self) -> list[tuple[str, str]]:
+        """(online, target) parameter names that :meth:`update_target` soft-updates (none here)."""
+        return []
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, goal: torch.Tensor, temperature: float = 0.0,
             generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -105,3 +105,14 @@ def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> t
 def awr_weights(adv: torch.Tensor, alpha: float, clip: float = 100.0) -> torch.Tensor:
     """min(exp(α · A), clip): advantage-weighted regression weights."""
     return torch.clamp(torch.exp(adv * alpha), max=clip)
+
+
+@torch.no_grad()
+def soft_update(targets: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
+    """θ_target ← (1 - τ) θ_target + τ θ for every pair, in two multi-tensor kernels.
+
+    The same arithmetic, element by element, as ``tp.mul_(1 - τ).add_(p, alpha=τ)`` per tensor;
+    used on a single agent's heads and on the stacked heads of a vectorised run alike.
+    """
+    torch._foreach_mul_(targets, 1.0 - tau)
+    torch._foreach_add_(targets, online, alpha=tau)

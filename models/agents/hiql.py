@@ -17,7 +17,7 @@ import copy
 import torch
 
 from models.agents.base import HierarchicalAgent
-from models.agents.common import ValueHeads, awr_weights, expectile_loss, ogbench_init
+from models.agents.common import ValueHeads, awr_weights, expectile_loss, ogbench_init, soft_update
 
 
 class HIQL(HierarchicalAgent):
@@ -95,6 +95,8 @@ class HIQL(HierarchicalAgent):
     @torch.no_grad()
     def update_target(self) -> None:
         """θ_target ← τ θ + (1 - τ) θ_target on the value heads."""
-        tau = self.cfg["tau_target"]
-        for p, tp in zip(self.value.parameters(), self.target_value.parameters()):
-            tp.mul_(1.0 - tau).add_(p, alpha=tau)
+        soft_update(list(self.target_value.parameters()), list(self.value.parameters()), self.cfg["tau_target"])
+
+    def target_pairs(self) -> list[tuple[str, str]]:
+        """(online, target) parameter names of the soft-updated heads, for a vectorised run's update."""
+        return [(f"value.{n}", f"target_value.{n}") for n, _ in self.value.named_parameters()]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from probe.option_types import (  # noqa: F401  (the commands import these from here)
-    MAX_COUNT, MAX_SEED, OneLineParser, bin_size, int_at_least, int_list, nonneg_float, nonneg_int, port,
+    MAX_COUNT, MAX_SEED, OneLineParser, bin_size, device, int_at_least, int_list, nonneg_float, nonneg_int, port,
     positive_float, positive_int, seed, seed_list, writable_dir)
 
 
@@ -24,7 +24,8 @@ def add_data_options(p: argparse.ArgumentParser, default_env: str = "pointmaze")
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """``--out``, ``--device``, ``--no-progress``."""
     p.add_argument("--out", default="runs", metavar="DIR", type=writable_dir, help="runs directory")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
+    p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
+                   help="torch device: auto is cuda when CUDA is present, else cpu")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from probe import config, datasets
-from probe.commands._common import int_at_least, parse_list, positive_int, print_table, seed, writable_dir
+from probe.commands._common import device, int_at_least, parse_list, positive_int, print_table, seed, writable_dir
 from probe.errors import ProbeError
 from probe import io as pio
 
@@ -22,7 +22,8 @@ def configure(p) -> None:
     p.add_argument("--batch-size", type=int_at_least(2), default=None, help=f"batch size (default {config.ROOMS['batch_size']})")
     p.add_argument("--seed", type=seed, default=0, help="seed of data, weights and sampler")
     p.add_argument("--out", default="runs", metavar="DIR", type=writable_dir, help="runs directory")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
+    p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
+                   help="torch device: auto is cuda when CUDA is present, else cpu")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 

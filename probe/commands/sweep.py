@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from probe.commands._common import positive_int, print_table, writable_dir
+from probe.commands._common import device, positive_int, print_table, writable_dir
 
 NAME = "sweep"
 HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray; resumable, skips finished trials"
@@ -17,7 +17,8 @@ def configure(p) -> None:
     p.add_argument("--workers", type=positive_int, default=None,
                    help="local Ray CPUs = trials at once, one torch thread each (default: every core)")
     p.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="runs directory (default: the spec's `out`)")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device of every trial")
+    p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
+                   help="torch device of every trial: auto is cuda when CUDA is present, else cpu")
     p.add_argument("--no-progress", action="store_true", help="hide the progress line")
 
 
