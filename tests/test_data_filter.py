@@ -112,3 +112,20 @@ def test_filtered_file_loads_and_trains_as_its_source(tiny_pointmaze, tmp_path):
         data_filter.filter_dataset(dataset=tiny_pointmaze, kind="coverage", percent=101, out=tmp_path)
     with pytest.raises(ProbeError, match="unknown filter"):
         data_filter.filter_dataset(dataset=tiny_pointmaze, kind="nope", percent=10, out=tmp_path)
+
+
+def test_data_filter_command(tiny_pointmaze, tmp_path, capsys):
+    from probe.cli import main
+
+    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--coverage", "50", "--chunk", "10",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "pointmaze-medium-navigate-v0-coverage50" in out and "candidate chunks removed" in out
+    assert (tmp_path / "pointmaze-medium-navigate-v0-coverage50.npz").exists()
+    assert (tmp_path / "pointmaze-medium-navigate-v0-coverage50-val.npz").exists()
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for bad in (["--imbalance", "175"], ["--imbalance", "10", "--coverage", "10"], []):
+        assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--out", str(tmp_path), *bad]) == 2
+    assert main(["data", "filter", "--dataset", str(tmp_path / "missing.npz"), "--imbalance", "10",
+                 "--out", str(tmp_path)]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written by the refused calls

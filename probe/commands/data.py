@@ -1,4 +1,4 @@
-"""``probe data generate|info``: make OGBench-format datasets offline, describe any dataset."""
+"""``probe data generate|filter|info``: make OGBench-format datasets offline, filter one, describe any."""
 
 from __future__ import annotations
 
@@ -6,15 +6,16 @@ import json
 from pathlib import Path
 
 from probe import datasets, generate
-from probe.commands._common import positive_int, seed, writable_dir
+from probe.commands._common import int_at_least, positive_int, seed, writable_dir
 from probe.errors import ProbeError
 
+percent = int_at_least(0, 100)
 NAME = "data"
 HELP = "generate OGBench-format datasets offline (pointmaze oracle, humanoid MPC) or describe one"
 
 
 def configure(p) -> None:
-    """Register ``data generate`` and ``data info``."""
+    """Register ``data generate``, ``data filter`` and ``data info``."""
     sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     g = sub.add_parser("generate", help="generate a dataset (train, -val and metadata files)")
     g.add_argument("name", help="dataset name or env short name, e.g. pointmaze-medium-navigate-v0 or pointmaze")
@@ -28,13 +29,23 @@ def configure(p) -> None:
                    help="allow a non-default generation (other --episodes, --transitions, --episode-steps or --seed) "
                         "under the default name in the default data directory, replacing the default dataset")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    f = sub.add_parser("filter", help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze)")
+    f.add_argument("name", nargs="?", default="pointmaze", help="dataset name or env short name (default: pointmaze)")
+    f.add_argument("--dataset", default=None, metavar="PATH", help="filter this .npz instead of the named dataset")
+    which = f.add_mutually_exclusive_group(required=True)
+    which.add_argument("--imbalance", type=percent, metavar="P", help="remove P %% of the k-step chunks that start in the left half of the maze and move down")
+    which.add_argument("--coverage", type=percent, metavar="P", help="keep P %% of the k-step chunks that start in the left half of the maze")
+    f.add_argument("--chunk", type=positive_int, default=None, help="chunk length (default: the family's k)")
+    f.add_argument("--seed", type=seed, default=0, help="seed of the chunks removed")
+    f.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
     i = sub.add_parser("info", help="steps, trajectories, shapes, source and sha256 of a dataset")
     i.add_argument("name", help="dataset name, env short name, or a path to an .npz")
     i.add_argument("--json", action="store_true", help="print JSON instead of text")
 
 
 def run(args) -> int:
-    """Dispatch to generate or info."""
+    """Dispatch to generate, filter or info."""
     if args.data_command == "generate":
         name = datasets.canonical_name(args.name)
         out = Path(args.out).expanduser() if args.out else datasets.data_dir()
@@ -43,6 +54,19 @@ def run(args) -> int:
                                        progress=not args.no_progress, force=args.force)
         print("wrote:")
         for path in paths:
+            print(f"  {path}")
+        return 0
+    if args.data_command == "filter":
+        from probe.data_filter import filter_dataset
+
+        kind = "imbalance" if args.imbalance is not None else "coverage"
+        result = filter_dataset(args.name, args.dataset, kind=kind, percent=getattr(args, kind), seed=args.seed,
+                                chunk=args.chunk, out=args.out)
+        c = result["meta"]["counts"]
+        print(f"{result['name']}: {c['removed_chunks']} of {c['candidate_chunks']} candidate chunks removed "
+              f"({c['removed_rows']} of {c['rows']} steps), {c['trajectories']} trajectories left")
+        print("wrote:")
+        for path in result["paths"]:
             print(f"  {path}")
         return 0
     return _info(args)
