@@ -85,9 +85,10 @@ REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_repl
 
 def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list[list[dict]] | None,
                   env_name: str, summary: str | None, timings: dict, fps: float | None = None,
-                  progress: bool = False) -> dict:
+                  progress: bool = False, title: str | None = None) -> dict:
     """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless ``video_rows`` is None) ``.mp4``
-    plus a PNG of its middle frame; fills ``timings`` (seconds per output).
+    plus a PNG of its middle frame; fills ``timings`` (seconds per output). ``title`` (the
+    dataset's name, source and size) is drawn above the mp4's grid, so also on the PNG.
 
     ``fps`` None plays the mp4 in real time (one frame per dataset step, 1 / dt). Files of
     ``stem`` an earlier run wrote and this one does not (the mp4 and png under ``--no-video``)
@@ -110,7 +111,7 @@ def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list
         t0 = time.perf_counter()
         T = max(len(c["qpos"]) for row in video_rows for c in row)
         written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=fps or 1.0 / dt, png_frame=T // 2,
-                                          png_path=out_dir / f"{stem}.png", progress=progress)
+                                          png_path=out_dir / f"{stem}.png", progress=progress, title=title)
         written["png"] = {"path": str(out_dir / f"{stem}.png"), "frame": T // 2}
         timings["mp4_s"] = round(time.perf_counter() - t0, 2)
     prune_outputs(out_dir, [f"{stem}{s}" for s in REPLAY_SUFFIXES], [Path(v["path"]).name for v in written.values()])
@@ -190,7 +191,8 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     t0 = time.perf_counter()
     written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
                             rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings,
-                            fps=fps, progress=progress)
+                            fps=fps, progress=progress,
+                            title=f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}")
     timings["total_s"] = round(time.perf_counter() - t0, 2)
     return {"dataset": dict(name=ref.name, source=ref.source, steps=int(len(data["observations"])),
                             path=str(ref.train_path)),

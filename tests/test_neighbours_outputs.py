@@ -281,9 +281,23 @@ def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
         assert len(bins) == 4 and report["reference"]["row"] // search["bin_size"] not in bins
         a = res["label_agreement"]["fall"]
         assert a["base_rate"] == report["labels"]["base_rates"]["fall"] > 0
-        assert 0 <= a["agreement"] <= 1 and a["references"] >= 1 and a["min"] <= a["mean"] <= a["max"]
+        assert a["references"] >= 1 and a["min"] <= a["mean"] <= a["max"]
+        assert a["agreement"] is None or 0 <= a["agreement"] <= 1
         assert len(a["per_reference"]) == a["references"] == len(a["reference_indices"])
-        assert abs(sum(a["per_reference"]) / a["references"] - a["mean"]) < 1e-3
+        defined = [v for v in a["per_reference"] if v is not None]
+        assert abs(sum(defined) / len(defined) - a["mean"]) < 1e-3
+        assert a["references_left_out"] == a["references"] - len(defined)
+        assert len(a["precision_at_k"]) == 4 and a["precision_at_k"][-1] == pytest.approx(a["mean"], abs=1e-3)
+        # leaked neighbours: the main reference's flagged ones are those of its trajectory
+        traj = report["reference"]["trajectory"]
+        traj_starts, _ = datasets.dataset_bounds(datasets.load_dataset(humanoid_file))
+        for n in res["neighbours"]:
+            assert n["excluded"] == (int(np.searchsorted(traj_starts, n["dataset_index"], side="right")) - 1 == traj)
+        assert res["excluded_neighbours"] == sum(n["excluded"] for n in res["neighbours"])
+        assert a["excluded"]["total"] == report["search"]["excluded_neighbours"][m]["fall"]
+        assert a["ci95"][0] is None or a["ci95"][0] <= a["mean"] <= a["ci95"][1]
+    assert [c["a"] + "-" + c["b"] for c in report["comparisons"]["fall"]] == ["carl-random"]
+    assert "carl − random" in report["summary"] and "dataset: humanoidmaze-medium-navigate-v0" in report["summary"]
     assert report["methods"]["carl"]["run"]["k"] == TINY_K and report["methods"]["carl"]["run"]["step"] == 30
     header = read_viser(out_dir / "neighbours.viser")
     assert len(frame_times(header)) == TINY_K
@@ -295,17 +309,17 @@ def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
     assert "/carl/overlay/n04/capsules" not in paths  # the overlay holds the top three only
     for f in ("neighbours.html", "neighbours.png"):
         assert (out_dir / f).stat().st_size > 1000
-    assert set(report["outputs"]) == {"rrd", "viser", "html", "mp4", "png"}
+    assert set(report["outputs"]) == {"rrd", "viser", "html", "mp4", "png", "precision_at_k"}
     # a second run reuses the cached embeddings; --no-video removes the first run's mp4 and png
     assert main(args + ["--no-video"]) == 0
     again = json.loads((out_dir / "neighbours.json").read_text())
     assert again["methods"]["carl"]["run"]["cached"] and again["methods"]["random"]["run"]["cached"]
     assert [n["row"] for n in again["methods"]["carl"]["neighbours"]] == \
         [n["row"] for n in report["methods"]["carl"]["neighbours"]]
-    assert set(again["outputs"]) == {"rrd", "viser", "html"}
+    assert set(again["outputs"]) == {"rrd", "viser", "html", "precision_at_k"}
     assert not (out_dir / "neighbours.mp4").exists() and not (out_dir / "neighbours.png").exists()
     assert sorted(p.name for p in out_dir.iterdir()) == ["neighbours.html", "neighbours.json", "neighbours.rrd",
-                                                          "neighbours.viser"]
+                                                          "neighbours.viser", "precision_at_k.png"]
 
 
 def test_neighbours_bad_input(humanoid_file, humanoid_runs, tmp_path, capsys):

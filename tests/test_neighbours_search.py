@@ -74,11 +74,18 @@ def test_centring_moves_the_start_to_the_origin():
 
 
 def test_references_one_per_bin_and_agreement():
+    """One reference per bin that holds a labelled row (its best-fitting row), in row order; with
+    more bins than wanted, evenly spaced bins (not the best-fitting ones); None: all."""
     scores = np.array([0.1, 0.9, 0.8, 0.0, 0.3, 0.95, 0.2, 0.0, 0.0, 0.7])
     labelled = scores > 0.15
     refs = nb.pick_references(scores, labelled, 10, bin_size=3)  # bins [0-2], [3-5], [6-8], [9]
-    assert refs.tolist() == [5, 1, 9, 6]
-    assert nb.pick_references(scores, labelled, 2, 3).tolist() == [5, 1]
+    assert refs.tolist() == [1, 5, 6, 9]
+    assert nb.pick_references(scores, labelled, None, 3).tolist() == [1, 5, 6, 9]
+    assert nb.pick_references(scores, labelled, 2, 3).tolist() == [1, 9]  # first and last of the four bins
+    assert nb.pick_references(scores, labelled, 3, 3).tolist() == [1, 6, 9]  # positions 0, 1.5 -> 2, 3 of [1, 5, 6, 9]
+    assert nb.pick_references(scores, np.zeros(10, bool), 5, 3).tolist() == []
+    # a bin without a labelled row gives no reference, however high its scores
+    assert nb.pick_references(scores, labelled & (np.arange(10) >= 3), None, 3).tolist() == [5, 6, 9]
     lab = np.array([[True], [False], [True], [True]])
     assert nb.agreement(lab, np.array([0, 1, 2, 3]), 0) == 0.75
     assert nb.agreement(lab, np.array([], np.int64), 0) == 0.0

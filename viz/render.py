@@ -108,14 +108,28 @@ def add_caption(img: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(im)
 
 
-def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE):
+BANNER = 16  # pixels per line of the title strip above the grid (a multiple of the encoder's macro block, 8)
+
+
+def banner(width: int, text: str) -> np.ndarray:
+    """(height, width, 3) strip with ``text`` white on black, wrapped to the width (about 7 px a
+    character), :data:`BANNER` pixels per line: the title above a grid."""
+    import textwrap
+
+    lines = textwrap.wrap(text, max(width // 7, 10)) or [""]
+    return add_caption(np.zeros((BANNER * len(lines), width, 3), np.uint8), "\n".join(lines))
+
+
+def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE, title: str | None = None):
     """Yield (H, W, 3) frames of a grid: ``rows[r][c]`` = {"qpos": (T, nq), "color", "caption"}.
-    Shorter replays hold their last pose, captioned so; the video lasts as long as the longest."""
+    Shorter replays hold their last pose, captioned so; the video lasts as long as the longest.
+    ``title`` (e.g. the dataset's name, source and size) is drawn in a strip above the grid."""
     r = TileRenderer(*tile)
     try:
         ncols = max(len(row) for row in rows)
         T = max(len(c["qpos"]) for row in rows for c in row)
         blank = np.zeros((tile[1], tile[0], 3), np.uint8)
+        strip = banner(ncols * tile[0], title) if title else None
         for t in range(T):
             lines = []
             for row in rows:
@@ -125,15 +139,17 @@ def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE):
                          for j, c in enumerate(row)]
                 tiles += [blank] * (ncols - len(tiles))
                 lines.append(np.concatenate(tiles, axis=1))
-            yield np.concatenate(lines, axis=0)
+            yield np.concatenate(([strip] if strip is not None else []) + lines, axis=0)
     finally:
         r.close()
 
 
 def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[int, int] = TILE,
-              png_frame: int | None = None, png_path: str | Path | None = None, progress: bool = False) -> dict:
+              png_frame: int | None = None, png_path: str | Path | None = None, progress: bool = False,
+              title: str | None = None) -> dict:
     """Render the grid to an H.264 mp4 (through a temp file and a rename); optionally save one
-    frame as a PNG; ``progress`` shows a bar over the frames. Returns facts (frames, size, fps)."""
+    frame as a PNG; ``progress`` shows a bar over the frames; ``title`` is drawn above the grid
+    on every frame (:func:`grid_frames`). Returns facts (frames, size, fps, title)."""
     from tqdm import tqdm
 
     import imageio.v2 as imageio
@@ -146,7 +162,7 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
                                 ffmpeg_log_level="error")
     try:
         T = max(len(c["qpos"]) for row in rows for c in row)
-        frames = tqdm(grid_frames(rows, tile), total=T, desc="mp4", unit="frame", disable=not progress, leave=False)
+        frames = tqdm(grid_frames(rows, tile, title), total=T, desc="mp4", unit="frame", disable=not progress, leave=False)
         for i, frame in enumerate(frames):
             writer.append_data(frame)
             if png_path is not None and i == (png_frame or 0):
@@ -156,7 +172,7 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
         writer.close()
     tmp.replace(path)
     return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None,
-            "fps": float(fps)}
+            "fps": float(fps), "title": title}
 
 
 def count_frames(path: str | Path) -> int:

@@ -11,23 +11,30 @@ NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
 
 
+def references_count(text: str) -> int | None:
+    """``--references``: a count of at least 1, or ``all`` (None)."""
+    return None if text == "all" else positive_int(text)
+
+
 def configure(p) -> None:
     """Options of neighbours."""
     from probe.labels import LABELS
+    from probe.neighbours import DEFAULT_REFERENCES
 
     add_data_options(p, default_env="humanoidmaze")
     p.add_argument("--reference", required=True, metavar="NAME|index:T",
                    help=f"a behaviour ({', '.join(LABELS)}): the segment that fits it best; or index:T, the "
                         "segment starting at dataset index T")
     p.add_argument("--methods", default="carl,random",
-                   help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...) and random")
+                   help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...), random "
+                        "(φ at initialisation) and oracle (hand-made features of the whole window: a ceiling)")
     p.add_argument("--top", type=positive_int, default=30, help="neighbours kept across bins")
     p.add_argument("--bin", default="500", type=bin_size, metavar="N|auto",
                    help="segments per bin (the paper's 500); auto: the largest bin (<= 500, >= k) leaving "
                         "10 x top bins")
-    p.add_argument("--references", type=positive_int, default=20, metavar="N",
-                   help="also average label agreement over the N best-fitting references of the label "
-                        "(at most one per bin)")
+    p.add_argument("--references", type=references_count, default=DEFAULT_REFERENCES, metavar="N|all",
+                   help="label agreement over references: one per bin holding a segment of the label (its "
+                        "best-fitting one), up to N bins evenly spaced, or all")
     p.add_argument("--seed", type=seed, default=0, help="seed of the trained runs to use, and of the random encoder")
     p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
     p.add_argument("--fps", type=positive_float, default=None,
@@ -57,6 +64,17 @@ def run(args) -> int:
     print()
     if r["table"]:
         print_table(r["table"], list(r["table"][0].keys()))
+        rows = [dict(label=lab, comparison=f"{c['a']} - {c['b']}", difference=c["difference"], ci_low=c["ci95"][0],
+                     ci_high=c["ci95"][1], references=c["references"], trajectories=c["trajectories"])
+                for lab, cs in r["comparisons"].items() for c in cs]
+        if rows:
+            print("\npaired differences of agreement (leaked neighbours excluded; 95 % bootstrap over trajectories):")
+            print_table(rows, list(rows[0].keys()))
+        for lab, gaps in r["report"]["oracle_gap"].items():
+            for m, g in gaps.items():
+                print(f"{m}: share of the random -> oracle gap closed on {lab}: "
+                      + (f"{g['fraction']} [{g['ci95'][0]}, {g['ci95'][1]}]" if g["fraction"] is not None
+                         else g["note"]))
     else:
         print(f"the reference carries no label: no agreement to report (labels: {r['report']['labels']['counts']})")
     truncated = r["report"]["search"]["truncated_neighbours"]
