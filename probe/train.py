@@ -236,3 +236,61 @@ def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: d
     return fit(agent, sample_batch, sample_val if val is not None else None, cfg, directory,
                AGENT_IDENTITY_KEYS, after_step=agent.update_target, progress=progress, desc=agent_name, device=device,
                compile=compile)
+
+
+def train_method_seeds(method: str, train_data: dict, val_data: dict | None, cfg: dict, seeds: list[int],
+                       directories: list[Path], progress: bool = True, device: str = "cpu",
+                       compile: bool = False) -> list[dict]:
+    """:func:`train_method` for several seeds at once, as one batched model (:mod:`probe.vectorized`).
+
+    Seed i trains into ``directories[i]`` the run its separate ``train_method`` would write
+    (same initialisation, batches and checkpoint format); returns each seed's final metrics row.
+    """
+    from probe.vectorized import fit_seeds
+
+    index = SegmentIndex(train_data, cfg["k"], cfg["stride"])
+    batcher = SegmentBatcher(train_data, index, device)
+    val = _validation_sampler(lambda: SegmentBatcher(val_data, SegmentIndex(val_data, cfg["k"], cfg["stride"]), device),
+                              val_data)
+    cfgs = [_with_sizes(dict(cfg, seed=int(s)), train_data, method=method) for s in seeds]
+    models = []
+    for c in cfgs:
+        torch.manual_seed(c["seed"])
+        models.append(build_method(method, c["obs_dim"], c["action_dim"], c, window_len=index.window_len).to(device))
+    single, batch_size, interior = models[0].single, cfgs[0]["batch_size"], cfgs[0]["interior"]
+
+    def sampler(source):
+        return lambda i, rng, step=None: source.sample(rng, batch_size, single=single, interior=interior)
+
+    return fit_seeds(models, sampler(batcher), sampler(val) if val is not None else None, cfgs, directories,
+                     IDENTITY_KEYS, progress=progress, desc=f"{method} x{len(seeds)} seeds", device=device,
+                     compile=compile)
+
+
+def train_agent_seeds(agent_name: str, train_data: dict, val_data: dict | None, cfg: dict, seeds: list[int],
+                      directories: list[Path], progress: bool = True, device: str = "cpu",
+                      aux_data: dict | None = None, compile: bool = False) -> list[dict]:
+    """:func:`train_agent` for several seeds at once, as one batched model (:mod:`probe.vectorized`)."""
+    from models.agents import build_agent
+    from probe.goal_sampling import AgentBatcher, aux_stream
+    from probe.vectorized import fit_seeds
+
+    cfgs = [_with_sizes(dict(cfg, seed=int(s)), train_data, agent=agent_name, method=agent_name) for s in seeds]
+    agents = []
+    for c in cfgs:
+        torch.manual_seed(c["seed"])
+        agents.append(build_agent(c["obs_dim"], c["action_dim"], c).to(device))
+    aux, single, batch_size = agents[0].aux is not None, agents[0].single, cfgs[0]["batch_size"]
+    batcher = AgentBatcher(train_data, cfgs[0], device, with_segments=aux, aux_data=aux_data)
+    val = _validation_sampler(lambda: AgentBatcher(val_data, cfgs[0], device, with_segments=aux), val_data)
+
+    def sample_batch(i, rng, step):
+        return batcher.sample(rng, batch_size, aux=aux, single=single,
+                              aux_rng=aux_stream(cfgs[i]["seed"], step) if aux else None)
+
+    def sample_val(i, rng):
+        return val.sample(rng, batch_size, aux=aux, single=single)
+
+    return fit_seeds(agents, sample_batch, sample_val if val is not None else None, cfgs, directories,
+                     AGENT_IDENTITY_KEYS, target_pairs=agents[0].target_pairs(), progress=progress,
+                     desc=f"{agent_name} x{len(seeds)} seeds", device=device, compile=compile)
