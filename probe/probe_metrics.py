@@ -197,29 +197,31 @@ def position_leakage(emb: np.ndarray, start_xy: np.ndarray, cells: np.ndarray) -
     return float(np.mean(scores))
 
 
-def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
-                    umap_xy: np.ndarray | None = None, cells: np.ndarray | None = None, seed: int = 0) -> dict:
-    """Every metric of :func:`rules` for one embedding of one probe set.
-
-    kNN accuracy, far-neighbour agreement, cosine silhouette, k-means ARI/NMI, far-pair mAP
-    and position leakage in embedding space; given ``umap_xy``, the UMAP silhouette, HDBSCAN,
-    kNN purity and trustworthiness in the plane. ``cells``: maze cell id of each start (the
-    leakage probe's groups; default: a grid of ``maze_unit`` squares).
-    """
+def embedding_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
+                      cells: np.ndarray | None = None) -> dict:
+    """The metrics of one embedding that no seed changes: kNN accuracy, far-neighbour agreement,
+    cosine silhouette, far-pair mAP and position leakage (``cells``: the leakage probe's groups,
+    default a grid of ``maze_unit`` squares)."""
     labels = np.asarray(labels)
     far = far_mask(start_xy, FAR_MIN_CELLS * maze_unit)
     if cells is None:
         cells = np.floor(np.asarray(start_xy) / maze_unit).astype(np.int64) @ np.array([1, 100_003])
-    ari, nmi = kmeans_agreement(emb, labels, seed)
-    out = {
+    return {
         "knn_accuracy": knn_vote_accuracy(emb, labels, KNN_K),
         "far_agreement": knn_vote_accuracy(emb, labels, KNN_K, far),
         "silhouette_embedding": silhouette(emb, labels, "cosine"),
-        "silhouette_umap": silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None,
-        "kmeans_ari": ari, "kmeans_nmi": nmi,
         "far_map": far_map(emb, labels, far),
         "position_r2": position_leakage(emb, start_xy, cells),
     }
+
+
+def seeded_metrics(emb: np.ndarray, labels: np.ndarray, umap_xy: np.ndarray | None = None, seed: int = 0) -> dict:
+    """The metrics that depend on a seed: k-means ARI/NMI (``random_state=seed``) and, given the
+    UMAP plane fitted with that seed, its silhouette, HDBSCAN, kNN purity and trustworthiness."""
+    labels = np.asarray(labels)
+    ari, nmi = kmeans_agreement(emb, labels, seed)
+    out = {"kmeans_ari": ari, "kmeans_nmi": nmi,
+           "silhouette_umap": silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None}
     if umap_xy is not None:
         out["hdbscan_clusters"], out["hdbscan_ari"] = hdbscan_plane(umap_xy, labels)
         out["knn_purity_umap"] = knn_purity(umap_xy, labels)
@@ -227,6 +229,15 @@ def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, m
     else:
         out.update(hdbscan_clusters=None, hdbscan_ari=None, knn_purity_umap=None, trustworthiness=None)
     return out
+
+
+def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
+                    umap_xy: np.ndarray | None = None, cells: np.ndarray | None = None, seed: int = 0) -> dict:
+    """Every metric of :func:`rules` for one embedding of one probe set:
+    :func:`embedding_metrics` and :func:`seeded_metrics` (the plane's metrics only given ``umap_xy``)."""
+    out = embedding_metrics(emb, labels, start_xy, maze_unit, cells)
+    out.update(seeded_metrics(emb, labels, umap_xy, seed))
+    return {key: out[key] for key in METRICS + SEPARATION_METRICS}
 
 
 def fit_umap(emb: np.ndarray, seed: int) -> np.ndarray:

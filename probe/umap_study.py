@@ -7,6 +7,12 @@ probe, scores them (:mod:`probe.probe_metrics`) and writes ``umap.png``, ``umap.
 ``metrics.json`` into ``<out>/<dataset>/umap/`` (or ``dest``). The steps it is made of
 (:func:`load_models`, :func:`resolve_k`, :func:`build_probe_sets`, :func:`study`,
 :func:`report`) are public, for notebooks.
+
+Seeds (issue 14, ``studies/u1-umap-seeds.md``): every training seed found (or the ones
+asked for) is embedded, each with ``umap_seeds`` UMAP/k-means seeds; metrics.json holds every
+cell, the mean ± sd per method (:mod:`probe.umap_seeds`) and the paired difference to the
+reference method with its 95 % t interval. The figures show one cell: each method's lowest
+training seed and the first UMAP seed.
 """
 
 from __future__ import annotations
@@ -268,41 +274,195 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
     return png, rrd
 
 
+def found_seeds(runs: dict[str, list[Path]], methods: list[str] | None) -> list[int]:
+    """Every training seed (``seed<S>`` directory) among the runs of ``methods`` (all runs: None)."""
+    names = [m for m in (methods or list(runs)) if m != "random"]
+    return sorted({int(d.name[4:]) for m in names for d in runs.get(m, []) if d.name[4:].isdigit()})
+
+
+def load_seeded_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None,
+                       run_seeds: list[int] | None, env: str = "pointmaze", dataset: str | Path | None = None
+                       ) -> tuple[dict[int, tuple[dict, dict]], list[str]]:
+    """:func:`load_models` for every training seed: ``{seed: (models, chosen)}`` and the warnings
+    (once each). ``run_seeds`` None: every seed found; the random encoder of seed S is seeded by S."""
+    from probe.runs import find_runs
+
+    runs = find_runs(Path(out), ref.name)
+    check_methods(methods, runs)
+    seeds = list(run_seeds) if run_seeds else found_seeds(runs, methods) or [0]
+    per_seed, warnings = {}, []
+    for s in seeds:
+        models, chosen, warn = load_models(ref, out, methods, s, s, env, dataset)
+        per_seed[s] = (models, chosen)
+        warnings += [w for w in warn if w not in warnings]
+    return per_seed, warnings
+
+
+def reference_method(methods: list[str], reference: str | None = None) -> str | None:
+    """The method every other is compared with: ``reference`` when given, else carl, else the first trained one."""
+    if reference is not None:
+        if reference not in methods:
+            raise ProbeError(f"--reference {reference!r} is not among the methods ({', '.join(methods)})")
+        return reference
+    trained = [m for m in methods if m != "random"]
+    return "carl" if "carl" in trained else (trained[0] if trained else None)
+
+
+def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]], which: list[str],
+                 per_direction: int, seed: int, k: int, umap_seeds: int = 1, device: str = "cpu",
+                 progress: bool = False) -> dict:
+    """Probe sets (drawn once, with ``seed``), then per training seed and method one embedding,
+    scored with UMAP/k-means seeds ``seed .. seed + umap_seeds - 1``.
+
+    Returns ``{"probes", "maze", "panels", "cells"}``: ``panels`` as :func:`study` (each method's
+    lowest training seed, UMAP seed ``seed``) and ``cells[(probe, method)][run_seed][umap_seed]``
+    every cell's metrics.
+    """
+    from tqdm import tqdm
+
+    from probe.embed import embed_pairs
+
+    sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    u_seeds = list(range(seed, seed + umap_seeds))
+    cells: dict = {}
+    panels: dict = {}
+    jobs = [(s, p, m) for s, (models, _c) in per_seed.items() for p in which for m in models]
+    for run_seed, probe_name, method in tqdm(jobs, desc="umap", unit="embedding", disable=not progress):
+        probe = sets[probe_name]
+        model = per_seed[run_seed][0][method][0]
+        emb = embed_pairs(model, probe.s, probe.g, EMBED_BATCH, device=device)
+        fixed = probe_metrics.embedding_metrics(emb, probe.labels, probe.start_xy, maze.unit,
+                                                cells=maze.cell_id(probe.start_xy))
+        by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
+        for u in u_seeds:
+            xy = probe_metrics.fit_umap(emb, u)
+            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.labels, xy, u))
+            by_umap[u] = {key: metrics[key] for key in probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS}
+            if (probe_name, method) not in panels:  # the first cell drawn: lowest training seed, first UMAP seed
+                panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels,
+                                                "segment": probe.start_index, "start_xy": probe.start_xy,
+                                                "metrics": by_umap[u]}
+    return {"probes": sets, "panels": panels, "maze": maze, "cells": cells}
+
+
+def seed_summary(result: dict, methods: list[str], reference: str | None) -> dict:
+    """``{"summary": {probe: {method: mean ± sd per metric}}, "paired": {probe: {method: reference − method}}}``
+    from a :func:`seeded_study`'s cells (:mod:`probe.umap_seeds`)."""
+    from probe import umap_seeds
+
+    keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
+    summary, pairs = {}, {}
+    for probe in result["probes"]:
+        summary[probe] = {m: umap_seeds.summarize(result["cells"][(probe, m)], keys)
+                          for m in methods if (probe, m) in result["cells"]}
+        if reference in summary[probe]:
+            pairs[probe] = {}
+            for m in summary[probe]:
+                if m == reference:
+                    continue
+                diff = umap_seeds.paired(summary[probe][reference], summary[probe][m], keys)
+                for entry in diff.values():
+                    entry["verdict"] = umap_seeds.verdict(entry)
+                pairs[probe][m] = diff
+    return {"summary": summary, "paired": pairs}
+
+
+def summary_rows(summary: dict, paired: dict, reference: str | None) -> list[dict]:
+    """One row per method and probe: seeds, every metric as mean ± sd, and the study's primary
+    metric's paired difference to the reference with its 95 % t interval."""
+    from probe import umap_seeds
+
+    keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
+    primary = umap_seeds.STUDY_PRIMARY
+    rows = []
+    for probe, per_method in summary.items():
+        for method, entry in per_method.items():
+            diff = paired.get(probe, {}).get(method, {}).get(primary)
+            rows.append({"method": method, "probe": probe, "seeds": entry[primary]["n_seeds"],
+                         **{key: umap_seeds.mean_sd_text(entry[key]) for key in keys},
+                         f"{reference}-minus ({primary})": umap_seeds.diff_text(diff) if diff else "-"})
+    return rows
+
+
 def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str | Path = "runs",
              methods: list[str] | None = None, probe: str = "both", per_direction: int = 500, seed: int = 0,
              run_seed: int | None = None, k: int | None = None, dest: str | Path | None = None,
-             device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None) -> dict:
+             device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None,
+             run_seeds: list[int] | None = None, umap_seeds: int = 1, reference: str | None = None) -> dict:
     """Build probes, embed, fit UMAPs, compute metrics; write umap.png, umap.rrd, metrics.json.
 
-    ``methods`` None: the four trained methods, any other found, and random; ``run_seed``
-    None: each method's lowest seed; ``k`` None: the runs' k. ``log`` receives each warning
-    as it arises. Returns ``{"metrics": <metrics.json record>, "paths": {"png", "rrd",
-    "metrics"}, "rows": <one row per method and probe>, "result": <the study>}``.
+    ``methods`` None: the four trained methods, any other found (an arm such as
+    ``carl-b1024``), and random; ``run_seeds`` (or the single ``run_seed``) None: every training
+    seed found; ``umap_seeds``: UMAP/k-means seeds per embedding (``seed`` onwards); ``reference``:
+    the method the paired differences start from (default carl); ``k`` None: the runs' k.
+    ``log`` receives each warning as it arises. Returns ``{"metrics": <metrics.json record>,
+    "paths": {"png", "rrd", "metrics"}, "rows": <one row per method and probe, the displayed
+    cell>, "summary_rows": <mean ± sd rows>, "result": <the study>}``.
     """
     log = log or (lambda _line: None)
     if per_direction < 2:
         raise ProbeError(f"--per-direction must be at least 2, got {per_direction}")
+    if umap_seeds < 1:
+        raise ProbeError(f"--umap-seeds must be at least 1, got {umap_seeds}")
+    if run_seed is not None and run_seeds:
+        raise ProbeError("give --run-seed or --run-seeds, not both")
     start = time.perf_counter()
     ref = datasets.resolve_dataset(env, dataset, generate_if_missing=False)
     if datasets.env_family(ref.name) not in MAZE_FAMILIES:
         raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
                          f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
     log(f"dataset {ref.name} ({ref.source}): {dataset_steps(ref)} steps from {ref.train_path}")
-    models, chosen, warnings = load_models(ref, out, methods, run_seed, seed, env, dataset)
+    per_seed, warnings = load_seeded_models(ref, out, methods, [run_seed] if run_seed is not None else run_seeds,
+                                            env, dataset)
     for w in warnings:
         log(f"warning: {w}")
-    k = resolve_k(models, k)
-    result = study(ref, models, probe_names(probe), per_direction, seed, k, device, progress=progress)
+    method_order = list(dict.fromkeys(m for models, _c in per_seed.values() for m in models))
+    reference = reference_method(method_order, reference)
+    # the displayed models: each method's lowest training seed
+    models, chosen = {}, {}
+    for s in sorted(per_seed):
+        for m, entry in per_seed[s][0].items():
+            models.setdefault(m, entry)
+            if m in per_seed[s][1]:
+                chosen.setdefault(m, per_seed[s][1][m])
+    models = {m: models[m] for m in method_order}
+    k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
+    log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP seeds {seed}..{seed + umap_seeds - 1}")
+    result = seeded_study(ref, per_seed, probe_names(probe), per_direction, seed, k, umap_seeds, device, progress)
     for w in probe_warnings(result):
         log(f"warning: {w}")
     dest = Path(dest) if dest else Path(out) / ref.name / "umap"
     dest.mkdir(parents=True, exist_ok=True)
     png, rrd = write_figures(dest, ref, models, result, k)
     record = report(ref, out, models, chosen, warnings, result, k, seed, per_direction)
+    stats = seed_summary(result, method_order, reference)
+    record["seeds"] = {"run_seeds": sorted(per_seed), "umap_seeds": list(range(seed, seed + umap_seeds)),
+                       "reference": reference, **seed_rules()}
+    for m, entry in record["methods"].items():
+        entry["runs"] = {str(s): {"run_dir": str(per_seed[s][1][m]) if m in per_seed[s][1] else None,
+                                  "step": per_seed[s][0][m][1].get("step")}
+                         for s in sorted(per_seed) if m in per_seed[s][0]}
+        entry["cells"] = {p: {str(s): {str(u): v for u, v in by_u.items()}
+                              for s, by_u in result["cells"][(p, m)].items()} for p in result["probes"]}
+    record["summary"], record["paired"] = stats["summary"], stats["paired"]
     record["wall_s"] = round(time.perf_counter() - start, 2)
     pio.write_json_atomic(dest / "metrics.json", record)
     return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
-            "rows": table_rows(models, result), "result": result}
+            "rows": table_rows(models, result),
+            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
+
+
+def seed_rules() -> dict:
+    """The aggregation rules over seeds (pre-registered, ``studies/u1-umap-seeds.md``)."""
+    from probe import umap_seeds
+
+    return {"aggregation": "per (method, probe, training seed) the mean over UMAP seeds; mean and sd (ddof 1) over "
+                           "training seeds of those; sd_cells over every cell",
+            "paired": f"reference minus method per training seed, two-sided {umap_seeds.CONFIDENCE:.0%} Student t "
+                      "interval (scipy.stats.t, n - 1 df)",
+            "verdict": "reference better: lower bound > 0; other better: upper bound < 0; else not shown",
+            "study_primary": umap_seeds.STUDY_PRIMARY,
+            "random_encoder": "seeded by the training seed"}
 
 
 def best_by(rows: list[dict], metric: str = probe_metrics.PRIMARY_METRIC) -> dict[str, dict]:

@@ -23,7 +23,14 @@ def configure(p) -> None:
     p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
     p.add_argument("--per-direction", type=positive_int, default=500, help="probe pairs per cardinal direction")
     p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
-    p.add_argument("--run-seed", type=seed, default=None, help="training seed of the runs to use (default: the lowest found)")
+    p.add_argument("--run-seed", type=seed, default=None, help="one training seed of the runs to use (default: every seed found)")
+    p.add_argument("--run-seeds", default=None, metavar="LIST",
+                   help="training seeds to aggregate over, e.g. 0-2 or 0,3 (default: every seed found)")
+    p.add_argument("--umap-seeds", type=positive_int, default=1,
+                   help="UMAP/k-means seeds per embedding, from --seed on (the U1 study uses 5)")
+    p.add_argument("--reference", default=None, metavar="METHOD",
+                   help="the method the paired differences start from (default: carl, else the first trained); "
+                        "an arm found in the runs directory works too, e.g. carl-b1024")
     p.add_argument("--k", type=positive_int, default=None, help="probe horizon (default: the runs' k, which must agree)")
     p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: <out>/<dataset>/umap)")
     add_run_options(p)
@@ -31,16 +38,23 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Run the UMAP study; print the written paths and the metrics table."""
-    from probe.probe_metrics import METRICS
+    from probe.probe_metrics import METRICS, SEPARATION_METRICS
+    from probe.sweep_spec import parse_seeds
     from probe.umap_study import run_umap
 
     out = run_umap(env=args.env, dataset=args.dataset, out=args.out,
                    methods=parse_list(args.methods, "method") if args.methods else None, probe=args.probe,
                    per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed, k=args.k,
-                   dest=args.dest, device=args.device, progress=not args.no_progress, log=print)
+                   dest=args.dest, device=args.device, progress=not args.no_progress, log=print,
+                   run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None,
+                   umap_seeds=args.umap_seeds, reference=args.reference)
     print("\nwrote:")
     for path in out["paths"].values():
         print(f"  {path}")
     print()
-    print_table(out["rows"], ["method", "probe", "step", *METRICS])
+    print("the drawn cell (each method's lowest training seed, the first UMAP seed):")
+    print_table(out["rows"], ["method", "probe", "step", *METRICS, *SEPARATION_METRICS])
+    print(f"\nmean ± sd over training seeds (UMAP seeds averaged within each):")
+    rows = out["summary_rows"]
+    print_table(rows, list(rows[0]) if rows else [])
     return 0

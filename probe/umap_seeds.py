@@ -1,0 +1,106 @@
+"""`probe umap` over several training seeds × UMAP seeds: per-seed metrics, mean ± sd, paired intervals.
+
+The rules (pre-registered in ``studies/u1-umap-seeds.md``): the metrics of one (method,
+probe, training seed) are first averaged over the UMAP seeds; the method's mean and sd are
+taken over those per-training-seed means (the sd over every cell is reported beside it);
+a method is compared with the reference (CARL) by the paired difference per training seed,
+with a two-sided 95 % Student t interval (scipy.stats.t, n − 1 degrees of freedom).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CONFIDENCE = 0.95
+STUDY_PRIMARY = "kmeans_ari"  # U1's primary metric (dataset probe), fixed in studies/u1-umap-seeds.md
+
+
+def t_interval(values, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
+    """Two-sided Student t interval of the mean of ``values`` (None with fewer than 2 finite values;
+    a zero-width interval when they are all equal)."""
+    from scipy import stats
+
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
+    if len(x) < 2:
+        return None
+    mean, sem = float(x.mean()), float(x.std(ddof=1) / math.sqrt(len(x)))
+    if sem == 0.0:
+        return (mean, mean)
+    half = float(stats.t.ppf(0.5 + confidence / 2, len(x) - 1)) * sem
+    return (mean - half, mean + half)
+
+
+def _finite(values) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(float(v))]
+
+
+def summarize(cells: dict[int, dict[int, dict]], metrics: tuple[str, ...]) -> dict:
+    """Mean ± sd of each metric from ``cells`` = {training seed: {UMAP seed: metrics}}.
+
+    Per metric: ``per_seed`` (the UMAP-seed mean of each training seed), ``mean`` and ``sd``
+    (ddof 1; None for one seed) over those, ``sd_cells`` over every (training, UMAP) cell,
+    ``n_seeds`` and ``n_cells``.
+    """
+    out = {}
+    for key in metrics:
+        per_seed = {}
+        flat = []
+        for run_seed, by_umap in cells.items():
+            vals = _finite(m.get(key) for m in by_umap.values())
+            flat += vals
+            if vals:
+                per_seed[run_seed] = float(np.mean(vals))
+        seeds = list(per_seed.values())
+        out[key] = {"per_seed": {str(s): v for s, v in per_seed.items()},
+                    "mean": float(np.mean(seeds)) if seeds else None,
+                    "sd": float(np.std(seeds, ddof=1)) if len(seeds) > 1 else None,
+                    "sd_cells": float(np.std(flat, ddof=1)) if len(flat) > 1 else None,
+                    "n_seeds": len(seeds), "n_cells": len(flat)}
+    return out
+
+
+def paired(summary_a: dict, summary_b: dict, metrics: tuple[str, ...]) -> dict:
+    """Per metric, the paired difference A − B over the training seeds both have: ``diffs`` per
+    seed, their ``mean``, the 95 % t interval ``ci95`` (None under 2 seeds) and ``n``."""
+    out = {}
+    for key in metrics:
+        a, b = summary_a[key]["per_seed"], summary_b[key]["per_seed"]
+        common = sorted(set(a) & set(b), key=int)
+        diffs = {s: a[s] - b[s] for s in common}
+        ci = t_interval(diffs.values())
+        out[key] = {"diffs": diffs, "mean": float(np.mean(list(diffs.values()))) if diffs else None,
+                    "ci95": list(ci) if ci else None, "n": len(diffs)}
+    return out
+
+
+def verdict(diff: dict) -> str:
+    """The pre-registered reading of one paired difference (reference − other): 'reference better'
+    when the interval's lower bound is above 0, 'other better' when its upper bound is below 0,
+    'not shown' otherwise (or 'too few seeds' without an interval)."""
+    ci = diff.get("ci95")
+    if ci is None:
+        return "too few seeds"
+    if ci[0] > 0:
+        return "reference better"
+    if ci[1] < 0:
+        return "other better"
+    return "not shown"
+
+
+def mean_sd_text(entry: dict, digits: int = 3) -> str:
+    """``mean ± sd`` (or the mean alone for one seed; ``-`` for none)."""
+    if entry.get("mean") is None:
+        return "-"
+    if entry.get("sd") is None:
+        return f"{entry['mean']:.{digits}f}"
+    return f"{entry['mean']:.{digits}f} ± {entry['sd']:.{digits}f}"
+
+
+def diff_text(diff: dict, digits: int = 3) -> str:
+    """``+0.123 [lo, hi]`` for a paired difference (``-`` without one)."""
+    if diff.get("mean") is None:
+        return "-"
+    ci = diff.get("ci95")
+    return f"{diff['mean']:+.{digits}f}" + (f" [{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]" if ci else "")
