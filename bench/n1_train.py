@@ -1,0 +1,60 @@
+"""N1 training driver (studies/n1-neighbours.md): one method and seed on probe's shipped humanoid
+sample, trained to the budget in stages with a copy of the run directory after each stage, so
+that the validation-best step's checkpoint exists without a retrain (a resumed run is
+bit-identical to an uninterrupted one at the same thread count).
+
+    nice -n 10 .venv/bin/python bench/n1_train.py --seed 0 [--drop-xy] [--out runs/n1]
+
+writes ``<out>/<name>/budget/...`` (the run, resumed stage by stage) and
+``<out>/<name>/step<S>/<dataset>/<method>/seed<S>`` (copies), ``name`` = the method, plus
+``-drop-xy``. The config is train-ablations' (probe.config.config_for plus the dataset's
+identity), with ``drop_xy`` set when asked: `probe train-ablations` has no flag for it yet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import time
+from pathlib import Path
+
+import torch
+
+
+def main() -> None:
+    """Train in stages and copy the run directory after each."""
+    from probe import config, datasets
+    from probe import io as pio
+    from probe.runs import run_dir
+    from probe.train import train_method
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--method", default="carl")
+    p.add_argument("--drop-xy", action="store_true")
+    p.add_argument("--stages", default="250,500,750,1000,1250,1500,2000,2500,3000")
+    p.add_argument("--out", default="runs/n1")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    ref = datasets.resolve_dataset("humanoidmaze", None)
+    train = datasets.load_dataset(ref.train_path)
+    val = datasets.load_dataset(ref.val_path)
+    base = config.config_for("humanoidmaze")
+    base.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
+                dataset_sha256=pio.sha256_file(ref.train_path), seed=args.seed)
+    if args.drop_xy:
+        base["drop_xy"] = True
+    name = args.method + ("-drop-xy" if args.drop_xy else "")
+    root = Path(args.out) / name
+    run = run_dir(root / "budget", ref.name, args.method, args.seed)
+    t0 = time.perf_counter()
+    for steps in (int(s) for s in args.stages.split(",")):
+        row = train_method(args.method, train, val, dict(base, steps=steps), run, progress=False)
+        copy = run_dir(root / f"step{steps}", ref.name, args.method, args.seed)
+        shutil.copytree(run, copy, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".lock", "embeddings.*"))
+        print(f"{name} seed {args.seed}: step {steps} val {row.get('val_loss')} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
