@@ -3,16 +3,42 @@
 Sub-commands live in ``probe/commands/<name>.py``; each module defines ``NAME``,
 ``HELP`` (one line), ``configure(parser)`` and ``run(args) -> int``. Exit codes: 0 done,
 2 bad input or usage (one line on stderr), 1 an unexpected failure (traceback kept).
+
+Threads: before any command imports torch, :func:`apply_thread_rule` sets OpenMP's wait
+policy to PASSIVE unless ``OMP_WAIT_POLICY`` is already set; the worker processes of
+``--jobs`` inherit it (bench/threads.py, bench/RESULTS.md).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
 from probe.errors import ProbeError
+
+THREAD_RULE = {"OMP_WAIT_POLICY": "PASSIVE"}
+
+
+def apply_thread_rule(environ=None) -> dict:
+    """Set the thread defaults that keep a run from collapsing on a shared CPU; returns what it set.
+
+    OpenMP threads that find no work spin for a while before sleeping (GNU OpenMP's default);
+    when another process holds the cores, torch's threads then burn their time slices
+    spinning and a two-thread step can run many times slower than a one-thread one. With
+    ``OMP_WAIT_POLICY=PASSIVE`` idle threads sleep at once. A value the user set is kept.
+    It only takes effect in a process that has not loaded torch yet (OpenMP reads it once),
+    so :func:`main` applies it before any command module is imported.
+    """
+    environ = os.environ if environ is None else environ
+    applied = {}
+    for key, value in THREAD_RULE.items():
+        if key not in environ:
+            environ[key] = value
+            applied[key] = value
+    return applied
 
 
 def _command_modules():
@@ -56,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``probe`` console script."""
+    apply_thread_rule()  # before build_parser imports the commands (and with them torch)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -50,11 +50,20 @@ port = int_at_least(1, 65535)
 
 
 def seed_list(text: str) -> list[int]:
-    """An argparse type: comma-separated seeds, each in [0, MAX_SEED]."""
+    """An argparse type: comma-separated seeds or ranges ``a-b`` (both ends included), each in [0, MAX_SEED]."""
     items = [x.strip() for x in text.split(",") if x.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
-    return [seed(x) for x in items]
+    seeds: list[int] = []
+    for item in items:
+        if "-" in item.strip("-"):
+            low, high = (seed(x) for x in item.split("-", 1))
+            if high < low or high - low >= 10_000:
+                raise argparse.ArgumentTypeError(f"expected a seed range low-high (at most 10,000 seeds), got {item!r}")
+            seeds.extend(range(low, high + 1))
+        else:
+            seeds.append(seed(item))
+    return seeds
 
 
 def int_list(text: str) -> list[int]:

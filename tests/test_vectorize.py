@@ -113,3 +113,30 @@ def test_seeds_at_different_steps_are_refused(tmp_path):
     with pytest.raises(ProbeError, match="different steps"):
         train_method_seeds("carl", data, data, method_cfg(200), SEEDS[:2], dirs, progress=False)
     assert not (dirs[1] / "checkpoint.pt").exists()
+
+
+def test_cli_vectorize_writes_every_seeds_run(tmp_path, tiny_pointmaze):
+    from probe.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["train-ablations", "--dataset", str(tiny_pointmaze), "--methods", "carl,single-action-idm",
+                 "--seeds", "0-2", "--vectorize", "--steps", "20", "--batch-size", "32", "--k", "5", "--jobs", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    for method in ("carl", "single-action-idm"):
+        for s in range(3):
+            _, saved = load_method(out / tiny_pointmaze.stem / method / f"seed{s}")
+            assert saved["seed"] == s and saved["step"] == 20
+    assert main(["train", "--dataset", str(tiny_pointmaze), "--agent", "hiql", "--seeds", "0,4", "--vectorize",
+                 "--steps", "20", "--batch-size", "32", "--out", str(out), "--no-progress"]) == 0
+    for s in (0, 4):
+        _, saved = load_encoder(out / tiny_pointmaze.stem / "hiql" / f"seed{s}")
+        assert saved["seed"] == s and saved["step"] == 20
+
+
+def test_cli_vectorize_without_seeds_is_refused(tmp_path, tiny_pointmaze, capsys):
+    from probe.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["train", "--dataset", str(tiny_pointmaze), "--vectorize", "--steps", "5", "--out", str(out)]) == 2
+    assert "--seeds" in capsys.readouterr().err
+    assert not out.exists() or not any(out.rglob("checkpoint.pt"))

@@ -25,7 +25,11 @@ def configure(p) -> None:
     p.add_argument("--methods", default=",".join(TRAINED_METHODS), help="comma-separated methods to train")
     p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
     p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
-    p.add_argument("--seeds", default="0", type=seed_list, help="comma-separated seeds")
+    p.add_argument("--seeds", default="0", type=seed_list, help="comma-separated seeds or ranges (0-7)")
+    p.add_argument("--vectorize", action="store_true",
+                   help="train each method's seeds as one batched model (probe.vectorized); every seed still "
+                        "writes its own run directory")
+    p.add_argument("--compile", action="store_true", help="run the training loss through torch.compile (opt-in)")
     p.add_argument("--k", type=positive_int, default=None, help="segment horizon k (default: the env family's)")
     p.add_argument("--tau", type=positive_float, default=None, help="InfoNCE temperature (default: the env family's)")
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")
@@ -34,7 +38,8 @@ def configure(p) -> None:
     p.add_argument("--precision", default=None, choices=("fp32", "bf16"),
                    help="forward-pass precision (default: the config's; bf16 = autocast, fp32 weights)")
     p.add_argument("--jobs", type=positive_int, default=min(2, os.cpu_count() or 1),
-                   help="methods trained at once, each in its own process with cores/jobs torch threads")
+                   help="runs trained at once (with --vectorize: methods), each in its own process with "
+                        "cores/jobs torch threads")
     add_run_options(p)
 
 
@@ -69,19 +74,24 @@ def run(args) -> int:
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
     tasks = [(method, seed) for seed in seeds for method in methods]
-    jobs = max(1, min(args.jobs, len(tasks)))
     directories = [run_dir(Path(args.out), ref.name, m, s) for m, s in tasks]
     progress = not args.no_progress
+    # one unit of work: (method, its seeds) batched with --vectorize, else (method, [seed])
+    units = [(m, seeds) for m in methods] if args.vectorize else [(m, [s]) for m, s in tasks]
+    jobs = max(1, min(args.jobs, len(units)))
+    unit_dirs = [[run_dir(Path(args.out), ref.name, m, s) for s in ss] for m, ss in units]
     if jobs == 1:
-        times = [_train_one(m, dict(base, seed=s), d, train_data, val_data, progress, args.device, None)
-                 for (m, s), d in zip(tasks, directories)]
+        unit_times = [_train_one(m, base, ss, d, train_data, val_data, progress, args.device, None, args.compile)
+                      for (m, ss), d in zip(units, unit_dirs)]
     else:
         threads = max(1, (os.cpu_count() or 1) // jobs)
         with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_init,
                                  initargs=(threads,)) as pool:
-            futures = [pool.submit(_train_one, m, dict(base, seed=s), d, None, None, progress, args.device, i % jobs)
-                       for i, ((m, s), d) in enumerate(zip(tasks, directories))]
-            times = [f.result() for f in futures]
+            futures = [pool.submit(_train_one, m, base, ss, d, None, None, progress, args.device, i % jobs, args.compile)
+                       for i, ((m, ss), d) in enumerate(zip(units, unit_dirs))]
+            unit_times = [f.result() for f in futures]
+    by_run = {(m, s): t for (m, ss), t in zip(units, unit_times) for s in ss}
+    times = [by_run[task] for task in tasks]
     rows = [{"method": m, "seed": s, "loss": loss_kind(m, base), **final_losses(d), "this_run_s": t}
             for (m, s), d, t in zip(tasks, directories, times)]
     written = directories
@@ -112,14 +122,20 @@ def _worker_init(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def _train_one(method, cfg, directory, train_data, val_data, progress, device, position) -> float:
-    """Train one method (in this process or a worker, which loads the data itself); wall seconds."""
-    from probe.train import train_method
+def _train_one(method, cfg, seeds, directories, train_data, val_data, progress, device, position, compile) -> float:
+    """Train one method for ``seeds`` (one seed alone, several as one batched model), in this process or a
+    worker, which loads the data itself; wall seconds."""
+    from probe.train import train_method, train_method_seeds
 
     if train_data is None:
         train_data = datasets.load_dataset(cfg["dataset_path"])
         val_path = datasets.val_path_for(cfg["dataset_path"])
         val_data = datasets.load_dataset(val_path) if val_path.exists() else None
     start = time.perf_counter()
-    train_method(method, train_data, val_data, cfg, directory, progress=progress, device=device, position=position)
+    if len(seeds) == 1:
+        train_method(method, train_data, val_data, dict(cfg, seed=seeds[0]), directories[0], progress=progress,
+                     device=device, position=position, compile=compile)
+    else:
+        train_method_seeds(method, train_data, val_data, cfg, seeds, directories, progress=progress, device=device,
+                           compile=compile)
     return round(time.perf_counter() - start, 1)
