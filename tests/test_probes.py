@@ -342,3 +342,34 @@ def test_far_map_and_position_leakage_by_hand():
     cells = np.floor(xy).astype(int) @ np.array([1, 100])
     assert pm.position_leakage(np.c_[xy, rng.normal(size=(200, 3))], xy, cells) > 0.99
     assert pm.position_leakage(rng.normal(size=(200, 5)), xy, cells) < 0.1
+
+
+def test_kmeans_ari_by_hand_on_a_planted_partial_clustering():
+    """Four tight groups of 3 points (k-means recovers the groups exactly); the direction labels are the
+    groups except that one point of the last group carries label 0. Contingency (label x group):
+    [[3,0,0,1],[0,3,0,0],[0,0,3,0],[0,0,0,2]]. Pair counts: Σ C(n_ij, 2) = 3+3+3+0+1 = 10; labels
+    row sums 4,3,3,2 -> 6+3+3+1 = 13; groups 3,3,3,3 -> 12; C(12, 2) = 66. Expected = 13·12/66 = 2.3636;
+    ARI = (10 − 2.3636) / ((13 + 12)/2 − 2.3636) = 7.6364 / 10.1364 = 0.75336."""
+    from probe import probe_metrics as pm
+
+    centres = np.eye(4) * 5.0
+    group = np.repeat(np.arange(4), 3)
+    emb = centres[group] + np.random.default_rng(0).normal(0, 0.01, (12, 4))
+    labels = group.copy()
+    labels[-1] = 0
+    ari, nmi = pm.kmeans_agreement(emb, labels)
+    expected = 13 * 12 / 66
+    assert ari == pytest.approx((10 - expected) / ((13 + 12) / 2 - expected))
+    assert 0.0 < nmi < 1.0
+
+
+def test_embedding_and_seeded_metrics_make_up_cluster_metrics():
+    """The split used over UMAP seeds gives exactly the values of cluster_metrics."""
+    from probe import probe_metrics as pm
+
+    emb, labels, xy = clustered(n_per=30)
+    plane = DIRECTION_VECTORS[labels] * 10 + np.random.default_rng(1).normal(0, 0.5, (len(labels), 2))
+    whole = pm.cluster_metrics(emb, labels, xy, maze_unit=2.0, umap_xy=plane, seed=3)
+    parts = dict(pm.embedding_metrics(emb, labels, xy, 2.0), **pm.seeded_metrics(emb, labels, plane, 3))
+    assert set(whole) == set(pm.METRICS) | set(pm.SEPARATION_METRICS)
+    assert all(whole[k] == parts[k] for k in whole)

@@ -65,3 +65,98 @@ def test_floors_on_a_constructed_room():
     assert floors["greedy"]["success"] == pytest.approx(0.4)  # tasks 3 and 4: straight lines
     assert floors["constant +x"]["solved"] == 0 and floors["greedy"]["rooms"] == 4
     assert 0.0 <= floors["random"]["success"] <= 1.0
+
+
+def test_invariance_probe_on_constructed_encoders():
+    """φ(s, g) = g − s is translation invariant: cos 1 across rooms. A φ that names only the room
+    (one-hot of the room index) gives cos 0 across rooms. A constant φ gives 1 for the same and the
+    unrelated pairs alike, which is why the chance level is reported beside it."""
+    from probe.rooms_probes import invariance, local_pairs
+
+    world = rooms.Rooms(5)
+    s, g = local_pairs()
+    n = len(rooms.free_cells())
+    assert len(s) == n * (n - 1) and not np.any(np.all(s == g, axis=1))
+    inv = invariance(lambda s, g: np.c_[g - s, np.ones(len(s))], world, [0, 1, 2])
+    assert inv["mean_cos"] == pytest.approx(1.0) and inv["room_pairs"] == 3 and inv["chance_cos"] < 0.9
+    room_of = lambda s, g: np.eye(5)[[world.room_of(x) for x in s]]  # noqa: E731
+    inv = invariance(room_of, world, [0, 1, 2, 3, 4])
+    assert inv["mean_cos"] == pytest.approx(0.0) and inv["room_pairs"] == 10 and inv["chance_cos"] == pytest.approx(0.0)
+    inv = invariance(lambda s, g: np.ones((len(s), 3)), world, [0, 4])
+    assert inv["mean_cos"] == pytest.approx(1.0) and inv["chance_cos"] == pytest.approx(1.0)
+
+
+def test_oracle_subgoal_on_a_constructed_room():
+    """From (1, 1) to (7, 7) in room 0 the shortest path leaves through the doorway (4, 4); with the
+    moves tried in the order +x, -x, +y, -y it runs (2, 1), (3, 1), (4, 1), (4, 2): the subgoal 4 moves
+    ahead is (4, 2). A goal 2 moves away is itself the subgoal. In room 3 the same, translated. The
+    policy feeds [s; φ(s, w)] or φ(s, w) to the low actor (a constructed agent whose φ is w − s and whose
+    low actor returns its input's last two entries)."""
+    from probe.rooms_probes import oracle_subgoal, oracle_subgoal_policy
+
+    world = rooms.Rooms(5)
+    assert oracle_subgoal(world, np.array([1, 1]), np.array([7, 7]), 4).tolist() == [4, 2]
+    assert oracle_subgoal(world, np.array([1, 1]), np.array([2, 2]), 4).tolist() == [2, 2]
+    o = rooms.room_origin(3)
+    assert (oracle_subgoal(world, np.array([1, 1]) + o, np.array([7, 7]) + o, 4) - o).tolist() == [4, 2]
+
+    class Constructed:
+        """φ(s, w) = w − s; the low actor returns its input's last two entries / 10 and records its width."""
+
+        def __init__(self):
+            self.widths = []
+
+        def goal_rep(self, s, w):
+            return w - s
+
+        def low_actor(self, x):
+            self.widths.append(x.shape[-1])
+            return x[..., -2:] / 10.0
+
+    for phi_only, width in ((False, 4), (True, 2)):
+        agent = Constructed()
+        action = oracle_subgoal_policy(agent, world, 4, phi_only)(np.array([1, 1]), np.array([7, 7]))
+        assert action == pytest.approx([0.3, 0.1]) and agent.widths == [width]  # w − s = (4, 2) − (1, 1)
+
+
+def test_probe_rooms_seeds_variant_and_intervals(tmp_path, capsys):
+    """Two seeds, both readings (paper-faithful and φ-only actors): every arm is trained and measured per
+    seed; the summary's mean and 95 % t interval are those of the per-seed values (recomputed here with
+    scipy.stats.t); floors sit beside the arms; the paired hiql+carl − hiql difference is per seed."""
+    from scipy import stats
+
+    rc = main(["rooms", "--steps", "4", "--batch-size", "16", "--seeds", "0,1", "--actor-inputs", "both",
+               "--out", str(tmp_path), "--no-progress"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "floor: greedy" in out and "verdict hiql+carl vs hiql:" in out
+    s = json.loads((tmp_path / "rooms5" / "rooms-summary-both.json").read_text())
+    assert set(s["arms"]) == {"hiql", "hiql+carl", "hiql-phi", "hiql+carl-phi"} and s["seeds"] == [0, 1]
+    seeds = [json.loads((tmp_path / "rooms5" / f"rooms-seed{k}.json").read_text()) for k in (0, 1)]
+    for arm in s["arms"]:
+        vals = [r["arms"][arm]["held_out_success"] for r in seeds]
+        entry = s["arms"][arm]["held_out_success"]
+        half = stats.t.ppf(0.975, 1) * np.std(vals, ddof=1) / np.sqrt(2)
+        assert entry["mean"] == pytest.approx(np.mean(vals))
+        assert entry["ci95"] == pytest.approx([np.mean(vals) - half, np.mean(vals) + half])
+        assert 0.0 <= s["arms"][arm]["oracle_held_out_success"]["mean"] <= 1.0
+        assert -1.0 <= s["arms"][arm]["invariance_cos"]["mean"] <= 1.0
+    assert seeds[0]["arms"]["hiql-phi"]["actor_inputs"] == "phi" and seeds[0]["arms"]["hiql"]["actor_inputs"] == "state"
+    cfg = json.loads((tmp_path / "rooms5" / "hiql+carl-phi" / "seed1" / "config.json").read_text())
+    assert cfg["actor_inputs"] == "phi" and cfg["agent"] == "hiql+carl" and cfg["seed"] == 1
+    d = s["paired"]["hiql+carl - hiql"]["held_out_success"]["per_seed"]
+    assert d == pytest.approx({str(k): seeds[k]["arms"]["hiql+carl"]["held_out_success"]
+                               - seeds[k]["arms"]["hiql"]["held_out_success"] for k in (0, 1)})
+    assert s["floors"]["greedy"]["mean"] == pytest.approx(0.4) and s["floors"]["constant +x"]["ci95"] == [0.2, 0.2]
+    assert set(s["verdicts"]) == {"hiql+carl vs hiql", "hiql+carl-phi vs hiql-phi"}
+
+
+def test_probe_rooms_bad_inputs(tmp_path, capsys):
+    """--seed with --seeds, φ inputs for an HGCBC agent and an unknown agent: exit 2, one line, nothing written."""
+    base = ["rooms", "--steps", "2", "--out", str(tmp_path), "--no-progress"]
+    assert main(base + ["--seed", "0", "--seeds", "0-1"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(base + ["--agents", "hgcbc", "--actor-inputs", "phi"]) == 2
+    assert "needs HIQL agents" in capsys.readouterr().err
+    assert main(base + ["--agents", "nonesuch"]) == 2
+    assert "unknown agent 'nonesuch'" in capsys.readouterr().err
+    assert not (tmp_path / "rooms5").exists()

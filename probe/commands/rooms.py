@@ -1,13 +1,15 @@
-"""``probe rooms``: the five-rooms skill-reuse experiment (paper §5.1, Q1), or its 20-room variant."""
+"""``probe rooms``: the five-rooms skill-reuse experiment (paper §5.1, Q1), or its 20-room variant.
+
+Parses the options, calls :func:`probe.rooms_study.run_rooms` and prints what it wrote and the
+table: per arm the mean and 95 % t interval over seeds of the training-room and held-out
+success, rooms solved, the oracle-subgoal test and the invariance probe; the floors; the paired
+differences; the pre-registered verdicts (``studies/r1-rooms.md``).
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from probe import config, datasets
-from probe.commands._common import device, int_at_least, parse_list, positive_int, print_table, seed, writable_dir
-from probe.errors import ProbeError
-from probe import io as pio
+from probe import config
+from probe.commands._common import int_at_least, parse_list, positive_int, print_table, seed, writable_dir
 
 NAME = "rooms"
 HELP = "train HIQL and HIQL+CARL in the training rooms, evaluate zero-shot in every room; print rooms solved"
@@ -20,67 +22,34 @@ def configure(p) -> None:
     p.add_argument("--agents", default="hiql,hiql+carl", help="comma-separated agents")
     p.add_argument("--steps", type=positive_int, default=None, help=f"gradient steps (default {config.ROOMS['steps']})")
     p.add_argument("--batch-size", type=int_at_least(2), default=None, help=f"batch size (default {config.ROOMS['batch_size']})")
-    p.add_argument("--seed", type=seed, default=0, help="seed of data, weights and sampler")
+    p.add_argument("--seed", type=seed, default=None, help="one seed of data, weights and sampler (default 0)")
+    p.add_argument("--seeds", default=None, metavar="LIST",
+                   help="seeds to run and aggregate, e.g. 0-4 (the R1 study: at least 5)")
+    p.add_argument("--actor-inputs", default="state", choices=["state", "phi", "both"],
+                   help="state: the actors see [s; g] and [s; z] (the paper's Algorithm 2); phi: both actors see "
+                        "the state only through φ (π^h(z | φ(s, g)), π^ℓ(a | z)); both: run and report the two")
     p.add_argument("--out", default="runs", metavar="DIR", type=writable_dir, help="runs directory")
-    p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
-                   help="torch device: auto is cuda when CUDA is present, else cpu")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
 def run(args) -> int:
-    """Generate (once) the data, train each agent (resumable), evaluate every room, write rooms.json."""
-    from probe import rooms
-    from probe.runs import load_agent, run_dir
-    from probe.train import train_agent
+    """Run every seed and arm; print the written paths, the table and the verdicts."""
+    from probe.errors import ProbeError
+    from probe.rooms_study import run_rooms
+    from probe.sweep_spec import parse_seeds
 
-    agents = parse_list(args.agents, "agent")
-    bad = [a for a in agents if a not in config.AGENTS]
-    if bad:
-        raise ProbeError(f"unknown agent {bad[0]!r}: choose from {', '.join(config.AGENTS)}")
-    spec = rooms.WORLDS[args.rooms]
-    world = rooms.Rooms(spec["rooms"], spec["per_row"])
-    name = f"rooms{args.rooms}"
-    root = Path(args.out) / name
-    paths = {"train": root / "data" / f"train-seed{args.seed}.npz", "all": root / "data" / f"all-seed{args.seed}.npz"}
-    for split, room_ids in (("train", list(spec["train_rooms"])), ("all", list(range(spec["rooms"])))):
-        if not paths[split].exists():
-            rooms.write_dataset(paths[split], rooms.generate(world, room_ids, config.ROOMS["episodes_per_room"],
-                                                             config.ROOMS["episode_steps"], args.seed))
-    train_data, all_data = datasets.load_dataset(paths["train"]), datasets.load_dataset(paths["all"])
-    results, rows = {}, []
-    for agent_name in agents:
-        cfg = config.rooms_config(agent_name)
-        for key, value in (("steps", args.steps), ("batch_size", args.batch_size)):
-            if value is not None:
-                cfg[key] = value
-        aux = config.split_agent(agent_name)[1] is not None
-        cfg.update(dataset=name, dataset_path=str(paths["train"]), dataset_source="generated",
-                   dataset_sha256=pio.sha256_file(paths["train"]), env_name=None, seed=args.seed,
-                   aux_dataset_sha256=pio.sha256_file(paths["all"]) if aux else None)
-        directory = run_dir(Path(args.out), name, agent_name, args.seed)
-        train_agent(agent_name, train_data, None, cfg, directory, progress=not args.no_progress,
-                    device=args.device, aux_data=all_data if aux else None)
-        agent, saved = load_agent(directory)
-        per_room = rooms.evaluate_rooms(agent, world, list(range(spec["rooms"])))
-        train_ids = set(spec["train_rooms"])
-        held = [r for r in per_room if r["room"] not in train_ids]
-        results[agent_name] = {"run_dir": str(directory), "step": saved["step"], "rooms": per_room}
-        rows.append({"agent": agent_name, "step": saved["step"],
-                     "train_solved": f"{sum(r['solved'] for r in per_room if r['room'] in train_ids)}/{len(train_ids)}",
-                     "held_out_solved": f"{sum(r['solved'] for r in held)}/{len(held)}",
-                     "held_out_success": sum(r["success"] for r in held) / len(held)})
-    held_ids = [r for r in range(spec["rooms"]) if r not in set(spec["train_rooms"])]
-    floors = rooms.floors(world, held_ids, args.seed)  # what trivial policies score on the held-out rooms
-    rows += [{"agent": f"floor: {k}", "step": "-", "train_solved": "-", "held_out_solved": f"{v['solved']}/{v['rooms']}",
-              "held_out_success": v["success"]} for k, v in floors.items()]
-    out = {"world": name, "train_rooms": list(spec["train_rooms"]), "tasks": [list(map(list, t)) for t in rooms.TASKS],
-           "max_steps": rooms.MAX_STEPS, "solved_at": rooms.SOLVED_AT, "seed": args.seed, "agents": results,
-           "floors": floors}
-    pio.write_json_atomic(root / f"rooms-seed{args.seed}.json", out)
+    if args.seed is not None and args.seeds:
+        raise ProbeError("give --seed or --seeds, not both")
+    seeds = list(parse_seeds(args.seeds)) if args.seeds else [args.seed if args.seed is not None else 0]
+    out = run_rooms(args.rooms, parse_list(args.agents, "agent"), seeds, args.steps, args.batch_size, args.out,
+                    args.actor_inputs, args.device, progress=not args.no_progress, log=print)
     print("\nwrote:")
-    print(f"  {paths['train']}, {paths['all']}")
-    for agent_name in agents:
-        print(f"  {results[agent_name]['run_dir']}/{{config.json, checkpoint.pt, metrics.jsonl}}")
-    print(f"  {root / f'rooms-seed{args.seed}.json'}\n")
-    print_table(rows, ["agent", "step", "train_solved", "held_out_solved", "held_out_success"])
+    for path in out["paths"]:
+        print(f"  {path}")
+    print(f"\nheld-out rooms, mean [95 % t interval] over {len(seeds)} seed(s):")
+    rows = out["rows"]
+    print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
+    for pair, text in out["verdicts"].items():
+        print(f"verdict {pair}: {text}")
     return 0
