@@ -91,39 +91,80 @@ def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
 def run_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
               results: Path | None = None) -> dict:
     """Train and evaluate one trial to its budget (resuming whatever exists); returns its trial.json record."""
-    from probe.runs import read_metrics
-    from probe.train import train_agent, train_method
+    return run_trials([trial], ref, family_name, sha256, device, results)[0]
 
-    directory = trial_dir(trial, ref.name)
-    key = trial_key(trial, sha256)
-    done = _finished(directory, key)
-    if done is not None:
+
+def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
+               results: Path | None = None) -> list[dict]:
+    """Train and evaluate trials to their budget; their trial.json records, in order.
+
+    One trial trains as an ordinary run. Several trials must be seeds of one arm: they train
+    as one batched model (:func:`probe.train.train_method_seeds` / ``train_agent_seeds``), each
+    seed into its own run directory, and are evaluated one after the other at every step.
+    """
+    if len({(t.spec.name, t.arm.name) for t in trials}) != 1:
+        raise ProbeError("trials trained together must be seeds of one arm of one sweep")
+    keys = [trial_key(t, sha256) for t in trials]
+    dirs = [trial_dir(t, ref.name) for t in trials]
+    done = [_finished(d, k) for d, k in zip(dirs, keys)]
+    todo = [i for i, record in enumerate(done) if record is None]
+    if not todo:
         return done
     t0 = time.perf_counter()
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
-    cfg = trial_config(trial, ref, family_name, sha256)
-    evals = {}
-    for step in trial.spec.eval_steps():
-        cfg["steps"] = step
-        if trial.spec.kind == "agent":
-            train_agent(trial.arm.target, train_data, val_data, cfg, directory, progress=False, device=device)
-        else:
-            train_method(trial.arm.target, train_data, val_data, cfg, directory, progress=False, device=device)
-        path = directory / f"eval_step{step}.json"
-        record = json.loads(path.read_text()) if path.exists() else None
-        if record is None or record.get("step") != step or record.get("episodes_per_task", trial.spec.eval_episodes) \
-                != trial.spec.eval_episodes:
-            record = _evaluate_step(trial, directory, step)
-            pio.write_json_atomic(path, record)
-        evals[step] = record
+    spec, arm = trials[0].spec, trials[0].arm
+    cfgs = {i: trial_config(trials[i], ref, family_name, sha256) for i in todo}
+    evals: dict[int, dict] = {i: {} for i in todo}
+    for step in spec.eval_steps():
+        _train_to(step, arm, spec.kind, [cfgs[i] for i in todo], [dirs[i] for i in todo], train_data, val_data,
+                  device)
+        for i in todo:
+            evals[i][step] = _evaluation_at(trials[i], dirs[i], step)
+    for i in todo:
+        done[i] = _finish(trials[i], dirs[i], keys[i], ref, evals[i], time.perf_counter() - t0, results)
+    return done
+
+
+def _train_to(step: int, arm, kind: str, cfgs: list[dict], dirs: list[Path], train_data: dict,
+              val_data: dict | None, device: str) -> None:
+    """Train one run, or several seeds as one batched model, to ``step``."""
+    from probe import train
+
+    cfgs = [dict(cfg, steps=step) for cfg in cfgs]
+    if len(cfgs) == 1:
+        fit = train.train_agent if kind == "agent" else train.train_method
+        fit(arm.target, train_data, val_data, cfgs[0], dirs[0], progress=False, device=device)
+        return
+    fit_seeds = train.train_agent_seeds if kind == "agent" else train.train_method_seeds
+    fit_seeds(arm.target, train_data, val_data, cfgs[0], [cfg["seed"] for cfg in cfgs], dirs, progress=False,
+              device=device)
+
+
+def _evaluation_at(trial: Trial, directory: Path, step: int) -> dict:
+    """The trial's ``eval_step<step>.json``, evaluated now unless a matching one exists."""
+    path = directory / f"eval_step{step}.json"
+    record = json.loads(path.read_text()) if path.exists() else None
+    if record is None or record.get("step") != step or record.get("episodes_per_task", trial.spec.eval_episodes) \
+            != trial.spec.eval_episodes:
+        record = _evaluate_step(trial, directory, step)
+        pio.write_json_atomic(path, record)
+    return record
+
+
+def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, evals: dict, seconds: float,
+            results: Path | None) -> dict:
+    """Write a finished trial's trial.json (and its small files' copy under ``results``); the record."""
+    from probe.runs import read_metrics
+
     rows = read_metrics(directory / "metrics.jsonl", trial.spec.steps)
     final = evals[trial.spec.steps]
     out = {"status": "done", "key": key, "arm": trial.arm.name, "target": trial.arm.target, "seed": trial.seed,
            "steps": trial.spec.steps, "batch_size": trial.spec.batch_size, "dataset": ref.name,
            "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
            "train_wall_s": rows[-1].get("wall_s") if rows else None,
-           "this_run_s": round(time.perf_counter() - t0, 2), "run_dir": str(directory), "code": code_version()}
+           "this_run_s": round(seconds, 2), "run_dir": str(directory), "code": code_version(),
+           "niceness": os.nice(0)}
     pio.write_json_atomic(directory / "trial.json", out)
     if results is not None:
         copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
@@ -153,14 +194,24 @@ def copy_small_files(directory: Path, dest: Path) -> None:
         pio.write_bytes_atomic(dest / name, (directory / name).read_bytes())
 
 
-def _ray_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
-               results: Path | None) -> dict:
+def _ray_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
+                results: Path | None) -> list[dict]:
     """A Ray task: one torch thread (Ray also sets OMP_NUM_THREADS to the task's one CPU)."""
     import torch
 
     torch.set_num_threads(1)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    return run_trial(trial, ref, family_name, sha256, device, results)
+    return run_trials(trials, ref, family_name, sha256, device, results)
+
+
+def task_groups(trials: list[Trial], vectorize: bool) -> list[list[Trial]]:
+    """The Ray tasks of a sweep: one per trial, or with ``vectorize`` one per arm (its seeds as one batched model)."""
+    if not vectorize:
+        return [[t] for t in trials]
+    by_arm: dict[str, list[Trial]] = {}
+    for t in trials:
+        by_arm.setdefault(t.arm.name, []).append(t)
+    return list(by_arm.values())
 
 
 def _error_line(exc: BaseException) -> str:
@@ -182,13 +233,15 @@ def progress_line(name: str, total: int, done: int, failed: int, pending: int, s
 
 
 def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None = None, device: str = "cpu",
-              results: Path | None = None, progress: bool = True) -> dict:
+              results: Path | None = None, progress: bool = True, vectorize: bool = False) -> dict:
     """Run every unfinished trial of ``spec`` on Ray; returns counts, each trial's record and each failure.
 
     ``address``: an existing Ray cluster (``auto`` inside a Slurm/Kubernetes allocation whose
     job script started ``ray start``); by default a local Ray instance with ``workers`` CPUs
     (default: every core), one trial per CPU. A trial that fails is reported with its error
-    and does not stop the others.
+    and does not stop the others. ``vectorize``: the unfinished seeds of each arm train as one
+    batched model in one task (one CPU; worth it on a GPU, see bench/RESULTS.md), and a
+    failure fails that arm's whole group.
     """
     import ray
 
@@ -212,11 +265,19 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                     object_store_memory=200 * 1024 * 1024)
+            # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
+            # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
+            # the sweep was started with; `nice probe sweep ...` still lowers them.
+            os.environ.setdefault("RAY_worker_niceness", str(os.nice(0)))
+            try:
+                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                         object_store_memory=200 * 1024 * 1024)
+            except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
+                raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
+                                 "rerun when the machine is less loaded, or attach to a cluster with --address") from None
         try:
-            task = ray.remote(num_cpus=1, max_retries=0)(_ray_trial)
-            pending = {task.remote(t, ref, family_name, sha, device, results): t for t in todo}
+            task = ray.remote(num_cpus=1, max_retries=0)(_ray_trials)
+            pending = {task.remote(g, ref, family_name, sha, device, results): g for g in task_groups(todo, vectorize)}
             slots = workers or int(ray.cluster_resources().get("CPU", 1))
             if progress:
                 print(f"sweep {spec.name}: {len(trials)} trials, {len(records)} already finished, {len(todo)} to run "
@@ -225,17 +286,20 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
                 for ref_ in ready:
-                    trial = pending.pop(ref_)
-                    ran += 1  # finished or failed: the ETA's rate counts both
+                    group = pending.pop(ref_)
+                    ran += len(group)  # finished or failed: the ETA's rate counts both
                     try:
-                        records[trial.label] = ray.get(ref_)
-                        summary["ran"] += 1
-                    except Exception as exc:  # one failing trial never stops the others
-                        failed[trial.label] = _error_line(exc)
-                        print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
+                        for trial, record in zip(group, ray.get(ref_)):
+                            records[trial.label] = record
+                            summary["ran"] += 1
+                    except Exception as exc:  # one failing trial (or group) never stops the others
+                        for trial in group:
+                            failed[trial.label] = _error_line(exc)
+                            print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
                     if progress:
-                        print(progress_line(spec.name, len(trials), len(records), len(failed), len(pending),
-                                            slots, time.perf_counter() - t0, ran), flush=True)
+                        print(progress_line(spec.name, len(trials), len(records), len(failed),
+                                            sum(map(len, pending.values())), slots, time.perf_counter() - t0, ran),
+                              flush=True)
         finally:
             ray.shutdown()
     summary.update(done=len(records), failed=failed,

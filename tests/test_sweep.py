@@ -70,6 +70,9 @@ def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointm
     assert proc.returncode == 1, out
     assert out.count("failed: hgcbc-badk/seed") >= 2 and "4/6 done" in out, out
     assert "Traceback" not in out
+    # trials run at the sweep's own priority, not at Ray's default worker niceness of 15
+    record = json.loads((full / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
+    assert record["niceness"] == os.nice(0), record
     # killed mid-way, then rerun
     killed = tmp_path / "killed"
     spec_killed = _spec(tmp_path, tiny_pointmaze, "killed", killed)
@@ -179,3 +182,38 @@ def test_spec_errors_are_one_line(tmp_path):
     with pytest.raises(ProbeError, match="sweep spec not found"):
         load_spec(tmp_path / "missing.toml")
     assert np.all(np.array(load_spec(_spec(tmp_path, Path("d.npz"), "ok", tmp_path)).eval_steps()) == [25, 50])
+
+
+def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
+    """--vectorize: an arm's seeds as one batched model give each seed's separate trial (fp tolerance)."""
+    from probe import sweep
+
+    results = {}
+    for mode in ("separate", "vectorised"):
+        spec = load_spec(_spec(tmp_path, tiny_pointmaze, mode, tmp_path / mode))
+        ref, family_name = sweep.dataset_for(spec, progress=False)
+        sha = sweep.pio.sha256_file(ref.train_path)
+        trials = [t for t in spec.trials() if t.arm.name == "hgcbc+carl"]
+        groups = sweep.task_groups(spec.trials(), vectorize=mode == "vectorised")
+        expected = ([["hgcbc/seed0", "hgcbc/seed1"], ["hgcbc+carl/seed0", "hgcbc+carl/seed1"]]
+                    if mode == "vectorised" else [[t.label] for t in spec.trials()])
+        assert [[t.label for t in g] for g in groups] == expected
+        if mode == "separate":
+            records = [sweep.run_trial(t, ref, family_name, sha) for t in trials]
+        else:
+            records = sweep.run_trials(trials, ref, family_name, sha)
+        assert [r["status"] for r in records] == ["done", "done"]
+        results[mode] = _files(tmp_path / mode)
+    for label in ("hgcbc+carl/seed0", "hgcbc+carl/seed1"):
+        (evals_a, weights_a), (evals_b, weights_b) = results["separate"][label], results["vectorised"][label]
+        assert evals_a.keys() == evals_b.keys() == {"eval_step25.json", "eval_step50.json"}
+        for key in weights_a:
+            assert torch.allclose(weights_a[key], weights_b[key], rtol=1e-4, atol=1e-5), (label, key)
+    # a second call finds every trial finished; trials of two arms are refused as one group
+    spec = load_spec(tmp_path / "vectorised.toml")
+    ref, family_name = sweep.dataset_for(spec, progress=False)
+    again = sweep.run_trials([t for t in spec.trials() if t.arm.name == "hgcbc+carl"], ref, family_name,
+                             sweep.pio.sha256_file(ref.train_path))
+    assert all(r["status"] == "done" for r in again)
+    with pytest.raises(ProbeError, match="seeds of one arm"):
+        sweep.run_trials(spec.trials()[:2], ref, family_name, sweep.pio.sha256_file(ref.train_path))

@@ -19,6 +19,9 @@ def configure(p) -> None:
     p.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="runs directory (default: the spec's `out`)")
     p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
                    help="torch device of every trial: auto is cuda when CUDA is present, else cpu")
+    p.add_argument("--vectorize", action="store_true",
+                   help="train each arm's unfinished seeds as one batched model in one task (each seed still "
+                        "writes its own run directory); pays off on a GPU, not on a 2-core CPU (bench/RESULTS.md)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress line")
 
 
@@ -29,7 +32,7 @@ def run(args) -> int:
 
     spec = load_spec(args.spec, out=args.out)
     summary = run_sweep(spec, address=args.address, workers=args.workers, device=args.device,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, vectorize=args.vectorize)
     rows = [{"arm": r["arm"], "seed": r["seed"], "step": r["steps"], **r["final"], "train_wall_s": r["train_wall_s"]}
             for r in summary["records"]]
     print(f"\nsweep {spec.name}: {summary['done']}/{summary['trials']} trials done "
