@@ -7,8 +7,9 @@ For each N: the seed-steps/s of one process training N seeds as one batched mode
 torch threads), and of N separate processes started together, each training one seed with
 max(1, threads // N) torch threads (what train-ablations --jobs N does), summed over the
 processes. The training step is probe's (fused Adam, the loss, the target update); the
-batches come from the default pointmaze dataset (read only). Nothing is written. Prints
-the load average before and after each row: the machine may be shared.
+batches come from the default pointmaze dataset (read only). Every process runs with
+probe's thread rule (probe.cli.apply_thread_rule). Nothing is written. Prints the load
+average before and after each row: the machine may be shared.
 """
 
 from __future__ import annotations
@@ -19,21 +20,27 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-import torch
-
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from probe.cli import apply_thread_rule  # noqa: E402
+
+apply_thread_rule()  # probe's default (OMP_WAIT_POLICY=PASSIVE), before torch loads; the workers inherit it
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 
-def build(kind: str, seeds: list[int], batch_size: int, device: str):
-    """Models, a step function over all of them and its batch sampler, for ``kind``."""
+def build(kind: str, seeds: list[int], batch_size: int, device: str, data_path: str | None = None):
+    """Models, their batch sampler, the target pairs and the config, for ``kind`` (a method or an agent).
+
+    ``data_path``: an OGBench-format pointmaze file (default: probe's default pointmaze dataset).
+    """
     from models import build_method
     from models.agents import build_agent
     from probe import config, datasets
     from probe.goal_sampling import AgentBatcher, aux_stream
     from probe.segments import SegmentBatcher, SegmentIndex
 
-    ref = datasets.resolve_dataset("pointmaze")
+    ref = datasets.resolve_dataset("pointmaze", data_path)
     data = datasets.load_dataset(ref.train_path)
     obs, act = data["observations"].shape[1], data["actions"].shape[1]
     rngs = [np.random.default_rng(s) for s in seeds]
@@ -51,7 +58,7 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str):
             return batcher.sample(rngs[i], batch_size, single=single)
         pairs = []
     else:
-        cfg = dict(config.agent_config(kind, ref.name), batch_size=batch_size)
+        cfg = dict(config.agent_config(kind, "pointmaze-medium-navigate-v0"), batch_size=batch_size)
         models = [build_agent(obs, act, dict(cfg, seed=s)).to(device) for s in seeds]
         aux = models[0].aux is not None
         batcher = AgentBatcher(data, cfg, device, with_segments=aux)
@@ -63,17 +70,27 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str):
     return models, sample, pairs, cfg
 
 
-def time_vectorised(kind: str, n: int, batch_size: int, steps: int, device: str) -> float:
-    """Seed-steps/s of N seeds as one batched model."""
-    from probe.train import make_optimizer
+def time_vectorised(kind: str, n: int, batch_size: int, steps: int, device: str, precision: str = "fp32",
+                    compiled: bool = False, data_path: str | None = None) -> float:
+    """Seed-steps/s of N seeds as one batched model (N = 1: the plain step of probe.train.fit).
+
+    ``precision``: fp32 or bf16 (autocast); ``compiled``: the loss through torch.compile.
+    """
+    from probe.devices import prepare
+    from probe.train import autocast, make_optimizer
     from probe.vectorized import SeedStack, stack_batches
 
-    models, sample, pairs, cfg = build(kind, list(range(n)), batch_size, device)
+    prepare(device)
+    models, sample, pairs, cfg = build(kind, list(range(n)), batch_size, device, data_path)
+    cfg = dict(cfg, precision=precision)
+    amp = autocast(cfg, device)
     if n == 1:  # the plain single-model step, as probe.train.fit runs it
         model, opt = models[0], make_optimizer(models[0].parameters(), cfg)
+        loss_fn = torch.compile(model.loss, dynamic=False) if compiled else model.loss
 
         def step(k):
-            loss, _ = model.loss(sample(0, k))
+            with amp:
+                loss, _ = loss_fn(sample(0, k))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -83,9 +100,11 @@ def time_vectorised(kind: str, n: int, batch_size: int, steps: int, device: str)
         stack = SeedStack(models, pairs)
         opt = make_optimizer(stack.parameters(), cfg)
         tau = float(cfg.get("tau_target", 0.0))
+        loss_fn = torch.compile(stack.loss, dynamic=False) if compiled else stack.loss
 
         def step(k):
-            losses, _ = stack.loss(stack_batches([sample(i, k) for i in range(n)]))
+            with amp:
+                losses, _ = loss_fn(stack_batches([sample(i, k) for i in range(n)]))
             opt.zero_grad(set_to_none=True)
             losses.sum().backward()
             opt.step()

@@ -156,3 +156,14 @@ def test_fit_trains_a_run_on_cuda_that_loads_on_cpu(tmp_path):
     assert np.isfinite(row["val_loss"])
     model, saved = load_method(tmp_path / "carl" / "seed0")
     assert saved["step"] == 60 and next(model.parameters()).device.type == "cpu"
+
+
+def test_device_check_script_is_valid_bash():
+    """bench/device_check.sh parses; its --dry-run (the whole check on the CPU at tiny sizes, ~2 CPU-minutes)
+    is run by hand, not here (bench/RESULTS.md)."""
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "bench" / "device_check.sh"
+    out = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "--dry-run" in script.read_text()
