@@ -10,9 +10,9 @@ reference first, every replay centred at its own start. Each group is drawn twic
 
 * ``/<group>/overlay``: the paper's figure, the reference and its top three neighbours
   (grey, blue, yellow, red) sharing the reference's start;
-* ``/<group>/grid``: every humanoid in its own square cell (:func:`grid_cells`: wide enough
-  that no root leaves its cell), with a text label (rank, similarity, labels, truncation),
-  one tab per method.
+* ``/<group>/grid``: every humanoid in its own cell (:func:`grid_cells`: a square wide enough
+  that no root leaves it, each replay centred on its path by :func:`grid_shift`, under a band
+  holding its text, one label per line (rank, similarity, labels, truncation: :func:`cell_label_lines`), one tab per method.
 
 Entities: ``/<group>/<view>/<slot>`` (per-humanoid data as AnyValues; in the grid also its
 cell's Transform3D), ``.../capsules`` (Capsules3D), ``.../spheres`` (Ellipsoids3D),
@@ -87,33 +87,108 @@ def humanoid_env_for(dataset_name: str) -> str:
     return DEFAULT_ENV
 
 
-def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
-    """Cell width and (n, 3) cell centres of a grid holding every humanoid in its own cell.
+def grid_shift(qpos: np.ndarray) -> np.ndarray:
+    """(3,) shift that centres a replay in its grid cell: minus the middle of its root's (x, y)
+    bounding box over the window (z 0). A walker is then drawn about the middle of its path,
+    not its start, so a cell needs only half the path's length on each side."""
+    xy = np.asarray(qpos)[:, :2]
+    return np.r_[-(xy.min(axis=0) + xy.max(axis=0)) / 2, 0.0]
 
-    Each replay is centred at its own start, so its root stays within ``reach`` (the largest
-    |x| or |y| of any root over any frame) of its cell's centre; a cell of width
-    ``2 (reach + BODY_REACH) + CELL_GAP`` keeps every body inside its own cell. Cells run in
-    rows of ceil(sqrt(2 n)) (a grid twice as wide as tall fits a viewer's window), left to
-    right, top to bottom (rank order)."""
+
+def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
+    """Cell width and (n, 3) centres of a grid holding every humanoid in its own cell.
+
+    In the grid each replay is shifted by :func:`grid_shift`, so its root stays within
+    ``reach`` (half the largest side of any root's bounding box) of its centre; a square of
+    width ``cell = 2 (reach + BODY_REACH) + CELL_GAP`` keeps every body inside its own cell.
+    Above each square is its label band (:func:`label_band`), so rows are ``cell (1 + band)``
+    apart and columns ``cell``; the column count is the one that draws cells largest in a
+    ``GRID_VIEW_ASPECT`` view. Left to right, top to bottom (rank order)."""
     n = len(humanoids)
-    reach = max(float(np.abs(np.asarray(h["qpos"])[:, :2]).max()) for h in humanoids) if n else 0.0
+    reach = max(float(np.ptp(np.asarray(h["qpos"])[:, :2], axis=0).max()) / 2 for h in humanoids) if n else 0.0
     cell = 2 * (reach + BODY_REACH) + CELL_GAP
-    cols = max(1, int(np.ceil(np.sqrt(2 * n))))
+    cols = grid_columns(n, 1 + label_band(humanoids))
     i = np.arange(n)
-    centres = np.stack([(i % cols) * cell, -(i // cols) * cell, np.zeros(n)], axis=1)
+    centres = np.stack([(i % cols) * cell, -(i // cols) * cell * (1 + label_band(humanoids)), np.zeros(n)], axis=1)
     return float(cell), centres
 
 
+GRID_VIEW_ASPECT = 2.4  # width / height of a grid view (a 1400 x 900 window less the time and summary panels)
+
+
+def grid_columns(n: int, pitch: float) -> int:
+    """Columns that make the cells largest on screen when ``n`` cells (rows ``pitch`` cell
+    widths apart) fill a ``GRID_VIEW_ASPECT`` view."""
+    if n < 1:
+        return 1
+    best = max(range(1, n + 1), key=lambda c: (min(GRID_VIEW_ASPECT / c, 1 / (-(-n // c) * pitch)), -c))
+    return int(best)
+
+
 def grid_label(info: dict | None) -> str:
-    """The one-line text shown in a humanoid's grid cell, short so that neighbouring cells'
-    labels do not overlap: ``#rank sim labels`` (or ``reference labels``; ``-`` for no label),
-    then ``TRUNCATED n/k+1`` when its window runs past its trajectory's end. The dataset index
-    and the rest are in the entity's hover data."""
+    """A humanoid in one line: ``#rank sim labels`` (or ``reference labels``; ``-`` for no
+    label), then ``TRUNCATED n/k+1`` when its window runs past its trajectory's end (the live
+    viser GUI's note; a grid cell draws :func:`cell_label_lines`). The dataset index and the
+    rest are in the entity's hover data."""
     info = info or {}
     head = f"#{info['rank']} {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"
     labels = ",".join(info.get("labels") or []) or "-"
     tail = f" TRUNCATED {info['states']}/{info['of']}" if info.get("truncated") else ""
     return f"{head} {labels}{tail}"
+
+
+def cell_label_lines(info: dict | None) -> list[str]:
+    """The text drawn in a humanoid's grid cell, one short line per fact: ``#rank sim s`` (or
+    ``reference``), each behaviour label (``no label`` for none), ``TRUNCATED n/k+1`` when its
+    window runs past its trajectory's end. Each line is its own label, stacked down from the
+    label band above the humanoid (:func:`label_offsets`): narrower than a cell at the grid's
+    default camera, so neighbouring cells' labels do not overlap (rerun, crowded with
+    multi-line labels, shows only their first lines)."""
+    info = info or {}
+    lines = [f"#{info['rank']} sim {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"]
+    lines += list(info.get("labels") or []) or ["no label"]
+    if info.get("truncated"):
+        lines.append(f"TRUNCATED {info['states']}/{info['of']}")
+    return lines
+
+
+LABEL_LINE = 0.15  # of a cell width: one label line (rerun draws ~17 px labels; cells are ~120 px at the default camera)
+
+
+def label_band(humanoids: list[dict]) -> float:
+    """Height of the label band above every cell of a grid, in cell widths: room for the
+    longest label (:func:`cell_label_lines`) plus a quarter line."""
+    most = max((len(cell_label_lines(h.get("info"))) for h in humanoids), default=1)
+    return LABEL_LINE * (most + 0.25)
+
+
+def label_offsets(n: int, cell: float) -> np.ndarray:
+    """(n, 3) positions of ``n`` label lines relative to a humanoid's centre: centred in x,
+    stacked down from the top of the label band above its square (z just above the floor)."""
+    y = cell / 2 + (LABEL_LINE * (n + 0.25) - LABEL_LINE * (np.arange(n) + 0.5)) * cell
+    return np.stack([np.zeros(n), y, np.full(n, 0.05)], axis=1)
+
+
+def cell_bounds(cell: float, band: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (x, y) corners of a cell, its square and the label band above, relative to its centre."""
+    return np.array([-cell / 2, -cell / 2]), np.array([cell / 2, cell / 2 + band * cell])
+
+
+def grid_eye(centres: np.ndarray, cell: float, band: float = 0.0, aspect: float = GRID_VIEW_ASPECT,
+             fov_y_deg: float = 55.0) -> dict:
+    """A camera above a grid (nearly top-down, so far rows are not shrunk) at the distance where
+    the whole grid (label bands included) fits a view of width/height ``aspect`` with rerun's
+    vertical field of view: ``{"position", "look_target"}``, z up."""
+    lo, hi = centres.min(axis=0) - cell / 2, centres.max(axis=0) + cell / 2
+    hi[1] += band * cell
+    mid = (lo + hi) / 2
+    mid[2] = 0.0
+    width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
+    tan_y = np.tan(np.radians(fov_y_deg) / 2)
+    distance = 1.08 * max(height / (2 * tan_y), width / (2 * tan_y * aspect))
+    tilt = np.radians(12.0)  # from vertical: a little perspective to read the bodies' height
+    return {"position": tuple(mid + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])),
+            "look_target": tuple(mid)}
 
 
 class HumanoidKinematics:
@@ -233,10 +308,11 @@ def write_rrd(path: str | Path, groups: list[dict], dt: float, *, summary: str |
     return dict(path=str(path), **facts)
 
 
-def _floor(rec, path: str, centre, half: float) -> None:
+def _floor(rec, path: str, centre, half_x: float, half_y: float | None = None) -> None:
     import rerun as rr
 
-    rec.log(path, rr.Boxes3D(centers=[[centre[0], centre[1], -0.005]], half_sizes=[[half, half, 0.005]],
+    half_y = half_x if half_y is None else half_y
+    rec.log(path, rr.Boxes3D(centers=[[centre[0], centre[1], -0.005]], half_sizes=[[half_x, half_y, 0.005]],
                              colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid), static=True)
 
 
@@ -261,12 +337,9 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
                                           eye_controls=rrb.archetypes.EyeControls3D(
                                               position=(4.5, -4.5, 3.0), look_target=(0.0, 0.0, 0.7), eye_up=(0, 0, 1))))
         cell, centres = grid_cells(hs)
-        mid = (centres.min(axis=0) + centres.max(axis=0)) / 2
-        extent = float(np.ptp(centres[:, :2], axis=0).max()) + cell
         grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"grid: {title}, all {len(hs) - 1} neighbours",
-                                       eye_controls=rrb.archetypes.EyeControls3D(
-                                           position=tuple(mid + [0.0, -0.25 * extent, 0.75 * extent]),
-                                           look_target=tuple(mid), eye_up=(0, 0, 1))))
+                                       eye_controls=rrb.archetypes.EyeControls3D(**grid_eye(centres, cell, label_band(hs)),
+                                                                                 eye_up=(0, 0, 1))))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
     if grids:  # one tab per method's grid: a whole window for its cells
         layout = rrb.Tabs(layout, *grids, active_tab=active_tab, name="views")
@@ -274,7 +347,7 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
         layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
     return rrb.Blueprint(layout, rrb.TimePanel(state="expanded", timeline="frame", play_state="playing", loop_mode="all",
                                                fps=1.0 / dt),
-                         rrb.SelectionPanel(state="collapsed"))
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 
 def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
@@ -304,19 +377,26 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
         if len(hs) < 2:
             continue
         cell, centres = grid_cells(hs)
+        band = label_band(hs)
         cells[g] = cell
-        lo, hi = centres.min(axis=0), centres.max(axis=0)
-        _floor(rec, f"/{g}/grid/floor", (lo + hi)[:2] / 2, float((hi - lo)[:2].max()) / 2 + cell / 2)
+        c_lo, c_hi = cell_bounds(cell, band)
+        lo, hi = centres[:, :2].min(axis=0) + c_lo, centres[:, :2].max(axis=0) + c_hi
+        _floor(rec, f"/{g}/grid/floor", (lo + hi) / 2, float(hi[0] - lo[0]) / 2, float(hi[1] - lo[1]) / 2)
         for h, c in zip(hs, centres):
             ent = f"/{g}/grid/{h['slot']}"
             rec.log(ent, rr.Transform3D(translation=c), static=True)
-            rec.log(f"{ent}/cell", rr.LineStrips3D([[[x * cell / 2, y * cell / 2, 0.01] for x, y in
-                                                    ((-1, -1), (1, -1), (1, 1), (-1, 1), (-1, -1))]],
+            rec.log(f"{ent}/cell", rr.LineStrips3D([[[x, y, 0.01] for x, y in
+                                                    ((c_lo[0], c_lo[1]), (c_hi[0], c_lo[1]), (c_hi[0], c_hi[1]),
+                                                     (c_lo[0], c_hi[1]), (c_lo[0], c_lo[1]))]],
                                                   colors=[[150, 150, 160, 255]], radii=0.01), static=True)
-            rec.log(f"{ent}/label", rr.Points3D([[-cell / 2 + 0.1, cell / 2 - 0.1, 0.05]], radii=0.04,
-                                                colors=[h["color"]], labels=[grid_label(h.get("info"))],
+            # one label per line, centred in the cell (rerun centres a label on its point)
+            lines = cell_label_lines(h.get("info"))
+            rec.log(f"{ent}/label", rr.Points3D(label_offsets(len(lines), cell), radii=0.02,
+                                                colors=[h["color"]] * len(lines), labels=lines,
                                                 show_labels=True), static=True)
-            frames = max(frames, log_humanoid(rec, ent, kin, h["qpos"], h["color"], dt, h.get("info")))
+            shifted = np.array(h["qpos"], np.float64)
+            shifted[:, :2] += grid_shift(shifted)[:2]
+            frames = max(frames, log_humanoid(rec, ent, kin, shifted, h["color"], dt, h.get("info")))
             entities.append(ent)
             bar.update()
     bar.close()

@@ -2,11 +2,11 @@
 
 A viser server runs on 127.0.0.1 with a free port and no browser; its scene serializer
 records the scene: static meshes once, then per frame the poses of every geom, with an
-``insert_sleep(dt)`` between frames. Each group (method) is a column along +x; in it, on
-top, the paper's overlay (the reference and its top three neighbours sharing the start,
-grey, blue, yellow, red) and below it the grid: every humanoid in its own cell
+``insert_sleep(dt)`` between frames. Each group (method) is a column along +x; in it, in
+front, the paper's overlay (the reference and its top three neighbours sharing the start,
+grey, blue, yellow, red) and behind it the grid: every humanoid in its own cell
 (:func:`viz.rerun_humanoid.grid_cells`), each with a floor grid and a text label (rank,
-similarity, labels, truncation). Per section there is one batched mesh per humanoid geom
+similarity, labels, truncation). The initial camera (:func:`initial_camera`) frames all of it. Per section there is one batched mesh per humanoid geom
 whose instances are the section's humanoids, coloured per instance. viser quaternions are
 wxyz, like MuJoCo's.
 
@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rerun_humanoid import DEFAULT_ENV, OVERLAY_HUMANOIDS, HumanoidKinematics, grid_cells, grid_label
+from viz.rerun_humanoid import (DEFAULT_ENV, LABEL_LINE, OVERLAY_HUMANOIDS, HumanoidKinematics, cell_bounds,
+                                cell_label_lines, grid_cells, grid_label, grid_shift, label_band, label_offsets)
 from probe import io as pio
 
 GROUP_GAP = 1.5  # m of empty floor between two methods' columns
@@ -71,12 +72,15 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False) -> str:
 
 def scene_layout(groups: list[dict]) -> list[dict]:
     """Where each group's sections sit: per group ``{"name", "cell", "overlay": (3,) centre,
-    "grid": (n, 3) cell centres}``; columns along +x, the overlay one cell above the grid."""
+    "grid": (n, 3) cell centres}``; columns along +x, the overlay in front of (-y) the middle
+    of its grid, nearest the initial camera (:func:`frame_camera`)."""
     out, x0 = [], 0.0
     for group in groups:
         cell, centres = grid_cells(group["humanoids"])
         centres = centres + [x0, 0.0, 0.0]
-        out.append(dict(name=group["name"], cell=cell, overlay=np.array([x0, cell, 0.0]), grid=centres))
+        front = float(centres[:, 1].min()) - cell - GROUP_GAP
+        overlay = np.array([(centres[:, 0].min() + centres[:, 0].max()) / 2, front, 0.0])
+        out.append(dict(name=group["name"], cell=cell, overlay=overlay, grid=centres))
         x0 = float(centres[:, 0].max()) + cell + GROUP_GAP
     return out
 
@@ -102,22 +106,31 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
         g, hs, cell = group["name"], group["humanoids"], lay["cell"]
         title = group.get("title", g)
         over = hs[:OVERLAY_HUMANOIDS]
-        parts = [("overlay", over, np.repeat(lay["overlay"][None], len(over), 0))]
-        if len(hs) > 1:  # a single replay (probe replay) has no grid
-            parts.append(("grid", hs, lay["grid"]))
-        for view, members, offsets in parts:
+        at_overlay = np.repeat(lay["overlay"][None], len(over), 0)
+        parts = [("overlay", over, at_overlay, at_overlay)]
+        if len(hs) > 1:  # a single replay (probe replay) has no grid; there each replay is centred on its path
+            parts.append(("grid", hs, lay["grid"], lay["grid"] + np.stack([grid_shift(h["qpos"]) for h in hs])))
+        band = label_band(hs) if len(hs) > 1 else 0.0
+        for view, members, centres, offsets in parts:
             nodes = []
-            for i, (h, c) in enumerate(zip(members, offsets)):
+            lo, hi = cell_bounds(cell, band if view == "grid" else 0.0)
+            for i, (h, c) in enumerate(zip(members, centres)):
                 if view == "grid" or i == 0:
-                    nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=cell, height=cell,
-                                                position=tuple(c), cell_size=0.5, section_size=cell))
+                    nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=cell, height=float(hi[1] - lo[1]),
+                                                position=tuple(c + [0.0, (lo[1] + hi[1]) / 2, 0.0]), cell_size=0.5,
+                                                section_size=cell,
+                                                plane_color=(225, 228, 235), plane_opacity=1.0, cell_color=(190, 194, 204),
+                                                section_color=(90, 94, 110), section_thickness=2.0))
                 if view == "grid":
-                    nodes.append(scene.add_label(f"/{g}/{view}/label{i:02d}", grid_label(h.get("info")),
-                                                 position=tuple(c + [-cell / 2, cell / 2, 0.05])))
+                    lines = cell_label_lines(h.get("info"))  # sized in metres: they shrink with their cells
+                    for j, (line, at) in enumerate(zip(lines, label_offsets(len(lines), cell))):
+                        nodes.append(scene.add_label(f"/{g}/{view}/label{i:02d}_{j}", line, position=tuple(c + at),
+                                                     font_size_mode="scene", font_scene_height=0.6 * LABEL_LINE * cell,
+                                                     anchor="center-center"))
             nodes.append(scene.add_label(
                 f"/{g}/{view}/title", f"{title}: " + (f"reference + top {len(members) - 1} (paper figure)"
                                                       if view == "overlay" else f"all {len(hs) - 1} neighbours"),
-                position=tuple(offsets[0] + [-cell / 2, cell / 2 + 0.4, 0.05])))
+                position=tuple(centres[0] + [-cell / 2, float(hi[1]) + 0.4, 0.05])))
             pos, quat = _poses(kin, members, frames, offsets)
             colors = np.array([h["color"][:3] for h in members], np.uint8)
             handles = [scene.add_batched_meshes_simple(
@@ -129,17 +142,33 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
     return sections, frames
 
 
-def frame_camera(server, groups: list[dict]) -> None:
-    """Point the initial camera (recorded in ``.viser`` files, and "Reset View") at the whole
-    scene: above and in front of the middle of every overlay and grid."""
+CAMERA_TILT_DEG = 40.0  # the initial camera's angle from straight down
+VIEW_ASPECT = 1.6  # width / height of the browser window the initial camera is fitted to
+
+
+def initial_camera(groups: list[dict], fov_y: float = np.radians(75.0)) -> dict:
+    """``{"position", "look_at"}`` of a camera in front of (-y) and above the scene, tilted by
+    ``CAMERA_TILT_DEG``, at the distance where every overlay and grid fits a ``VIEW_ASPECT``
+    window with viser's vertical field of view ``fov_y``; the overlays are the nearest row."""
     lays = scene_layout(groups)
     pts = np.concatenate([np.vstack([lay["overlay"][None], lay["grid"]]) for lay in lays])
     cell = max(lay["cell"] for lay in lays)
     lo, hi = pts.min(axis=0) - cell / 2, pts.max(axis=0) + cell / 2
-    mid, extent = (lo + hi) / 2, float((hi - lo)[:2].max())
+    mid = (lo + hi) / 2
+    mid[2] = 0.0
+    tilt, tan_y = np.radians(CAMERA_TILT_DEG), np.tan(fov_y / 2)
+    width, depth = float(hi[0] - lo[0]), float(hi[1] - lo[1]) * np.cos(tilt)  # depth as the tilted camera sees it
+    distance = 1.05 * max(width / (2 * tan_y * VIEW_ASPECT), depth / (2 * tan_y))
+    return {"position": tuple(mid + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])), "look_at": tuple(mid)}
+
+
+def frame_camera(server, groups: list[dict]) -> None:
+    """Set the initial camera (recorded in ``.viser`` files, and "Reset View") to
+    :func:`initial_camera`: the whole scene, overlays in front."""
+    cam = initial_camera(groups, server.initial_camera.fov)
     server.initial_camera.up = (0.0, 0.0, 1.0)
-    server.initial_camera.look_at = tuple(mid)
-    server.initial_camera.position = tuple(mid + [0.0, -0.3 * extent, 0.42 * extent])
+    server.initial_camera.look_at = cam["look_at"]
+    server.initial_camera.position = cam["position"]
 
 
 def set_frame(sections: list[dict], t: int) -> None:
