@@ -267,6 +267,11 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
     sat_note = "; ".join(f"{p}: {', '.join(v)} saturated for every method, random included"
                          for p, v in saturated.items() if v)
     caption = ABBREVIATIONS + (f". {sat_note}" if sat_note else "")
+    if result.get("cells"):
+        run_seeds = sorted({s for by_seed in result["cells"].values() for s in by_seed})
+        u_seeds = sorted({u for by_seed in result["cells"].values() for c in by_seed.values() for u in c})
+        caption += (f". Drawn: each method's lowest training seed, UMAP seed {u_seeds[0]}; metrics.json holds every "
+                    f"cell and mean ± sd over {len(run_seeds)} training x {len(u_seeds)} UMAP seeds")
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
                 suptitle=title, caption=caption, primary=probe_metrics.PRIMARY_METRIC, saturated=SATURATED)
     write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
