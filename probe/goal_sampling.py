@@ -121,8 +121,6 @@ class AgentBatcher:
 
     def gather(self, idx: dict) -> dict:
         """Tensors for the index arrays of :meth:`HGCSampler.sample`."""
-        import torch
-
         batch = {"observations": rows(self.obs, idx["t"]), "next_observations": rows(self.obs, idx["next"]),
                  "actions": rows(self.actions, idx["t"])}
         batch.update({key: rows(self.obs, idx[key]) for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
