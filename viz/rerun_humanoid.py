@@ -113,7 +113,7 @@ def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
     return float(cell), centres
 
 
-GRID_VIEW_ASPECT = 2.4  # width / height of a grid view (a 1400 x 900 window less the time and summary panels)
+GRID_VIEW_ASPECT = 2.0  # width / height of a grid view (a 1400 x 900 window less the collapsed time panel and the summary)
 
 
 def grid_columns(n: int, pitch: float) -> int:
@@ -139,7 +139,7 @@ def grid_label(info: dict | None) -> str:
 
 def cell_label_lines(info: dict | None) -> list[str]:
     """The text drawn in a humanoid's grid cell, one short line per fact: ``#rank sim s`` (or
-    ``reference``), each behaviour label (``no label`` for none), ``TRUNCATED n/k+1`` when its
+    ``reference``), each behaviour label (``no label`` for none), ``trunc. n/k+1`` when its
     window runs past its trajectory's end. Each line is its own label, stacked down from the
     label band above the humanoid (:func:`label_offsets`): narrower than a cell at the grid's
     default camera, so neighbouring cells' labels do not overlap (rerun, crowded with
@@ -148,11 +148,11 @@ def cell_label_lines(info: dict | None) -> list[str]:
     lines = [f"#{info['rank']} sim {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"]
     lines += list(info.get("labels") or []) or ["no label"]
     if info.get("truncated"):
-        lines.append(f"TRUNCATED {info['states']}/{info['of']}")
+        lines.append(f"trunc. {info['states']}/{info['of']}")
     return lines
 
 
-LABEL_LINE = 0.15  # of a cell width: one label line (rerun draws ~17 px labels; cells are ~120 px at the default camera)
+LABEL_LINE = 0.2  # of a cell width: one label line (rerun draws ~17 px labels; cells are ~120 px at the default camera)
 
 
 def label_band(humanoids: list[dict]) -> float:
@@ -344,8 +344,9 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
     if grids:  # one tab per method's grid: a whole window for its cells
         layout = rrb.Tabs(layout, *grids, active_tab=active_tab, name="views")
     if summary:
-        layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[4, 1])
-    return rrb.Blueprint(layout, rrb.TimePanel(state="expanded", timeline="frame", play_state="playing", loop_mode="all",
+        layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[6, 1])
+    # the time panel collapsed to its playback bar: the views get the height
+    return rrb.Blueprint(layout, rrb.TimePanel(state="collapsed", timeline="frame", play_state="playing", loop_mode="all",
                                                fps=1.0 / dt),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
