@@ -78,3 +78,23 @@ def test_drop_xy_needs_a_maze_family():
     drop_xy.check_family("humanoidmaze")
     with pytest.raises(ProbeError, match="maze"):
         drop_xy.check_family("cube")
+
+
+@pytest.mark.parametrize("vectorize", [False, True])
+def test_train_ablations_drop_xy_trains_its_own_runs(tmp_path, tiny_pointmaze, vectorize):
+    from probe.cli import main
+    from probe.runs import load_method
+
+    out = tmp_path / "runs"
+    argv = ["train-ablations", "--dataset", str(tiny_pointmaze), "--methods", "carl", "--steps", "20",
+            "--batch-size", "16", "--k", "10", "--drop-xy", "--out", str(out), "--no-progress", "--jobs", "1"]
+    if vectorize:
+        argv += ["--seeds", "0-1", "--vectorize"]
+    assert main(argv) == 0
+    runs = out / "pointmaze-medium-navigate-v0"
+    assert sorted(p.name for p in runs.iterdir()) == ["carl-drop-xy"]  # not the plain carl/ run
+    model, cfg = load_method(runs / "carl-drop-xy" / "seed0")
+    assert cfg["drop_xy"] is True and cfg["step"] == 20
+    s, g = torch.randn(5, 2), torch.randn(5, 2)
+    with torch.no_grad():
+        assert torch.equal(model.embed(s, g), model.embed(s + 3.0, g - 1.0))  # φ sees no (x, y): pointmaze is all xy

@@ -9,7 +9,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from models import TRAINED_METHODS
-from probe import config, datasets
+from probe import config, datasets, drop_xy
 from probe.commands._common import (add_data_options, add_run_options, int_at_least, parse_list, positive_float,
                                     positive_int, print_table, seed_list)
 from probe.errors import ProbeError
@@ -33,6 +33,8 @@ def configure(p) -> None:
     p.add_argument("--k", type=positive_int, default=None, help="segment horizon k (default: the env family's)")
     p.add_argument("--tau", type=positive_float, default=None, help="InfoNCE temperature (default: the env family's)")
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")
+    p.add_argument("--drop-xy", action="store_true",
+                   help="φ without the observation's global (x, y) (maze envs); trains into <method>-drop-xy/")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
                    help="cpu: the measured CPU budget; paper: 1M steps at batch 1024")
     p.add_argument("--precision", default=None, choices=("fp32", "bf16"),
@@ -71,15 +73,19 @@ def run(args) -> int:
     # One config per method differs only in the seed; the method itself is not a config key.
     base = build_run_config("method", methods[0], ref, family_name, seed=seeds[0], preset=args.preset,
                             overrides=overrides)
+    arm = "{}"
+    if args.drop_xy:  # set only when asked, so runs made before the key existed still resume
+        drop_xy.check_family(datasets.env_family(family_name))
+        base["drop_xy"], arm = True, "{}-drop-xy"
     print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
     tasks = [(method, seed) for seed in seeds for method in methods]
-    directories = [run_dir(Path(args.out), ref.name, m, s) for m, s in tasks]
+    directories = [run_dir(Path(args.out), ref.name, arm.format(m), s) for m, s in tasks]
     progress = not args.no_progress
     # one unit of work: (method, its seeds) batched with --vectorize, else (method, [seed])
     units = [(m, seeds) for m in methods] if args.vectorize else [(m, [s]) for m, s in tasks]
     jobs = max(1, min(args.jobs, len(units)))
-    unit_dirs = [[run_dir(Path(args.out), ref.name, m, s) for s in ss] for m, ss in units]
+    unit_dirs = [[run_dir(Path(args.out), ref.name, arm.format(m), s) for s in ss] for m, ss in units]
     if jobs == 1:
         unit_times = [_train_one(m, base, ss, d, train_data, val_data, progress, args.device, None, args.compile)
                       for (m, ss), d in zip(units, unit_dirs)]
@@ -92,7 +98,7 @@ def run(args) -> int:
             unit_times = [f.result() for f in futures]
     by_run = {(m, s): t for (m, ss), t in zip(units, unit_times) for s in ss}
     times = [by_run[task] for task in tasks]
-    rows = [{"method": m, "seed": s, "loss": loss_kind(m, base), **final_losses(d), "this_run_s": t}
+    rows = [{"method": arm.format(m), "seed": s, "loss": loss_kind(m, base), **final_losses(d), "this_run_s": t}
             for (m, s), d, t in zip(tasks, directories, times)]
     written = directories
     print("\nwrote:")
