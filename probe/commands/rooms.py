@@ -9,7 +9,7 @@ differences; the pre-registered verdicts (``studies/r1-rooms.md``).
 from __future__ import annotations
 
 from probe import config
-from probe.commands._common import int_at_least, parse_list, positive_int, print_table, seed, writable_dir
+from probe.commands._common import device, int_at_least, parse_list, positive_int, print_table, seed, writable_dir
 
 NAME = "rooms"
 HELP = "train HIQL and HIQL+CARL in the training rooms, evaluate zero-shot in every room; print rooms solved"
@@ -29,7 +29,8 @@ def configure(p) -> None:
                    help="state: the actors see [s; g] and [s; z] (the paper's Algorithm 2); phi: both actors see "
                         "the state only through φ (π^h(z | φ(s, g)), π^ℓ(a | z)); both: run and report the two")
     p.add_argument("--out", default="runs", metavar="DIR", type=writable_dir, help="runs directory")
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="torch device")
+    p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
+                   help="torch device: auto is cuda when CUDA is present, else cpu")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
