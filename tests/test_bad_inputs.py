@@ -764,11 +764,11 @@ def test_duplicate_methods_train_one_directory_once(capsys, tmp_path, small):
 def test_jobs_workers_die_with_their_parent(tmp_path, monkeypatch):
     """--jobs N spawn workers run probe.runs.die_with_parent in their initializer: SIGKILL to the
     parent kills them too (checked on a child that calls it, then on its parent's death)."""
-    from probe.commands import train_ablations
+    from probe import method_runs
 
     called = []
     monkeypatch.setattr("probe.runs.die_with_parent", lambda: called.append(True))
-    train_ablations._worker_init(1)
+    method_runs._worker_init(1)
     assert called == [True]
     pid_file = tmp_path / "child.pid"
     code = ("import os, sys, time\n"
