@@ -17,6 +17,7 @@ from pathlib import Path
 
 import torch
 
+from models.agents.base import weighted_bc
 from models.agents.common import GaussianActor, length_normalize
 from models.agents.hiql import HIQL
 from probe.errors import ProbeError
@@ -60,11 +61,7 @@ class LocalInputsHIQL(HIQL):
             target = self.goal_rep(batch["observations"], batch["high_targets"])
             inputs = self.goal_rep(batch["observations"], batch["high_goals"])
         mean = self.high_actor(inputs)
-        log_prob = GaussianActor.log_prob(mean, target)
-        w = torch.ones_like(log_prob) if weights is None else weights
-        loss = -(w * log_prob).mean()
-        return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
-                      "mse": ((mean - target) ** 2).detach().mean()}
+        return weighted_bc(mean, target, weights)
 
     def low_actor_bc(self, batch: dict, weights: torch.Tensor | None, rep_grad: bool,
                      z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:

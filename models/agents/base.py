@@ -24,6 +24,15 @@ def component_seed(seed: int, name: str) -> int:
     return int.from_bytes(hashlib.sha256(f"{int(seed)}/{name}".encode()).digest()[:8], "little") & (2**63 - 1)
 
 
+def weighted_bc(mean: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None) -> tuple[torch.Tensor, dict]:
+    """-mean(w · log N(target | mean, unit std)) (w = 1 when ``weights`` is None), with its info dict."""
+    log_prob = GaussianActor.log_prob(mean, target)
+    w = torch.ones_like(log_prob) if weights is None else weights
+    loss = -(w * log_prob).mean()
+    return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
+                  "mse": ((mean - target) ** 2).detach().mean()}
+
+
 class HierarchicalAgent(nn.Module):
     """φ(s, g), high-level actor π^h(z | s, g), low-level actor π^ℓ(a | s, z), optional auxiliary Method."""
 
@@ -139,11 +148,7 @@ class HierarchicalAgent(nn.Module):
         with torch.no_grad():
             target = self.goal_rep(batch["observations"], batch["high_targets"])
         mean = self.high_actor(torch.cat([batch["observations"], batch["high_goals"]], dim=-1))
-        log_prob = GaussianActor.log_prob(mean, target)
-        w = torch.ones_like(log_prob) if weights is None else weights
-        loss = -(w * log_prob).mean()
-        return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
-                      "mse": ((mean - target) ** 2).detach().mean()}
+        return weighted_bc(mean, target, weights)
 
     def low_actor_bc(self, batch: dict, weights: torch.Tensor | None, rep_grad: bool,
                      z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
