@@ -444,7 +444,7 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                     bin_option: int | str = PAPER_BIN, references: int | None = DEFAULT_REFERENCES, seed: int = 0,
                     out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
                     full_windows_only: bool = False, fps: float | None = None,
-                    log: Callable[[str], None] | None = None) -> dict:
+                    log: Callable[[str], None] | None = None, dest: str | Path | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
@@ -456,7 +456,9 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     viewers); ``full_windows_only`` searches (and picks references among) full k-step
     windows only, as the paper's "every k step segment" reads. ``fps`` None: the mp4 plays in
     real time. ``log`` receives progress lines (dataset, reference, warnings, bins) as they
-    arise. Everything that can be refused (options, dataset, runs, reference) is checked
+    arise. Outputs go to ``dest``, by default ``<out>/<dataset>/neighbours/<reference>`` for
+    seed 0 and ``<reference>-seed<S>`` for another seed (so seeds never overwrite each other).
+    Everything that can be refused (options, dataset, runs, reference) is checked
     before anything is written. Returns ``{"report": <neighbours.json>, "table": <one row per
     method and label>, "comparisons": <paired differences>, "summary": <markdown>, "written":
     <output name -> facts with path>, "json": <path of neighbours.json>, "groups": <the replay
@@ -555,7 +557,7 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                                           t_ref, seg.names_at(ref_row), loc, VIDEO_NEIGHBOURS)
     summary = summary_markdown(reference, t_ref, loc, seg.names_at(ref_row), bin_size, results, base, dataset_line,
                                diffs, gaps)
-    out_dir = out / ref.name / "neighbours" / ref_name
+    out_dir = Path(dest) if dest else out / ref.name / "neighbours" / (ref_name + (f"-seed{seed}" if seed else ""))
     written = write_replays(out_dir, "neighbours", groups, video_rows if video else None, humanoid_env_for(ref.name),
                             summary, timings, fps=fps, progress=progress, title=dataset_line)
     curves = {f"{m} {lab}": a["precision_at_k"] for m, r in results.items() for lab, a in r["label_agreement"].items()}

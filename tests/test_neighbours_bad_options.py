@@ -93,6 +93,10 @@ def test_bad_options_write_nothing_in_a_fresh_directory(humanoid_file, tmp_path,
     # the carl run missing from a fresh directory: refused before random's cache is written
     assert main(_neighbours(humanoid_file, fresh, [])) == 2
     assert "no trained 'carl' run" in capsys.readouterr().err and list(fresh.rglob("*")) == []
+    # a seed other than 0 writes beside seed 0's outputs, never over them
+    assert main(_neighbours(humanoid_file, fresh, ["--seed", "5"], methods="random,oracle")) == 0
+    found = sorted(p.relative_to(fresh).as_posix() for p in fresh.rglob("neighbours.json"))
+    assert found == ["humanoidmaze-medium-navigate-v0/neighbours/fall-seed5/neighbours.json"], found
 
 
 def test_replay_bad_options_write_nothing(humanoid_file, tmp_path, capsys):

@@ -411,17 +411,22 @@ def test_truncated_windows_are_marked(humanoid_file):
     assert "truncated" not in caption("carl", full).lower() and "TRUNCATED" not in grid_label(full)
 
 
-def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_out(humanoid_file, humanoid_runs):
+def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_out(humanoid_file, humanoid_runs,
+                                                                                   tmp_path):
     """Every neighbour in neighbours.json says whether its window is truncated (t + k past its
-    trajectory's end) and how many states it holds; --full-windows matches full windows only."""
+    trajectory's end) and how many states it holds; --full-windows matches full windows only
+    (written to its own ``dest``)."""
     from probe.neighbours import find_neighbours
 
     data = datasets.load_dataset(humanoid_file)
     index = SegmentIndex(data, TINY_K, 1)
     for full in (False, True):
         r = find_neighbours("fall", dataset=humanoid_file, methods=["carl", "random"], top=12, bin_option=TINY_K,
-                            references=2, out=humanoid_runs, video=False, full_windows_only=full)
-        assert r["report"]["reference"]["k"] == TINY_K
+                            references=2, out=humanoid_runs, video=False, full_windows_only=full,
+                            dest=tmp_path / "full" if full else None)
+        assert r["json"] == (tmp_path / "full" / "neighbours.json" if full else
+                             humanoid_runs / "humanoidmaze-medium-navigate-v0" / "neighbours" / "fall" / "neighbours.json")
+        assert r["json"].exists() and r["report"]["reference"]["k"] == TINY_K
         neigh = r["report"]["methods"]["random"]["neighbours"]
         for n in neigh:
             t = n["dataset_index"]

@@ -5,7 +5,7 @@ centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESI
 from __future__ import annotations
 
 from probe.commands._common import (add_data_options, add_run_options, bin_size, parse_list, port, positive_float,
-                                    positive_int, print_table, seed)
+                                    positive_int, print_table, seed, writable_dir)
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -36,6 +36,9 @@ def configure(p) -> None:
                    help="label agreement over references: one per bin holding a segment of the label (its "
                         "best-fitting one), up to N bins evenly spaced, or all")
     p.add_argument("--seed", type=seed, default=0, help="seed of the trained runs to use, and of the random encoder")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: <out>/<dataset>/neighbours/<reference>, with -seed<S> for a "
+                        "seed other than 0)")
     p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
     p.add_argument("--fps", type=positive_float, default=None,
                    help="mp4 frame rate (default: real time, one frame per dataset step, 1/dt = 40 for humanoidmaze)")
@@ -57,7 +60,7 @@ def run(args) -> int:
                         methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
                         progress=not args.no_progress, video=not args.no_video,
-                        full_windows_only=args.full_windows, fps=args.fps, log=print)
+                        full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")
