@@ -55,6 +55,22 @@ def tiny_runs(tmp_path_factory, tiny_pointmaze) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def humanoid_file(tmp_path_factory) -> Path:
+    """The tiny humanoid train file of tests/test_neighbours_data.py (val file beside it)."""
+    from test_neighbours_data import tiny_humanoid_file
+
+    return tiny_humanoid_file(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def humanoid_runs(tmp_path_factory) -> Path:
+    """A runs directory with CARL trained briefly on the tiny humanoid file."""
+    from test_neighbours_data import tiny_humanoid_runs
+
+    return tiny_humanoid_runs(tmp_path_factory)
+
+
 def pytest_configure(config):
     """One torch thread: tiny networks gain nothing from two, and oversubscribed spin-waits hurt."""
     import torch

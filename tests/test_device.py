@@ -19,6 +19,7 @@ import torch
 from probe import config
 from probe.devices import resolve_device, to_device
 from probe.errors import ProbeError
+from test_vectorize import tiny_data
 
 CUDA = torch.cuda.is_available()
 needs_cuda = pytest.mark.skipif(not CUDA, reason="needs a CUDA device")
@@ -52,18 +53,6 @@ def test_to_device_on_cpu_shares_the_array_values():
     assert t.device.type == "cpu" and t.tolist() == a.tolist()
 
 
-def _tiny_data(n_traj: int = 6, length: int = 40, seed: int = 0) -> dict:
-    rng = np.random.default_rng(seed)
-    n = n_traj * length
-    terminals = np.zeros(n, np.float32)
-    terminals[length - 1::length] = 1
-    terminals[length - 2::length] = 1
-    valids = np.ones(n, np.float32)
-    valids[length - 1::length] = 0
-    return {"observations": rng.standard_normal((n, 2)).astype(np.float32),
-            "actions": rng.uniform(-1, 1, (n, 2)).astype(np.float32), "terminals": terminals, "valids": valids}
-
-
 def _losses(device: str, kind: str, steps: int = 5) -> list[float]:
     """Losses of ``steps`` training steps of CARL (kind 'carl') or HIQL+CARL (kind 'hiql+carl') on ``device``."""
     from models import build_method
@@ -74,7 +63,7 @@ def _losses(device: str, kind: str, steps: int = 5) -> list[float]:
     from probe.train import make_optimizer
 
     prepare(device)
-    data = _tiny_data()
+    data = tiny_data(6, 40)
     rng = np.random.default_rng(0)
     if kind == "carl":
         cfg = dict(config.config_for("pointmaze"), k=5, batch_size=32, seed=0)
@@ -131,7 +120,7 @@ def _steps_without_reading(device: str, kind: str) -> None:
 
     base = "hiql+carl" if kind != "carl" else "hgcbc+carl"
     cfg = dict(config.agent_config(base, "pointmaze-medium-navigate-v0"), k=5, batch_size=32, seed=0)
-    data = _tiny_data()
+    data = tiny_data(6, 40)
     agent = build_agent(2, 2, cfg).to(device)
     batcher = AgentBatcher(data, cfg, device, with_segments=True)
     opt = make_optimizer(agent.parameters(), cfg)
@@ -149,7 +138,7 @@ def test_fit_trains_a_run_on_cuda_that_loads_on_cpu(tmp_path):
     from probe.runs import load_method
     from probe.train import train_method
 
-    data = _tiny_data()
+    data = tiny_data(6, 40)
     cfg = dict(config.config_for("pointmaze"), k=5, batch_size=32, steps=60, eval_interval=30, eval_batches=2,
                checkpoint_interval=30, dataset="tiny", dataset_sha256="0", seed=0)
     row = train_method("carl", data, data, cfg, tmp_path / "carl" / "seed0", progress=False, device="cuda")

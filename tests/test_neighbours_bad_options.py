@@ -6,21 +6,7 @@ from __future__ import annotations
 
 import hashlib
 
-import pytest
-
-from test_neighbours_data import tiny_humanoid_file, tiny_humanoid_runs
-
 from probe.cli import main
-
-
-@pytest.fixture(scope="module")
-def humanoid_file(tmp_path_factory):
-    return tiny_humanoid_file(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def humanoid_runs(tmp_path_factory):
-    return tiny_humanoid_runs(tmp_path_factory)
 
 
 def snapshot(root) -> dict:

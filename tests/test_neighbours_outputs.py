@@ -9,22 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from test_neighbours_data import TINY_K, tiny_humanoid_file, tiny_humanoid_runs
+from test_neighbours_data import TINY_K
 
 from probe import datasets
 from probe.cli import main
 from probe.segments import SegmentIndex
 from probe import io as pio
-
-
-@pytest.fixture(scope="module")
-def humanoid_file(tmp_path_factory):
-    return tiny_humanoid_file(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def humanoid_runs(tmp_path_factory):
-    return tiny_humanoid_runs(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
