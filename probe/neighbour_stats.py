@@ -15,6 +15,8 @@ import warnings
 
 import numpy as np
 
+from probe import intervals
+
 CONFIDENCE = 0.95
 N_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0
@@ -126,18 +128,10 @@ def gap_fraction(method: np.ndarray, random: np.ndarray, oracle: np.ndarray, clu
 
 
 def t_interval(values: list[float], confidence: float = CONFIDENCE) -> dict:
-    """Mean of seed-level values with a Student t interval (scipy.stats); None bounds for one value."""
-    from scipy import stats
-
-    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], np.float64)
-    if len(v) == 0:
-        return dict(mean=None, low=None, high=None, n=0)
-    if len(v) < 2:
-        return dict(mean=float(v.mean()), low=None, high=None, n=1)
-    if np.allclose(v, v[0]):
-        return dict(mean=float(v.mean()), low=float(v[0]), high=float(v[0]), n=int(len(v)))
-    lo, hi = stats.t.interval(confidence, len(v) - 1, loc=v.mean(), scale=stats.sem(v))
-    return dict(mean=float(v.mean()), low=float(lo), high=float(hi), n=int(len(v)))
+    """Mean of seed-level values with a Student t interval (:func:`probe.intervals.t_interval`); None
+    bounds for one value."""
+    r = intervals.t_interval(values, confidence)
+    return dict(mean=r["mean"], low=r["ci"][0], high=r["ci"][1], n=r["n"])
 
 
 def pooled_over_seeds(diffs_by_seed: list[np.ndarray], clusters: np.ndarray, **kw) -> dict:

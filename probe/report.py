@@ -26,6 +26,7 @@ import numpy as np
 
 from probe import io as pio
 from probe.errors import ProbeError
+from probe.intervals import t_interval
 
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 10_000
@@ -75,22 +76,8 @@ def value_of(row: dict) -> float | None:
 
 
 def mean_ci(values) -> dict:
-    """Mean, sd and the two-sided 95 % Student t interval of ``values`` (NaN bounds for n < 2)."""
-    from scipy import stats
-
-    v = np.asarray(list(values), dtype=float)
-    n = len(v)
-    if n == 0:
-        return {"n": 0, "mean": None, "sd": None, "ci": [None, None], "half_width": None}
-    mean = float(v.mean())
-    if n < 2:
-        return {"n": 1, "mean": mean, "sd": None, "ci": [None, None], "half_width": None}
-    sd = float(v.std(ddof=1))
-    if sd == 0:
-        lo = hi = mean
-    else:
-        lo, hi = stats.t.interval(CONFIDENCE, n - 1, loc=mean, scale=sd / np.sqrt(n))
-    return {"n": n, "mean": mean, "sd": sd, "ci": [float(lo), float(hi)], "half_width": float(hi - mean)}
+    """Mean, sd and the two-sided 95 % Student t interval of ``values`` (:func:`probe.intervals.t_interval`)."""
+    return t_interval(values, CONFIDENCE)
 
 
 def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict:

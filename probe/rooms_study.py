@@ -109,13 +109,13 @@ def measure_arm(agent, saved: dict, inputs: str, world: rooms.Rooms, spec: dict)
 def summarize_seeds(per_seed: dict[int, dict], arms: list[str], floor_names: list[str]) -> dict:
     """Per arm and measure: per-seed values, mean and 95 % t interval; per floor the same; the
     paired ``<agent>+carl − <agent>`` differences within each reading."""
-    from probe.umap_seeds import t_interval
+    from probe.intervals import t_interval
 
     def stat(values: dict) -> dict:
         vals = list(values.values())
-        ci = t_interval(vals)
+        ci = t_interval(vals)["ci"]
         return {"per_seed": {str(s): v for s, v in values.items()}, "mean": float(np.mean(vals)) if vals else None,
-                "ci95": list(ci) if ci else None, "n": len(vals)}
+                "ci95": ci if ci[0] is not None else None, "n": len(vals)}
 
     out = {"arms": {}, "floors": {}, "paired": {}}
     for arm in arms:

@@ -13,23 +13,17 @@ import math
 
 import numpy as np
 
+from probe import intervals
+
 CONFIDENCE = 0.95
 STUDY_PRIMARY = "kmeans_ari"  # U1's primary metric (dataset probe), fixed in studies/u1-umap-seeds.md
 
 
 def t_interval(values, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
-    """Two-sided Student t interval of the mean of ``values`` (None with fewer than 2 finite values;
-    a zero-width interval when they are all equal)."""
-    from scipy import stats
-
-    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
-    if len(x) < 2:
-        return None
-    mean, sem = float(x.mean()), float(x.std(ddof=1) / math.sqrt(len(x)))
-    if sem == 0.0:
-        return (mean, mean)
-    half = float(stats.t.ppf(0.5 + confidence / 2, len(x) - 1)) * sem
-    return (mean - half, mean + half)
+    """Two-sided Student t interval of the mean of ``values`` (:func:`probe.intervals.t_interval`;
+    None with fewer than 2 finite values, zero width when they are all equal)."""
+    ci = intervals.t_interval(values, confidence)["ci"]
+    return None if ci[0] is None else (ci[0], ci[1])
 
 
 def _finite(values) -> list[float]:
