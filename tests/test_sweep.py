@@ -97,9 +97,12 @@ def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointm
         assert a[label][0] == b[label][0], label
         for key in b[label][1]:
             assert torch.equal(a[label][1][key], b[label][1][key]), (label, key)
-    # a failed trial leaves no trial.json, so a rerun runs it again (finished_trial reads only trial.json)
+    # a failed trial leaves no trial.json, so a third run skips every finished trial and runs the failing ones again
     assert not list((full / DATASET / "hgcbc-badk").glob("seed*/trial.json"))
     assert len(list((full / DATASET).glob("*/seed*/trial.json"))) == 4
+    proc = _sweep(spec_full)
+    out, _ = proc.communicate(timeout=900)
+    assert "4 already finished, 2 to run" in out and proc.returncode == 1, out
     # the report reads the trials
     rep = report.build_report(report.find_trials([killed]), ("hgcbc+carl", "hgcbc"))
     assert rep["final_step"] == 50 and rep["difference"]["n"] == 2
