@@ -71,6 +71,38 @@ def finished_trial(trial: Trial, dataset_name: str, sha256: str, results: Path |
     return None
 
 
+def changed_result(trial: Trial, sha256: str, results: Path | None) -> str | None:
+    """Why ``results`` holds a finished trial for this arm and seed under another key (None if it does not).
+
+    Such a copy is a committed result of another dataset or setting: the sweep would retrain the
+    trial and overwrite it. A dataset regenerated on another CPU differs bit-for-bit (MuJoCo's
+    floating point), so its sha256, and every trial key, changes with the machine.
+    """
+    if results is None:
+        return None
+    path = Path(results) / trial.arm.name / f"seed{trial.seed}" / "trial.json"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    old, key = record.get("key"), trial_key(trial, sha256)
+    if record.get("status") != "done" or not isinstance(old, dict) or old == key:
+        return None
+    fields = [f"{k} ({str(old.get(k))[:12]} there, {str(key.get(k))[:12]} here)"
+              for k in sorted(set(old) | set(key)) if old.get(k) != key.get(k)]
+    return f"{path.parent} holds a finished trial whose key differs in {', '.join(fields)}"
+
+
+def refuse_changed_results(trials: list[Trial], sha256: str, results: Path | None) -> None:
+    """ProbeError (one line) when any trial's committed result under ``results`` has another key."""
+    changed = [why for why in (changed_result(t, sha256, results) for t in trials) if why]
+    if changed:
+        more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+        raise ProbeError(f"{changed[0]}{more}; nothing ran: a sweep does not overwrite a finished result made under another key. "
+                         "Run on the dataset file they were made from (spec `dataset`), or give the spec "
+                         "another `results` folder")
+
+
 def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
     """The evaluation record at ``step`` of a trial whose checkpoint is at that step."""
     from probe.runs import final_losses, load_agent
@@ -233,7 +265,8 @@ def progress_line(name: str, total: int, done: int, failed: int, pending: int, s
 
 
 def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None = None, device: str = "cpu",
-              results: Path | None = None, progress: bool = True, vectorize: bool = False) -> dict:
+              results: Path | None = None, progress: bool = True, vectorize: bool = False,
+              dry_run: bool = False) -> dict:
     """Run every unfinished trial of ``spec`` on Ray; returns counts, each trial's record and each failure.
 
     ``address``: an existing Ray cluster (``auto`` inside a Slurm/Kubernetes allocation whose
@@ -241,7 +274,8 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     (default: every core), one trial per CPU. A trial that fails is reported with its error
     and does not stop the others. ``vectorize``: the unfinished seeds of each arm train as one
     batched model in one task (one CPU; worth it on a GPU, see bench/RESULTS.md), and a
-    failure fails that arm's whole group.
+    failure fails that arm's whole group. ``dry_run``: check the spec, the dataset and the
+    committed results, and return what would run (``to_run``) without starting Ray.
     """
     import ray
 
@@ -260,7 +294,11 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
             records[trial.label] = record
         else:
             todo.append(trial)
+    refuse_changed_results(todo, sha, results)
     summary = {"spec": spec.name, "dataset": ref.name, "trials": len(trials), "skipped": len(records), "ran": 0}
+    if dry_run:
+        return dict(summary, done=len(records), failed={}, to_run=[t.label for t in todo],
+                    records=[records[t.label] for t in trials if t.label in records])
     if todo:
         if address:
             ray.init(address=address, log_to_driver=False)

@@ -98,3 +98,45 @@ def diff_text(diff: dict, digits: int = 3) -> str:
         return "-"
     ci = diff.get("ci95")
     return f"{diff['mean']:+.{digits}f}" + (f" [{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]" if ci else "")
+
+
+ABLATIONS = ("single-action-carl", "multi-action-idm", "single-action-idm")
+STUDY_PROBE = "dataset"  # U1 decides on the dataset probe
+
+
+def study_verdict(summary: dict, paired: dict, reference: str = "carl") -> dict | None:
+    """U1's pre-registered verdict (``studies/u1-umap-seeds.md``) on "CARL's clusters are tight and
+    disjoint, the ablations overlap", from one probe's ``summary`` and ``paired`` (reference − method).
+
+    The ablations compared are the three of :data:`ABLATIONS` (``hiql+<ablation>`` when the reference
+    is ``hiql+carl``). Per ablation the paired verdict of :data:`STUDY_PRIMARY`; then **supported**:
+    better than all three and than random, with the reference's mean HDBSCAN ARI above every
+    ablation's; **contradicted**: some ablation better; **partly supported**: better than one or
+    more (and not supported in full); **not supported**: otherwise. None when the reference or any
+    ablation is missing, or the pairs have no interval.
+    """
+    prefix = reference[: -len("carl")] if reference.endswith("carl") else ""
+    ablations = [prefix + a for a in ABLATIONS]
+    if reference not in summary or any(a not in paired for a in ablations):
+        return None
+    verdicts = {a: verdict(paired[a][STUDY_PRIMARY]) for a in ablations}
+    if "random" in paired:
+        verdicts["random"] = verdict(paired["random"][STUDY_PRIMARY])
+    if "too few seeds" in verdicts.values():
+        return None
+    beats = [a for a in ablations if verdicts[a] == "reference better"]
+    worse = [a for a in ablations if verdicts[a] == "other better"]
+    hdbscan = summary[reference].get("hdbscan_ari", {}).get("mean")
+    hdbscan_above = hdbscan is not None and all(
+        (summary[a].get("hdbscan_ari", {}).get("mean") is not None and hdbscan > summary[a]["hdbscan_ari"]["mean"])
+        for a in ablations)
+    if worse:
+        text = "contradicted"
+    elif len(beats) == len(ablations) and verdicts.get("random") == "reference better" and hdbscan_above:
+        text = "supported"
+    elif beats:
+        text = "partly supported"
+    else:
+        text = "not supported"
+    return {"verdict": text, "reference": reference, "metric": STUDY_PRIMARY, "per_method": verdicts,
+            "reference_better_than": beats, "better_than_reference": worse, "hdbscan_ari_above_every_ablation": hdbscan_above}

@@ -450,11 +450,23 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
         entry["cells"] = {p: {str(s): {str(u): v for u, v in by_u.items()}
                               for s, by_u in result["cells"][(p, m)].items()} for p in result["probes"]}
     record["summary"], record["paired"] = stats["summary"], stats["paired"]
+    record["study_verdict"] = umap_seeds_verdict(stats, reference)
     record["wall_s"] = round(time.perf_counter() - start, 2)
     pio.write_json_atomic(dest / "metrics.json", record)
     return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
             "rows": table_rows(models, result),
-            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
+            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result,
+            "study_verdict": record["study_verdict"]}
+
+
+def umap_seeds_verdict(stats: dict, reference: str | None) -> dict | None:
+    """U1's verdict on the dataset probe (:func:`probe.umap_seeds.study_verdict`), None where it does not apply."""
+    from probe import umap_seeds
+
+    probe = umap_seeds.STUDY_PROBE
+    if reference is None or probe not in stats["summary"] or probe not in stats["paired"]:
+        return None
+    return umap_seeds.study_verdict(stats["summary"][probe], stats["paired"][probe], reference)
 
 
 def seed_rules() -> dict:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Resume S1, then S2, from the frozen code they were started with (commit 3e45456), as
+# Resume S2 (S1 has finished), from the frozen code they were started with (commit 3e45456), as
 # pre-registered. Run from the main checkout:  bash studies/run_s1_s2.sh  (background it: hours).
 # The frozen code predates probe sweep's worker-priority fix: if anything else runs on the
 # machine, renice the trials (`renice -n 0 -p $(pgrep -f ray::_ray_trial)`), or they starve.
@@ -13,7 +13,12 @@ if [ ! -d "$frozen" ]; then
   ln -s "$main/runs" "$frozen/runs"
 fi
 mkdir -p "$main/runs/studies"
+# The current code checks first: a dataset regenerated on another CPU has another sha256, and the
+# frozen sweep would then retrain and overwrite the committed trials; `--dry-run` refuses instead.
+(cd "$main" && "$main/.venv/bin/python" -m probe.cli sweep studies/s2-hiql100-carl.toml --dry-run)
 cd "$frozen"
 export PYTHONPATH="$frozen" MUJOCO_GL=egl
-"$main/.venv/bin/python" -m probe.cli sweep studies/s1-hgcbc-carl.toml --workers 2 >> runs/studies/s1.log 2>&1
+# S1 finished on 2026-12-16 (16/16, committed). It is not rerun here: on another CPU the regenerated
+# dataset differs bit-for-bit, every trial key changes, and the frozen code (which predates the
+# sweep's refusal to overwrite committed results) would retrain S1 and overwrite its trials.
 "$main/.venv/bin/python" -m probe.cli sweep studies/s2-hiql100-carl.toml --workers 2 >> runs/studies/s2.log 2>&1

@@ -1,5 +1,8 @@
 """U1's pre-registered reading (studies/u1-umap-seeds.md) from probe umap's metrics.json."""
 import json, sys
+
+from probe import umap_seeds
+
 m = json.load(open(sys.argv[1]))
 S, P = m["summary"]["dataset"], m["paired"]["dataset"]
 abl = ["single-action-carl", "multi-action-idm", "single-action-idm"]
@@ -15,15 +18,6 @@ for meth in abl + ["random"]:
     verd[meth] = d["verdict"]
     print(f"carl - {meth:20s} {d['mean']:+.3f} CI {[round(x, 3) for x in d['ci95']]} diffs "
           f"{ {k: round(v, 3) for k, v in d['diffs'].items()} } -> {d['verdict']}")
-beats = [a for a in abl if verd[a] == "reference better"]
-worse = [a for a in abl if verd[a] == "other better"]
-hd = all(S["carl"]["hdbscan_ari"]["mean"] > S[a]["hdbscan_ari"]["mean"] for a in abl)
-if worse:
-    v = "CONTRADICTED"
-elif len(beats) == 3 and verd["random"] == "reference better" and hd:
-    v = "SUPPORTED"
-elif beats:
-    v = "PARTLY SUPPORTED"
-else:
-    v = "NOT SUPPORTED"
-print("CARL beats:", beats, "| ablation beats CARL:", worse, "| CARL hdbscan above every ablation:", hd, "| verdict:", v)
+v = umap_seeds.study_verdict(S, P, "carl")  # the rule lives in the library; `probe umap` prints it too
+print("CARL beats:", v["reference_better_than"], "| ablation beats CARL:", v["better_than_reference"],
+      "| CARL hdbscan above every ablation:", v["hdbscan_ari_above_every_ablation"], "| verdict:", v["verdict"].upper())

@@ -219,3 +219,37 @@ def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
     assert all(r["status"] == "done" for r in again)
     with pytest.raises(ProbeError, match="seeds of one arm"):
         sweep.run_trials(spec.trials()[:2], ref, family_name, sweep.pio.sha256_file(ref.train_path))
+
+
+def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_pointmaze):
+    """A committed finished trial under `results` whose key differs (here: the dataset's sha256, as when the
+    dataset is regenerated on another CPU) stops the sweep with one line before Ray starts; nothing is written."""
+    from probe import sweep
+    from probe.sweep_spec import trial_key
+
+    path = _spec(tmp_path, tiny_pointmaze, "guard", tmp_path / "out")
+    path.write_text(path.read_text() + f'results = "{tmp_path / "committed"}"\n')
+    spec = load_spec(path)
+    trial = spec.trials()[0]
+    sha = sweep.pio.sha256_file(tiny_pointmaze)
+    committed = tmp_path / "committed" / trial.arm.name / f"seed{trial.seed}" / "trial.json"
+    committed.parent.mkdir(parents=True)
+    committed.write_text(json.dumps({"status": "done", "key": trial_key(trial, "9c5c80a26c35" + "0" * 52)}))
+    before = committed.read_bytes()
+    with pytest.raises(ProbeError, match=r"differs in dataset_sha256 \(9c5c80a26c35 there, " + sha[:12] + r" here\)"):
+        sweep.run_sweep(spec, workers=1, progress=False)
+    assert committed.read_bytes() == before
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("checkpoint.pt"))
+    # The same key is a finished trial, not a conflict; a key that matches is skipped, not refused.
+    assert sweep.changed_result(trial, "9c5c80a26c35" + "0" * 52, tmp_path / "committed") is None
+    assert sweep.changed_result(spec.trials()[1], sha, tmp_path / "committed") is None
+    # The CLI: the refusal is one line and exit 2; a dry run without the conflict lists what would run.
+    cli = [sys.executable, "-m", "probe.cli", "sweep", str(path), "--dry-run"]
+    refused = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and "nothing ran" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+    committed.unlink()
+    listed = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+    assert listed.returncode == 0, listed.stderr
+    assert "4 trials, 0 already finished, 4 to run: hgcbc/seed0, hgcbc+carl/seed0" in listed.stdout
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("checkpoint.pt"))

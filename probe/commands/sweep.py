@@ -22,6 +22,8 @@ def configure(p) -> None:
     p.add_argument("--vectorize", action="store_true",
                    help="train each arm's unfinished seeds as one batched model in one task (each seed still "
                         "writes its own run directory); pays off on a GPU, not on a 2-core CPU (bench/RESULTS.md)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check the spec, the dataset and the committed results; list what would run; start nothing")
     p.add_argument("--no-progress", action="store_true", help="hide the progress line")
 
 
@@ -32,7 +34,11 @@ def run(args) -> int:
 
     spec = load_spec(args.spec, out=args.out)
     summary = run_sweep(spec, address=args.address, workers=args.workers, device=args.device,
-                        progress=not args.no_progress, vectorize=args.vectorize)
+                        progress=not args.no_progress, vectorize=args.vectorize, dry_run=args.dry_run)
+    if args.dry_run:
+        print(f"sweep {spec.name} (dry run): {summary['trials']} trials, {summary['skipped']} already finished, "
+              f"{len(summary['to_run'])} to run" + (f": {', '.join(summary['to_run'])}" if summary["to_run"] else ""))
+        return 0
     rows = [{"arm": r["arm"], "seed": r["seed"], "step": r["steps"], **r["final"], "train_wall_s": r["train_wall_s"]}
             for r in summary["records"]]
     print(f"\nsweep {spec.name}: {summary['done']}/{summary['trials']} trials done "

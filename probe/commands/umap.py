@@ -57,4 +57,10 @@ def run(args) -> int:
     print(f"\nmean ± sd over training seeds (UMAP seeds averaged within each):")
     rows = out["summary_rows"]
     print_table(rows, list(rows[0]) if rows else [])
+    v = out["study_verdict"]
+    if v is not None:
+        print(f"\nU1 verdict (studies/u1-umap-seeds.md, {v['metric']} on the dataset probe, {v['reference']} minus each): "
+              f"{v['verdict'].upper()}; {v['reference']} better than: {', '.join(v['reference_better_than']) or 'none'}; "
+              f"better than {v['reference']}: {', '.join(v['better_than_reference']) or 'none'}; "
+              f"HDBSCAN ARI above every ablation: {v['hdbscan_ari_above_every_ablation']}")
     return 0
