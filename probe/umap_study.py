@@ -31,10 +31,12 @@ MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
 EMBED_BATCH = 4096  # probe pairs per forward pass
 CONFIG_KEYS = ("k", "tau", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
 SATURATED = 0.99  # a metric at or above this leaves no room to separate methods
-ABBREVIATIONS = ("sil emb: silhouette of the directions in embedding space (cosine), the primary metric (*); "
-                 "umap: silhouette in the 2-D UMAP plane; kNN: leave-one-out 10-NN direction vote; "
-                 "far: the same vote among starts at least one maze cell away; "
-                 f"(sat) >= {SATURATED}, at ceiling; chance: kNN/far 0.25, silhouette 0")
+ABBREVIATIONS = ("ARI: k-means (4 clusters) on φ/‖φ‖ scored against the direction by adjusted Rand index, "
+                 "study U1's primary metric (*); HDB ARI: HDBSCAN clusters in the UMAP plane, the same score; "
+                 "sil emb: silhouette of the directions in embedding space (cosine), the budget study's primary; "
+                 "umap: silhouette in the 2-D UMAP plane; chance: ARI and silhouette 0. "
+                 "Not drawn, in metrics.json: kNN (leave-one-out 10-NN direction vote) and far (the same vote among "
+                 f"starts at least one maze cell away), which saturate; (sat) >= {SATURATED}, at ceiling")
 
 
 def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "pointmaze",
@@ -257,6 +259,7 @@ def figure_title(ref: datasets.DatasetRef, models: dict[str, tuple], k: int, ste
 
 def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict, k: int) -> tuple[Path, Path]:
     """``umap.png`` (a panel per method and probe) and ``umap.rrd`` (the same points) in ``dest``."""
+    from probe import umap_seeds
     from viz.figures import umap_figure
     from viz.rerun_umap import write_umap_recording
 
@@ -273,7 +276,7 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
         caption += (f". Drawn: each method's lowest training seed, UMAP seed {u_seeds[0]}; metrics.json holds every "
                     f"cell and mean ± sd over {len(run_seeds)} training x {len(u_seeds)} UMAP seeds")
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
-                suptitle=title, caption=caption, primary=probe_metrics.PRIMARY_METRIC, saturated=SATURATED)
+                suptitle=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY, saturated=SATURATED)
     write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
                          title=title, caption=caption)
     return png, rrd

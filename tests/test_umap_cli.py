@@ -204,7 +204,7 @@ def test_png_and_recording_explain_themselves(umap_out):
              if e == "/about" and "TextDocument:text" in n]
     assert texts and "sil emb" in texts[0] and "primary" in texts[0] and "kNN" in texts[0]
     names = [v["name"] for v in read_blueprint(dest / "umap.rrd").values() if v["kind"] == "view"]
-    assert any(n.startswith("carl · dataset · sil emb*") for n in names), names
+    assert any(n.startswith("carl · dataset · ARI*") and "HDB ARI" in n for n in names), names
     assert "legend: direction of motion" in names
     # y is negated in the recording (rerun draws +y down), so the picture matches the PNG
     ys = [b.column("Points2D:positions").to_pylist()[0] for e, n, b in record_batches(dest / "umap.rrd")

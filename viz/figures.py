@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 
 
-SHORT = {"silhouette_embedding": "sil emb", "silhouette_umap": "umap", "knn_accuracy": "kNN", "far_agreement": "far"}
+SHORT = {"silhouette_embedding": "sil emb", "silhouette_umap": "umap", "knn_accuracy": "kNN", "far_agreement": "far",
+         "kmeans_ari": "ARI", "hdbscan_ari": "HDB ARI"}
+PANEL_METRICS = (("kmeans_ari", "hdbscan_ari"), ("silhouette_embedding", "silhouette_umap"))  # two title lines
 
 
 def metric_text(key: str, value, primary: str | None = None, saturated: float | None = None) -> str:
@@ -21,12 +23,13 @@ def metric_text(key: str, value, primary: str | None = None, saturated: float | 
 
 def panel_title(method: str, probe: str, metrics: dict | None, primary: str | None = None,
                 saturated: float | None = None) -> str:
-    """``method · probe`` and, when given, its metrics on two lines (:func:`metric_text`)."""
+    """``method · probe`` and, when given, the :data:`PANEL_METRICS` on two lines (:func:`metric_text`).
+
+    kNN accuracy and far agreement are not drawn: they saturate for every encoder (metrics.json keeps them)."""
     if not metrics:
         return f"{method} · {probe}"
     txt = lambda key: metric_text(key, metrics.get(key), primary, saturated)  # noqa: E731
-    return (f"{method} · {probe}\n{txt('silhouette_embedding')}  {txt('silhouette_umap')}\n"
-            f"{txt('knn_accuracy')}  {txt('far_agreement')}")
+    return "\n".join([f"{method} · {probe}"] + ["  ".join(txt(k) for k in line) for line in PANEL_METRICS])
 
 
 def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str | Path,
@@ -45,7 +48,14 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     from matplotlib.lines import Line2D
 
     rows, cols = len(probes), len(methods)
-    fig = Figure(figsize=(3.2 * cols, 3.5 * rows))
+    # The layout in inches, so that a long caption or a short row of panels never squeezes the panels.
+    width = max(3.2 * cols, 8.0)
+    wrapped = textwrap.fill(caption, width=int(17 * width)) if caption else ""
+    caption_h = 0.13 * (wrapped.count("\n") + 1) + 0.05 if wrapped else 0.0
+    title = textwrap.fill(suptitle, width=int(14 * width)) if suptitle else ""
+    legend_h, title_h = 0.55, (0.1 + 0.2 * (title.count("\n") + 1) if title else 0.1)
+    height = 3.5 * rows + caption_h + legend_h + title_h
+    fig = Figure(figsize=(width, height))
     axes = fig.subplots(rows, cols, squeeze=False)
     rgb = np.asarray(colors, dtype=np.float64) / 255.0
     drawn = 0
@@ -65,16 +75,13 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
             ax.set_title(panel_title(method, probe, panel.get("metrics"), primary, saturated), fontsize=8)
             drawn += 1
     handles = [Line2D([], [], marker="o", linestyle="", color=rgb[i], label=d) for i, d in enumerate(directions)]
-    wrapped = textwrap.fill(caption, width=int(28 * cols)) if caption else ""
-    n_lines = wrapped.count("\n") + 1 if wrapped else 0
-    bottom = (0.06 + 0.03 * n_lines) / max(rows, 1) * 1.4
     fig.legend(handles=handles, loc="lower center", ncol=len(directions), frameon=False, title="direction of motion",
-               bbox_to_anchor=(0.5, bottom - 0.07 / max(rows, 1) * 1.4))
+               bbox_to_anchor=(0.5, caption_h / height))
     if wrapped:
-        fig.text(0.5, 0.005, wrapped, ha="center", va="bottom", fontsize=7)
-    if suptitle:
-        fig.suptitle(suptitle, fontsize=10)
-    fig.tight_layout(rect=(0, bottom, 1, 0.95 if suptitle else 1))
+        fig.text(0.5, 0.02 / height, wrapped, ha="center", va="bottom", fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10, y=1 - 0.05 / height, va="top")
+    fig.tight_layout(rect=(0, (caption_h + legend_h) / height, 1, 1))  # tight_layout makes room for the suptitle
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.png")

@@ -56,7 +56,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from probe.probe_metrics import PRIMARY_METRIC
+    from probe.umap_seeds import STUDY_PRIMARY
     from viz.figures import metric_text
 
     path = Path(path)
@@ -87,7 +87,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
                 if metrics:
                     rec.log(f"{ent}/metrics", rr.AnyValues(**{k: [v] for k, v in metrics.items()}), static=True)
                 shown = panel.get("metrics") or {}
-                named = "  ".join(metric_text(k, shown[k], PRIMARY_METRIC) for k in (PRIMARY_METRIC, "knn_accuracy")
+                named = "  ".join(metric_text(k, shown[k], STUDY_PRIMARY) for k in (STUDY_PRIMARY, "hdbscan_ari")
                                   if k in shown)
                 views.append(rrb.Spatial2DView(origin=ent, name=f"{method} · {probe} · {named}" if named
                                                else f"{method} · {probe}"))
