@@ -9,6 +9,9 @@ waiting for the device (:func:`to_device`), so a training step never blocks the 
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 
 from probe.errors import ProbeError
@@ -85,3 +88,21 @@ def describe(device: str) -> str:
         return (f"cuda:{index} {torch.cuda.get_device_name(index)} (torch {torch.__version__}, "
                 f"CUDA {torch.version.cuda})")
     return f"cpu, {torch.get_num_threads()} torch threads (torch {torch.__version__})"
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux, else :func:`platform.processor`) and its core count.
+
+    Recorded with every finished trial: a dataset generated on another CPU differs bit-for-bit,
+    and so do CPU training runs, so a study's report says which machines its trials ran on."""
+    import platform
+
+    name = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name or platform.processor() or platform.machine()}, {os.cpu_count()} cores"

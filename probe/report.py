@@ -61,6 +61,15 @@ def find_trials(dirs: list[str | Path]) -> list[dict]:
     return [found[k] for k in sorted(found)]
 
 
+def machines(trials: list[dict]) -> dict[str, int]:
+    """How many trials ran on each machine (trial.json's ``machine``; "not recorded" before it was)."""
+    counts: dict[str, int] = {}
+    for t in trials:
+        name = t["record"].get("machine") or "not recorded"
+        counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
 def _read_json(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text()) if path.exists() else None
@@ -160,7 +169,8 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     "eval_wall_s_mean": float(np.mean(eval_s)) if eval_s else None,
                     # the paper's budget, 1M steps x batch 1024, assuming a step's cost grows linearly
                     # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
-                    "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None},
+                    "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
+                    "machines": machines(trials)},
            "paper": {k: list(v) for k, v in paper.items()}}
     if compare:
         a, b = compare
@@ -221,7 +231,8 @@ def report_markdown(rep: dict, title: str) -> str:
         lines.append(f"| {step} | " + " | ".join(_fmt(rep["summary"][arm][str(step)]) for arm in rep["arms"]) + " |")
     wall = rep["wall"]
     if wall["trials"]:
-        lines += ["", "## Cost on this machine", "",
+        ran_on = "; ".join(f"{name}: {n} trial{'s' if n != 1 else ''}" for name, n in wall.get("machines", {}).items())
+        lines += ["", "## Cost on the machine it ran on", "", f"- machines (trial.json): {ran_on or 'not recorded'}",
                   f"- training: {wall['train_wall_s_mean']:.0f} s per trial on average, "
                   f"{wall['train_wall_s_total'] / 3600:.2f} h summed over {wall['trials']} trials",
                   f"- one evaluation (all tasks × episodes): {wall['eval_wall_s_mean']:.0f} s on average"

@@ -23,7 +23,7 @@ import os
 import time
 from pathlib import Path
 
-from probe import datasets
+from probe import datasets, devices
 from probe import io as pio
 from probe.errors import ProbeError
 from probe.run_config import build_run_config, resolve_run_dataset
@@ -196,7 +196,7 @@ def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, 
            "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
            "train_wall_s": rows[-1].get("wall_s") if rows else None,
            "this_run_s": round(seconds, 2), "run_dir": str(directory), "code": code_version(),
-           "niceness": os.nice(0)}
+           "niceness": os.nice(0), "machine": devices.cpu_model()}
     pio.write_json_atomic(directory / "trial.json", out)
     if results is not None:
         copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")

@@ -73,6 +73,8 @@ def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointm
     # trials run at the sweep's own priority, not at Ray's default worker niceness of 15
     record = json.loads((full / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
     assert record["niceness"] == os.nice(0), record
+    from probe.devices import cpu_model
+    assert record["machine"] == cpu_model() and record["machine"].endswith(f"{os.cpu_count()} cores")
     # killed mid-way, then rerun
     killed = tmp_path / "killed"
     spec_killed = _spec(tmp_path, tiny_pointmaze, "killed", killed)
@@ -114,7 +116,9 @@ def _write_trial(root: Path, arm: str, seed: int, successes: dict[int, float]) -
     for step, s in successes.items():
         tasks = [{"task_id": 1, "success": s}, {"task_id": 2, "success": s}]
         (d / f"eval_step{step}.json").write_text(json.dumps({"step": step, "overall_success": s, "tasks": tasks}))
-    (d / "trial.json").write_text(json.dumps({"status": "done", "arm": arm, "seed": seed, "train_wall_s": 10.0}))
+    machine = {"machine": "Test CPU, 2 cores"} if seed else {}  # seed 0 from before trial.json recorded it
+    (d / "trial.json").write_text(json.dumps({"status": "done", "arm": arm, "seed": seed, "train_wall_s": 10.0,
+                                              **machine}))
 
 
 def test_report_statistics_match_a_hand_computation(tmp_path):
@@ -146,6 +150,8 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     assert rep["tasks"]["carl"]["task1"]["mean"] == pytest.approx(mean)
     md = report.report_markdown(rep, "hand")
     assert f"{dm:+.1f} points" in md and "30.0 ± 5.0" in md
+    assert rep["wall"]["machines"] == {"not recorded": 2, "Test CPU, 2 cores": 6}
+    assert "machines (trial.json): not recorded: 2 trials; Test CPU, 2 cores: 6 trials" in md
     # fewer finished trials than pre-registered: interim, no verdict
     interim = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), None, {"trials": 16, "steps": 200})
     assert interim["difference"]["verdict"].startswith("interim: 8 of 16")
