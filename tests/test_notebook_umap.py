@@ -22,5 +22,8 @@ def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkey
     monkeypatch.setenv("PROBE_UMAP_NOTEBOOK_OUT", str(tmp_path / "out"))
     text, images = execute(NOTEBOOK, monkeypatch)
     assert "silhouette_embedding" in text and "highest silhouette_embedding" in text
+    # section 5: this run's separation metrics, then study U1's committed result read by the library's rule
+    assert "kmeans_ari" in text and "hdbscan_ari" in text
+    assert "U1 verdict: CONTRADICTED" in text and "carl minus it:" in text
     assert (tmp_path / "out" / "umap.png").exists()
     assert len(images) >= 2  # the probe map and the UMAP figure

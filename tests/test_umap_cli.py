@@ -68,13 +68,15 @@ def test_metrics_json(umap_out):
 
 
 def test_png_has_a_panel_per_method_and_probe(umap_out):
-    """The figure is a 2 x 5 grid: its pixel size follows the panel layout of viz.figures."""
+    """The figure is a 2 x 5 grid: 3.2 in per column, 3.5 in per row of panels, and the title, legend and
+    caption below in extra height (at 110 dpi), so that the text never squeezes the panels."""
     import matplotlib.image
 
     dest, _ = umap_out
     img = matplotlib.image.imread(dest / "umap.png")
     h, w = img.shape[:2]
-    assert (w, h) == (round(3.2 * 5 * 110), round(3.5 * 2 * 110))
+    assert w == round(3.2 * 5 * 110)
+    assert round(3.5 * 2 * 110) + 0.5 * 110 < h < round(3.5 * 2 * 110) + 2.5 * 110, h
 
 
 def test_rrd_reads_back(umap_out):
