@@ -63,7 +63,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     with atomic_recording(path, application_id) as rec:
         rec.log("/", rr.AnnotationContext([rr.AnnotationInfo(id=i, label=d, color=colors[i]) for i, d in enumerate(directions)]),
                 static=True)
-        rec.log("legend", rr.Points2D([[0.0, float(i)] for i in range(len(directions))], radii=0.3,
+        rec.log("legend", rr.Points2D([[2.0 * i, 0.0] for i in range(len(directions))], radii=0.3,
                                       class_ids=np.arange(len(directions)), labels=list(directions), show_labels=True),
                 static=True)
         rec.log("about", rr.TextDocument(metrics_markdown(panels, methods, probes, title, caption),
@@ -93,7 +93,10 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
                                                else f"{method} · {probe}"))
             if views:
                 grid_rows.append(rrb.Horizontal(*views))
-        side = rrb.Vertical(rrb.Spatial2DView(origin="legend", name="legend: direction of motion"),
+        # fixed bounds: left to the viewer's auto-fit, the four points zoom in until only one shows
+        legend_bounds = rrb.VisualBounds2D(x_range=[-1.0, 2.0 * len(directions)], y_range=[-1.5, 1.5])
+        side = rrb.Vertical(rrb.Spatial2DView(origin="legend", name="legend: direction of motion",
+                                              visual_bounds=legend_bounds),
                             rrb.TextDocumentView(origin="about", name="metrics and abbreviations"), row_shares=[1, 3])
         contents = [rrb.Horizontal(rrb.Vertical(*grid_rows), side, column_shares=[4, 1], name="UMAP panels")] \
             if grid_rows else []
