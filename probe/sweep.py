@@ -305,8 +305,9 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         else:
             # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
             # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
-            # the sweep was started with; `nice probe sweep ...` still lowers them.
-            os.environ.setdefault("RAY_worker_niceness", str(os.nice(0)))
+            # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
+            # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
+            os.environ.setdefault("RAY_worker_niceness", "0")
             try:
                 ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
                          object_store_memory=200 * 1024 * 1024)
