@@ -50,15 +50,18 @@ def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha25
                             overrides=overrides, sha256=sha256, where=f"arm {trial.arm.name!r}")
 
 
-def _finished(directory: Path, key: dict) -> dict | None:
-    path = directory / "trial.json"
-    if not path.exists():
-        return None
+def _done_record(directory: Path) -> dict | None:
+    """The trial.json of a finished trial in ``directory`` (any key), or None (missing, unreadable, unfinished)."""
     try:
-        record = json.loads(path.read_text())
-    except json.JSONDecodeError:
+        record = json.loads((directory / "trial.json").read_text())
+    except (OSError, json.JSONDecodeError):
         return None
-    return record if record.get("key") == key and record.get("status") == "done" else None
+    return record if isinstance(record, dict) and record.get("status") == "done" else None
+
+
+def _finished(directory: Path, key: dict) -> dict | None:
+    record = _done_record(directory)
+    return record if record is not None and record.get("key") == key else None
 
 
 def finished_trial(trial: Trial, dataset_name: str, sha256: str, results: Path | None) -> dict | None:
@@ -75,22 +78,19 @@ def changed_result(trial: Trial, sha256: str, results: Path | None) -> str | Non
     """Why ``results`` holds a finished trial for this arm and seed under another key (None if it does not).
 
     Such a copy is a committed result of another dataset or setting: the sweep would retrain the
-    trial and overwrite it. A dataset regenerated on another CPU differs bit-for-bit (MuJoCo's
-    floating point), so its sha256, and every trial key, changes with the machine.
+    trial and overwrite it. A dataset regenerated on another CPU differs bit-for-bit (seen between
+    an Intel and an AMD machine, studies/README.md), so its sha256, and every trial key, changes.
     """
     if results is None:
         return None
-    path = Path(results) / trial.arm.name / f"seed{trial.seed}" / "trial.json"
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    old, key = record.get("key"), trial_key(trial, sha256)
-    if record.get("status") != "done" or not isinstance(old, dict) or old == key:
+    directory = Path(results) / trial.arm.name / f"seed{trial.seed}"
+    record = _done_record(directory)
+    old, key = (record or {}).get("key"), trial_key(trial, sha256)
+    if not isinstance(old, dict) or old == key:
         return None
     fields = [f"{k} ({str(old.get(k))[:12]} there, {str(key.get(k))[:12]} here)"
               for k in sorted(set(old) | set(key)) if old.get(k) != key.get(k)]
-    return f"{path.parent} holds a finished trial whose key differs in {', '.join(fields)}"
+    return f"{directory} holds a finished trial whose key differs in {', '.join(fields)}"
 
 
 def refuse_changed_results(trials: list[Trial], sha256: str, results: Path | None) -> None:

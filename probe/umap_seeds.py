@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from models.objectives import TRAINED_METHODS
 from probe import intervals
 
 CONFIDENCE = 0.95
@@ -100,7 +101,7 @@ def diff_text(diff: dict, digits: int = 3) -> str:
     return f"{diff['mean']:+.{digits}f}" + (f" [{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]" if ci else "")
 
 
-ABLATIONS = ("single-action-carl", "multi-action-idm", "single-action-idm")
+ABLATIONS = tuple(m for m in TRAINED_METHODS if m != "carl")  # CARL's three ablations, in the paper's order
 STUDY_PROBE = "dataset"  # U1 decides on the dataset probe
 
 
