@@ -3,9 +3,10 @@
 :func:`run_rooms` is the entry point. Per seed it generates the seed's data (once), trains each
 arm (resumable), and measures every room's success, the floors (:func:`probe.rooms.floors`),
 the invariance probe and the oracle-subgoal test (:mod:`probe.rooms_probes`); it writes
-``rooms-seed<S>.json`` per seed and ``rooms-summary.json`` with, per arm, the mean and a
+``rooms-seed<S>.json`` per seed, ``rooms-summary.json`` with, per arm, the mean and a
 two-sided 95 % Student t interval over seeds and the paired difference of each
-``+carl`` arm to its plain one, read by the rule pre-registered in ``studies/r1-rooms.md``.
+``+carl`` arm to its plain one, read by the rule pre-registered in ``studies/r1-rooms.md``, and
+``rooms-summary.png`` (:func:`viz.rooms_plot.write_rooms_figure`: success against the floors, per room).
 """
 
 from __future__ import annotations
@@ -208,6 +209,11 @@ def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int
     summary_path = root / f"rooms-summary{tag}.json"
     pio.write_json_atomic(summary_path, summary)
     paths_written.append(summary_path)
+    from viz.rooms_plot import write_rooms_figure
+
+    figure = write_rooms_figure(root / f"rooms-summary{tag}.png", summary, per_seed, list(spec["train_rooms"]),
+                                title=f"{name}: {', '.join(f'{k}: {v}' for k, v in verdicts.items())}")
+    paths_written.append(Path(figure["path"]))
     return {"summary": summary, "rows": summary_rows(summary, len(held)), "paths": paths_written,
             "verdicts": verdicts}
 

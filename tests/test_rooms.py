@@ -148,6 +148,24 @@ def test_probe_rooms_seeds_variant_and_intervals(tmp_path, capsys):
                                - seeds[k]["arms"]["hiql"]["held_out_success"] for k in (0, 1)})
     assert s["floors"]["greedy"]["mean"] == pytest.approx(0.4) and s["floors"]["constant +x"]["ci95"] == [0.2, 0.2]
     assert set(s["verdicts"]) == {"hiql+carl vs hiql", "hiql+carl-phi vs hiql-phi"}
+    from PIL import Image
+
+    with Image.open(tmp_path / "rooms5" / "rooms-summary-both.png") as png:
+        assert png.size[0] == 1100 and png.size[1] >= 300
+    assert "rooms-summary-both.png" in out
+
+
+def test_rooms_figure_per_room_means():
+    """The figure's per-room grid is the mean over seeds of each arm's success in each room (hand-computed)."""
+    from viz.rooms_plot import _floor_lines, per_room_means
+
+    rec = lambda a, b: {"arms": {"x": {"rooms": [{"room": 0, "success": a}, {"room": 1, "success": b}]}}}
+    rooms_ids, grid = per_room_means({0: rec(1.0, 0.2), 1: rec(0.6, 0.4)}, ["x"])
+    assert rooms_ids == [0, 1] and np.allclose(grid, [[0.8, 0.3]])
+    floors = {"greedy": {"mean": 0.4}, "constant +x": {"mean": 0.2}, "constant -x": {"mean": 0.0},
+              "random": {"mean": 0.1}}
+    assert [(label, v) for label, v, _c, _s in _floor_lines(floors)] == [
+        ("floor: greedy", 0.4), ("floor: random", 0.1), ("floor: best constant +x", 0.2)]
 
 
 def test_probe_rooms_bad_inputs(tmp_path, capsys):
