@@ -3,7 +3,6 @@ rate dashed), written as a small PNG."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 from probe import io as pio
@@ -33,8 +32,6 @@ def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]]
     ax.set_title(title, fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    pio.atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
-    pio.write_bytes_atomic(path, buf.getvalue())
     return {"path": str(path)}

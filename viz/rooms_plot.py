@@ -9,7 +9,6 @@ question the paper asks ("does it solve the held-out rooms?") read off one row.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
@@ -96,8 +95,6 @@ def write_rooms_figure(path: str | Path, summary: dict, per_seed: dict, train_ro
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    pio.atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
-    pio.write_bytes_atomic(path, buf.getvalue())
     return {"path": str(path)}
