@@ -37,24 +37,23 @@ def direction(a: np.ndarray) -> np.ndarray:
     return axis * 2 + (~positive)
 
 
-def shortest(si, gi, di, origin) -> bool:
-    """Whether move ``di`` from local cell ``si`` lowers the BFS distance to local goal ``gi`` in the room at ``origin``."""
-    dist = world._distances((int(gi[0] + origin[0]), int(gi[1] + origin[1])))
-    here = dist[(int(si[0] + origin[0]), int(si[1] + origin[1]))]
-    move = np.zeros(2, int)
-    move[di // 2] = -1 if di % 2 else 1
-    n = (int(si[0] + origin[0] + move[0]), int(si[1] + origin[1] + move[1]))
-    return n in dist and dist[n] < here
+def shortest(s_local, g_local, action, origin) -> bool:
+    """Whether ``action``, executed by the world's own dynamics (:meth:`probe.rooms.Rooms.step`) from local cell
+    ``s_local`` of the room at ``origin``, lowers the BFS distance to local goal ``g_local``."""
+    s, g = np.asarray(s_local) + origin, np.asarray(g_local) + origin
+    dist = world._distances((int(g[0]), int(g[1])))
+    nxt = world.step(s, np.asarray(action, dtype=np.float64))
+    return dist[(int(nxt[0]), int(nxt[1]))] < dist[(int(s[0]), int(s[1]))]
 
 
-def oracle_ok(s, g, d, origin) -> float:
-    """Share of pairs whose move ``d`` is a shortest-path move."""
-    return float(np.mean([shortest(si, gi, di, origin) for si, gi, di in zip(s, g, d)]))
+def shortest_share(actions: np.ndarray, origin) -> float:
+    """Share of the local pairs whose action (one row per pair) is a shortest-path move."""
+    return float(np.mean([shortest(si, gi, a, origin) for si, gi, a in zip(S, G, actions)]))
 
 
 o0 = rooms.room_origin(0)
 rows = {"random_policy_expected": {"shortest_path_move": float(np.mean(
-    [np.mean([shortest(si, gi, di, o0) for di in range(4)]) for si, gi in zip(S, G)]))}}
+    [np.mean([shortest(si, gi, d, o0) for d in rooms.DIRECTIONS]) for si, gi in zip(S, G)]))}}
 print("a uniformly random move is a shortest-path move with probability",
       round(rows["random_policy_expected"]["shortest_path_move"], 3), flush=True)
 for arm in ["hiql", "hiql+carl", "hiql-phi", "hiql+carl-phi"]:
@@ -62,15 +61,17 @@ for arm in ["hiql", "hiql+carl", "hiql-phi", "hiql+carl-phi"]:
     for seed in range(5):
         d = RUNS / arm / f"seed{seed}"
         agent, _ = (load_local_agent(d) if arm.endswith("-phi") else load_agent(d))
-        acts = {}
+        actions, shares = {}, {}
         for r in range(5):
-            o = rooms.room_origin(r).astype(np.float32)
+            o = rooms.room_origin(r)
             with torch.no_grad():
-                a, _z = agent.act(torch.as_tensor(S + o), torch.as_tensor(G + o))
-            acts[r] = direction(a.numpy())
-        agree.append(np.mean([np.mean(acts[r] == acts[0]) for r in range(1, 5)]))
-        opt0.append(oracle_ok(S, G, acts[0], rooms.room_origin(0)))
-        optr.append(np.mean([oracle_ok(S, G, acts[r], rooms.room_origin(r)) for r in range(1, 5)]))
+                a, _z = agent.act(torch.as_tensor(S + o.astype(np.float32)), torch.as_tensor(G + o.astype(np.float32)))
+            actions[r] = a.numpy()
+            shares[r] = shortest_share(actions[r], o)
+        moves = {r: direction(actions[r]) for r in actions}
+        agree.append(np.mean([np.mean(moves[r] == moves[0]) for r in range(1, 5)]))
+        opt0.append(shares[0])
+        optr.append(np.mean([shares[r] for r in range(1, 5)]))
     rows[arm] = dict(same_move_as_room0=np.round(agree, 3).tolist(), shortest_path_move_room0=np.round(opt0, 3).tolist(),
                      shortest_path_move_heldout=np.round(optr, 3).tolist())
     print(arm, {k: (round(float(np.mean(v)), 3), v) for k, v in rows[arm].items()}, flush=True)
