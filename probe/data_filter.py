@@ -19,6 +19,9 @@ per run of consecutive kept chunks (``terminals`` = 1 on each run's last step), 
 transition crosses a removed gap. Only the train file is filtered: its ``-val`` file is
 copied unchanged, so validation losses still measure the original distribution.
 
+A third copy, for data-size curves, is not the paper's: **trajectories** ``n`` keeps the
+first ``n`` trajectories of the file, whole (:func:`first_trajectories`).
+
 The filtered file's metadata records the filter, the source's sha256 and ``base_name``, the
 dataset name whose env and config the file trains with (see :mod:`probe.run_config`).
 """
@@ -148,14 +151,47 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
         arrays = {key: raw[key] for key in raw.files}
     xy = np.asarray(arrays.get("qpos", arrays["observations"]))[:, :2]
     keep, counts = kept_rows(arrays["terminals"], xy, kind, percent / 100.0, x_split, chunk, seed)
+    return write_filtered(ref, base_name, filtered_name(ref.name, kind, percent), arrays, keep, counts,
+                          {"kind": kind, "percent": percent, "seed": seed, "chunk": chunk, "x_split": x_split,
+                           "down_max_angle_deg": DOWN_MAX_ANGLE_DEG}, out)
+
+
+def first_trajectories(env: str | None = None, dataset: str | Path | None = None, *, trajectories: int,
+                       out: str | Path | None = None) -> dict:
+    """Write the copy of a dataset that keeps its first ``trajectories`` trajectories, whole; returns what was written.
+
+    For data-size curves (any env family). The file is ``<base>-first<n>.npz`` in ``out`` (default:
+    the probe data directory) with the source's ``-val.npz`` unchanged, so that validation losses
+    of every size measure the same distribution. ``n`` must be below the source's trajectory count.
+    """
+    if isinstance(trajectories, bool) or not isinstance(trajectories, int) or trajectories < 1:
+        raise ProbeError(f"--trajectories must be a whole number ≥ 1, got {trajectories!r}")
+    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True)
+    base_name = (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
+    with np.load(ref.train_path, allow_pickle=False) as raw:
+        arrays = {key: raw[key] for key in raw.files}
+    ends = np.flatnonzero(np.asarray(arrays["terminals"]).astype(bool)) + 1
+    if trajectories >= len(ends):
+        raise ProbeError(f"{ref.name} has {len(ends)} trajectories; --trajectories must be fewer, got {trajectories}")
+    keep = np.zeros(len(arrays["terminals"]), dtype=bool)
+    keep[:ends[trajectories - 1]] = True
+    counts = {"trajectories_in_source": int(len(ends)), "rows": int(len(keep)), "removed_rows": int((~keep).sum())}
+    return write_filtered(ref, base_name, f"{ref.name}-first{trajectories}", arrays, keep, counts,
+                          {"kind": "trajectories", "first": trajectories}, out)
+
+
+def write_filtered(ref, base_name: str, name: str, arrays: dict, keep: np.ndarray, counts: dict, rule: dict,
+                   out: str | Path | None) -> dict:
+    """Write the rows of ``arrays`` under ``keep`` as dataset ``name`` (train file, the source's -val, metadata).
+
+    An existing file of that name is refused unless its metadata records the same ``rule`` of the
+    same source; every file is written atomically.
+    """
     filtered = apply_mask(arrays, keep)
-    name = filtered_name(ref.name, kind, percent)
     out_dir = pio.check_writable_dir(out if out is not None else datasets.data_dir())
     train_path, meta_path = out_dir / f"{name}.npz", datasets.metadata_path(out_dir / f"{name}.npz")
     source_sha = pio.sha256_file(ref.train_path)
-    meta = {"generator": "probe.data_filter", "source": "filtered", "base_name": base_name,
-            "filter": {"kind": kind, "percent": percent, "seed": seed, "chunk": chunk, "x_split": x_split,
-                       "down_max_angle_deg": DOWN_MAX_ANGLE_DEG},
+    meta = {"generator": "probe.data_filter", "source": "filtered", "base_name": base_name, "filter": rule,
             "from": {"name": ref.name, "path": str(ref.train_path), "source": ref.source, "sha256": source_sha},
             "counts": dict(counts, trajectories=int(np.asarray(filtered["terminals"]).astype(bool).sum()),
                            rows_kept=int(keep.sum()))}

@@ -129,3 +129,33 @@ def test_data_filter_command(tiny_pointmaze, tmp_path, capsys):
     assert main(["data", "filter", "--dataset", str(tmp_path / "missing.npz"), "--imbalance", "10",
                  "--out", str(tmp_path)]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written by the refused calls
+
+
+def test_first_trajectories_keeps_whole_trajectories_and_the_source_val(tiny_pointmaze, tmp_path, capsys):
+    from probe.cli import main
+
+    with np.load(tiny_pointmaze, allow_pickle=False) as raw:
+        src = {key: raw[key] for key in raw.files}
+    ends = np.flatnonzero(src["terminals"].astype(bool)) + 1
+    assert len(ends) >= 3
+    result = data_filter.first_trajectories(dataset=tiny_pointmaze, trajectories=2, out=tmp_path)
+    path = tmp_path / "pointmaze-medium-navigate-v0-first2.npz"
+    assert result["name"] == path.stem and str(path) in result["paths"]
+    with np.load(path, allow_pickle=False) as raw:
+        got = {key: raw[key] for key in raw.files}
+    assert set(got) == set(src)
+    for key in src:  # exactly the first two trajectories' rows, terminals included
+        assert np.array_equal(got[key], src[key][:ends[1]]), key
+    assert (tmp_path / "pointmaze-medium-navigate-v0-first2-val.npz").read_bytes() == \
+        datasets.val_path_for(tiny_pointmaze).read_bytes()
+    meta = datasets.read_metadata(datasets.metadata_path(path))
+    assert meta["filter"] == {"kind": "trajectories", "first": 2} and meta["counts"]["trajectories"] == 2
+    assert meta["base_name"] == "pointmaze-medium-navigate-v0"
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(ProbeError, match=f"has {len(ends)} trajectories"):
+        data_filter.first_trajectories(dataset=tiny_pointmaze, trajectories=len(ends), out=tmp_path)
+    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "0", "--out", str(tmp_path)]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    # the command writes the same file again (same rule, same source: allowed)
+    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "2", "--out", str(tmp_path)]) == 0
+    assert "the first 2 of" in capsys.readouterr().out

@@ -29,12 +29,15 @@ def configure(p) -> None:
                    help="allow a non-default generation (other --episodes, --transitions, --episode-steps or --seed) "
                         "under the default name in the default data directory, replacing the default dataset")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    f = sub.add_parser("filter", help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze)")
+    f = sub.add_parser("filter", help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze), "
+                                         "or its first N trajectories")
     f.add_argument("name", nargs="?", default="pointmaze", help="dataset name or env short name (default: pointmaze)")
     f.add_argument("--dataset", default=None, metavar="PATH", help="filter this .npz instead of the named dataset")
     which = f.add_mutually_exclusive_group(required=True)
     which.add_argument("--imbalance", type=percent, metavar="P", help="remove P %% of the k-step chunks that start in the left half of the maze and move down")
     which.add_argument("--coverage", type=percent, metavar="P", help="keep P %% of the k-step chunks that start in the left half of the maze")
+    which.add_argument("--trajectories", type=positive_int, metavar="N",
+                       help="keep the first N trajectories, whole (a data-size curve; any env)")
     f.add_argument("--chunk", type=positive_int, default=None, help="chunk length (default: the family's k)")
     f.add_argument("--seed", type=seed, default=0, help="seed of the chunks removed")
     f.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
@@ -57,8 +60,17 @@ def run(args) -> int:
             print(f"  {path}")
         return 0
     if args.data_command == "filter":
-        from probe.data_filter import filter_dataset
+        from probe.data_filter import filter_dataset, first_trajectories
 
+        if args.trajectories is not None:
+            result = first_trajectories(args.name, args.dataset, trajectories=args.trajectories, out=args.out)
+            c = result["meta"]["counts"]
+            print(f"{result['name']}: the first {c['trajectories']} of {c['trajectories_in_source']} trajectories "
+                  f"({c['rows_kept']} of {c['rows']} steps)")
+            print("wrote:")
+            for path in result["paths"]:
+                print(f"  {path}")
+            return 0
         kind = "imbalance" if args.imbalance is not None else "coverage"
         result = filter_dataset(args.name, args.dataset, kind=kind, percent=getattr(args, kind), seed=args.seed,
                                 chunk=args.chunk, out=args.out)
