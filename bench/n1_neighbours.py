@@ -1,12 +1,16 @@
 """N1 measurements (studies/n1-neighbours.md): `probe neighbours --reference backward-walk` on the
 runs bench/n1_train.py made, per seed and setting, and the pre-registered seed summary.
 
-    nice -n 10 .venv/bin/python bench/n1_neighbours.py [--root runs/n1] [--seeds 0,1,2]
+    nice -n 10 .venv/bin/python bench/n1_neighbours.py [--root runs/n1] [--seeds 0,1,2] [--settings a,b]
 
 Settings: ``val-best`` (each seed's validation-best step, from its budget run's metrics),
 ``budget`` (3,000 steps), ``drop-xy`` (CARL with drop_xy at its own validation-best step,
-against its own random encoder, which drops (x, y) too) where those runs exist. Writes
-``<root>/results/n1.json`` and each run's neighbours.json beside it, and prints markdown tables.
+against its own random encoder, which drops (x, y) too), ``ablations`` (CARL and the three
+ablations, each at its own validation-best step, in one search per seed: secondary 4), and
+``data-size`` (CARL seed 0 on the first 10 and 20 trajectories, ``carl-first10`` and
+``carl-first20`` runs, at their validation-best step: secondary 5), where those runs exist.
+Merges into ``<root>/results/n1.json`` (one entry per setting) and keeps each run's
+neighbours.json beside it, and prints markdown tables.
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ import numpy as np
 
 LABEL = "backward-walk"
 METHODS = ["carl", "random", "oracle"]
+ABLATIONS = ["single-action-carl", "multi-action-idm", "single-action-idm"]
 DATASET = "humanoidmaze-medium-navigate-v0"
+SETTINGS = ("val-best", "budget", "drop-xy", "ablations", "data-size")
+SIZES = (10, 20)
 
 
 def val_best(budget_run: Path) -> tuple[int, float]:
@@ -38,8 +45,6 @@ def per_reference(report: dict, method: str) -> np.ndarray:
 
 def run_setting(root: Path, setting: str, name: str, seeds: list[int], step_of) -> dict:
     """find_neighbours per seed on ``root/<name>/step<S>``; the reports by seed (missing runs skipped)."""
-    from probe.neighbours import find_neighbours
-
     reports = {}
     for s in seeds:
         budget = root / name / "budget" / DATASET / "carl" / f"seed{s}"
@@ -51,18 +56,73 @@ def run_setting(root: Path, setting: str, name: str, seeds: list[int], step_of) 
         if not (out / DATASET / "carl" / f"seed{s}" / "checkpoint.pt").exists():
             print(f"{name} seed {s}: no copy at step {step} (train it: bench/n1_train.py --stages {step})")
             continue
-        r = find_neighbours(LABEL, methods=METHODS, top=30, bin_option="auto", references=None, seed=s, out=out,
-                            video=False)
-        keep = root / "results" / setting.replace(" ", "-") / f"seed{s}"
-        keep.mkdir(parents=True, exist_ok=True)
-        shutil.copy(r["json"], keep / "neighbours.json")
-        r["report"]["n1_step"] = step
-        reports[s] = r["report"]
-        c = {f"{x['a']}-{x['b']}": x for x in r["report"]["comparisons"][LABEL]}
-        print(f"{name} seed {s} step {step}: carl-random {c['carl-random']['difference']} {c['carl-random']['ci95']}")
+        reports[s] = search(root, setting, s, out, METHODS, {"carl": step})
     return reports
 
 
+def search(root: Path, setting: str, seed: int, out: Path, methods: list[str], steps: dict,
+           dataset: Path | None = None) -> dict:
+    """One ``probe neighbours`` search (find_neighbours) over ``methods``' runs under ``out``; keeps its
+    neighbours.json in ``root/results/<setting>/seed<S>`` and returns the report, ``n1_steps`` added."""
+    from probe.neighbours import find_neighbours
+
+    r = find_neighbours(LABEL, dataset=dataset, methods=methods, top=30, bin_option="auto", references=None,
+                        seed=seed, out=out, video=False)
+    keep = root / "results" / setting.replace(" ", "-") / f"seed{seed}"
+    keep.mkdir(parents=True, exist_ok=True)
+    shutil.copy(r["json"], keep / "neighbours.json")
+    r["report"]["n1_step"] = steps.get("carl")
+    r["report"]["n1_steps"] = steps
+    c = {f"{x['a']}-{x['b']}": x for x in r["report"]["comparisons"][LABEL]}
+    print(f"{setting} seed {seed} steps {steps}: carl-random {c['carl-random']['difference']} "
+          f"{c['carl-random']['ci95']}", flush=True)
+    return r["report"]
+
+
+def run_ablations(root: Path, seeds: list[int]) -> dict:
+    """Secondary 4: CARL and each ablation at its own validation-best step, one search per seed (the
+    runs are gathered under ``root/ablations-val-best``); seeds missing any method are skipped."""
+    methods = ["carl", *ABLATIONS]
+    reports = {}
+    for s in seeds:
+        budgets = {m: root / m / "budget" / DATASET / m / f"seed{s}" for m in methods}
+        missing = [m for m, b in budgets.items() if not (b / "metrics.jsonl").exists()]
+        if missing:
+            print(f"ablations seed {s}: no run of {', '.join(missing)}")
+            continue
+        steps = {m: best_step(b) for m, b in budgets.items()}
+        out = root / "ablations-val-best"
+        for m, step in steps.items():
+            copy = root / m / f"step{step}" / DATASET / m / f"seed{s}"
+            if not (copy / "checkpoint.pt").exists():
+                raise SystemExit(f"{m} seed {s}: no copy at step {step} (train it: bench/n1_train.py --stages {step})")
+            dest = out / DATASET / m / f"seed{s}"
+            if dest.exists():
+                shutil.rmtree(dest)
+            shutil.copytree(copy, dest, ignore=shutil.ignore_patterns(".lock", "embeddings.*"))
+        reports[s] = search(root, "ablations", s, out, [*methods, "random", "oracle"], steps)
+    return reports
+
+
+def run_data_size(root: Path, sizes=SIZES, seed: int = 0) -> dict:
+    """Secondary 5: CARL seed 0 trained on the first N trajectories (``root/carl-first<N>``), at its
+    validation-best step, searched on that same sub-sample; the reports by N."""
+    from probe import datasets
+
+    reports = {}
+    for n in sizes:
+        name = f"{DATASET}-first{n}"
+        budget = root / f"carl-first{n}" / "budget" / name / "carl" / f"seed{seed}"
+        if not (budget / "metrics.jsonl").exists():
+            print(f"data size {n}: no run ({budget})")
+            continue
+        path = Path(json.loads((budget / "config.json").read_text())["dataset_path"])
+        if not path.exists():
+            path = datasets.data_dir() / f"{name}.npz"
+        step = best_step(budget)
+        out = root / f"carl-first{n}" / f"step{step}"
+        reports[n] = search(root, f"data-size first{n}", seed, out, METHODS, {"carl": step}, dataset=path)
+    return reports
 def budget_step(_run: Path) -> int:
     """The budget (3,000 steps)."""
     return 3000
@@ -73,9 +133,10 @@ def best_step(run: Path) -> int:
     return val_best(run)[0]
 
 
-def summarise(reports: dict) -> dict:
-    """The pre-registered seed summary of one setting: per method agreement, carl − random and
-    oracle − random pooled over seeds, the verdict, and the gap fractions."""
+def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
+    """The pre-registered seed summary of one setting: per method agreement, carl − random,
+    oracle − random, and carl − / − random of every other trained method, pooled over seeds, the
+    verdict, and each trained method's gap fraction."""
     from probe import neighbour_stats as ns
 
     seeds = sorted(reports)
@@ -84,30 +145,35 @@ def summarise(reports: dict) -> dict:
     for s in seeds:  # the same references in every seed (they depend on the labels only)
         assert reports[s]["methods"]["carl"]["label_agreement"][LABEL]["reference_indices"] == \
             first["methods"]["carl"]["label_agreement"][LABEL]["reference_indices"]
-    arr = {m: [per_reference(reports[s], m) for s in seeds] for m in METHODS}
+    arr = {m: [per_reference(reports[s], m) for s in seeds] for m in methods}
     # per reference, the mean over seeds (references defined in every seed)
     mean = {m: np.where(np.isfinite(np.vstack(arr[m])).all(axis=0), np.vstack(arr[m]).mean(axis=0), np.nan)
-            for m in METHODS}
-    out = dict(seeds=seeds, steps={s: reports[s]["n1_step"] for s in seeds}, references=int(len(clusters)),
-               trajectories=int(len(set(clusters.tolist()))), base_rate=first["labels"]["base_rates"][LABEL])
+            for m in methods}
+    out = dict(seeds=seeds, steps={s: reports[s]["n1_step"] for s in seeds},
+               steps_by_method={s: reports[s].get("n1_steps", {"carl": reports[s]["n1_step"]}) for s in seeds},
+               references=int(len(clusters)), trajectories=int(len(set(clusters.tolist()))),
+               base_rate=first["labels"]["base_rates"][LABEL])
     out["agreement"] = {m: dict(per_seed=[reports[s]["methods"][m]["label_agreement"][LABEL]["mean"] for s in seeds],
                                 ci95_per_seed=[reports[s]["methods"][m]["label_agreement"][LABEL]["ci95"]
                                                for s in seeds],
                                 excluded_per_seed=[reports[s]["methods"][m]["label_agreement"][LABEL]["excluded"]
                                                    for s in seeds],
                                 pooled=ns.cluster_mean(mean[m], clusters))
-                        for m in METHODS}
-    diffs = {f"{a}-{b}": ns.pooled_over_seeds([x - y for x, y in zip(arr[a], arr[b])], clusters)
-             for a, b in (("carl", "random"), ("oracle", "random"), ("oracle", "carl"))}
+                        for m in methods}
+    trained = [m for m in methods if m not in ("random", "oracle")]
+    pairs = [("carl", "random"), ("oracle", "random"), ("oracle", "carl")]
+    pairs += [("carl", m) for m in trained if m != "carl"] + [(m, "random") for m in trained if m != "carl"]
+    diffs = {f"{a}-{b}": ns.pooled_over_seeds([x - y for x, y in zip(arr[a], arr[b])], clusters) for a, b in pairs}
     out["differences"] = diffs
     head = diffs["carl-random"]
     out["verdict"] = ns.verdict(head["pooled"]["low"], head["pooled"]["high"], head["per_seed"])
     ceiling = diffs["oracle-random"]["pooled"]
-    out["gap_fraction_carl"] = (ns.gap_fraction(mean["carl"], mean["random"], mean["oracle"], clusters)
-                                if ceiling["low"] is not None and ceiling["low"] > 0 else
-                                dict(note="no ceiling above random"))
+    has_ceiling = ceiling["low"] is not None and ceiling["low"] > 0
+    out["gap_fraction"] = {m: (ns.gap_fraction(mean[m], mean["random"], mean["oracle"], clusters) if has_ceiling
+                               else dict(note="no ceiling above random")) for m in trained}
+    out["gap_fraction_carl"] = out["gap_fraction"]["carl"]
     out["precision_at_k"] = {m: np.nanmean([reports[s]["methods"][m]["label_agreement"][LABEL]["precision_at_k"]
-                                            for s in seeds], axis=0).round(4).tolist() for m in METHODS}
+                                            for s in seeds], axis=0).round(4).tolist() for m in methods}
     return out
 
 
@@ -132,42 +198,78 @@ def fmt(ci: dict) -> str:
 
 
 def main() -> None:
-    """Run the settings, summarise, write n1.json, print the tables."""
+    """Run the settings, summarise, merge into n1.json, print the tables."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--root", default="runs/n1")
     p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--settings", default=",".join(SETTINGS), help=f"comma-separated, of {', '.join(SETTINGS)}")
     args = p.parse_args()
     root = Path(args.root)
     seeds = [int(s) for s in args.seeds.split(",")]
-    results, reports = {}, {}
+    chosen = args.settings.split(",")
+    unknown = sorted(set(chosen) - set(SETTINGS))
+    if unknown:
+        raise SystemExit(f"unknown setting(s) {', '.join(unknown)} (known: {', '.join(SETTINGS)})")
+    path = root / "results" / "n1.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    reports = {}
     for setting, name, step_of in (("val-best", "carl", best_step), ("budget", "carl", budget_step),
                                    ("drop-xy val-best", "carl-drop-xy", best_step)):
+        if setting.split(" ")[0] not in chosen:
+            continue
         reports[setting] = run_setting(root, setting, name, seeds, step_of)
         if reports[setting]:
             results[setting] = summarise(reports[setting])
             if setting != "val-best":  # secondary settings carry no verdict of their own (pre-registration)
                 results[setting]["verdict"] = f"(secondary; rule would read: {results[setting]['verdict']})"
-    results["budget - val-best (carl)"] = paired_settings(reports["budget"], reports["val-best"])
-    results["drop-xy - plain (carl, val-best)"] = paired_settings(reports["drop-xy val-best"], reports["val-best"])
-    (root / "results").mkdir(parents=True, exist_ok=True)
-    (root / "results" / "n1.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
-    print("\n| setting | seeds (steps) | refs (traj.) | carl | random | oracle | carl − random [95 % CI] | "
-          "per seed | verdict | gap closed |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    if "val-best" in reports and "budget" in reports:
+        results["budget - val-best (carl)"] = paired_settings(reports["budget"], reports["val-best"])
+    if "val-best" in reports and "drop-xy val-best" in reports:
+        results["drop-xy - plain (carl, val-best)"] = paired_settings(reports["drop-xy val-best"], reports["val-best"])
+    if "ablations" in chosen:
+        abl = run_ablations(root, seeds)
+        if abl:
+            results["ablations val-best"] = summarise(abl, ["carl", *ABLATIONS, "random", "oracle"])
+            results["ablations val-best"]["verdict"] = \
+                f"(secondary; rule would read: {results['ablations val-best']['verdict']})"
+    if "data-size" in chosen:
+        for n, report in run_data_size(root).items():
+            key = f"data-size first{n}"
+            results[key] = summarise({0: report})
+            results[key]["verdict"] = f"(secondary; rule would read: {results[key]['verdict']})"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=2, default=float) + "\n")
+    tmp.replace(path)
+    print_tables(results)
+
+
+def print_tables(results: dict) -> None:
+    """Markdown: one row per setting and trained method (agreement, − random, carl − it, gap closed)."""
+    print("\n| setting | method | seeds (steps) | refs (traj.) | agreement | random | oracle | − random [95 % CI] | "
+          "per seed | carl − method [95 % CI] | gap closed |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for setting, r in results.items():
         if not r or "agreement" not in r:
             continue
-        ag = {m: r["agreement"][m]["pooled"] for m in METHODS}
-        d = r["differences"]["carl-random"]
-        g = r["gap_fraction_carl"]
-        print(f"| {setting} | {','.join(map(str, r['seeds']))} ({','.join(str(v) for v in r['steps'].values())}) | "
-              f"{r['references']} ({r['trajectories']}) | {fmt(ag['carl'])} | {fmt(ag['random'])} | "
-              f"{fmt(ag['oracle'])} | {fmt(d['pooled'])} | {', '.join(f'{v:+.3f}' for v in d['per_seed'])} | "
-              f"{r['verdict']} | {fmt(g) if 'estimate' in g else g['note']} |")
+        ag = {m: v["pooled"] for m, v in r["agreement"].items()}
+        for m in (x for x in r["agreement"] if x not in ("random", "oracle")):
+            d = r["differences"][f"{m}-random"]
+            vs = r["differences"].get(f"carl-{m}")
+            g = r.get("gap_fraction", {"carl": r["gap_fraction_carl"]}).get(m, {})
+            steps = ",".join(str(v.get(m)) for v in r.get("steps_by_method", {}).values()) or \
+                ",".join(str(v) for v in r["steps"].values())
+            print(f"| {setting} | {m} | {','.join(map(str, r['seeds']))} ({steps}) | {r['references']} "
+                  f"({r['trajectories']}) | {fmt(ag[m])} | {fmt(ag['random'])} | {fmt(ag['oracle'])} | "
+                  f"{fmt(d['pooled'])} | {', '.join(f'{v:+.3f}' for v in d['per_seed'])} | "
+                  f"{fmt(vs['pooled']) if vs else '-'} | {fmt(g) if 'estimate' in g else g.get('note', '-')} |")
     for key in ("budget - val-best (carl)", "drop-xy - plain (carl, val-best)"):
         if results.get(key):
             print(f"\n{key}: {fmt(results[key]['pooled'])} over seeds {results[key]['seeds']}, per seed "
                   f"{results[key]['per_seed']}")
+    for setting, r in results.items():
+        if r and "verdict" in r:
+            print(f"{setting}: {r['verdict']}")
 
 
 if __name__ == "__main__":

@@ -3,11 +3,13 @@ sample, trained to the budget in stages with a copy of the run directory after e
 that the validation-best step's checkpoint exists without a retrain (a resumed run is
 bit-identical to an uninterrupted one at the same thread count).
 
-    nice -n 10 .venv/bin/python bench/n1_train.py --seed 0 [--drop-xy] [--out runs/n1]
+    nice -n 10 .venv/bin/python bench/n1_train.py --seed 0 [--method M] [--drop-xy] [--dataset PATH --name N]
+        [--out runs/n1]
 
 writes ``<out>/<name>/budget/...`` (the run, resumed stage by stage) and
 ``<out>/<name>/step<S>/<dataset>/<method>/seed<S>`` (copies), ``name`` = the method, plus
-``-drop-xy``. The config is train-ablations' (probe.config.config_for plus the dataset's
+``-drop-xy``, unless ``--name`` says otherwise (the data-size runs: ``--dataset`` a
+``probe data filter humanoidmaze --trajectories N`` copy, ``--name carl-first<N>``). The config is train-ablations' (probe.config.config_for plus the dataset's
 identity), with ``drop_xy`` set when asked: `probe train-ablations` has no flag for it yet.
 """
 
@@ -33,10 +35,12 @@ def main() -> None:
     p.add_argument("--method", default="carl")
     p.add_argument("--drop-xy", action="store_true")
     p.add_argument("--stages", default="250,500,750,1000,1250,1500,2000,2500,3000")
+    p.add_argument("--dataset", default=None, metavar="PATH", help="train on this file (default: the shipped sample)")
+    p.add_argument("--name", default=None, help="the run's folder under --out (default: the method [+ -drop-xy])")
     p.add_argument("--out", default="runs/n1")
     args = p.parse_args()
     torch.set_num_threads(1)
-    ref = datasets.resolve_dataset("humanoidmaze", None)
+    ref = datasets.resolve_dataset("humanoidmaze", args.dataset)
     train = datasets.load_dataset(ref.train_path)
     val = datasets.load_dataset(ref.val_path)
     base = config.config_for("humanoidmaze")
@@ -44,7 +48,7 @@ def main() -> None:
                 dataset_sha256=pio.sha256_file(ref.train_path), seed=args.seed)
     if args.drop_xy:
         base["drop_xy"] = True
-    name = args.method + ("-drop-xy" if args.drop_xy else "")
+    name = args.name or args.method + ("-drop-xy" if args.drop_xy else "")
     root = Path(args.out) / name
     run = run_dir(root / "budget", ref.name, args.method, args.seed)
     t0 = time.perf_counter()
