@@ -25,18 +25,20 @@ def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkey
     # section 5: this run's separation metrics, then study U1's committed result read by the library's rule
     assert "kmeans_ari" in text and "hdbscan_ari" in text
     assert "U1 verdict: CONTRADICTED" in text and "carl minus it:" in text
-    # the co-trained arm: the committed result read by the same rule, or a plain "not run yet"
-    cotrained = NOTEBOOK.parents[1] / "studies" / "u1-umap-cotrained" / "metrics.json"
-    if cotrained.exists():
-        import json
+    # the secondary arms: each committed result read by the same rule, or a plain "not run yet"
+    import json
 
-        from probe import umap_seeds
+    from probe import umap_seeds
 
-        co = json.loads(cotrained.read_text())
-        v = umap_seeds.study_verdict(co["summary"]["dataset"], co["paired"]["dataset"], "hiql+carl")
-        expected = v["verdict"].upper() if v else "none (an agent or a seed is missing)"
-        assert f"U1 co-trained verdict: {expected}" in text and "hiql+carl minus it:" in text
-    else:
-        assert "U1 co-trained: not run yet" in text
+    for label, folder, reference in (("co-trained", "u1-umap-cotrained", "hiql+carl"),
+                                     ("batch 1024", "u1-umap-carl-b1024", "carl-b1024")):
+        path = NOTEBOOK.parents[1] / "studies" / folder / "metrics.json"
+        if path.exists():
+            result = json.loads(path.read_text())
+            v = umap_seeds.study_verdict(result["summary"]["dataset"], result["paired"]["dataset"], reference)
+            expected = v["verdict"].upper() if v else "none (an ablation or a seed is missing)"
+            assert f"U1 {label} verdict: {expected}" in text and f"{reference} minus it:" in text
+        else:
+            assert f"U1 {label}: not run yet" in text
     assert (tmp_path / "out" / "umap.png").exists()
     assert len(images) >= 2  # the probe map and the UMAP figure
