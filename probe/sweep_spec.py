@@ -199,8 +199,11 @@ def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
     return tuple(arms)
 
 
-def load_spec(path: str | Path, out: str | Path | None = None) -> SweepSpec:
-    """Read and check a sweep spec; ``out`` overrides the spec's runs directory."""
+def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] | tuple[str, ...] | None = None
+              ) -> SweepSpec:
+    """Read and check a sweep spec; ``out`` overrides the spec's runs directory, ``arms`` (names of
+    the spec's arms) keeps only those, in the spec's order (a trial's key does not depend on the
+    other arms, so the rest of the spec resumes later as if it had run in one go)."""
     path = Path(path)
     if not path.is_file():
         raise ProbeError(f"sweep spec not found: {path}")
@@ -221,15 +224,21 @@ def load_spec(path: str | Path, out: str | Path | None = None) -> SweepSpec:
     preset = raw.get("preset", "cpu")
     if preset not in config.PRESETS:
         raise ProbeError(f"{path}: preset must be one of {', '.join(config.PRESETS)}")
-    arms = _arms(raw, kind)
+    all_arms = _arms(raw, kind)
     compare = raw.get("compare")
     if compare is not None:
-        if not (isinstance(compare, list) and len(compare) == 2 and all(c in [a.name for a in arms] for c in compare)):
+        if not (isinstance(compare, list) and len(compare) == 2 and all(c in [a.name for a in all_arms] for c in compare)):
             raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
         compare = tuple(compare)
     paper = raw.get("paper", {})
     if not isinstance(paper, dict) or not all(isinstance(v, list) and len(v) == 2 for v in paper.values()):
         raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    if arms is not None:
+        unknown = [a for a in arms if a not in [x.name for x in all_arms]]
+        if unknown or not arms:
+            raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(a.name for a in all_arms)})"
+                             if unknown else f"{path}: --arms names no arm")
+        all_arms = tuple(a for a in all_arms if a.name in arms)
     steps = _positive_int(raw, "steps", None)
     eval_every = _positive_int(raw, "eval_every", 0, minimum=0)
     return SweepSpec(name=name, kind=kind, env=raw.get("env", None if "dataset" in raw else "pointmaze"),
@@ -239,7 +248,7 @@ def load_spec(path: str | Path, out: str | Path | None = None) -> SweepSpec:
                      eval_seed=_positive_int(raw, "eval_seed", 0, minimum=0), eval_tasks=_tasks(raw.get("eval_tasks")),
                      preset=preset,
                      out=Path(out if out is not None else raw.get("out", "runs")),
-                     results=Path(raw["results"]) if raw.get("results") else None, arms=arms,
+                     results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
                      overrides=_overrides(raw.get("overrides"), "overrides"), compare=compare,
                      paper={k: tuple(float(x) for x in v) for k, v in paper.items()}, text=text)
 

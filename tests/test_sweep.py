@@ -259,3 +259,23 @@ def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_po
     assert listed.returncode == 0, listed.stderr
     assert "4 trials, 0 already finished, 4 to run: hgcbc/seed0, hgcbc+carl/seed0" in listed.stdout
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("checkpoint.pt"))
+
+
+def test_arms_keeps_a_subset_with_the_same_trial_keys(tmp_path, tiny_pointmaze):
+    """`--arms` runs part of a spec; the trials it keeps have the keys of the whole spec's trials,
+    so the rest resumes later as one sweep. An unknown arm is refused in one line."""
+    from probe.sweep_spec import trial_key
+
+    path = _spec(tmp_path, tiny_pointmaze, "subset", tmp_path / "out")
+    whole, part = load_spec(path), load_spec(path, arms=["hgcbc+carl"])
+    assert [t.label for t in part.trials()] == ["hgcbc+carl/seed0", "hgcbc+carl/seed1"]
+    keys = {t.label: trial_key(t, "sha") for t in whole.trials()}
+    assert all(trial_key(t, "sha") == keys[t.label] for t in part.trials())
+    with pytest.raises(ProbeError, match="no arm named 'hiql'"):
+        load_spec(path, arms=["hiql"])
+    cli = [sys.executable, "-m", "probe.cli", "sweep", str(path), "--dry-run"]
+    listed = subprocess.run(cli + ["--arms", "hgcbc"], capture_output=True, text=True, timeout=300)
+    assert listed.returncode == 0, listed.stderr
+    assert "2 trials, 0 already finished, 2 to run: hgcbc/seed0, hgcbc/seed1" in listed.stdout
+    refused = subprocess.run(cli + ["--arms", "nosuch"], capture_output=True, text=True, timeout=300)
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr

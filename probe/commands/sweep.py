@@ -22,6 +22,8 @@ def configure(p) -> None:
     p.add_argument("--vectorize", action="store_true",
                    help="train each arm's unfinished seeds as one batched model in one task (each seed still "
                         "writes its own run directory); pays off on a GPU, not on a 2-core CPU (bench/RESULTS.md)")
+    p.add_argument("--arms", default=None, metavar="A,B",
+                   help="run only these arms of the spec (comma-separated names); the others resume later")
     p.add_argument("--dry-run", action="store_true",
                    help="check the spec, the dataset and the committed results; list what would run; start nothing")
     p.add_argument("--no-progress", action="store_true", help="hide the progress line")
@@ -32,7 +34,8 @@ def run(args) -> int:
     from probe.sweep import run_sweep
     from probe.sweep_spec import load_spec
 
-    spec = load_spec(args.spec, out=args.out)
+    arms = [a.strip() for a in args.arms.split(",") if a.strip()] if args.arms is not None else None
+    spec = load_spec(args.spec, out=args.out, arms=arms)
     summary = run_sweep(spec, address=args.address, workers=args.workers, device=args.device,
                         progress=not args.no_progress, vectorize=args.vectorize, dry_run=args.dry_run)
     if args.dry_run:
