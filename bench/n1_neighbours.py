@@ -190,11 +190,10 @@ def paired_settings(a: dict, b: dict, method: str = "carl") -> dict | None:
 
 
 def fmt(ci: dict) -> str:
-    """``estimate [low, high]``."""
-    if ci.get("estimate") is None:
-        return "-"
-    lo, hi = ci.get("low"), ci.get("high")
-    return f"{ci['estimate']:+.3f} [{lo:+.3f}, {hi:+.3f}]" if lo is not None else f"{ci['estimate']:+.3f}"
+    """``estimate [low, high]`` (probe.neighbour_stats.interval_text)."""
+    from probe.neighbour_stats import interval_text
+
+    return interval_text(ci)
 
 
 def main() -> None:

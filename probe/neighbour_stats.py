@@ -159,3 +159,14 @@ def verdict(low: float | None, high: float | None, per_seed: list[float | None],
         return f"supported (δ = {delta} or more)" if low >= delta else \
             "CARL above random, smaller or unsure size"
     return "uninformative" if high >= delta else "no meaningful difference"
+
+
+def interval_text(ci: dict, signed: bool = True, digits: int = 3) -> str:
+    """``+0.027 [+0.013, +0.043]`` for an ``{estimate, low, high}`` dict (the estimate alone without
+    an interval, ``-`` without an estimate)."""
+    if ci is None or ci.get("estimate") is None:
+        return "-"
+    f = f"{{:{'+' if signed else ''}.{digits}f}}"
+    lo, hi = ci.get("low"), ci.get("high")
+    text = f.format(ci["estimate"])
+    return text if lo is None or hi is None else f"{text} [{f.format(lo)}, {f.format(hi)}]"

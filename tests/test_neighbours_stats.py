@@ -199,3 +199,12 @@ def test_oracle_finds_the_backward_walk_and_random_does_not():
         sims = nb.cosine_to(unit, i)
         sims[i] = -np.inf
         assert int(np.argmax(sims)) % 2 == 0
+
+
+def test_interval_text():
+    from probe.neighbour_stats import interval_text
+
+    assert interval_text({"estimate": 0.0271, "low": 0.0129, "high": 0.0431}) == "+0.027 [+0.013, +0.043]"
+    assert interval_text({"estimate": 0.231, "low": 0.215, "high": 0.249}, signed=False) == "0.231 [0.215, 0.249]"
+    assert interval_text({"estimate": -0.5, "low": None, "high": None}, digits=1) == "-0.5"
+    assert interval_text({"estimate": None}) == "-" and interval_text(None) == "-"

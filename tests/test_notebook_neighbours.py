@@ -34,3 +34,17 @@ def test_notebook_runs_top_to_bottom(tmp_path_factory, monkeypatch):
     out_dir = runs / "humanoidmaze-medium-navigate-v0" / "neighbours" / "fall"
     assert (out_dir / "neighbours.json").exists() and (out_dir / "neighbours.mp4").exists()
     assert len(images) >= 2  # base rates and the rendered frame
+    # N1's secondary settings: the committed result, or a plain "not run yet"
+    n1 = NOTEBOOK.parents[1] / "studies" / "n1-neighbours" / "n1.json"
+    if n1.exists():
+        import json
+
+        from probe.neighbour_stats import interval_text
+
+        for setting, r in json.loads(n1.read_text()).items():
+            if isinstance(r, dict) and "agreement" in r:
+                carl = r["agreement"]["carl"]["pooled"]
+                assert f"{setting}: seeds {r['seeds']}" in text
+                assert f"carl                 agreement {interval_text(carl, signed=False)}" in text
+    else:
+        assert "N1 ablations and data size: not run yet" in text
