@@ -9,8 +9,9 @@ bit-identical to an uninterrupted one at the same thread count).
 writes ``<out>/<name>/budget/...`` (the run, resumed stage by stage) and
 ``<out>/<name>/step<S>/<dataset>/<method>/seed<S>`` (copies), ``name`` = the method, plus
 ``-drop-xy``, unless ``--name`` says otherwise (the data-size runs: ``--dataset`` a
-``probe data filter humanoidmaze --trajectories N`` copy, ``--name carl-first<N>``). The config is train-ablations' (probe.config.config_for plus the dataset's
-identity), with ``drop_xy`` set when asked (as `probe train-ablations --drop-xy` sets it).
+``probe data filter humanoidmaze --trajectories N`` copy, ``--name carl-first<N>``).
+The config is train-ablations' (probe.config.config_for plus the dataset's identity), with
+``drop_xy`` set when asked (as `probe train-ablations --drop-xy` sets it).
 """
 
 from __future__ import annotations
