@@ -65,18 +65,16 @@ def run(args) -> int:
         if args.trajectories is not None:
             result = first_trajectories(args.name, args.dataset, trajectories=args.trajectories, out=args.out)
             c = result["meta"]["counts"]
-            print(f"{result['name']}: the first {c['trajectories']} of {c['trajectories_in_source']} trajectories "
-                  f"({c['rows_kept']} of {c['rows']} steps)")
-            print("wrote:")
-            for path in result["paths"]:
-                print(f"  {path}")
-            return 0
-        kind = "imbalance" if args.imbalance is not None else "coverage"
-        result = filter_dataset(args.name, args.dataset, kind=kind, percent=getattr(args, kind), seed=args.seed,
-                                chunk=args.chunk, out=args.out)
-        c = result["meta"]["counts"]
-        print(f"{result['name']}: {c['removed_chunks']} of {c['candidate_chunks']} candidate chunks removed "
-              f"({c['removed_rows']} of {c['rows']} steps), {c['trajectories']} trajectories left")
+            line = (f"{result['name']}: the first {c['trajectories']} of {c['trajectories_in_source']} trajectories "
+                    f"({c['rows_kept']} of {c['rows']} steps)")
+        else:
+            kind = "imbalance" if args.imbalance is not None else "coverage"
+            result = filter_dataset(args.name, args.dataset, kind=kind, percent=getattr(args, kind), seed=args.seed,
+                                    chunk=args.chunk, out=args.out)
+            c = result["meta"]["counts"]
+            line = (f"{result['name']}: {c['removed_chunks']} of {c['candidate_chunks']} candidate chunks removed "
+                    f"({c['removed_rows']} of {c['rows']} steps), {c['trajectories']} trajectories left")
+        print(line)
         print("wrote:")
         for path in result["paths"]:
             print(f"  {path}")
