@@ -23,4 +23,4 @@ mkdir -p studies/n1-neighbours
 cp runs/n1/results/n1.json studies/n1-neighbours/
 cp -r runs/n1/results/ablations runs/n1/results/data-size-first* studies/n1-neighbours/ 2>/dev/null || true
 cp runs/n1/neighbours-ext.log studies/n1-neighbours/neighbours-ext-stdout.txt
-grep -h "step 3000\|step 500 \|step 750 " runs/n1/train.log > studies/n1-neighbours/train-stdout.txt || true
+grep -v "^note:" runs/n1/train.log > studies/n1-neighbours/train-stdout.txt || true
