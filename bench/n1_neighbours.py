@@ -123,6 +123,8 @@ def run_data_size(root: Path, sizes=SIZES, seed: int = 0) -> dict:
         out = root / f"carl-first{n}" / f"step{step}"
         reports[n] = search(root, f"data-size first{n}", seed, out, METHODS, {"carl": step}, dataset=path)
     return reports
+
+
 def budget_step(_run: Path) -> int:
     """The budget (3,000 steps)."""
     return 3000
