@@ -33,6 +33,8 @@ def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkey
     for label, folder, reference in (("co-trained", "u1-umap-cotrained", "hiql+carl"),
                                      ("batch 1024", "u1-umap-carl-b1024", "carl-b1024")):
         path = NOTEBOOK.parents[1] / "studies" / folder / "metrics.json"
+        if not path.exists() and (path.parent / "partial" / "metrics.json").exists():
+            path = path.parent / "partial" / "metrics.json"
         if path.exists():
             result = json.loads(path.read_text())
             v = umap_seeds.study_verdict(result["summary"]["dataset"], result["paired"]["dataset"], reference)
