@@ -105,6 +105,13 @@ ABLATIONS = tuple(m for m in TRAINED_METHODS if m != "carl")  # CARL's three abl
 STUDY_PROBE = "dataset"  # U1 decides on the dataset probe
 
 
+def ablations_of(reference: str) -> list[str]:
+    """The three ablations U1 compares ``reference`` with: :data:`ABLATIONS`, ``hiql+``-prefixed for
+    ``hiql+carl`` (a reference not ending in ``carl``, such as ``carl-b1024``, gets the plain ones)."""
+    prefix = reference[: -len("carl")] if reference.endswith("carl") else ""
+    return [prefix + a for a in ABLATIONS]
+
+
 def study_verdict(summary: dict, paired: dict, reference: str = "carl") -> dict | None:
     """U1's pre-registered verdict (``studies/u1-umap-seeds.md``) on "CARL's clusters are tight and
     disjoint, the ablations overlap", from one probe's ``summary`` and ``paired`` (reference − method).
@@ -116,8 +123,7 @@ def study_verdict(summary: dict, paired: dict, reference: str = "carl") -> dict 
     more (and not supported in full); **not supported**: otherwise. None when the reference or any
     ablation is missing, or the pairs have no interval.
     """
-    prefix = reference[: -len("carl")] if reference.endswith("carl") else ""
-    ablations = [prefix + a for a in ABLATIONS]
+    ablations = ablations_of(reference)
     if reference not in summary or any(a not in paired for a in ablations):
         return None
     verdicts = {a: verdict(paired[a][STUDY_PRIMARY]) for a in ablations}

@@ -8,7 +8,6 @@ from probe import umap_seeds
 
 m = json.load(open(sys.argv[1]))
 ref = sys.argv[2] if len(sys.argv) > 2 else "carl"
-prefix = ref[: -len("carl")] if ref.endswith("carl") else ""
 S, P = m["summary"]["dataset"], m["paired"]["dataset"]
 print("seeds", m["seeds"])
 for meth in S:
@@ -16,7 +15,7 @@ for meth in S:
     print(f"{meth:20s} kmeans_ari {e['kmeans_ari']['mean']:.3f} ± {e['kmeans_ari']['sd'] or 0:.3f} per seed "
           f"{ {k: round(v, 3) for k, v in e['kmeans_ari']['per_seed'].items()} }  hdbscan_ari {e['hdbscan_ari']['mean']:.3f}"
           f"  kmeans_nmi {e['kmeans_nmi']['mean']:.3f}")
-ablations = [prefix + a for a in umap_seeds.ABLATIONS]
+ablations = umap_seeds.ablations_of(ref)
 for meth in [a for a in ablations if a in P] + [x for x in P if x not in ablations]:
     d = P[meth]["kmeans_ari"]
     print(f"{ref} - {meth:20s} {d['mean']:+.3f} CI {[round(x, 3) for x in d['ci95']]} diffs "
