@@ -119,6 +119,19 @@ def x_split_of(dataset_name: str) -> float:
     return float((free[:, 0].min() + free[:, 0].max()) / 2.0)
 
 
+def source_of(env: str | None, dataset: str | Path | None) -> tuple[datasets.DatasetRef, str]:
+    """The dataset a copy is made from, and its ``base_name``: the source's own, or, for a copy of a copy,
+    the name recorded in its metadata (the env and config it trains with)."""
+    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True)
+    return ref, (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
+
+
+def read_arrays(path: Path) -> dict:
+    """Every array of an .npz (no pickles)."""
+    with np.load(path, allow_pickle=False) as raw:
+        return {key: raw[key] for key in raw.files}
+
+
 def filtered_name(base_name: str, kind: str, percent: int) -> str:
     """``pointmaze-medium-navigate-v0`` + imbalance 75 -> ``pointmaze-medium-navigate-v0-imbalance75``."""
     return f"{base_name}-{kind}{percent}"
@@ -138,8 +151,7 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
         raise ProbeError(f"unknown filter {kind!r} (known: {', '.join(KINDS)})")
     if isinstance(percent, bool) or not isinstance(percent, int) or not 0 <= percent <= 100:
         raise ProbeError(f"--{kind} must be a whole percent in 0..100, got {percent!r}")
-    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True)
-    base_name = (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
+    ref, base_name = source_of(env, dataset)
     family = datasets.env_family(base_name)
     if family not in ("pointmaze", "antmaze", "humanoidmaze"):
         raise ProbeError(f"{ref.name}: the left-half filters need a locomaze dataset (pointmaze, antmaze, humanoidmaze)")
@@ -147,8 +159,7 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
 
     chunk = chunk or config.FAMILIES[family]["k"]
     x_split = x_split_of(base_name) if x_split is None else float(x_split)
-    with np.load(ref.train_path, allow_pickle=False) as raw:
-        arrays = {key: raw[key] for key in raw.files}
+    arrays = read_arrays(ref.train_path)
     xy = np.asarray(arrays.get("qpos", arrays["observations"]))[:, :2]
     keep, counts = kept_rows(arrays["terminals"], xy, kind, percent / 100.0, x_split, chunk, seed)
     return write_filtered(ref, base_name, filtered_name(ref.name, kind, percent), arrays, keep, counts,
@@ -166,10 +177,8 @@ def first_trajectories(env: str | None = None, dataset: str | Path | None = None
     """
     if isinstance(trajectories, bool) or not isinstance(trajectories, int) or trajectories < 1:
         raise ProbeError(f"--trajectories must be a whole number ≥ 1, got {trajectories!r}")
-    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True)
-    base_name = (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
-    with np.load(ref.train_path, allow_pickle=False) as raw:
-        arrays = {key: raw[key] for key in raw.files}
+    ref, base_name = source_of(env, dataset)
+    arrays = read_arrays(ref.train_path)
     ends = np.flatnonzero(np.asarray(arrays["terminals"]).astype(bool)) + 1
     if trajectories >= len(ends):
         raise ProbeError(f"{ref.name} has {len(ends)} trajectories; --trajectories must be fewer, got {trajectories}")
