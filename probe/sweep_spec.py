@@ -234,10 +234,12 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     if not isinstance(paper, dict) or not all(isinstance(v, list) and len(v) == 2 for v in paper.values()):
         raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
     if arms is not None:
-        unknown = [a for a in arms if a not in [x.name for x in all_arms]]
-        if unknown or not arms:
-            raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(a.name for a in all_arms)})"
-                             if unknown else f"{path}: --arms names no arm")
+        names = [a.name for a in all_arms]
+        if not arms:
+            raise ProbeError(f"{path}: --arms names no arm")
+        unknown = [a for a in arms if a not in names]
+        if unknown:
+            raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(names)})")
         all_arms = tuple(a for a in all_arms if a.name in arms)
     steps = _positive_int(raw, "steps", None)
     eval_every = _positive_int(raw, "eval_every", 0, minimum=0)
