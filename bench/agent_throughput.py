@@ -17,10 +17,11 @@ import time
 import numpy as np
 import torch
 
-from models.agents import build_agent
-from probe import config, datasets
-from probe.goal_sampling import AgentBatcher
-from probe.train import make_optimizer
+from probe.training.runs import build_agent_for
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.data.goal_sampling import AgentBatcher
+from probe.training.loop import make_optimizer
 
 
 def main() -> None:
@@ -48,7 +49,7 @@ def main() -> None:
         cfg = config.agent_config(name, ref.name)
         batcher = AgentBatcher(data, cfg, args.device, with_segments=cfg["aux"] is not None)
         torch.manual_seed(0)
-        agent = build_agent(data["observations"].shape[1], data["actions"].shape[1], cfg).to(args.device)
+        agent = build_agent_for(dict(cfg, obs_dim=data["observations"].shape[1], action_dim=data["actions"].shape[1])).to(args.device)
         opt = make_optimizer(agent.parameters(), cfg)
         rng = np.random.default_rng(0)
         for bs in [int(x) for x in args.batch_sizes.split(",")]:

@@ -8,7 +8,7 @@
 #
 # Prints the device, torch and CUDA versions, then one table:
 #   - steps/s of CARL and HIQL+CARL at batch 1024 in fp32 (TF32 matmuls), bf16 autocast and torch.compile;
-#   - 8 seeds vectorised (probe.vectorized) vs 1, in seed-steps/s;
+#   - 8 seeds vectorised (probe.training.seed_stack) vs 1, in seed-steps/s;
 #   - the peak GPU memory of each row;
 #   - a 2,000-step HIQL+CARL run (probe train --device cuda) that `probe eval` then evaluates;
 #   - the paper's budget (1M steps x batch 1024 x 8 seeds) projected from the measured rates.
@@ -51,7 +51,7 @@ else:
 EOF
 
 echo "== dataset: pointmaze, $GEN_EPISODES episodes, generated into $WORK/gen"
-"$PYTHON" -m probe.cli data generate pointmaze --episodes "$GEN_EPISODES" --out "$WORK/gen" --no-progress >/dev/null
+"$PYTHON" -m probe data generate pointmaze --episodes "$GEN_EPISODES" --out "$WORK/gen" --no-progress >/dev/null
 DATA="$WORK/gen/pointmaze-medium-navigate-v0.npz"
 
 echo "== throughput (batch $BATCH, $STEPS timed steps per row)"
@@ -103,10 +103,10 @@ open(table, "w").write("\n".join(lines) + "\n")
 EOF
 
 echo "== a $RUN_STEPS-step HIQL+CARL run on $DEVICE, then probe eval ($EVAL_EPISODES episodes per task)"
-"$PYTHON" -m probe.cli train --agent hiql+carl --dataset "$DATA" --steps "$RUN_STEPS" --batch-size "$BATCH" \
+"$PYTHON" -m probe train --agent hiql+carl --dataset "$DATA" --steps "$RUN_STEPS" --batch-size "$BATCH" \
   --device "$DEVICE" --out "$WORK/runs" --no-progress | tail -3
 RUN="$(dirname "$(find "$WORK/runs" -name checkpoint.pt | head -1)")"
-"$PYTHON" -m probe.cli eval "$RUN" --episodes "$EVAL_EPISODES" --no-progress | tail -4
+"$PYTHON" -m probe eval "$RUN" --episodes "$EVAL_EPISODES" --no-progress | tail -4
 RUN_ROW="$("$PYTHON" -c "import json,sys; r=[json.loads(l) for l in open(sys.argv[1])][-1]; print(f\"{r['step']} steps in {r['wall_s']:.0f} s, val loss {r['val_loss']:.3f}\")" "$RUN/metrics.jsonl")"
 echo "- probe train --agent hiql+carl --device $DEVICE: $RUN_ROW; probe eval: ok" >> "$TABLE"
 echo "- device_check wall time: $(( $(date +%s) - START )) s" >> "$TABLE"

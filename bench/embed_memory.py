@@ -18,11 +18,11 @@ import time
 import numpy as np
 import torch
 
-from probe import config
-from probe.embed import embed_segments
-from probe.neighbours import bin_search, normalise
-from probe.segments import SegmentIndex
-from probe.runs import random_encoder
+from probe.config import defaults as config
+from probe.analysis.embed import embed_segments
+from probe.analysis.neighbours.search import bin_search, normalise
+from probe.data.segments import SegmentIndex
+from probe.training.runs import random_encoder
 
 
 def peak_rss_gb() -> float:

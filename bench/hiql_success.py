@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-PROBE = [sys.executable, "-m", "probe.cli"]
+PROBE = [sys.executable, "-m", "probe"]
 DATASET = "pointmaze-medium-navigate-v0"
 PAPER = {"hiql": "79 ± 4.3", "hiql+carl": "84.4 ± 3.1"}
 # two-sided 95 % Student t quantiles by degrees of freedom

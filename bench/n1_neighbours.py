@@ -64,7 +64,7 @@ def search(root: Path, setting: str, seed: int, out: Path, methods: list[str], s
            dataset: Path | None = None) -> dict:
     """One ``probe neighbours`` search (find_neighbours) over ``methods``' runs under ``out``; keeps its
     neighbours.json in ``root/results/<setting>/seed<S>`` and returns the report, ``n1_steps`` added."""
-    from probe.neighbours import find_neighbours
+    from probe.analysis.neighbours.search import find_neighbours
 
     r = find_neighbours(LABEL, dataset=dataset, methods=methods, top=30, bin_option="auto", references=None,
                         seed=seed, out=out, video=False)
@@ -107,7 +107,7 @@ def run_ablations(root: Path, seeds: list[int]) -> dict:
 def run_data_size(root: Path, sizes=SIZES, seed: int = 0) -> dict:
     """Secondary 5: CARL seed 0 trained on the first N trajectories (``root/carl-first<N>``), at its
     validation-best step, searched on that same sub-sample; the reports by N."""
-    from probe import datasets
+    from probe.data import datasets
 
     reports = {}
     for n in sizes:
@@ -139,7 +139,7 @@ def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
     """The pre-registered seed summary of one setting: per method agreement, carl − random,
     oracle − random, and carl − / − random of every other trained method, pooled over seeds, the
     verdict, and each trained method's gap fraction."""
-    from probe import neighbour_stats as ns
+    from probe.analysis.neighbours import stats as ns
 
     seeds = sorted(reports)
     first = reports[seeds[0]]
@@ -181,7 +181,7 @@ def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
 
 def paired_settings(a: dict, b: dict, method: str = "carl") -> dict | None:
     """``method`` of setting a − setting b, per reference averaged over the seeds both have."""
-    from probe import neighbour_stats as ns
+    from probe.analysis.neighbours import stats as ns
 
     seeds = sorted(set(a) & set(b))
     if not seeds:
@@ -192,8 +192,8 @@ def paired_settings(a: dict, b: dict, method: str = "carl") -> dict | None:
 
 
 def fmt(ci: dict) -> str:
-    """``estimate [low, high]`` (probe.neighbour_stats.interval_text)."""
-    from probe.neighbour_stats import interval_text
+    """``estimate [low, high]`` (probe.analysis.neighbours.stats.interval_text)."""
+    from probe.analysis.neighbours.stats import interval_text
 
     return interval_text(ci)
 

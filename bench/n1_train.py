@@ -10,7 +10,7 @@ writes ``<out>/<name>/budget/...`` (the run, resumed stage by stage) and
 ``<out>/<name>/step<S>/<dataset>/<method>/seed<S>`` (copies), ``name`` = the method, plus
 ``-drop-xy``, unless ``--name`` says otherwise (the data-size runs: ``--dataset`` a
 ``probe data filter humanoidmaze --trajectories N`` copy, ``--name carl-first<N>``).
-The config is train-ablations' (probe.config.config_for plus the dataset's identity), with
+The config is train-ablations' (probe.config.defaults.config_for plus the dataset's identity), with
 ``drop_xy`` set when asked (as `probe train-ablations --drop-xy` sets it).
 """
 
@@ -26,10 +26,11 @@ import torch
 
 def main() -> None:
     """Train in stages and copy the run directory after each."""
-    from probe import config, datasets
-    from probe import io as pio
-    from probe.runs import run_dir
-    from probe.train import train_method
+    from probe.config import defaults as config
+    from probe.data import datasets
+    from probe.core import io as pio
+    from probe.training.runs import run_dir
+    from probe.training.loop import train_method
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=int, required=True)

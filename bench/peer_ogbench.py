@@ -67,7 +67,7 @@ def prepare_dataset(work: Path) -> tuple[Path, Path]:
     import numpy as np
 
     sys.path.insert(0, str(ROOT))
-    from probe import datasets
+    from probe.data import datasets
 
     ref = datasets.resolve_dataset("pointmaze")
     raw = work / ref.train_path.name

@@ -7,7 +7,7 @@ Each cell runs in a fresh process (OpenMP reads its environment once, when torch
 
 - ``default``: torch's defaults (OpenMP's spin-then-sleep wait policy), T threads;
 - ``passive``: ``OMP_WAIT_POLICY=PASSIVE`` (idle OpenMP threads sleep at once), T threads;
-  the rule ``probe`` applies by default (probe.cli.apply_thread_rule);
+  the rule ``probe`` applies by default (probe.cli.main.apply_thread_rule);
 - ``free``: ``OMP_WAIT_POLICY=PASSIVE`` and threads = the cores not busy at start
   (cores - round(1-minute load average), at least 1); the T column is ignored.
 
@@ -36,7 +36,7 @@ def worker(kind: str, batch_size: int, steps: int, threads: int, forever: bool) 
     sys.path.insert(0, HERE)
     from vectorize import build  # the same models and batches as bench/vectorize.py
 
-    from probe.train import make_optimizer
+    from probe.training.loop import make_optimizer
 
     if threads > 0:
         torch.set_num_threads(threads)

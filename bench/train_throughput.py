@@ -8,7 +8,7 @@ action 21, k 100, stride 4), objective and precision (fp32, bf16 autocast), the 
 per step, steps/s, achieved GFLOP/s (6 × B × Σ in·out over the linear layers, plus the
 InfoNCE logits) and the fraction of the measured 1024×512×512 matmul roofline of the
 same precision. Also the time to draw a batch from the segment sampler, as a fraction
-of a step. The training step is probe.train's (its optimiser and autocast); ``foreach``
+of a step. The training step is probe.training.loop's (its optimiser and autocast); ``foreach``
 is PyTorch's default Adam, for comparison; ``--compile`` wraps the loss in torch.compile.
 """
 
@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from models import TRAINED_METHODS, build_method
-from probe import config
-from probe.segments import SegmentBatcher, SegmentIndex
-from probe.train import autocast, make_optimizer
+from probe.config import defaults as config
+from probe.data.segments import SegmentBatcher, SegmentIndex
+from probe.training.loop import autocast, make_optimizer
 
 SHAPES = {
     "pointmaze": dict(obs=2, act=2, family="pointmaze"),

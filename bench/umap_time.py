@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/umap_time.py [--per-direction 500] [--dim 100] [--repeats 3]
 
-`probe umap` fits one 2-D UMAP (probe.probe_metrics.fit_umap: cosine, 15 neighbours, fixed
+`probe umap` fits one 2-D UMAP (probe.analysis.umap.metrics.fit_umap: cosine, 15 neighbours, fixed
 random_state, so single-threaded) per method and probe set, on 4 × ``--per-direction``
 embeddings of dimension 100. The table gives the first fit in a fresh process (numba
 compiles UMAP's kernels then) and the following fits, on four noisy direction clusters
@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from probe.probe_metrics import fit_umap, silhouette
+from probe.analysis.umap.metrics import fit_umap, silhouette
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""N seeds as one vectorised model (probe.vectorized) against N separate processes.
+"""N seeds as one vectorised model (probe.training.seed_stack) against N separate processes.
 
     .venv/bin/python bench/vectorize.py [--kind carl|hiql+carl|hiql] [--ns 1,4,8] [--batch-size 256]
         [--steps 20] [--device cpu|cuda] [--threads N]
@@ -8,7 +8,7 @@ torch threads), and of N separate processes started together, each training one 
 max(1, threads // N) torch threads (what train-ablations --jobs N does), summed over the
 processes. The training step is probe's (fused Adam, the loss, the target update); the
 batches come from the default pointmaze dataset (read only). Every process runs with
-probe's thread rule (probe.cli.apply_thread_rule). Nothing is written. Prints the load
+probe's thread rule (probe.cli.main.apply_thread_rule). Nothing is written. Prints the load
 average before and after each row: the machine may be shared.
 """
 
@@ -21,7 +21,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-from probe.cli import apply_thread_rule  # noqa: E402
+from probe.cli.main import apply_thread_rule  # noqa: E402
 
 apply_thread_rule()  # probe's default (OMP_WAIT_POLICY=PASSIVE), before torch loads; the workers inherit it
 
@@ -35,10 +35,11 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str, data_path: 
     ``data_path``: an OGBench-format pointmaze file (default: probe's default pointmaze dataset).
     """
     from models import build_method
-    from models.agents import build_agent
-    from probe import config, datasets
-    from probe.goal_sampling import AgentBatcher, aux_stream
-    from probe.segments import SegmentBatcher, SegmentIndex
+    from probe.training.runs import build_agent_for
+    from probe.config import defaults as config
+    from probe.data import datasets
+    from probe.data.goal_sampling import AgentBatcher, aux_stream
+    from probe.data.segments import SegmentBatcher, SegmentIndex
 
     ref = datasets.resolve_dataset("pointmaze", data_path)
     data = datasets.load_dataset(ref.train_path)
@@ -59,7 +60,7 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str, data_path: 
         pairs = []
     else:
         cfg = dict(config.agent_config(kind, "pointmaze-medium-navigate-v0"), batch_size=batch_size)
-        models = [build_agent(obs, act, dict(cfg, seed=s)).to(device) for s in seeds]
+        models = [build_agent_for(dict(cfg, seed=s, obs_dim=obs, action_dim=act)).to(device) for s in seeds]
         aux = models[0].aux is not None
         batcher = AgentBatcher(data, cfg, device, with_segments=aux)
 
@@ -72,19 +73,19 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str, data_path: 
 
 def time_vectorised(kind: str, n: int, batch_size: int, steps: int, device: str, precision: str = "fp32",
                     compiled: bool = False, data_path: str | None = None) -> float:
-    """Seed-steps/s of N seeds as one batched model (N = 1: the plain step of probe.train.fit).
+    """Seed-steps/s of N seeds as one batched model (N = 1: the plain step of probe.training.loop.fit).
 
     ``precision``: fp32 or bf16 (autocast); ``compiled``: the loss through torch.compile.
     """
-    from probe.devices import prepare
-    from probe.train import autocast, make_optimizer
-    from probe.vectorized import SeedStack, stack_batches
+    from probe.core.devices import prepare
+    from probe.training.loop import autocast, make_optimizer
+    from probe.training.seed_stack import SeedStack, stack_batches
 
     prepare(device)
     models, sample, pairs, cfg = build(kind, list(range(n)), batch_size, device, data_path)
     cfg = dict(cfg, precision=precision)
     amp = autocast(cfg, device)
-    if n == 1:  # the plain single-model step, as probe.train.fit runs it
+    if n == 1:  # the plain single-model step, as probe.training.loop.fit runs it
         model, opt = models[0], make_optimizer(models[0].parameters(), cfg)
         loss_fn = torch.compile(model.loss, dynamic=False) if compiled else model.loss
 

@@ -10,7 +10,7 @@
 
 Every loss returns ``(loss, info)`` with ``info`` a dict of detached 0-d tensors: a
 training step never waits for the device; the training loop converts them to floats
-when it logs (probe.train.fit).
+when it logs (probe.training.loop.fit).
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from models.encoders import MLP, ActionEncoder, StateGoalEncoder
-from probe import drop_xy
+import models.input_mask as input_mask
 
 TRAINED_METHODS = ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
 METHODS = TRAINED_METHODS + ("random",)
-IDM_REDUCTIONS = ("mean", "sum")  # of the IDM regression loss; see probe.config's ``idm_reduction``
+IDM_REDUCTIONS = ("mean", "sum")  # of the IDM regression loss; see probe.config.defaults's ``idm_reduction``
 
 
 def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Tensor, dict]:
@@ -57,11 +57,11 @@ class Method(nn.Module):
         self.single = name.startswith("single-action")
         self.contrastive = name.endswith("carl")
         self.tau = float(cfg["tau"])
-        # Runs saved before the key existed were trained with "mean" (probe.runs.LATER_IDENTITY_DEFAULTS).
+        # Runs saved before the key existed were trained with "mean" (probe.training.runs.LATER_IDENTITY_DEFAULTS).
         self.idm_reduction = cfg.get("idm_reduction", "mean")
         if self.idm_reduction not in IDM_REDUCTIONS:
             raise ValueError(f"idm_reduction must be one of {IDM_REDUCTIONS}, got {self.idm_reduction!r}")
-        self.phi = drop_xy.install(StateGoalEncoder(obs_dim, tuple(cfg["phi_hidden"]), cfg["rep_dim"],
+        self.phi = input_mask.install(StateGoalEncoder(obs_dim, tuple(cfg["phi_hidden"]), cfg["rep_dim"],
                                                     cfg["layer_norm"]), cfg)
         if name == "random":
             self.psi = self.head = None
@@ -73,7 +73,7 @@ class Method(nn.Module):
             self.head = MLP(cfg["rep_dim"], tuple(cfg["head_hidden"]), window_dim, cfg["layer_norm"])
 
     def loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
-        """Objective on a batch from :class:`probe.segments.SegmentBatcher`."""
+        """Objective on a batch from :class:`probe.data.segments.SegmentBatcher`."""
         z = self.phi(batch["s"], batch["g"])
         if self.contrastive:
             return info_nce(z, self.psi(batch["a"]), self.tau)
@@ -92,10 +92,10 @@ class Method(nn.Module):
 
 
 def build_method(name: str, obs_dim: int, action_dim: int, cfg: dict, *, window_len: int) -> Method:
-    """Build a method for observation/action sizes and a config (see probe.config).
+    """Build a method for observation/action sizes and a config (see probe.config.defaults).
 
-    ``window_len``: actions per segment window, :attr:`probe.segments.SegmentIndex.window_len`
-    of the index the method trains on (``probe.segments.window_len(k, stride)`` when a saved
+    ``window_len``: actions per segment window, :attr:`probe.data.segments.SegmentIndex.window_len`
+    of the index the method trains on (``probe.data.segments.window_len(k, stride)`` when a saved
     run is rebuilt without its data); single-action methods see the first action only.
     """
     window = 1 if name.startswith("single-action") else int(window_len)

@@ -19,9 +19,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 RUNS = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "runs" / "r1" / "rooms5"
-from probe import rooms  # noqa: E402
-from probe.runs import load_agent  # noqa: E402
-from probe.local_agent import load_local_agent  # noqa: E402
+from probe.envs import rooms  # noqa: E402
+from probe.training.runs import load_agent  # noqa: E402
+from probe.analysis.rooms.local_agent import load_local_agent  # noqa: E402
 
 world = rooms.Rooms(5, 5)
 cells = rooms.free_cells()
@@ -38,7 +38,7 @@ def direction(a: np.ndarray) -> np.ndarray:
 
 
 def shortest(s_local, g_local, action, origin) -> bool:
-    """Whether ``action``, executed by the world's own dynamics (:meth:`probe.rooms.Rooms.step`) from local cell
+    """Whether ``action``, executed by the world's own dynamics (:meth:`probe.envs.rooms.Rooms.step`) from local cell
     ``s_local`` of the room at ``origin``, lowers the BFS distance to local goal ``g_local``."""
     s, g = np.asarray(s_local) + origin, np.asarray(g_local) + origin
     dist = world._distances((int(g[0]), int(g[1])))

@@ -15,10 +15,10 @@ fi
 mkdir -p "$main/runs/studies"
 # The current code checks first: a dataset regenerated on another CPU has another sha256, and the
 # frozen sweep would then retrain and overwrite the committed trials; `--dry-run` refuses instead.
-(cd "$main" && "$main/.venv/bin/python" -m probe.cli sweep studies/s2-hiql100-carl.toml --dry-run)
+(cd "$main" && "$main/.venv/bin/python" -m probe sweep studies/s2-hiql100-carl.toml --dry-run)
 cd "$frozen"
 export PYTHONPATH="$frozen" MUJOCO_GL=egl
 # S1 finished on 2026-12-16 (16/16, committed). It is not rerun here: on another CPU the regenerated
 # dataset differs bit-for-bit, every trial key changes, and the frozen code (which predates the
 # sweep's refusal to overwrite committed results) would retrain S1 and overwrite its trials.
-"$main/.venv/bin/python" -m probe.cli sweep studies/s2-hiql100-carl.toml --workers 2 >> runs/studies/s2.log 2>&1
+"$main/.venv/bin/python" -m probe sweep studies/s2-hiql100-carl.toml --workers 2 >> runs/studies/s2.log 2>&1

@@ -4,7 +4,7 @@
 """
 import json, sys
 
-from probe import umap_seeds
+from probe.analysis.umap import seeds as umap_seeds
 
 m = json.load(open(sys.argv[1]))
 ref = sys.argv[2] if len(sys.argv) > 2 else "carl"

@@ -35,7 +35,7 @@ def _isolated_data_dirs(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tiny_pointmaze(tmp_path_factory) -> Path:
     """Train file of a tiny pointmaze dataset made by the real generator (val file beside it)."""
-    from probe.generate import run_generator
+    from probe.data.generate import run_generator
 
     out = tmp_path_factory.mktemp("pointmaze")
     paths = run_generator("pointmaze-medium-navigate-v0", out, seed=0, episodes=TINY_EPISODES,
@@ -46,7 +46,7 @@ def tiny_pointmaze(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def tiny_runs(tmp_path_factory, tiny_pointmaze) -> Path:
     """A runs directory with all four methods trained briefly on the tiny dataset (k = 10)."""
-    from probe.cli import main
+    from probe.cli.main import main
 
     out = tmp_path_factory.mktemp("runs")
     rc = main(["train-ablations", "--dataset", str(tiny_pointmaze), "--steps", str(TINY_STEPS),

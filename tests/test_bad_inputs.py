@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 import torch
 
-from probe.cli import main
-from probe import io as pio
+from probe.cli.main import main
+from probe.core import io as pio
 
 ROOT = Path(__file__).resolve().parent.parent
 NAME = "pointmaze-medium-navigate-v0"
@@ -43,7 +43,7 @@ FAST = dict(checkpoint_interval=20, eval_interval=20, phi_hidden=(32,), psi_hidd
 _FAST_MAIN = ("import sys; from probe import config; "
               "[d.update({k: v for k, v in %r.items() if k in d or k in ('phi_hidden', 'rep_dim')}) "
               "for d in (config.COMMON, config.HIQL_COMMON)]; "
-              "from probe.cli import main; sys.exit(main(sys.argv[1:]))")
+              "from probe.cli.main import main; sys.exit(main(sys.argv[1:]))")
 
 
 
@@ -51,7 +51,7 @@ _FAST_MAIN = ("import sys; from probe import config; "
 def fast():
     """The FAST settings in this process for the whole module (what the child processes run with):
     small checkpoints to hash, quick steps."""
-    from probe import config
+    from probe.config import defaults as config
 
     with pytest.MonkeyPatch.context() as mp:
         for d in (config.COMMON, config.HIQL_COMMON):
@@ -295,7 +295,7 @@ class _Payload:
 
 def craft(case: str, good: Path, other: Path, marker: Path) -> None:
     """Replace checkpoint ``good`` by the crafted checkpoint of ``case`` (``other``: another method's)."""
-    from probe.runs import load_checkpoint, save_checkpoint
+    from probe.training.runs import load_checkpoint, save_checkpoint
 
     raw = good.read_bytes()
     ck = load_checkpoint(good)
@@ -405,8 +405,8 @@ def test_stale_temp_file_of_a_killed_write_is_removed(small, tmp_path):
 
 def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path):
     """An embedding cache full of NaN, or of another width, is recomputed even when its key matches."""
-    from probe import datasets
-    from probe.embed import run_embeddings
+    from probe.data import datasets
+    from probe.analysis.embed import run_embeddings
 
     import shutil
 
@@ -426,9 +426,9 @@ def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path
 
 def test_a_run_whose_loss_turns_nan_stops_and_keeps_its_last_good_checkpoint(tmp_path, capsys):
     """fit checks the logged window means (no per-step sync): the run stops with one line, exit 2."""
-    from probe.errors import ProbeError
-    from probe.runs import load_checkpoint
-    from probe.train import TRAIN_LOG_INTERVAL, fit
+    from probe.core.errors import ProbeError
+    from probe.training.runs import load_checkpoint
+    from probe.training.loop import TRAIN_LOG_INTERVAL, fit
 
     class Toy(torch.nn.Module):
         def __init__(self):
@@ -662,7 +662,7 @@ def _interrupt_after_checkpoint(argv: list[str], ckpt: Path, sig: int) -> subpro
 @pytest.mark.parametrize("sig", (signal.SIGKILL, signal.SIGINT), ids=("SIGKILL", "SIGINT"))
 def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, sig):
     """Interrupted after its first checkpoint (step 20), then the same command again: equal to an uninterrupted run."""
-    from probe.runs import load_checkpoint
+    from probe.training.runs import load_checkpoint
 
     argv = ["train-ablations", "--dataset", str(small["data"]), "--methods", "single-action-idm", "--steps", "300",
             "--batch-size", "8", "--k", "5", "--jobs", "1", "--no-progress"]
@@ -684,7 +684,7 @@ def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, si
 
 def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
     """SIGINT after probe train's first checkpoint, then the same command: equal to an uninterrupted run."""
-    from probe.runs import load_checkpoint
+    from probe.training.runs import load_checkpoint
 
     argv = ["train", "--dataset", str(small["data"]), "--agent", "hgcbc", "--steps", "200", "--batch-size", "8",
             "--no-progress"]
@@ -762,18 +762,18 @@ def test_duplicate_methods_train_one_directory_once(capsys, tmp_path, small):
 
 
 def test_jobs_workers_die_with_their_parent(tmp_path, monkeypatch):
-    """--jobs N spawn workers run probe.runs.die_with_parent in their initializer: SIGKILL to the
+    """--jobs N spawn workers run probe.training.runs.die_with_parent in their initializer: SIGKILL to the
     parent kills them too (checked on a child that calls it, then on its parent's death)."""
-    from probe import method_runs
+    from probe.training import launch as method_runs
 
     called = []
-    monkeypatch.setattr("probe.runs.die_with_parent", lambda: called.append(True))
+    monkeypatch.setattr("probe.training.runs.die_with_parent", lambda: called.append(True))
     method_runs._worker_init(1)
     assert called == [True]
     pid_file = tmp_path / "child.pid"
     code = ("import os, sys, time\n"
             "if os.fork() == 0:\n"
-            "    from probe.runs import die_with_parent\n"
+            "    from probe.training.runs import die_with_parent\n"
             "    die_with_parent()\n"
             f"    open({str(pid_file)!r}, 'w').write(str(os.getpid()))\n"
             "    time.sleep(60)\n"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from probe import behaviours as B
+from probe.data import behaviours as B
 
 T = 40
 DT = 0.025

@@ -13,10 +13,10 @@ import shutil
 import pytest
 import torch
 
-from probe import envs
-from probe.cli import main
-from probe.errors import ProbeError
-from probe.runs import load_checkpoint
+from probe.envs import ids as envs
+from probe.cli.main import main
+from probe.core.errors import ProbeError
+from probe.training.runs import load_checkpoint
 
 HUMANOID = "humanoidmaze-medium-navigate-v0"
 
@@ -112,7 +112,7 @@ def test_env_id_from_a_run_config_must_be_a_known_ogbench_id(tmp_path, tiny_poin
                  "--batch-size", "16", "--no-progress"]) == 0
     run = out / name / "hgcbc" / "seed0"
     ckpt = load_checkpoint(run / "checkpoint.pt")
-    from probe.runs import save_checkpoint
+    from probe.training.runs import save_checkpoint
 
     save_checkpoint(run / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"],
                     dict(ckpt["config"], env_name="this:Zen-v0"))

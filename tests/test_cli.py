@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from probe.cli import main
-from probe.runs import load_checkpoint, read_metrics
-from probe import io as pio
+from probe.cli.main import main
+from probe.training.runs import load_checkpoint, read_metrics
+from probe.core import io as pio
 
 TINY = ["--steps", "20", "--batch-size", "32", "--k", "10", "--no-progress"]
 
@@ -22,7 +22,7 @@ def run_err(capsys, argv):
 
 
 def test_help_lists_every_subcommand():
-    out = subprocess.run([sys.executable, "-m", "probe.cli", "--help"], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run([sys.executable, "-m", "probe", "--help"], capture_output=True, text=True, check=True).stdout
     for command in ("data", "train-ablations"):
         assert command in out
 

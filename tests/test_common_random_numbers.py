@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from models.agents import build_agent
-from probe import config, datasets
-from probe.goal_sampling import AgentBatcher, aux_stream
+from support import build_agent
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.data.goal_sampling import AgentBatcher, aux_stream
 
 HIQL_KEYS = ("observations", "next_observations", "actions", "value_goals", "low_goals", "high_goals",
              "high_targets", "rewards", "masks")
@@ -60,7 +61,7 @@ def test_auxiliary_draws_do_not_change_the_hiql_batches(tiny_pointmaze):
 def test_probe_train_rep_dim_trains_the_matched_control_into_its_own_directory(tmp_path, tiny_pointmaze):
     import json
 
-    from probe.cli import main
+    from probe.cli.main import main
 
     out = tmp_path / "runs"
     assert main(["train", "--agent", "hiql", "--rep-dim", "100", "--dataset", str(tiny_pointmaze), "--steps", "2",

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe import data_filter, datasets
-from probe.errors import ProbeError
+from probe.data import filters as data_filter
+from probe.data import datasets
+from probe.core.errors import ProbeError
 
 
 def test_chunk_bounds_cut_each_trajectory_into_consecutive_chunks():
@@ -77,7 +78,7 @@ def test_apply_mask_ends_a_trajectory_at_every_gap():
 
 
 def test_filtered_file_loads_and_trains_as_its_source(tiny_pointmaze, tmp_path):
-    from probe.run_config import build_run_config, resolve_run_dataset
+    from probe.training.run_config import build_run_config, resolve_run_dataset
 
     result = data_filter.filter_dataset(dataset=tiny_pointmaze, kind="imbalance", percent=100, seed=0, chunk=10,
                                         out=tmp_path)
@@ -115,7 +116,7 @@ def test_filtered_file_loads_and_trains_as_its_source(tiny_pointmaze, tmp_path):
 
 
 def test_data_filter_command(tiny_pointmaze, tmp_path, capsys):
-    from probe.cli import main
+    from probe.cli.main import main
 
     assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--coverage", "50", "--chunk", "10",
                  "--out", str(tmp_path)]) == 0
@@ -132,7 +133,7 @@ def test_data_filter_command(tiny_pointmaze, tmp_path, capsys):
 
 
 def test_first_trajectories_keeps_whole_trajectories_and_the_source_val(tiny_pointmaze, tmp_path, capsys):
-    from probe.cli import main
+    from probe.cli.main import main
 
     with np.load(tiny_pointmaze, allow_pickle=False) as raw:
         src = {key: raw[key] for key in raw.files}

@@ -1,8 +1,8 @@
-"""--device auto|cpu|cuda (probe.devices) and, where CUDA is present, training on it.
+"""--device auto|cpu|cuda (probe.core.devices) and, where CUDA is present, training on it.
 
 The CUDA tests are skipped on a machine without CUDA (this project's CPU machines and CI);
 bench/device_check.sh runs them on a GPU machine. Tolerance of CPU vs CUDA losses: the
-CUDA run uses TF32 matmuls (10-bit mantissa, probe.devices.prepare) and other kernels,
+CUDA run uses TF32 matmuls (10-bit mantissa, probe.core.devices.prepare) and other kernels,
 so the losses of the first three steps agree to 5e-2 relative, not bit for bit (HIQL's AWR
 weights exp(α·A) amplify a TF32 rounding of A by α ≈ 3-10).
 """
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import torch
 
-from probe import config
-from probe.devices import resolve_device, to_device
-from probe.errors import ProbeError
+from probe.config import defaults as config
+from probe.core.devices import resolve_device, to_device
+from probe.core.errors import ProbeError
 from test_vectorize import tiny_data
 
 CUDA = torch.cuda.is_available()
@@ -40,7 +40,7 @@ def test_unknown_device_is_refused():
 def test_cuda_without_cuda_is_one_line_exit_2(tmp_path):
     with pytest.raises(ProbeError, match="no CUDA device"):
         resolve_device("cuda")
-    out = subprocess.run([sys.executable, "-m", "probe.cli", "train", "--device", "cuda", "--out", str(tmp_path / "r")],
+    out = subprocess.run([sys.executable, "-m", "probe", "train", "--device", "cuda", "--out", str(tmp_path / "r")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "no CUDA device is available" in out.stderr
@@ -56,11 +56,11 @@ def test_to_device_on_cpu_shares_the_array_values():
 def _losses(device: str, kind: str, steps: int = 5) -> list[float]:
     """Losses of ``steps`` training steps of CARL (kind 'carl') or HIQL+CARL (kind 'hiql+carl') on ``device``."""
     from models import build_method
-    from models.agents import build_agent
-    from probe.devices import prepare
-    from probe.goal_sampling import AgentBatcher, aux_stream
-    from probe.segments import SegmentBatcher, SegmentIndex
-    from probe.train import make_optimizer
+    from support import build_agent
+    from probe.core.devices import prepare
+    from probe.data.goal_sampling import AgentBatcher, aux_stream
+    from probe.data.segments import SegmentBatcher, SegmentIndex
+    from probe.training.loop import make_optimizer
 
     prepare(device)
     data = tiny_data(6, 40)
@@ -114,9 +114,9 @@ def test_a_cuda_training_step_never_syncs_the_host(kind):
 
 def _steps_without_reading(device: str, kind: str) -> None:
     """A few training steps whose results are never read on the host."""
-    from models.agents import build_agent
-    from probe.goal_sampling import AgentBatcher, aux_stream
-    from probe.train import make_optimizer
+    from support import build_agent
+    from probe.data.goal_sampling import AgentBatcher, aux_stream
+    from probe.training.loop import make_optimizer
 
     base = "hiql+carl" if kind != "carl" else "hgcbc+carl"
     cfg = dict(config.agent_config(base, "pointmaze-medium-navigate-v0"), k=5, batch_size=32, seed=0)
@@ -135,8 +135,8 @@ def _steps_without_reading(device: str, kind: str) -> None:
 
 @needs_cuda
 def test_fit_trains_a_run_on_cuda_that_loads_on_cpu(tmp_path):
-    from probe.runs import load_method
-    from probe.train import train_method
+    from probe.training.runs import load_method
+    from probe.training.loop import train_method
 
     data = tiny_data(6, 40)
     cfg = dict(config.config_for("pointmaze"), k=5, batch_size=32, steps=60, eval_interval=30, eval_batches=2,

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import torch
 
-from models.agents import build_agent
-from probe import config
-from probe.cli import main
-from probe.evaluate import evaluate, make_env, run_episode
+from support import build_agent
+from probe.config import defaults as config
+from probe.cli.main import main
+from probe.evaluation.evaluate import evaluate, make_env, run_episode
 
 
 class OraclePolicy:

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from probe.cli import main
-from probe.datasets import val_path_for
-from probe.subgoal_decode import decode_subgoals, load_waypoints
-from probe.runs import load_agent
+from probe.cli.main import main
+from probe.data.datasets import val_path_for
+from probe.evaluation.subgoal_decode import decode_subgoals, load_waypoints
+from probe.training.runs import load_agent
 from viz.eval_video import frames_per_episode
 from viz.render import count_frames
-from probe.maze import maze_geometry
+from probe.envs.maze import maze_geometry
 from viz.rerun_eval import episode_entity, read_eval_recording
 
 DECODE_EVERY = 25
@@ -67,7 +67,7 @@ def test_recording_holds_maze_path_and_decoded_subgoals(recorded):
     assert len(states) == T + 1 and T == result["tasks"][0]["mean_length"]
     ents = read_eval_recording(run / "eval.rrd")
 
-    from probe.evaluate import make_env
+    from probe.evaluation.evaluate import make_env
 
     env = make_env("pointmaze-medium-v0")
     maze = maze_geometry(env)

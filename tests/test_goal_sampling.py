@@ -7,9 +7,10 @@ import ogbench
 import pytest
 import torch
 
-from probe import config, datasets
-from probe.errors import ProbeError
-from probe.goal_sampling import AgentBatcher, HGCSampler
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.core.errors import ProbeError
+from probe.data.goal_sampling import AgentBatcher, HGCSampler
 
 N = 200_000  # draws per proportion check: 4 sigma of a proportion is < 0.005
 
@@ -215,7 +216,7 @@ def test_no_auxiliary_part_without_segments(cfg):
 @pytest.mark.parametrize("agent", ["hiql+carl", "hiql+multi-action-idm", "hiql+single-action-carl"])
 def test_agent_auxiliary_window_matches_the_batches(agent):
     """The agent's ψ/ξ, sized by window_len(k, stride), takes the AgentBatcher's windows (stride 4)."""
-    from models.agents import build_agent
+    from support import build_agent
 
     cfg = dict(config.agent_config(agent, "humanoidmaze-medium-navigate-v0"), k=8, subgoal_steps=8,
                actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), head_hidden=(16,))
@@ -261,7 +262,7 @@ def test_configs_have_no_dead_keys_and_share_one_base():
 
 
 def test_agent_run_config_records_the_batch_size(tmp_path, data):
-    from probe.train import train_agent
+    from probe.training.loop import train_agent
 
     cfg = dict(config.agent_config("hiql+carl", "pointmaze-medium-navigate-v0"), k=10, subgoal_steps=10, steps=1,
                actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), batch_size=8, eval_interval=1, checkpoint_interval=1, dataset="tiny", dataset_sha256="x", seed=0)

@@ -6,13 +6,14 @@ import math
 import pytest
 import torch
 
-from models.agents import build_agent
+from support import build_agent
 from models.agents.common import GaussianActor, awr_weights, expectile_loss, length_normalize
 from models.objectives import info_nce
-from probe import config, datasets
-from probe.runs import load_agent, load_checkpoint, load_encoder, load_method
-from probe.train import train_agent
-from probe import io as pio
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.training.runs import load_agent, load_checkpoint, load_encoder, load_method
+from probe.training.loop import train_agent
+from probe.core import io as pio
 
 OBS, ACT, B = 2, 2, 5
 
@@ -194,7 +195,7 @@ def test_act_samples_on_the_models_device():
 
 
 def test_losses_return_detached_tensors():
-    """No .item() inside a step: every info value is a 0-d tensor without a graph (probe.train converts them)."""
+    """No .item() inside a step: every info value is a 0-d tensor without a graph (probe.training.loop converts them)."""
     for name in ("hiql+carl", "hiql+multi-action-idm", "hgcbc+carl"):
         agent = _agent(name)
         b = _batch(5, aux_window=1 if agent.single else 3)

@@ -11,10 +11,10 @@ import numpy as np
 import ogbench
 import pytest
 
-from probe import datasets
-from probe.errors import ProbeError
-from probe.generate import humanoid as H
-from probe import io as pio
+from probe.data import datasets
+from probe.core.errors import ProbeError
+from probe.data.generate import humanoid as H
+from probe.core import io as pio
 
 NAME = "humanoidmaze-medium-navigate-v0"
 TINY = dict(samples=6, iterations=1, horizon=8)
@@ -78,7 +78,7 @@ def test_recorded_actions_reproduce_next_qpos(tiny):
 
 
 def _generate_cmd(out):
-    code = (f"import pathlib; from probe.generate.humanoid import generate; "
+    code = (f"import pathlib; from probe.data.generate.humanoid import generate; "
             f"generate({NAME!r}, pathlib.Path({str(out)!r}), seed=5, episodes=2, episode_steps={STEPS}, "
             f"workers=1, progress=False, planner={TINY!r})")
     return [sys.executable, "-c", code]

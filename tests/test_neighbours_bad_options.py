@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import hashlib
 
-from probe.cli import main
+from probe.cli.main import main
 
 
 def snapshot(root) -> dict:

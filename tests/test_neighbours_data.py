@@ -64,7 +64,7 @@ def tiny_humanoid_runs(tmp_path_factory) -> Path:
     if "runs" not in _CACHE:
         import torch
 
-        from probe.cli import main
+        from probe.cli.main import main
 
         path = tiny_humanoid_file(tmp_path_factory)
         out = tmp_path_factory.mktemp("humanoid-runs")

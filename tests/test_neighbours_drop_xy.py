@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from probe import config, drop_xy
-from probe.errors import ProbeError
+from probe.config import defaults as config
+from models import input_mask
+from probe.envs.ids import check_xy_family
+from probe.core.errors import ProbeError
 
 
 def _cfg(**extra):
@@ -18,7 +20,7 @@ def _cfg(**extra):
 
 def test_zero_xy_zeroes_the_first_two_columns_only():
     x = torch.arange(12, dtype=torch.float32).reshape(3, 4) + 1
-    z = drop_xy.zero_xy(x)
+    z = input_mask.zero_xy(x)
     assert z[:, :2].abs().sum() == 0 and torch.equal(z[:, 2:], x[:, 2:])
     assert x[:, :2].abs().sum() > 0  # the input is not modified
 
@@ -38,7 +40,7 @@ def test_phi_ignores_xy_with_the_key_and_sees_it_without():
     assert not torch.allclose(plain.embed(s, g), plain.embed(moved_s, moved_g))
     # same parameters, same keys: only the inputs' (x, y) differ, so zeroed inputs agree
     assert list(masked.state_dict()) == list(plain.state_dict())
-    zs, zg = drop_xy.zero_xy(s), drop_xy.zero_xy(g)
+    zs, zg = input_mask.zero_xy(s), input_mask.zero_xy(g)
     torch.testing.assert_close(masked.embed(s, g), plain.embed(zs, zg))
     # the first layer's weights on (x, y) get no gradient
     loss, _ = masked.loss({"s": s, "g": g, "a": torch.randn(6, 25 * 21)})
@@ -49,8 +51,8 @@ def test_phi_ignores_xy_with_the_key_and_sees_it_without():
 
 def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
     """A run trained with drop_xy reloads with the mask, and is not resumed without the key."""
-    from probe.runs import load_method
-    from probe.train import train_method
+    from probe.training.runs import load_method
+    from probe.training.loop import train_method
 
     rng = np.random.default_rng(0)
     n = 200
@@ -75,15 +77,15 @@ def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
 
 
 def test_drop_xy_needs_a_maze_family():
-    drop_xy.check_family("humanoidmaze")
+    check_xy_family("humanoidmaze")
     with pytest.raises(ProbeError, match="maze"):
-        drop_xy.check_family("cube")
+        check_xy_family("cube")
 
 
 @pytest.mark.parametrize("vectorize", [False, True])
 def test_train_ablations_drop_xy_trains_its_own_runs(tmp_path, tiny_pointmaze, vectorize):
-    from probe.cli import main
-    from probe.runs import load_method
+    from probe.cli.main import main
+    from probe.training.runs import load_method
 
     out = tmp_path / "runs"
     argv = ["train-ablations", "--dataset", str(tiny_pointmaze), "--methods", "carl", "--steps", "20",

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe import behaviours, labels
-from probe.errors import ProbeError
-from probe.segments import SegmentIndex
+from probe.data import behaviours
+from probe.analysis.neighbours import labels
+from probe.core.errors import ProbeError
+from probe.data.segments import SegmentIndex
 
 DT = 0.025
 T = 41  # states per hand-made trajectory; k = T - 1 covers it whole

@@ -11,15 +11,15 @@ import pytest
 
 from test_neighbours_data import TINY_K
 
-from probe import datasets
-from probe.cli import main
-from probe.segments import SegmentIndex
-from probe import io as pio
+from probe.data import datasets
+from probe.cli.main import main
+from probe.data.segments import SegmentIndex
+from probe.core import io as pio
 
 
 @pytest.fixture(scope="module")
 def qpos_window(humanoid_file):
-    from probe.neighbours import segment_qpos
+    from probe.analysis.neighbours.search import segment_qpos
 
     data = datasets.load_dataset(humanoid_file)
     return segment_qpos(data["qpos"], 5, 5 + TINY_K)
@@ -138,7 +138,7 @@ def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, q
 
 def _spread_groups(data, n=7, steps=40):
     """One method with n humanoids from far-apart windows of the tiny file, centred at their starts."""
-    from probe.neighbours import segment_qpos
+    from probe.analysis.neighbours.search import segment_qpos
     from viz.rerun_humanoid import neighbour_color
 
     starts = np.linspace(0, len(data["qpos"]) - steps - 2, n).astype(int)
@@ -209,7 +209,7 @@ def test_mp4_frame_count(tmp_path, qpos_window):
 def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, humanoid_runs):
     import shutil
 
-    from probe import embed
+    from probe.analysis import embed
 
     data = datasets.load_dataset(humanoid_file)
     sha = pio.sha256_file(humanoid_file)
@@ -222,7 +222,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     emb2, info2, _ = embed.run_embeddings(run, data, sha, progress=False)
     assert info2["cached"] and np.array_equal(emb, emb2)
     # the embedding is phi(s_t, s_{t+k}) with the goal cut at trajectory ends
-    from probe.runs import load_checkpoint, load_method, save_checkpoint
+    from probe.training.runs import load_checkpoint, load_method, save_checkpoint
     import torch
 
     model, _ = load_method(run)
@@ -344,7 +344,7 @@ def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
 def test_random_config_copies_the_runs_architecture():
     """The random baseline's config: the run's architecture, k, stride and τ over the family defaults;
     nothing else of the run (its seed, lr, method) and the defaults alone when there is no run."""
-    from probe.embed import random_config
+    from probe.analysis.embed import random_config
 
     family = {"k": 100, "stride": 4, "tau": 0.1, "rep_dim": 100, "phi_hidden": (512, 512), "lr": 3e-4}
     run = {"k": 16, "rep_dim": 8, "phi_hidden": [32], "layer_norm": False, "lr": 1.0, "seed": 7, "method": "carl"}
@@ -357,9 +357,10 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
     """A CARL run with a small φ (rep_dim 8, hidden 32): neighbours' random encoder embeds with the same
     widths (the family default rep_dim is 100), as probe umap's does."""
     from models import build_method
-    from probe import config, neighbours
-    from probe.runs import jsonable_config, save_checkpoint
-    from probe.segments import window_len
+    from probe.config import defaults as config
+    from probe.analysis.neighbours import search as neighbours
+    from probe.training.runs import jsonable_config, save_checkpoint
+    from probe.data.segments import window_len
 
     data = datasets.load_dataset(humanoid_file)
     sha = pio.sha256_file(humanoid_file)
@@ -383,7 +384,7 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
 def test_truncated_windows_are_marked(humanoid_file):
     """A window that runs past its trajectory's end is marked in the facts, the mp4 caption and the
     grid label; a full one is not."""
-    from probe.replay import caption, window_facts, window_qpos
+    from probe.analysis.neighbours.replay import caption, window_facts, window_qpos
     from viz.rerun_humanoid import grid_label
 
     data = datasets.load_dataset(humanoid_file)
@@ -406,7 +407,7 @@ def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_ou
     """Every neighbour in neighbours.json says whether its window is truncated (t + k past its
     trajectory's end) and how many states it holds; --full-windows matches full windows only
     (written to its own ``dest``)."""
-    from probe.neighbours import find_neighbours
+    from probe.analysis.neighbours.search import find_neighbours
 
     data = datasets.load_dataset(humanoid_file)
     index = SegmentIndex(data, TINY_K, 1)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe import neighbours as nb
-from probe.errors import ProbeError
+from probe.analysis.neighbours import search as nb
+from probe.core.errors import ProbeError
 
 
 def brute_force(emb: np.ndarray, ref: int, bin_size: int, top: int) -> list[tuple[int, float]]:

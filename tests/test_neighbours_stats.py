@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe import neighbour_stats as ns
+from probe.analysis.neighbours import stats as ns
 
 
 def test_clustered_bootstrap_on_a_hand_made_example():
@@ -70,8 +70,8 @@ def test_agreement_excludes_leaked_neighbours():
     """label_statistics on constructed labels: the reference (row 10) has neighbours 12
     (overlap, labelled), 3 (same trajectory, labelled), 25 (clean, labelled), 30 (clean, not
     labelled): agreement 1/2, not 3/4; 2 of its 4 neighbours excluded, 1 of them overlapping."""
-    from probe.labels import LABELS, SegmentLabels
-    from probe.neighbours import label_statistics
+    from probe.analysis.neighbours.labels import LABELS, SegmentLabels
+    from probe.analysis.neighbours.search import label_statistics
 
     starts = np.arange(40)
     ends = np.where(starts < 20, 19, 39)
@@ -154,7 +154,8 @@ def test_oracle_on_a_constructed_motion():
     heading frame is 0.25 m backward (forward = -0.25) and 0 to the left; the head is at 1.3 +
     0.19 at every boundary; no heading change. A second segment turns left by π/2 over its
     window while standing still: heading change π/8 per part."""
-    from probe import behaviours, oracle
+    from probe.data import behaviours
+    from probe.analysis.neighbours import oracle
 
     T = 101
     qpos = np.zeros((2 * T, 28))
@@ -179,8 +180,8 @@ def test_oracle_on_a_constructed_motion():
 def test_oracle_finds_the_backward_walk_and_random_does_not():
     """On constructed windows (backward walks and forward walks, alternating trajectories), the
     oracle's nearest neighbour of a backward walk is a backward walk."""
-    from probe import neighbours as nb
-    from probe import oracle
+    from probe.analysis.neighbours import search as nb
+    from probe.analysis.neighbours import oracle
 
     rng = np.random.default_rng(0)
     T, n = 101, 8
@@ -202,7 +203,7 @@ def test_oracle_finds_the_backward_walk_and_random_does_not():
 
 
 def test_interval_text():
-    from probe.neighbour_stats import interval_text
+    from probe.analysis.neighbours.stats import interval_text
 
     assert interval_text({"estimate": 0.0271, "low": 0.0129, "high": 0.0431}) == "+0.027 [+0.013, +0.043]"
     assert interval_text({"estimate": 0.231, "low": 0.215, "high": 0.249}, signed=False) == "0.231 [0.215, 0.249]"

@@ -39,7 +39,7 @@ def test_notebook_runs_top_to_bottom(tmp_path_factory, monkeypatch):
     if n1.exists():
         import json
 
-        from probe.neighbour_stats import interval_text
+        from probe.analysis.neighbours.stats import interval_text
 
         for setting, r in json.loads(n1.read_text()).items():
             if isinstance(r, dict) and "agreement" in r:

@@ -28,7 +28,7 @@ def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkey
     # the secondary arms: each committed result read by the same rule, or a plain "not run yet"
     import json
 
-    from probe import umap_seeds
+    from probe.analysis.umap import seeds as umap_seeds
 
     for label, folder, reference in (("co-trained", "u1-umap-cotrained", "hiql+carl"),
                                      ("batch 1024", "u1-umap-carl-b1024", "carl-b1024")):

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from models import TRAINED_METHODS, build_method, info_nce
-from probe import config
-from probe.segments import window_len
+from probe.config import defaults as config
+from probe.data.segments import window_len
 
 
 def test_info_nce_matches_hand_computation():
@@ -49,7 +49,7 @@ def test_info_nce_logits_are_fp32_under_bf16_autocast():
 
 
 def test_losses_return_detached_tensors():
-    """No .item() inside a step: info holds 0-d tensors without a graph (probe.train converts them when it logs)."""
+    """No .item() inside a step: info holds 0-d tensors without a graph (probe.training.loop converts them when it logs)."""
     cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(8,), psi_hidden=(8,), head_hidden=(8,), rep_dim=4)
     for method in TRAINED_METHODS:
         model = build_method(method, 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
@@ -98,7 +98,7 @@ def test_random_encoder_has_no_objective():
 @pytest.mark.parametrize(("k", "stride"), [(8, 4), (6, 1)])
 def test_build_method_window_is_the_index_window(method, k, stride):
     """ψ's input / ξ's output width is SegmentIndex.window_len × action_dim (1 × for single-action)."""
-    from probe.segments import SegmentBatcher, SegmentIndex
+    from probe.data.segments import SegmentBatcher, SegmentIndex
 
     n, act = 40, 3
     valids = np.ones(n, np.float32)

@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 
-from probe import datasets
-from probe.generate import pointmaze
-from probe.maze import maze_cells
-from probe import io as pio
+from probe.data import datasets
+from probe.data.generate import pointmaze
+from probe.envs.maze import maze_cells
+from probe.core import io as pio
 
 
 def test_actions_are_clipped_oracle_directions_plus_noise_and_goals_renew():
@@ -54,7 +54,7 @@ def test_generate_writes_train_val_and_metadata(tiny_pointmaze):
 
 
 def test_same_seed_same_file(tmp_path, tiny_pointmaze):
-    from probe.generate import run_generator
+    from probe.data.generate import run_generator
 
     again = run_generator("pointmaze-medium-navigate-v0", tmp_path, seed=0, episodes=6, episode_steps=300, progress=False)
     assert pio.sha256_file(again[0]) == pio.sha256_file(tiny_pointmaze)

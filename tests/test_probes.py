@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe import probe_metrics, probe_sets
-from probe.errors import ProbeError
-from probe.maze import Maze, maze_cells
-from probe.probe_sets import CLEARANCE_FRAC, DIRECTION_VECTORS, PATH_STEP_FRAC
-from probe.segments import SegmentIndex
+from probe.analysis.umap import metrics as probe_metrics
+from probe.analysis.umap import probe_sets
+from probe.core.errors import ProbeError
+from probe.envs.maze import Maze, maze_cells
+from probe.analysis.umap.probe_sets import CLEARANCE_FRAC, DIRECTION_VECTORS, PATH_STEP_FRAC
+from probe.data.segments import SegmentIndex
 
 # An open 10x10 room (walls on the border) plus one wall cell at (3, 3); unit 2, cell (1, 1) at xy (0, 0).
 OPEN = np.ones((12, 12), dtype=int)
@@ -107,10 +108,10 @@ def test_dataset_probe_rules_on_hand_built_segments():
     index = SegmentIndex(data, k)
     probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, k, ROOM, 40,
                                  np.random.default_rng(0))
-    assert len(probe) == 160 and np.bincount(probe.labels).tolist() == [40] * 4
+    assert len(probe) == 160 and np.bincount(probe.analysis.neighbours.labels).tolist() == [40] * 4
     d = probe.displacement
     length = np.linalg.norm(d, axis=1)
-    cos = (d * DIRECTION_VECTORS[probe.labels]).sum(1) / length
+    cos = (d * DIRECTION_VECTORS[probe.analysis.neighbours.labels]).sum(1) / length
     assert (cos >= np.cos(np.deg2rad(15)) - 1e-6).all()
     assert (length >= probe.info["min_length"] - 1e-6).all()
     assert probe.info["min_length"] == pytest.approx(0.5 * probe.info["median_length_all_windows"])
@@ -131,7 +132,7 @@ def test_dataset_probe_balances_to_the_shortest_direction():
     index = SegmentIndex(data, 10)
     probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, 10, ROOM, 10_000,
                                  np.random.default_rng(0))
-    counts = np.bincount(probe.labels)
+    counts = np.bincount(probe.analysis.neighbours.labels)
     assert len(set(counts.tolist())) == 1 and counts[0] < 10_000
     assert probe.info["warnings"] and "per direction" in probe.info["warnings"][0]
 
@@ -143,8 +144,8 @@ def test_fixed_probe_goals_and_free_paths():
     index = SegmentIndex(data, 10)
     L = 1.5
     probe = probe_sets.fixed_probe(obs, index.starts, L, ROOM, 30, np.random.default_rng(1))
-    assert np.bincount(probe.labels).tolist() == [30] * 4
-    np.testing.assert_allclose(probe.displacement, DIRECTION_VECTORS[probe.labels] * L, atol=1e-5)
+    assert np.bincount(probe.analysis.neighbours.labels).tolist() == [30] * 4
+    np.testing.assert_allclose(probe.displacement, DIRECTION_VECTORS[probe.analysis.neighbours.labels] * L, atol=1e-5)
     np.testing.assert_array_equal(probe.s, obs[probe.start_index])
     assert (probe.goal_index == -1).all()
     frac = np.linspace(0, 1, 200)[None, :, None]
@@ -301,7 +302,7 @@ def test_maze_cell_centres_and_bounds():
 
 def test_separation_metrics_on_planted_clusters():
     """Issue 14's metrics against hand-made cases: a perfect and a shuffled clustering."""
-    from probe import probe_metrics as pm
+    from probe.analysis.umap import metrics as pm
 
     rng = np.random.default_rng(0)
     labels = np.repeat(np.arange(4), 40)
@@ -323,7 +324,7 @@ def test_separation_metrics_on_planted_clusters():
 
 
 def test_far_map_and_position_leakage_by_hand():
-    from probe import probe_metrics as pm
+    from probe.analysis.umap import metrics as pm
 
     # 4 queries, cosine ranks fixed by construction; all pairs allowed
     emb = np.array([[1.0, 0.0], [0.9, 0.1], [0.0, 1.0], [0.1, 0.9]])
@@ -350,7 +351,7 @@ def test_kmeans_ari_by_hand_on_a_planted_partial_clustering():
     [[3,0,0,1],[0,3,0,0],[0,0,3,0],[0,0,0,2]]. Pair counts: Σ C(n_ij, 2) = 3+3+3+0+1 = 10; labels
     row sums 4,3,3,2 -> 6+3+3+1 = 13; groups 3,3,3,3 -> 12; C(12, 2) = 66. Expected = 13·12/66 = 2.3636;
     ARI = (10 − 2.3636) / ((13 + 12)/2 − 2.3636) = 7.6364 / 10.1364 = 0.75336."""
-    from probe import probe_metrics as pm
+    from probe.analysis.umap import metrics as pm
 
     centres = np.eye(4) * 5.0
     group = np.repeat(np.arange(4), 3)
@@ -365,7 +366,7 @@ def test_kmeans_ari_by_hand_on_a_planted_partial_clustering():
 
 def test_embedding_and_seeded_metrics_make_up_cluster_metrics():
     """The split used over UMAP seeds gives exactly the values of cluster_metrics."""
-    from probe import probe_metrics as pm
+    from probe.analysis.umap import metrics as pm
 
     emb, labels, xy = clustered(n_per=30)
     plane = DIRECTION_VECTORS[labels] * 10 + np.random.default_rng(1).normal(0, 0.5, (len(labels), 2))

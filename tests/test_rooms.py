@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from probe import rooms
-from probe.cli import main
+from probe.envs import rooms
+from probe.cli.main import main
 
 
 def test_rooms_are_identical_up_to_translation():
@@ -55,7 +55,7 @@ def test_probe_rooms_tiny_run(tmp_path, capsys):
 def test_floors_on_a_constructed_room():
     """Hand-derived floors in ROOM: +x solves only task 4 ((2,2) -> (6,2)), -y only task 3 ((4,7) -> (4,1),
     straight up through the doorway), -x and +y none; greedy stalls below the wall on tasks 1, 2 and 5."""
-    from probe import rooms
+    from probe.envs import rooms
 
     world = rooms.Rooms(5)
     floors = rooms.floors(world, [1, 2, 3, 4])
@@ -71,7 +71,7 @@ def test_invariance_probe_on_constructed_encoders():
     """φ(s, g) = g − s is translation invariant: cos 1 across rooms. A φ that names only the room
     (one-hot of the room index) gives cos 0 across rooms. A constant φ gives 1 for the same and the
     unrelated pairs alike, which is why the chance level is reported beside it."""
-    from probe.rooms_probes import invariance, local_pairs
+    from probe.analysis.rooms.probes import invariance, local_pairs
 
     world = rooms.Rooms(5)
     s, g = local_pairs()
@@ -92,7 +92,7 @@ def test_oracle_subgoal_on_a_constructed_room():
     ahead is (4, 2). A goal 2 moves away is itself the subgoal. In room 3 the same, translated. The
     policy feeds [s; φ(s, w)] or φ(s, w) to the low actor (a constructed agent whose φ is w − s and whose
     low actor returns its input's last two entries)."""
-    from probe.rooms_probes import oracle_subgoal, oracle_subgoal_policy
+    from probe.analysis.rooms.probes import oracle_subgoal, oracle_subgoal_policy
 
     world = rooms.Rooms(5)
     assert oracle_subgoal(world, np.array([1, 1]), np.array([7, 7]), 4).tolist() == [4, 2]

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from probe.errors import ProbeError
-from probe.segments import SegmentBatcher, SegmentIndex, rows, window_len
+from probe.core.errors import ProbeError
+from probe.data.segments import SegmentBatcher, SegmentIndex, rows, window_len
 
 
 def make_data(lengths, obs_dim=1, act_dim=1):

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import torch
 
-from probe import report
-from probe.errors import ProbeError
-from probe.runs import load_checkpoint
-from probe.sweep_spec import load_spec, parse_seeds
+from probe.experiments import report
+from probe.core.errors import ProbeError
+from probe.training.runs import load_checkpoint
+from probe.experiments.sweep_spec import load_spec, parse_seeds
 
 DATASET = "pointmaze-medium-navigate-v0"
 
@@ -45,7 +45,7 @@ agents = ["hgcbc", "hgcbc+carl"]
 
 
 def _sweep(spec: Path, timeout: float = 600, **popen):
-    return subprocess.Popen([sys.executable, "-m", "probe.cli", "sweep", str(spec), "--workers", "2"],
+    return subprocess.Popen([sys.executable, "-m", "probe", "sweep", str(spec), "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, OMP_NUM_THREADS="1"), **popen)
 
@@ -73,7 +73,7 @@ def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointm
     # trials run at the sweep's own priority, not at Ray's default worker niceness of 15
     record = json.loads((full / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
     assert record["niceness"] == os.nice(0), record
-    from probe.devices import cpu_model
+    from probe.core.devices import cpu_model
     assert record["machine"] == cpu_model() and record["machine"].endswith(f"{os.cpu_count()} cores")
     # killed mid-way, then rerun
     killed = tmp_path / "killed"
@@ -194,7 +194,7 @@ def test_spec_errors_are_one_line(tmp_path):
 
 def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
     """--vectorize: an arm's seeds as one batched model give each seed's separate trial (fp tolerance)."""
-    from probe import sweep
+    from probe.experiments import sweep
 
     results = {}
     for mode in ("separate", "vectorised"):
@@ -230,8 +230,8 @@ def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
 def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_pointmaze):
     """A committed finished trial under `results` whose key differs (here: the dataset's sha256, as when the
     dataset is regenerated on another CPU) stops the sweep with one line before Ray starts; nothing is written."""
-    from probe import sweep
-    from probe.sweep_spec import trial_key
+    from probe.experiments import sweep
+    from probe.experiments.sweep_spec import trial_key
 
     path = _spec(tmp_path, tiny_pointmaze, "guard", tmp_path / "out")
     path.write_text(path.read_text() + f'results = "{tmp_path / "committed"}"\n')
@@ -250,7 +250,7 @@ def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_po
     assert sweep.changed_result(trial, "9c5c80a26c35" + "0" * 52, tmp_path / "committed") is None
     assert sweep.changed_result(spec.trials()[1], sha, tmp_path / "committed") is None
     # The CLI: the refusal is one line and exit 2; a dry run without the conflict lists what would run.
-    cli = [sys.executable, "-m", "probe.cli", "sweep", str(path), "--dry-run"]
+    cli = [sys.executable, "-m", "probe", "sweep", str(path), "--dry-run"]
     refused = subprocess.run(cli, capture_output=True, text=True, timeout=300)
     assert refused.returncode == 2 and "nothing ran" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr
@@ -264,7 +264,7 @@ def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_po
 def test_arms_keeps_a_subset_with_the_same_trial_keys(tmp_path, tiny_pointmaze):
     """`--arms` runs part of a spec; the trials it keeps have the keys of the whole spec's trials,
     so the rest resumes later as one sweep. An unknown arm is refused in one line."""
-    from probe.sweep_spec import trial_key
+    from probe.experiments.sweep_spec import trial_key
 
     path = _spec(tmp_path, tiny_pointmaze, "subset", tmp_path / "out")
     whole, part = load_spec(path), load_spec(path, arms=["hgcbc+carl"])
@@ -273,7 +273,7 @@ def test_arms_keeps_a_subset_with_the_same_trial_keys(tmp_path, tiny_pointmaze):
     assert all(trial_key(t, "sha") == keys[t.label] for t in part.trials())
     with pytest.raises(ProbeError, match="no arm named 'hiql'"):
         load_spec(path, arms=["hiql"])
-    cli = [sys.executable, "-m", "probe.cli", "sweep", str(path), "--dry-run"]
+    cli = [sys.executable, "-m", "probe", "sweep", str(path), "--dry-run"]
     listed = subprocess.run(cli + ["--arms", "hgcbc"], capture_output=True, text=True, timeout=300)
     assert listed.returncode == 0, listed.stderr
     assert "2 trials, 0 already finished, 2 to run: hgcbc/seed0, hgcbc/seed1" in listed.stdout

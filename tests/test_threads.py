@@ -1,4 +1,4 @@
-"""The thread rule of probe.cli: OpenMP's wait policy is PASSIVE in every probe process unless the user set it.
+"""The thread rule of probe.cli.main: OpenMP's wait policy is PASSIVE in every probe process unless the user set it.
 
 Checked in fresh processes, since OpenMP reads its environment once, when torch loads.
 """
@@ -9,7 +9,7 @@ import os
 import subprocess
 import sys
 
-from probe.cli import THREAD_RULE, apply_thread_rule
+from probe.cli.main import THREAD_RULE, apply_thread_rule
 
 # Runs probe's entry point on a command (its --help: nothing trained), then reports the
 # environment torch's OpenMP saw and whether torch was loaded only after the rule was set.

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from probe import config, datasets
-from probe.errors import ProbeError
-from probe.runs import final_losses, load_checkpoint, load_method, save_checkpoint
-from probe.train import fit, train_method, window_means
-from probe import io as pio
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.core.errors import ProbeError
+from probe.training.runs import final_losses, load_checkpoint, load_method, save_checkpoint
+from probe.training.loop import fit, train_method, window_means
+from probe.core import io as pio
 
 
 def _cfg(tiny_pointmaze, steps):

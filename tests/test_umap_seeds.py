@@ -9,8 +9,8 @@ import shutil
 import numpy as np
 import pytest
 
-from probe import umap_seeds
-from probe.cli import main
+from probe.analysis.umap import seeds as umap_seeds
+from probe.cli.main import main
 
 
 def test_t_interval_by_hand():

@@ -1,4 +1,4 @@
-"""Seeds trained as one batched model (probe.vectorized) against separate runs of each seed.
+"""Seeds trained as one batched model (probe.training.seed_stack) against separate runs of each seed.
 
 Seed i of a vectorised run starts from the weights of its separate run, draws the same
 batches, and follows it to fp tolerance over a few hundred steps: the only difference is
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from probe import config
-from probe.errors import ProbeError
-from probe.runs import load_checkpoint, load_encoder, load_method, read_metrics
-from probe.train import train_agent, train_agent_seeds, train_method, train_method_seeds
+from probe.config import defaults as config
+from probe.core.errors import ProbeError
+from probe.training.runs import load_checkpoint, load_encoder, load_method, read_metrics
+from probe.training.loop import train_agent, train_agent_seeds, train_method, train_method_seeds
 
 SEEDS = [0, 3, 5]
 
@@ -116,7 +116,7 @@ def test_seeds_at_different_steps_are_refused(tmp_path):
 
 
 def test_cli_vectorize_writes_every_seeds_run(tmp_path, tiny_pointmaze):
-    from probe.cli import main
+    from probe.cli.main import main
 
     out = tmp_path / "runs"
     assert main(["train-ablations", "--dataset", str(tiny_pointmaze), "--methods", "carl,single-action-idm",
@@ -134,7 +134,7 @@ def test_cli_vectorize_writes_every_seeds_run(tmp_path, tiny_pointmaze):
 
 
 def test_cli_vectorize_without_seeds_is_refused(tmp_path, tiny_pointmaze, capsys):
-    from probe.cli import main
+    from probe.cli.main import main
 
     out = tmp_path / "runs"
     assert main(["train", "--dataset", str(tiny_pointmaze), "--vectorize", "--steps", "5", "--out", str(out)]) == 2

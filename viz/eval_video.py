@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probe.errors import ProbeError
+from probe.core.errors import ProbeError
 
 DEFAULT_EVERY = 4
 DEFAULT_SIZE = 200  # pixels, square frames
@@ -32,7 +32,7 @@ def frames_per_episode(length: int, every: int) -> int:
 class EvalVideo:
     """Collects frames of the first ``episodes`` evaluation episodes into one mp4.
 
-    Use as ``observer`` of :func:`probe.evaluate.evaluate`: calling it with (task_id,
+    Use as ``observer`` of :func:`probe.evaluation.evaluate.evaluate`: calling it with (task_id,
     episode) gives a per-step callback for the first ``episodes`` episodes, else None.
     :meth:`close` finishes the file (temp file, then a rename onto ``path``); :meth:`abort`
     removes the temp file.

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from probe import io as pio
+from probe.core import io as pio
 
 
 def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]], base_rates: dict[str, float],

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probe import io as pio
+from probe.core import io as pio
 
 
 def learning_curves(rep: dict, path: str | Path, title: str = "") -> Path:

@@ -32,7 +32,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from probe.errors import ProbeError
+from probe.core.errors import ProbeError
 from viz.rrd_file import atomic_recording
 
 DEFAULT_ENV = "humanoidmaze-medium-v0"
@@ -59,7 +59,7 @@ def neighbour_color(rank: int) -> tuple[int, int, int]:
 @functools.lru_cache(maxsize=4)
 def env_model(env_name: str = DEFAULT_ENV) -> mujoco.MjModel:
     """The MuJoCo model of an OGBench humanoid env (``env.unwrapped.model``)."""
-    from probe.envs import make_env
+    from probe.envs.ids import make_env
 
     env = make_env(env_name)
     model = env.unwrapped.model
@@ -70,7 +70,7 @@ def env_model(env_name: str = DEFAULT_ENV) -> mujoco.MjModel:
 @functools.lru_cache(maxsize=4)
 def env_dt(env_name: str = DEFAULT_ENV) -> float:
     """Seconds between two dataset steps of an env (MuJoCo timestep x frame skip)."""
-    from probe.envs import make_env
+    from probe.envs.ids import make_env
 
     env = make_env(env_name)
     dt = float(env.unwrapped.dt)
@@ -80,7 +80,7 @@ def env_dt(env_name: str = DEFAULT_ENV) -> float:
 
 def humanoid_env_for(dataset_name: str) -> str:
     """OGBench env id whose model replays a dataset (its own humanoidmaze env, else the default)."""
-    from probe.datasets import env_family, env_name_for
+    from probe.data.datasets import env_family, env_name_for
 
     if env_family(dataset_name) == "humanoidmaze" and dataset_name.endswith("-v0") and dataset_name.count("-") >= 3:
         return env_name_for(dataset_name)

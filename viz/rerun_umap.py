@@ -56,7 +56,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from probe.umap_seeds import STUDY_PRIMARY
+    from probe.analysis.umap.seeds import STUDY_PRIMARY
     from viz.figures import metric_text
 
     path = Path(path)

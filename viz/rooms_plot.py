@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probe import io as pio
+from probe.core import io as pio
 
 FLOOR_STYLES = {"greedy": ("tab:red", "-"), "random": ("grey", ":")}  # any other floor: the best constant one
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from viz.rerun_humanoid import (DEFAULT_ENV, LABEL_LINE, OVERLAY_HUMANOIDS, HumanoidKinematics, cell_bounds,
                                 cell_label_lines, grid_cells, grid_label, grid_shift, label_band, label_offsets)
-from probe import io as pio
+from probe.core import io as pio
 
 GROUP_GAP = 1.5  # m of empty floor between two methods' columns
 

@@ -16,7 +16,6 @@ from torch import nn
 
 from models.agents.common import GaussianActor, GoalRep, length_normalize, ogbench_init
 from models.objectives import build_method
-from probe.segments import window_len
 
 
 def component_seed(seed: int, name: str) -> int:
@@ -36,7 +35,7 @@ def weighted_bc(mean: torch.Tensor, target: torch.Tensor, weights: torch.Tensor 
 class HierarchicalAgent(nn.Module):
     """φ(s, g), high-level actor π^h(z | s, g), low-level actor π^ℓ(a | s, z), optional auxiliary Method."""
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: dict):
+    def __init__(self, obs_dim: int, action_dim: int, cfg: dict, window_len: int | None = None):
         super().__init__()
         self.cfg = dict(cfg)
         self.obs_dim, self.action_dim = obs_dim, action_dim
@@ -48,8 +47,11 @@ class HierarchicalAgent(nn.Module):
         self.lambda_aux = float(cfg.get("lambda_aux", 0.0)) if self.aux_name else 0.0
         self.aux = None
         if self.aux_name:
+            if window_len is None:
+                raise ValueError(f"an agent with an auxiliary objective ({self.aux_name}) needs window_len, the actions "
+                                 "per segment window")
             aux_cfg = dict(cfg, phi_hidden=tuple(cfg["value_hidden"]))
-            self.aux = build_method(self.aux_name, obs_dim, action_dim, aux_cfg, window_len=window_len(cfg["k"], cfg["stride"]))
+            self.aux = build_method(self.aux_name, obs_dim, action_dim, aux_cfg, window_len=window_len)
             del self.aux.phi  # replaced by the shared φ below (one set of weights)
         ogbench_init(self)
         self.high_actor.reset_parameters()

@@ -23,8 +23,8 @@ from models.agents.common import ValueHeads, awr_weights, expectile_loss, ogbenc
 class HIQL(HierarchicalAgent):
     """HIQL, optionally co-trained with an auxiliary objective on its φ (HIQL+CARL, ablations)."""
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: dict):
-        super().__init__(obs_dim, action_dim, cfg)
+    def __init__(self, obs_dim: int, action_dim: int, cfg: dict, window_len: int | None = None):
+        super().__init__(obs_dim, action_dim, cfg, window_len)
         self.value = ValueHeads(obs_dim, int(cfg["rep_dim"]), tuple(cfg["value_hidden"]), cfg["layer_norm"])
         ogbench_init(self.value)
         self.target_value = copy.deepcopy(self.value)

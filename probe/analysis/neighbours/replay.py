@@ -1,0 +1,201 @@
+"""Centred humanoid replays of k-step segments (rerun, viser, mp4), and the segment helpers
+that ``probe replay`` and ``probe neighbours`` share.
+
+:func:`replay_segment` is ``probe replay``'s entry point: one segment, centred at its start,
+written as ``replay.rrd``, ``.viser``/``.html`` and ``.mp4`` under
+``<out>/<dataset>/replay/index-<T>/``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from probe.data import datasets
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+
+
+def load_humanoid_dataset(env: str = "humanoidmaze", dataset: str | Path | None = None
+                          ) -> tuple[datasets.DatasetRef, dict, str]:
+    """Resolve and load the dataset of ``env``/``dataset``; check it has humanoid qpos.
+    Returns (reference, arrays, sha256 of the train file)."""
+    ref = datasets.resolve_dataset(env, dataset)
+    data = datasets.load_dataset(ref.train_path)
+    if "qpos" not in data or data["qpos"].shape[1] != 28:
+        shape = None if "qpos" not in data else data["qpos"].shape
+        raise ProbeError(f"{ref.train_path}: replays need humanoid qpos (T, 28), got {shape}")
+    return ref, data, pio.sha256_file(ref.train_path)
+
+
+def parse_reference(text: str) -> tuple[str, int | None]:
+    """``index:T`` -> ("index", T); a behaviour name -> (name, None)."""
+    from probe.analysis.neighbours.labels import LABELS
+
+    if text.startswith("index:"):
+        try:
+            t = int(text.split(":", 1)[1])
+        except ValueError:
+            raise ProbeError(f"--reference index:T needs an integer T, got {text!r}") from None
+        return "index", t
+    if text not in LABELS:
+        raise ProbeError(f"unknown reference {text!r}: use one of {', '.join(LABELS)} or index:T")
+    return text, None
+
+
+def row_of_index(index, t: int) -> int:
+    """Row of the segment that starts at dataset index t (ProbeError when none does)."""
+    n = len(index.end_of)
+    if not 0 <= t < n:
+        raise ProbeError(f"index:{t} is outside the dataset (0..{n - 1})")
+    row = int(np.searchsorted(index.starts, t))
+    if row >= len(index.starts) or index.starts[row] != t:
+        raise ProbeError(f"index:{t} is the last state of its trajectory: no segment starts there")
+    return row
+
+
+def where(data: dict, t: int) -> dict:
+    """Where dataset index t lies: trajectory number, step in it, start (x, y)."""
+    starts, _ = datasets.dataset_bounds(data)
+    traj = int(np.searchsorted(starts, t, side="right") - 1)
+    xy = data["qpos"][t, :2]
+    return {"dataset_index": int(t), "trajectory": traj, "step_in_trajectory": int(t - starts[traj]),
+            "start_xy": [round(float(xy[0]), 3), round(float(xy[1]), 3)]}
+
+
+def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
+    """Centred qpos of the k-step segment at t (states t .. min(t + k, trajectory end))."""
+    from probe.analysis.neighbours.search import segment_qpos
+
+    return segment_qpos(data["qpos"], int(t), int(min(t + k, index.end_of[t])))
+
+
+def window_facts(index, t: int, k: int) -> dict:
+    """``states`` a k-step window at t holds, ``of`` (k + 1) and ``truncated`` (it runs past its
+    trajectory's end, so it holds fewer than k + 1 states)."""
+    states = int(min(t + k, index.end_of[t]) - t + 1)
+    return {"states": states, "of": int(k + 1), "truncated": states < k + 1}
+
+
+
+REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_replays may write, per stem
+
+
+def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list[list[dict]] | None,
+                  env_name: str, summary: str | None, timings: dict, fps: float | None = None,
+                  progress: bool = False, title: str | None = None) -> dict:
+    """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless ``video_rows`` is None) ``.mp4``
+    plus a PNG of its middle frame; fills ``timings`` (seconds per output). ``title`` (the
+    dataset's name, source and size) is drawn above the mp4's grid, so also on the PNG.
+
+    ``fps`` None plays the mp4 in real time (one frame per dataset step, 1 / dt). Files of
+    ``stem`` an earlier run wrote and this one does not (the mp4 and png under ``--no-video``)
+    are removed, so the directory only holds what the new json lists."""
+    from viz import render, rerun_humanoid, viser_scene
+    from viz.outputs import prune_outputs
+
+    dt = rerun_humanoid.env_dt(env_name)
+    written = {}
+    t0 = time.perf_counter()
+    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, summary=summary, env_name=env_name,
+                                              progress=progress)
+    timings["rrd_s"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    written["viser"] = viser_scene.write_viser(out_dir / f"{stem}.viser", out_dir / f"{stem}.html", groups, dt,
+                                               env_name=env_name, progress=progress)
+    written["html"] = {"path": str(out_dir / f"{stem}.html")}
+    timings["viser_s"] = round(time.perf_counter() - t0, 2)
+    if video_rows is not None:
+        t0 = time.perf_counter()
+        T = max(len(c["qpos"]) for row in video_rows for c in row)
+        written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=fps or 1.0 / dt, png_frame=T // 2,
+                                          png_path=out_dir / f"{stem}.png", progress=progress, title=title)
+        written["png"] = {"path": str(out_dir / f"{stem}.png"), "frame": T // 2}
+        timings["mp4_s"] = round(time.perf_counter() - t0, 2)
+    prune_outputs(out_dir, [f"{stem}{s}" for s in REPLAY_SUFFIXES], [Path(v["path"]).name for v in written.values()])
+    return written
+
+
+def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref: int, ref_labels: list[str],
+                     loc: dict, video_neighbours: int) -> tuple[list[dict], list[list[dict]]]:
+    """Replay groups (one per method: the reference, then its neighbours, each centred at its
+    own start over the method's own k) and the video rows (the reference and the first
+    ``video_neighbours`` neighbours, captioned) of ``probe neighbours``' results."""
+    from viz.rerun_humanoid import REFERENCE_COLOR, neighbour_color
+
+    groups, video_rows = [], []
+    for m, res in results.items():
+        humans = [dict(slot="reference", qpos=window_qpos(data, index, t_ref, ks[m]), color=REFERENCE_COLOR,
+                       info=dict(role="reference", dataset_index=t_ref, labels=ref_labels, start_xy=loc["start_xy"],
+                                 **window_facts(index, t_ref, ks[m])))]
+        for n in res["neighbours"]:
+            humans.append(dict(slot=f"n{n['rank']:02d}", qpos=window_qpos(data, index, n["dataset_index"], ks[m]),
+                               color=neighbour_color(n["rank"] - 1),
+                               info=dict(role="neighbour", rank=n["rank"], dataset_index=n["dataset_index"],
+                                         similarity=n["similarity"], labels=n["labels"], start_xy=n["start_xy"],
+                                         **window_facts(index, n["dataset_index"], ks[m]))))
+        groups.append(dict(name=m, title=m, humanoids=humans))
+        video_rows.append([dict(qpos=h["qpos"], color=h["color"], caption=caption(m, h["info"]))
+                           for h in humans[:1 + video_neighbours]])
+    return groups, video_rows
+
+
+def caption(method: str, info: dict) -> str:
+    """Caption of one replay: method and reference index, or rank, index and similarity; its
+    labels; and ``truncated: n of k + 1 states`` when its window runs past its trajectory's end."""
+    head = (f"{method} reference {info['dataset_index']}" if info.get("role") == "reference" else
+            f"#{info['rank']} idx {info['dataset_index']} sim {info['similarity']:.3f}")
+    lines = [head] + ([",".join(info["labels"])] if info.get("labels") else [])
+    if info.get("truncated"):
+        lines.append(f"truncated: {info['states']} of {info['of']} states")
+    return "\n".join(lines)
+
+
+def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path | None = None, k: int | None = None,
+                   out: str | Path = "runs", video: bool = True, fps: float | None = None,
+                   progress: bool = False) -> dict:
+    """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start;
+    ``fps`` None plays the mp4 in real time.
+
+    Returns ``{"dataset" (name, source, steps, path), "t", "k", "where", "labels", "scores",
+    "states", "truncated", "written" (output name -> facts with ``path``), "timings_s"}``.
+    """
+    from probe.config import defaults as config
+    from probe.analysis.neighbours import labels as labelling
+    from probe.data.segments import SegmentIndex
+    from viz import rerun_humanoid
+
+    kind, t = parse_reference(segment)
+    if kind != "index":
+        raise ProbeError(f"replay takes index:T, got {segment!r} (named behaviours: use probe neighbours)")
+    ref, data, _ = load_humanoid_dataset(env, dataset)
+    family = datasets.env_family(ref.name)
+    k = k or config.config_for(family if family in config.FAMILIES else "humanoidmaze")["k"]
+    if k < 1:
+        raise ProbeError(f"--k must be at least 1, got {k}")
+    index = SegmentIndex(data, k, 1)
+    row = row_of_index(index, t)
+    loc = where(data, t)
+    starts = index.starts[row:row + 1]
+    seg = labelling.label_windows(labelling.step_features(data["qpos"], data["qvel"], index.end_of),
+                                  starts, index.goal_indices(starts, k), k)
+    labs = seg.names_at(0)
+    qpos = window_qpos(data, index, t, k)
+    facts = window_facts(index, t, k)
+    info = dict(role="reference", dataset_index=t, labels=labs, start_xy=loc["start_xy"], **facts)
+    groups = [dict(name="segment", title=f"index:{t}", humanoids=[dict(
+        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, info=info)])]
+    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=caption("segment", info))]]
+    timings: dict = {}
+    t0 = time.perf_counter()
+    written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
+                            rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings,
+                            fps=fps, progress=progress,
+                            title=f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}")
+    timings["total_s"] = round(time.perf_counter() - t0, 2)
+    return {"dataset": dict(name=ref.name, source=ref.source, steps=int(len(data["observations"])),
+                            path=str(ref.train_path)),
+            "t": t, "k": k, "where": loc, "labels": labs, "scores": seg.scores_at(0), "states": len(qpos),
+            "truncated": facts["truncated"], "written": written, "timings_s": timings}

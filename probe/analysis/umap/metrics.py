@@ -1,0 +1,252 @@
+"""Cluster metrics of `probe umap`: how well embeddings of the probe sets separate by direction.
+
+Every rule below was fixed before any method was compared with it (issue 3); they are
+written into ``metrics.json`` through :func:`rules`. Labels are direction ids 0..3
+(:data:`probe.analysis.umap.probe_sets.DIRECTIONS`), so chance is 0.25 for the votes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --- metric rules (fixed before looking at any method) -------------------------------
+KNN_K = 10  # neighbours for kNN accuracy and far-neighbour agreement
+FAR_MIN_CELLS = 1.0  # far neighbours start at least this many maze cells (euclidean, start xy) away
+UMAP_PARAMS = dict(n_components=2, n_neighbors=15, min_dist=0.1, metric="cosine", compatibility_layout=True)
+# The ordering of the methods is read off the cosine silhouette in embedding space
+# (the primary metric); the UMAP-plane silhouette and far-neighbour agreement are
+# secondary; kNN accuracy is reported but is known to be saturated by locality.
+PRIMARY_METRIC = "silhouette_embedding"
+METRICS = ("knn_accuracy", "far_agreement", "silhouette_embedding", "silhouette_umap")
+# Metrics that do not saturate (issue 14), fixed 2026-12-16 before any method was scored with them.
+KMEANS_CLUSTERS = 4  # one per cardinal direction
+KMEANS_N_INIT = 10
+HDBSCAN_MIN_CLUSTER_SIZE = 25  # sklearn's HDBSCAN in the UMAP plane, other parameters at sklearn's defaults
+PLANE_K = 15  # neighbours for kNN purity in the plane and for trustworthiness
+RIDGE_ALPHA = 1.0  # position-leakage ridge probe
+LEAKAGE_FOLDS = 5  # GroupKFold over maze cells: the probe is scored on cells it never saw
+SEPARATION_METRICS = ("kmeans_ari", "kmeans_nmi", "hdbscan_clusters", "hdbscan_ari", "knn_purity_umap",
+                      "trustworthiness", "far_map", "position_r2")
+
+
+def rules() -> dict:
+    """The metric and UMAP rules, as written into ``metrics.json`` (after the probe rules)."""
+    return {
+        "metrics": {
+            "knn_accuracy": f"leave-one-out majority vote of the {KNN_K} nearest by cosine in embedding space; "
+                            "ties go to the tied class with the nearest neighbour",
+            "far_agreement": f"the same vote, neighbours restricted to pairs whose start is at least "
+                             f"{FAR_MIN_CELLS} maze cell away from the query's start",
+            "silhouette_embedding": "sklearn silhouette_score by direction, metric cosine, embedding space",
+            "silhouette_umap": "sklearn silhouette_score by direction, euclidean, in the 2-D UMAP plane",
+            "knn_k": KNN_K,
+            "far_min_cells": FAR_MIN_CELLS,
+            "kmeans_ari": f"sklearn KMeans({KMEANS_CLUSTERS} clusters, n_init {KMEANS_N_INIT}, random_state --seed) "
+                          "on φ/‖φ‖, adjusted Rand index against direction",
+            "kmeans_nmi": "the same clustering, normalised mutual information against direction",
+            "hdbscan_clusters": f"clusters (noise excluded) of sklearn HDBSCAN(min_cluster_size "
+                                f"{HDBSCAN_MIN_CLUSTER_SIZE}) in the UMAP plane",
+            "hdbscan_ari": "adjusted Rand index of that clustering (noise as one more label) against direction",
+            "knn_purity_umap": f"mean share of each point's {PLANE_K} nearest neighbours in the UMAP plane "
+                               "(euclidean, leave-one-out) with its direction",
+            "trustworthiness": f"sklearn trustworthiness of the UMAP plane against φ, {PLANE_K} neighbours, cosine",
+            "far_map": f"mean average precision of cosine retrieval of the same direction, candidates restricted to "
+                       f"pairs starting at least {FAR_MIN_CELLS} maze cell away from the query",
+            "position_r2": f"R² of a ridge probe (alpha {RIDGE_ALPHA}) from φ to the start (x, y), "
+                           f"{LEAKAGE_FOLDS}-fold GroupKFold over maze cells (held-out cells); high = φ encodes "
+                           "global position",
+            "chance": {"knn_accuracy": 0.25, "far_agreement": 0.25, "silhouette": 0.0, "kmeans_ari": 0.0,
+                       "hdbscan_ari": 0.0, "far_map": "the share of the query's direction among far candidates"},
+            "primary": PRIMARY_METRIC,
+        },
+        "umap": dict(UMAP_PARAMS, random_state="--seed"),
+    }
+
+
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+
+
+def knn_vote_accuracy(emb: np.ndarray, labels: np.ndarray, k: int = KNN_K, allowed: np.ndarray | None = None) -> float:
+    """Leave-one-out kNN accuracy by cosine similarity, majority vote.
+
+    ``allowed`` (n, n) bool restricts which pairs may be neighbours (the diagonal is
+    always excluded). Ties go to the tied class holding the nearest neighbour. Queries
+    with no allowed neighbour are skipped.
+    """
+    labels = np.asarray(labels)
+    z = _unit_rows(emb)
+    n = len(z)
+    n_classes = int(labels.max()) + 1
+    correct = total = 0
+    for lo in range(0, n, 1024):
+        sim = z[lo:lo + 1024] @ z.T
+        rows = np.arange(lo, min(lo + 1024, n))
+        mask = np.ones_like(sim, dtype=bool) if allowed is None else np.asarray(allowed[lo:lo + 1024], dtype=bool).copy()
+        mask[np.arange(len(rows)), rows] = False
+        sim = np.where(mask, sim, -np.inf)
+        kk = min(k, n - 1)
+        nn = np.argpartition(-sim, kk - 1, axis=1)[:, :kk]
+        nn_sim = np.take_along_axis(sim, nn, axis=1)
+        order = np.argsort(-nn_sim, axis=1, kind="stable")
+        nn, nn_sim = np.take_along_axis(nn, order, axis=1), np.take_along_axis(nn_sim, order, axis=1)
+        valid = np.isfinite(nn_sim)
+        nn_lab = labels[nn]
+        votes = np.zeros((len(rows), n_classes))
+        for c in range(n_classes):
+            votes[:, c] = ((nn_lab == c) & valid).sum(axis=1)
+        # tie-break: among the classes with the most votes, the one whose first neighbour comes first
+        first_pos = np.full((len(rows), n_classes), np.inf)
+        for c in range(n_classes):
+            hit = (nn_lab == c) & valid
+            first_pos[:, c] = np.where(hit.any(axis=1), hit.argmax(axis=1), np.inf)
+        top = votes == votes.max(axis=1, keepdims=True)
+        pred = np.where(top, first_pos, np.inf).argmin(axis=1)
+        has = valid.any(axis=1)
+        correct += int((pred[has] == labels[rows][has]).sum())
+        total += int(has.sum())
+    return correct / total if total else float("nan")
+
+
+def far_mask(start_xy: np.ndarray, min_distance: float) -> np.ndarray:
+    """(n, n) True where two pairs start at least ``min_distance`` apart (euclidean)."""
+    xy = np.asarray(start_xy, dtype=np.float64)
+    d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
+    return d2 >= min_distance ** 2
+
+
+def silhouette(x: np.ndarray, labels: np.ndarray, metric: str) -> float:
+    """sklearn's mean silhouette by label (``metric`` cosine or euclidean)."""
+    from sklearn.metrics import silhouette_score
+
+    labels = np.asarray(labels)
+    if len(np.unique(labels)) < 2:
+        return float("nan")
+    return float(silhouette_score(np.asarray(x, dtype=np.float64), labels, metric=metric))
+
+
+def kmeans_agreement(emb: np.ndarray, labels: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """(ARI, NMI) of k-means with :data:`KMEANS_CLUSTERS` clusters on φ/‖φ‖ against ``labels``."""
+    from sklearn.cluster import KMeans
+    from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
+
+    pred = KMeans(KMEANS_CLUSTERS, n_init=KMEANS_N_INIT, random_state=seed).fit_predict(_unit_rows(emb))
+    return float(adjusted_rand_score(labels, pred)), float(normalized_mutual_info_score(labels, pred))
+
+
+def hdbscan_plane(xy: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
+    """(cluster count without noise, ARI with noise as one label) of sklearn's HDBSCAN in the plane."""
+    from sklearn.cluster import HDBSCAN
+    from sklearn.metrics import adjusted_rand_score
+
+    pred = HDBSCAN(min_cluster_size=HDBSCAN_MIN_CLUSTER_SIZE).fit_predict(np.asarray(xy, dtype=np.float64))
+    return int(len(set(pred.tolist()) - {-1})), float(adjusted_rand_score(labels, pred))
+
+
+def knn_purity(xy: np.ndarray, labels: np.ndarray, k: int = PLANE_K) -> float:
+    """Mean share of each point's ``k`` nearest neighbours (euclidean, itself excluded) with its label."""
+    from sklearn.neighbors import NearestNeighbors
+
+    labels = np.asarray(labels)
+    k = min(k, len(labels) - 1)
+    _, idx = NearestNeighbors(n_neighbors=k + 1).fit(xy).kneighbors(xy)
+    neighbours = idx[:, 1:]  # the first is the point itself (exact duplicates aside)
+    return float((labels[neighbours] == labels[:, None]).mean())
+
+
+def plane_trustworthiness(emb: np.ndarray, xy: np.ndarray, k: int = PLANE_K) -> float:
+    """sklearn's trustworthiness of the 2-D plane against the embedding (cosine), ``k`` neighbours."""
+    from sklearn.manifold import trustworthiness
+
+    return float(trustworthiness(_unit_rows(emb), np.asarray(xy, dtype=np.float64), n_neighbors=k, metric="cosine"))
+
+
+def far_map(emb: np.ndarray, labels: np.ndarray, allowed: np.ndarray) -> float:
+    """Mean average precision of retrieving the query's label by cosine among ``allowed`` candidates.
+
+    ``allowed`` (n, n) bool: which pairs may be retrieved for each query (the diagonal never is).
+    Queries without an allowed candidate of their label are skipped.
+    """
+    from sklearn.metrics import average_precision_score
+
+    labels = np.asarray(labels)
+    z = _unit_rows(emb)
+    aps = []
+    for q in range(len(z)):
+        mask = np.asarray(allowed[q], dtype=bool).copy()
+        mask[q] = False
+        relevant = labels[mask] == labels[q]
+        if not relevant.any():
+            continue
+        aps.append(average_precision_score(relevant, z[mask] @ z[q]))
+    return float(np.mean(aps)) if aps else float("nan")
+
+
+def position_leakage(emb: np.ndarray, start_xy: np.ndarray, cells: np.ndarray) -> float:
+    """R² of a ridge probe from φ to the start (x, y) on held-out maze cells (GroupKFold over ``cells``)."""
+    from sklearn.linear_model import Ridge
+    from sklearn.model_selection import GroupKFold, cross_val_score
+
+    cells = np.asarray(cells)
+    folds = min(LEAKAGE_FOLDS, len(np.unique(cells)))
+    if folds < 2:
+        return float("nan")
+    scores = cross_val_score(Ridge(alpha=RIDGE_ALPHA), np.asarray(emb, dtype=np.float64),
+                             np.asarray(start_xy, dtype=np.float64), groups=cells, cv=GroupKFold(folds), scoring="r2")
+    return float(np.mean(scores))
+
+
+def embedding_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
+                      cells: np.ndarray | None = None) -> dict:
+    """The metrics of one embedding that no seed changes: kNN accuracy, far-neighbour agreement,
+    cosine silhouette, far-pair mAP and position leakage (``cells``: the leakage probe's groups,
+    default a grid of ``maze_unit`` squares)."""
+    labels = np.asarray(labels)
+    far = far_mask(start_xy, FAR_MIN_CELLS * maze_unit)
+    if cells is None:
+        cells = np.floor(np.asarray(start_xy) / maze_unit).astype(np.int64) @ np.array([1, 100_003])
+    return {
+        "knn_accuracy": knn_vote_accuracy(emb, labels, KNN_K),
+        "far_agreement": knn_vote_accuracy(emb, labels, KNN_K, far),
+        "silhouette_embedding": silhouette(emb, labels, "cosine"),
+        "far_map": far_map(emb, labels, far),
+        "position_r2": position_leakage(emb, start_xy, cells),
+    }
+
+
+def seeded_metrics(emb: np.ndarray, labels: np.ndarray, umap_xy: np.ndarray | None = None, seed: int = 0) -> dict:
+    """The metrics that depend on a seed: k-means ARI/NMI (``random_state=seed``) and, given the
+    UMAP plane fitted with that seed, its silhouette, HDBSCAN, kNN purity and trustworthiness."""
+    labels = np.asarray(labels)
+    ari, nmi = kmeans_agreement(emb, labels, seed)
+    out = {"kmeans_ari": ari, "kmeans_nmi": nmi,
+           "silhouette_umap": silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None}
+    if umap_xy is not None:
+        out["hdbscan_clusters"], out["hdbscan_ari"] = hdbscan_plane(umap_xy, labels)
+        out["knn_purity_umap"] = knn_purity(umap_xy, labels)
+        out["trustworthiness"] = plane_trustworthiness(emb, umap_xy)
+    else:
+        out.update(hdbscan_clusters=None, hdbscan_ari=None, knn_purity_umap=None, trustworthiness=None)
+    return out
+
+
+def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
+                    umap_xy: np.ndarray | None = None, cells: np.ndarray | None = None, seed: int = 0) -> dict:
+    """Every metric of :func:`rules` for one embedding of one probe set:
+    :func:`embedding_metrics` and :func:`seeded_metrics` (the plane's metrics only given ``umap_xy``)."""
+    out = embedding_metrics(emb, labels, start_xy, maze_unit, cells)
+    out.update(seeded_metrics(emb, labels, umap_xy, seed))
+    return {key: out[key] for key in METRICS + SEPARATION_METRICS}
+
+
+def fit_umap(emb: np.ndarray, seed: int) -> np.ndarray:
+    """2-D UMAP of embeddings with :data:`UMAP_PARAMS` and ``random_state=seed`` (single-threaded, exact)."""
+    import warnings
+
+    import umap
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*n_jobs.*")
+        reducer = umap.UMAP(random_state=seed, **UMAP_PARAMS)
+        return reducer.fit_transform(np.asarray(emb, dtype=np.float32)).astype(np.float32)

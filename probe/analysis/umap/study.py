@@ -1,0 +1,493 @@
+"""The paper's cluster figure (Q3) as a library: probe sets, embeddings, UMAPs, metrics, outputs.
+
+:func:`run_umap` is the one entry point (``probe umap`` calls it): it builds the
+cardinal-direction probe sets (:mod:`probe.analysis.umap.probe_sets`), embeds them with φ of every
+trained method found under ``out`` plus the random encoder, fits a 2-D UMAP per method and
+probe, scores them (:mod:`probe.analysis.umap.metrics`) and writes ``umap.png``, ``umap.rrd`` and
+``metrics.json`` into ``<out>/<dataset>/umap/`` (or ``dest``). The steps it is made of
+(:func:`load_models`, :func:`resolve_k`, :func:`build_probe_sets`, :func:`study`,
+:func:`report`) are public, for notebooks.
+
+Seeds (issue 14, ``studies/u1-umap-seeds.md``): every training seed found (or the ones
+asked for) is embedded, each with ``umap_seeds`` UMAP/k-means seeds; metrics.json holds every
+cell, the mean ± sd per method (:mod:`probe.analysis.umap.seeds`) and the paired difference to the
+reference method with its 95 % t interval. The figures show one cell: each method's lowest
+training seed and the first UMAP seed.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+from models import TRAINED_METHODS
+from probe.data import datasets
+from probe.analysis.umap import metrics as probe_metrics
+from probe.analysis.umap import probe_sets
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.envs.maze import Maze
+
+MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
+EMBED_BATCH = 4096  # probe pairs per forward pass
+CONFIG_KEYS = ("k", "tau", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
+SATURATED = 0.99  # a metric at or above this leaves no room to separate methods
+ABBREVIATIONS = ("ARI: k-means (4 clusters) on φ/‖φ‖ scored against the direction by adjusted Rand index, "
+                 "study U1's primary metric (*); HDB ARI: HDBSCAN clusters in the UMAP plane, the same score; "
+                 "sil emb: silhouette of the directions in embedding space (cosine), the budget study's primary; "
+                 "umap: silhouette in the 2-D UMAP plane; chance: ARI and silhouette 0. "
+                 "Not drawn, in metrics.json: kNN (leave-one-out 10-NN direction vote) and far (the same vote among "
+                 f"starts at least one maze cell away), which saturate; (sat) >= {SATURATED}, at ceiling")
+
+
+def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "pointmaze",
+                  dataset: str | Path | None = None) -> str:
+    """The command that creates a missing run (train-ablations, or probe train for an agent),
+    with the training options of ``cfg`` (a run it should match) when given."""
+    from probe.config import defaults as config
+
+    data = f"--dataset {dataset}" if dataset else f"--env {env}"
+    if method in config.AGENTS:
+        return f"probe train {data} --agent {method} --out {out}"
+    extra = ""
+    if cfg and not cfg.get("agent"):
+        extra = f" --k {cfg['k']} --steps {cfg['steps']} --batch-size {cfg['batch_size']} --tau {cfg['tau']}"
+        if not cfg.get("interior", True):
+            extra += " --surface"
+        extra += f" --seeds {cfg['seed']}"
+    return f"probe train-ablations {data} --methods {method}{extra} --out {out}"
+
+
+def select_runs(runs: dict[str, list[Path]], methods: list[str], run_seed: int | None) -> dict[str, Path]:
+    """One run directory per method: the one of ``run_seed`` (``seed<S>``), else the lowest seed."""
+    chosen = {}
+    for method in methods:
+        dirs = runs.get(method, [])
+        if not dirs:
+            continue
+        if run_seed is not None:
+            match = [d for d in dirs if d.name == f"seed{run_seed}"]
+            if match:
+                chosen[method] = match[0]
+            continue
+        chosen[method] = sorted(dirs, key=lambda d: int(d.name.removeprefix("seed")) if d.name[4:].isdigit() else 1 << 30)[0]
+    return chosen
+
+
+def default_methods(runs: dict[str, list[Path]]) -> list[str]:
+    """The four trained methods, any other method found among ``runs``, and random."""
+    return list(TRAINED_METHODS) + sorted(m for m in runs if m not in TRAINED_METHODS and m != "random") + ["random"]
+
+
+def check_methods(methods: list[str] | None, runs: dict[str, list[Path]]) -> None:
+    """ProbeError for a method that is neither known (the trained methods, random, the agents)
+    nor found among ``runs``, or listed twice: checked before anything is loaded or written."""
+    from models import METHODS
+    from probe.config import defaults as config
+
+    if not methods:
+        return
+    known = list(METHODS) + list(config.AGENTS) + sorted(m for m in runs if m not in METHODS)
+    unknown = [m for m in methods if m not in known]
+    if unknown:
+        raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(known)}")
+    if len(set(methods)) != len(methods):
+        raise ProbeError(f"--methods lists a method twice: {','.join(methods)}")
+
+
+def dataset_steps(ref: datasets.DatasetRef) -> int:
+    """Transitions (steps) in the train file of ``ref`` (reads only its ``terminals``)."""
+    import numpy as np
+
+    with np.load(ref.train_path) as raw:
+        return int(len(raw["terminals"]))
+
+
+def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None = None,
+                run_seed: int | None = None, seed: int = 0, env: str = "pointmaze",
+                dataset: str | Path | None = None) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
+    """Trained methods (and the random encoder) to embed with, as ``{method: (model, cfg)}``;
+    the run directory of each trained one; warnings for missing runs and foreign datasets.
+
+    Encoder runs (train-ablations) and agent runs (probe train, embedding with the agent's
+    subgoal representation φ) both load through :func:`probe.training.runs.load_method`. The random
+    encoder copies the architecture of the first encoder run (:func:`probe.analysis.embed.random_config`);
+    ``env``/``dataset`` only word the training hints.
+    """
+    from probe.config import defaults as config
+    from probe.analysis.embed import random_config
+    from probe.training.runs import find_runs, load_method, random_encoder
+
+    root = Path(out) / ref.name
+    runs = find_runs(Path(out), ref.name)
+    check_methods(methods, runs)
+    if not runs:
+        raise ProbeError(f"no trained runs for {ref.name} under {root}; train them first with "
+                         f"`{train_command(','.join(TRAINED_METHODS), None, out, env, dataset)}`")
+    methods = list(methods) if methods else default_methods(runs)
+    chosen = select_runs(runs, [m for m in methods if m != "random"], run_seed)
+    models = {m: load_method(chosen[m]) for m in methods if m != "random" and m in chosen}
+    if not models:
+        seed_note = f" with seed {run_seed}" if run_seed is not None else ""
+        raise ProbeError(f"no runs{seed_note} of {', '.join(m for m in methods if m != 'random') or 'any trained method'} "
+                         f"under {root} (found: {', '.join(sorted(runs))})")
+    encoder_cfgs = [cfg for _m, cfg in models.values() if not cfg.get("agent")]
+    ref_cfg = encoder_cfgs[0] if encoder_cfgs else next(iter(models.values()))[1]
+    warnings = [f"no run of {m} under {root}; create it with `{train_command(m, ref_cfg, out, env, dataset)}`"
+                for m in methods if m != "random" and m not in chosen]
+    sha = pio.sha256_file(ref.train_path)
+    warnings += [f"{m} was trained on another {ref.name} file (sha256 {str(cfg.get('dataset_sha256'))[:12]}...)"
+                 for m, (_x, cfg) in models.items() if cfg.get("dataset_sha256") not in (None, sha)]
+    if "random" in methods:
+        family = datasets.env_family(ref.name)
+        family_cfg = config.config_for(family) if family in config.FAMILIES else {}
+        models["random"] = random_encoder(random_config(family_cfg, ref_cfg), ref_cfg["obs_dim"],
+                                          ref_cfg["action_dim"], seed)
+    ordered = {m: models[m] for m in methods if m in models}
+    return ordered, chosen, warnings
+
+
+def resolve_k(models: dict[str, tuple], k: int | None = None) -> int:
+    """The probe horizon: ``k`` when given, else the k the trained runs agree on."""
+    if k is not None:
+        if k < 1:
+            raise ProbeError(f"--k must be at least 1, got {k}")
+        return k
+    ks = {m: cfg["k"] for m, (_x, cfg) in models.items() if m != "random" and cfg.get("k") is not None}
+    if not ks:
+        raise ProbeError("the runs record no k; pass --k")
+    if len(set(ks.values())) > 1:
+        raise ProbeError(f"the runs disagree on k ({', '.join(f'{m} {v}' for m, v in ks.items())}); pass --k")
+    return int(next(iter(ks.values())))
+
+
+def probe_names(probe: str) -> list[str]:
+    """The probe sets of a ``--probe`` choice (``dataset``, ``fixed`` or ``both``)."""
+    return list(probe_sets.PROBES) if probe == "both" else [probe]
+
+
+def build_probe_sets(ref: datasets.DatasetRef, k: int, per_direction: int, seed: int,
+                     which: list[str] | tuple[str, ...] = probe_sets.PROBES) -> tuple[dict, Maze]:
+    """The probe sets named in ``which`` on the dataset of ``ref`` ({name: ProbeSet}) and its maze."""
+    from probe.data.segments import SegmentIndex
+
+    data = datasets.load_dataset(ref.train_path)
+    maze = Maze.from_env(datasets.env_name_for(ref.name))
+    index = SegmentIndex(data, k, 1)
+    sets = probe_sets.build_probes(data["observations"], index.starts, index.end_of, k, maze, per_direction, seed,
+                                   tuple(which))
+    return sets, maze
+
+
+def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], per_direction: int, seed: int,
+          k: int, device: str = "cpu", progress: bool = False) -> dict:
+    """Probe sets, embeddings, UMAPs and metrics for loaded ``models`` ({method: (model, cfg)}).
+
+    Returns ``{"probes": {name: ProbeSet}, "panels": {(probe, method): {...}}, "maze": Maze}``;
+    each panel has ``emb``, ``xy`` (UMAP), ``labels``, ``segment``, ``start_xy``, ``metrics``.
+    """
+    from tqdm import tqdm
+
+    from probe.analysis.embed import embed_pairs
+
+    sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    panels = {}
+    jobs = [(p, m) for p in which for m in models]
+    for probe_name, method in tqdm(jobs, desc="umap", unit="panel", disable=not progress):
+        probe = sets[probe_name]
+        emb = embed_pairs(models[method][0], probe.s, probe.g, EMBED_BATCH, device=device)
+        xy = probe_metrics.fit_umap(emb, seed)
+        metrics = probe_metrics.cluster_metrics(emb, probe.analysis.neighbours.labels, probe.start_xy, maze.unit, xy,
+                                                cells=maze.cell_id(probe.start_xy), seed=seed)
+        panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.analysis.neighbours.labels, "segment": probe.start_index,
+                                        "start_xy": probe.start_xy, "metrics": metrics}
+    return {"probes": sets, "panels": panels, "maze": maze}
+
+
+def probe_warnings(result: dict) -> list[str]:
+    """The probe sets' own warnings (short directions), prefixed by the probe's name."""
+    return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
+
+
+def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
+    """One row per method and probe: method, probe, step and the metrics."""
+    probes_done = list(result["probes"])
+    return [{"method": method, "probe": name, "step": cfg.get("step"),
+             **{key: result["panels"][(name, method)]["metrics"][key] for key in probe_metrics.METRICS}}
+            for method, (_model, cfg) in models.items() for name in probes_done]
+
+
+def report(ref: datasets.DatasetRef, out: str | Path, models: dict[str, tuple], chosen: dict[str, Path],
+           warnings: list[str], result: dict, k: int, seed: int, per_direction: int) -> dict:
+    """The ``metrics.json`` record of a study: dataset, rules, probe sets, per-method config and
+    metrics, and the metrics saturated for every method (:func:`saturated_metrics`)."""
+    record = {
+        "dataset": {"name": ref.name, "path": str(ref.train_path), "source": ref.source, "steps": dataset_steps(ref)},
+        "runs_dir": str(out), "k": k, "seed": seed, "per_direction_requested": per_direction,
+        "rules": {**probe_sets.rules(), **probe_metrics.rules()},
+        "probes": {name: {"n": len(p), **p.info} for name, p in result["probes"].items()},
+        "methods": {},
+        "warnings": warnings,
+    }
+    for method, (_model, cfg) in models.items():
+        record["methods"][method] = {
+            "run_dir": str(chosen[method]) if method in chosen else None, "step": cfg.get("step"),
+            "config": {key: cfg.get(key) for key in CONFIG_KEYS},
+            "probes": {name: result["panels"][(name, method)]["metrics"] for name in result["probes"]}}
+    record["saturated"] = {"threshold": SATURATED, "metrics": saturated_metrics(result["panels"])}
+    return record
+
+
+def saturated_metrics(panels: dict) -> dict[str, list[str]]:
+    """Per probe, the metrics at or above :data:`SATURATED` for every method drawn (random
+    included): they cannot order the methods."""
+    out: dict[str, list[str]] = {}
+    for probe in dict.fromkeys(p for p, _m in panels):
+        rows = [v["metrics"] for (p, _m), v in panels.items() if p == probe]
+        out[probe] = [key for key in probe_metrics.METRICS
+                      if rows and all(r.get(key) is not None and r[key] >= SATURATED for r in rows)]
+    return out
+
+
+def figure_title(ref: datasets.DatasetRef, models: dict[str, tuple], k: int, steps_in_data: int) -> str:
+    """The PNG's title: dataset (source, size), k, and each trained method's batch size and steps."""
+    trained = {m: cfg for m, (_x, cfg) in models.items() if m != "random"}
+    batches = sorted({cfg.get("batch_size") for cfg in trained.values()} - {None})
+    per = ", ".join(f"{m} {cfg.get('step')}" for m, cfg in trained.items())
+    return (f"{ref.name} ({ref.source}, {steps_in_data:,} steps) · k={k} · batch "
+            f"{'/'.join(str(b) for b in batches) or '-'} · training steps: {per}")
+
+
+def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict, k: int) -> tuple[Path, Path]:
+    """``umap.png`` (a panel per method and probe) and ``umap.rrd`` (the same points) in ``dest``."""
+    from probe.analysis.umap import seeds as umap_seeds
+    from viz.figures import umap_figure
+    from viz.rerun_umap import write_umap_recording
+
+    methods, which = list(models), list(result["probes"])
+    png, rrd = dest / "umap.png", dest / "umap.rrd"
+    title = figure_title(ref, models, k, dataset_steps(ref))
+    saturated = saturated_metrics(result["panels"])
+    sat_note = "; ".join(f"{p}: {', '.join(v)} saturated for every method, random included"
+                         for p, v in saturated.items() if v)
+    caption = ABBREVIATIONS + (f". {sat_note}" if sat_note else "")
+    if result.get("cells"):
+        run_seeds = sorted({s for by_seed in result["cells"].values() for s in by_seed})
+        u_seeds = sorted({u for by_seed in result["cells"].values() for c in by_seed.values() for u in c})
+        caption += (f". Drawn: each method's lowest training seed, UMAP seed {u_seeds[0]}; metrics.json holds every "
+                    f"cell and mean ± sd over {len(run_seeds)} training x {len(u_seeds)} UMAP seeds")
+    umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
+                suptitle=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY, saturated=SATURATED)
+    write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
+                         title=title, caption=caption)
+    return png, rrd
+
+
+def found_seeds(runs: dict[str, list[Path]], methods: list[str] | None) -> list[int]:
+    """Every training seed (``seed<S>`` directory) among the runs of ``methods`` (all runs: None)."""
+    names = [m for m in (methods or list(runs)) if m != "random"]
+    return sorted({int(d.name[4:]) for m in names for d in runs.get(m, []) if d.name[4:].isdigit()})
+
+
+def load_seeded_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None,
+                       run_seeds: list[int] | None, env: str = "pointmaze", dataset: str | Path | None = None
+                       ) -> tuple[dict[int, tuple[dict, dict]], list[str]]:
+    """:func:`load_models` for every training seed: ``{seed: (models, chosen)}`` and the warnings
+    (once each). ``run_seeds`` None: every seed found; the random encoder of seed S is seeded by S."""
+    from probe.training.runs import find_runs
+
+    runs = find_runs(Path(out), ref.name)
+    check_methods(methods, runs)
+    seeds = list(run_seeds) if run_seeds else found_seeds(runs, methods) or [0]
+    per_seed, warnings = {}, []
+    for s in seeds:
+        models, chosen, warn = load_models(ref, out, methods, s, s, env, dataset)
+        per_seed[s] = (models, chosen)
+        warnings += [w for w in warn if w not in warnings]
+    return per_seed, warnings
+
+
+def reference_method(methods: list[str], reference: str | None = None) -> str | None:
+    """The method every other is compared with: ``reference`` when given, else carl, else the first trained one."""
+    if reference is not None:
+        if reference not in methods:
+            raise ProbeError(f"--reference {reference!r} is not among the methods ({', '.join(methods)})")
+        return reference
+    trained = [m for m in methods if m != "random"]
+    return "carl" if "carl" in trained else (trained[0] if trained else None)
+
+
+def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]], which: list[str],
+                 per_direction: int, seed: int, k: int, umap_seeds: int = 1, device: str = "cpu",
+                 progress: bool = False) -> dict:
+    """Probe sets (drawn once, with ``seed``), then per training seed and method one embedding,
+    scored with UMAP/k-means seeds ``seed .. seed + umap_seeds - 1``.
+
+    Returns ``{"probes", "maze", "panels", "cells"}``: ``panels`` as :func:`study` (each method's
+    lowest training seed, UMAP seed ``seed``) and ``cells[(probe, method)][run_seed][umap_seed]``
+    every cell's metrics.
+    """
+    from tqdm import tqdm
+
+    from probe.analysis.embed import embed_pairs
+
+    sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    u_seeds = list(range(seed, seed + umap_seeds))
+    cells: dict = {}
+    panels: dict = {}
+    jobs = [(s, p, m) for s, (models, _c) in per_seed.items() for p in which for m in models]
+    for run_seed, probe_name, method in tqdm(jobs, desc="umap", unit="embedding", disable=not progress):
+        probe = sets[probe_name]
+        model = per_seed[run_seed][0][method][0]
+        emb = embed_pairs(model, probe.s, probe.g, EMBED_BATCH, device=device)
+        fixed = probe_metrics.embedding_metrics(emb, probe.analysis.neighbours.labels, probe.start_xy, maze.unit,
+                                                cells=maze.cell_id(probe.start_xy))
+        by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
+        for u in u_seeds:
+            xy = probe_metrics.fit_umap(emb, u)
+            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.analysis.neighbours.labels, xy, u))
+            by_umap[u] = {key: metrics[key] for key in probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS}
+            if (probe_name, method) not in panels:  # the first cell drawn: lowest training seed, first UMAP seed
+                panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.analysis.neighbours.labels,
+                                                "segment": probe.start_index, "start_xy": probe.start_xy,
+                                                "metrics": by_umap[u]}
+    return {"probes": sets, "panels": panels, "maze": maze, "cells": cells}
+
+
+def seed_summary(result: dict, methods: list[str], reference: str | None) -> dict:
+    """``{"summary": {probe: {method: mean ± sd per metric}}, "paired": {probe: {method: reference − method}}}``
+    from a :func:`seeded_study`'s cells (:mod:`probe.analysis.umap.seeds`)."""
+    from probe.analysis.umap import seeds as umap_seeds
+
+    keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
+    summary, pairs = {}, {}
+    for probe in result["probes"]:
+        summary[probe] = {m: umap_seeds.summarize(result["cells"][(probe, m)], keys)
+                          for m in methods if (probe, m) in result["cells"]}
+        if reference in summary[probe]:
+            pairs[probe] = {}
+            for m in summary[probe]:
+                if m == reference:
+                    continue
+                diff = umap_seeds.paired(summary[probe][reference], summary[probe][m], keys)
+                for entry in diff.values():
+                    entry["verdict"] = umap_seeds.verdict(entry)
+                pairs[probe][m] = diff
+    return {"summary": summary, "paired": pairs}
+
+
+def summary_rows(summary: dict, paired: dict, reference: str | None) -> list[dict]:
+    """One row per method and probe: seeds, every metric as mean ± sd, and the study's primary
+    metric's paired difference to the reference with its 95 % t interval."""
+    from probe.analysis.umap import seeds as umap_seeds
+
+    keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
+    primary = umap_seeds.STUDY_PRIMARY
+    rows = []
+    for probe, per_method in summary.items():
+        for method, entry in per_method.items():
+            diff = paired.get(probe, {}).get(method, {}).get(primary)
+            rows.append({"method": method, "probe": probe, "seeds": entry[primary]["n_seeds"],
+                         **{key: umap_seeds.mean_sd_text(entry[key]) for key in keys},
+                         f"{reference}-minus ({primary})": umap_seeds.diff_text(diff) if diff else "-"})
+    return rows
+
+
+def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str | Path = "runs",
+             methods: list[str] | None = None, probe: str = "both", per_direction: int = 500, seed: int = 0,
+             run_seed: int | None = None, k: int | None = None, dest: str | Path | None = None,
+             device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None,
+             run_seeds: list[int] | None = None, umap_seeds: int = 1, reference: str | None = None) -> dict:
+    """Build probes, embed, fit UMAPs, compute metrics; write umap.png, umap.rrd, metrics.json.
+
+    ``methods`` None: the four trained methods, any other found (an arm such as
+    ``carl-b1024``), and random; ``run_seeds`` (or the single ``run_seed``) None: every training
+    seed found; ``umap_seeds``: UMAP/k-means seeds per embedding (``seed`` onwards); ``reference``:
+    the method the paired differences start from (default carl); ``k`` None: the runs' k.
+    ``log`` receives each warning as it arises. Returns ``{"metrics": <metrics.json record>,
+    "paths": {"png", "rrd", "metrics"}, "rows": <one row per method and probe, the displayed
+    cell>, "summary_rows": <mean ± sd rows>, "result": <the study>}``.
+    """
+    log = log or (lambda _line: None)
+    if per_direction < 2:
+        raise ProbeError(f"--per-direction must be at least 2, got {per_direction}")
+    if umap_seeds < 1:
+        raise ProbeError(f"--umap-seeds must be at least 1, got {umap_seeds}")
+    if run_seed is not None and run_seeds:
+        raise ProbeError("give --run-seed or --run-seeds, not both")
+    start = time.perf_counter()
+    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=False)
+    if datasets.env_family(ref.name) not in MAZE_FAMILIES:
+        raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
+                         f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
+    log(f"dataset {ref.name} ({ref.source}): {dataset_steps(ref)} steps from {ref.train_path}")
+    per_seed, warnings = load_seeded_models(ref, out, methods, [run_seed] if run_seed is not None else run_seeds,
+                                            env, dataset)
+    for w in warnings:
+        log(f"warning: {w}")
+    method_order = list(dict.fromkeys(m for models, _c in per_seed.values() for m in models))
+    reference = reference_method(method_order, reference)
+    # the displayed models: each method's lowest training seed
+    models, chosen = {}, {}
+    for s in sorted(per_seed):
+        for m, entry in per_seed[s][0].items():
+            models.setdefault(m, entry)
+            if m in per_seed[s][1]:
+                chosen.setdefault(m, per_seed[s][1][m])
+    models = {m: models[m] for m in method_order}
+    k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
+    log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP seeds {seed}..{seed + umap_seeds - 1}")
+    result = seeded_study(ref, per_seed, probe_names(probe), per_direction, seed, k, umap_seeds, device, progress)
+    for w in probe_warnings(result):
+        log(f"warning: {w}")
+    dest = Path(dest) if dest else Path(out) / ref.name / "umap"
+    dest.mkdir(parents=True, exist_ok=True)
+    png, rrd = write_figures(dest, ref, models, result, k)
+    record = report(ref, out, models, chosen, warnings, result, k, seed, per_direction)
+    stats = seed_summary(result, method_order, reference)
+    record["seeds"] = {"run_seeds": sorted(per_seed), "umap_seeds": list(range(seed, seed + umap_seeds)),
+                       "reference": reference, **seed_rules()}
+    for m, entry in record["methods"].items():
+        entry["runs"] = {str(s): {"run_dir": str(per_seed[s][1][m]) if m in per_seed[s][1] else None,
+                                  "step": per_seed[s][0][m][1].get("step")}
+                         for s in sorted(per_seed) if m in per_seed[s][0]}
+        entry["cells"] = {p: {str(s): {str(u): v for u, v in by_u.items()}
+                              for s, by_u in result["cells"][(p, m)].items()} for p in result["probes"]}
+    record["summary"], record["paired"] = stats["summary"], stats["paired"]
+    record["study_verdict"] = umap_seeds_verdict(stats, reference)
+    record["wall_s"] = round(time.perf_counter() - start, 2)
+    pio.write_json_atomic(dest / "metrics.json", record)
+    return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
+            "rows": table_rows(models, result),
+            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result,
+            "study_verdict": record["study_verdict"]}
+
+
+def umap_seeds_verdict(stats: dict, reference: str | None) -> dict | None:
+    """U1's verdict on the dataset probe (:func:`probe.analysis.umap.seeds.study_verdict`), None where it does not apply."""
+    from probe.analysis.umap import seeds as umap_seeds
+
+    probe = umap_seeds.STUDY_PROBE
+    if reference is None or probe not in stats["summary"] or probe not in stats["paired"]:
+        return None
+    return umap_seeds.study_verdict(stats["summary"][probe], stats["paired"][probe], reference)
+
+
+def seed_rules() -> dict:
+    """The aggregation rules over seeds (pre-registered, ``studies/u1-umap-seeds.md``)."""
+    from probe.analysis.umap import seeds as umap_seeds
+
+    return {"aggregation": "per (method, probe, training seed) the mean over UMAP seeds; mean and sd (ddof 1) over "
+                           "training seeds of those; sd_cells over every cell",
+            "paired": f"reference minus method per training seed, two-sided {umap_seeds.CONFIDENCE:.0%} Student t "
+                      "interval (scipy.stats.t, n - 1 df)",
+            "verdict": "reference better: lower bound > 0; other better: upper bound < 0; else not shown",
+            "study_primary": umap_seeds.STUDY_PRIMARY,
+            "random_encoder": "seeded by the training seed"}
+
+
+def best_by(rows: list[dict], metric: str = probe_metrics.PRIMARY_METRIC) -> dict[str, dict]:
+    """Per probe, the row with the highest ``metric``."""
+    probes_done = dict.fromkeys(r["probe"] for r in rows)
+    return {p: max((r for r in rows if r["probe"] == p), key=lambda r: r[metric]) for p in probes_done}

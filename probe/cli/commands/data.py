@@ -1,0 +1,124 @@
+"""``probe data generate|filter|info``: make OGBench-format datasets offline, filter one, describe any."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from probe.data import datasets
+from probe.data import generate
+from probe.cli.commands._common import int_at_least, positive_int, seed, writable_dir
+from probe.core.errors import ProbeError
+
+percent = int_at_least(0, 100)
+NAME = "data"
+HELP = "generate OGBench-format datasets offline (pointmaze oracle, humanoid MPC) or describe one"
+
+
+def configure(p) -> None:
+    """Register ``data generate``, ``data filter`` and ``data info``."""
+    sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+    g = sub.add_parser("generate", help="generate a dataset (train, -val and metadata files)")
+    g.add_argument("name", help="dataset name or env short name, e.g. pointmaze-medium-navigate-v0 or pointmaze")
+    g.add_argument("--episodes", type=positive_int, default=None, help="train episodes (pointmaze default 1000; +10%% val)")
+    g.add_argument("--transitions", type=positive_int, default=None, help="train transitions (humanoid generator)")
+    g.add_argument("--episode-steps", type=positive_int, default=None, help="steps per episode (default: the generator's)")
+    g.add_argument("--workers", type=positive_int, default=None, help="worker processes (humanoid generator)")
+    g.add_argument("--seed", type=seed, default=0, help="random seed")
+    g.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
+    g.add_argument("--force", action="store_true",
+                   help="allow a non-default generation (other --episodes, --transitions, --episode-steps or --seed) "
+                        "under the default name in the default data directory, replacing the default dataset")
+    g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    f = sub.add_parser("filter", help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze), "
+                                         "or its first N trajectories")
+    f.add_argument("name", nargs="?", default="pointmaze", help="dataset name or env short name (default: pointmaze)")
+    f.add_argument("--dataset", default=None, metavar="PATH", help="filter this .npz instead of the named dataset")
+    which = f.add_mutually_exclusive_group(required=True)
+    which.add_argument("--imbalance", type=percent, metavar="P", help="remove P %% of the k-step chunks that start in the left half of the maze and move down")
+    which.add_argument("--coverage", type=percent, metavar="P", help="keep P %% of the k-step chunks that start in the left half of the maze")
+    which.add_argument("--trajectories", type=positive_int, metavar="N",
+                       help="keep the first N trajectories, whole (a data-size curve; any env)")
+    f.add_argument("--chunk", type=positive_int, default=None, help="chunk length (default: the family's k)")
+    f.add_argument("--seed", type=seed, default=0, help="seed of the chunks removed")
+    f.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
+    i = sub.add_parser("info", help="steps, trajectories, shapes, source and sha256 of a dataset")
+    i.add_argument("name", help="dataset name, env short name, or a path to an .npz")
+    i.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+
+def run(args) -> int:
+    """Dispatch to generate, filter or info."""
+    if args.data_command == "generate":
+        name = datasets.canonical_name(args.name)
+        out = Path(args.out).expanduser() if args.out else datasets.data_dir()
+        paths = generate.run_generator(name, out, seed=args.seed, episodes=args.episodes, transitions=args.transitions,
+                                       episode_steps=args.episode_steps, workers=args.workers,
+                                       progress=not args.no_progress, force=args.force)
+        print("wrote:")
+        for path in paths:
+            print(f"  {path}")
+        return 0
+    if args.data_command == "filter":
+        from probe.data.filters import filter_dataset, first_trajectories
+
+        if args.trajectories is not None:
+            result = first_trajectories(args.name, args.dataset, trajectories=args.trajectories, out=args.out)
+            c = result["meta"]["counts"]
+            line = (f"{result['name']}: the first {c['trajectories']} of {c['trajectories_in_source']} trajectories "
+                    f"({c['rows_kept']} of {c['rows']} steps)")
+        else:
+            kind = "imbalance" if args.imbalance is not None else "coverage"
+            result = filter_dataset(args.name, args.dataset, kind=kind, percent=getattr(args, kind), seed=args.seed,
+                                    chunk=args.chunk, out=args.out)
+            c = result["meta"]["counts"]
+            line = (f"{result['name']}: {c['removed_chunks']} of {c['candidate_chunks']} candidate chunks removed "
+                    f"({c['removed_rows']} of {c['rows']} steps), {c['trajectories']} trajectories left")
+        print(line)
+        print("wrote:")
+        for path in result["paths"]:
+            print(f"  {path}")
+        return 0
+    return _info(args)
+
+
+def _info(args) -> int:
+    target = args.name
+    if target.endswith(".npz") or Path(target).expanduser().exists():
+        ref = datasets.find_dataset(dataset_path=target)
+    else:
+        ref = datasets.find_dataset(target)
+        if ref is None:
+            raise ProbeError(f"no dataset {datasets.canonical_name(target)!r} found; run `probe data generate {target}`")
+    info = datasets.describe(ref)
+    if datasets.env_family(ref.name) == "humanoidmaze" or ref.name.startswith("humanoidmaze"):
+        try:
+            from probe.data import behaviours
+        except ImportError:
+            behaviours = None
+        if behaviours is not None:
+            data = datasets.load_dataset(ref.train_path)
+            if "qpos" in data and "qvel" in data:
+                import numpy as np
+
+                info["behaviour"] = behaviours.behaviour_stats(data["qpos"], data["qvel"], np.load(ref.train_path)["terminals"])
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(f"dataset   {info['name']}")
+    print(f"source    {info['source']}" + (f" ({info['generator']})" if info.get("generator") else ""))
+    if info.get("note"):
+        print(f"note      {info['note']}")
+    for split in ("train", "val"):
+        s = info[split]
+        if s is None:
+            print(f"{split:<9} (no file)")
+            continue
+        shapes = ", ".join(f"{k} {tuple(v)}" for k, v in s["shapes"].items())
+        print(f"{split:<9} {s['path']}")
+        print(f"          {s['steps']} steps, {s['trajectories']} trajectories; {shapes}")
+        print(f"          sha256 {s['sha256']}")
+    for key, value in info.get("behaviour", {}).items():
+        print(f"behaviour {key}: {value:.4g}" if isinstance(value, float) else f"behaviour {key}: {value}")
+    return 0

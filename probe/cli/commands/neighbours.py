@@ -1,0 +1,94 @@
+"""``probe neighbours``: nearest-neighbour segments of a reference behaviour, per method, as
+centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESIGN §6);
+:func:`probe.analysis.neighbours.search.find_neighbours`."""
+
+from __future__ import annotations
+
+from probe.cli.commands._common import (add_data_options, add_run_options, bin_size, parse_list, port, positive_float,
+                                    positive_int, print_table, seed, writable_dir)
+
+NAME = "neighbours"
+HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
+
+
+def references_count(text: str) -> int | None:
+    """``--references``: a count of at least 1, or ``all`` (None)."""
+    return None if text == "all" else positive_int(text)
+
+
+def configure(p) -> None:
+    """Options of neighbours."""
+    from probe.analysis.neighbours.labels import LABELS
+    from probe.analysis.neighbours.search import DEFAULT_REFERENCES
+
+    add_data_options(p, default_env="humanoidmaze")
+    p.add_argument("--reference", required=True, metavar="NAME|index:T",
+                   help=f"a behaviour ({', '.join(LABELS)}): the segment that fits it best; or index:T, the "
+                        "segment starting at dataset index T")
+    p.add_argument("--methods", default="carl,random",
+                   help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...), random "
+                        "(φ at initialisation) and oracle (hand-made features of the whole window: a ceiling)")
+    p.add_argument("--top", type=positive_int, default=30, help="neighbours kept across bins")
+    p.add_argument("--bin", default="500", type=bin_size, metavar="N|auto",
+                   help="segments per bin (the paper's 500); auto: the largest bin (<= 500, >= k) leaving "
+                        "10 x top bins")
+    p.add_argument("--references", type=references_count, default=DEFAULT_REFERENCES, metavar="N|all",
+                   help="label agreement over references: one per bin holding a segment of the label (its "
+                        "best-fitting one), up to N bins evenly spaced, or all")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the trained runs to use, and of the random encoder")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: <out>/<dataset>/neighbours/<reference>, with -seed<S> for a "
+                        "seed other than 0)")
+    p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
+    p.add_argument("--fps", type=positive_float, default=None,
+                   help="mp4 frame rate (default: real time, one frame per dataset step, 1/dt = 40 for humanoidmaze)")
+    p.add_argument("--full-windows", action="store_true",
+                   help="match only segments whose k-step window ends inside its trajectory (the paper embeds "
+                        "'every k step segment'); by default every segment may match and shorter windows are "
+                        "marked truncated")
+    p.add_argument("--serve", type=port, default=None, metavar="PORT",
+                   help="after writing, serve the scene live with viser on 127.0.0.1:PORT, with a GUI to pick the "
+                        "method, the view and the neighbour (Ctrl-C stops)")
+    add_run_options(p)
+
+
+def run(args) -> int:
+    """Embed, label, search, write replays and agreement; print the agreement table."""
+    from probe.analysis.neighbours.search import find_neighbours
+
+    r = find_neighbours(args.reference, env=args.env, dataset=args.dataset,
+                        methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
+                        references=args.references, seed=args.seed, out=args.out, device=args.device,
+                        progress=not args.no_progress, video=not args.no_video,
+                        full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest)
+    print("\nwrote:")
+    for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
+        print(f"  {v['path']}")
+    print()
+    if r["table"]:
+        print_table(r["table"], list(r["table"][0].keys()))
+        rows = [dict(label=lab, comparison=f"{c['a']} - {c['b']}", difference=c["difference"], ci_low=c["ci95"][0],
+                     ci_high=c["ci95"][1], references=c["references"], trajectories=c["trajectories"])
+                for lab, cs in r["comparisons"].items() for c in cs]
+        if rows:
+            print("\npaired differences of agreement (leaked neighbours excluded; 95 % bootstrap over trajectories):")
+            print_table(rows, list(rows[0].keys()))
+        for lab, gaps in r["report"]["oracle_gap"].items():
+            for m, g in gaps.items():
+                print(f"{m}: share of the random -> oracle gap closed on {lab}: "
+                      + (f"{g['fraction']} [{g['ci95'][0]}, {g['ci95'][1]}]" if g["fraction"] is not None
+                         else g["note"]))
+    else:
+        print(f"the reference carries no label: no agreement to report (labels: {r['report']['labels']['counts']})")
+    truncated = r["report"]["search"]["truncated_neighbours"]
+    if any(truncated.values()):
+        print("truncated windows (past their trajectory's end; marked in the captions, json and viewers): "
+              + ", ".join(f"{m} {c}" for m, c in truncated.items()) + "; --full-windows leaves them out")
+    print("\ntimings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["report"]["timings_s"].items()))
+    if args.serve is not None:
+        from viz.rerun_humanoid import env_dt
+        from viz.viser_scene import serve_scene
+
+        print(f"\nserving the scene on http://127.0.0.1:{args.serve} (Ctrl-C stops)")
+        serve_scene(r["groups"], env_dt(r["env_name"]), env_name=r["env_name"], port=args.serve)
+    return 0

@@ -1,0 +1,38 @@
+"""``probe replay index:T``: replay one k-step segment, centred at its start, as rerun, viser
+and mp4 (the way ``probe neighbours`` shows its matches); :func:`probe.analysis.neighbours.replay.replay_segment`."""
+
+from __future__ import annotations
+
+from probe.cli.commands._common import add_data_options, add_run_options, positive_float, positive_int
+
+NAME = "replay"
+HELP = "replay one segment (index:T) as a centred humanoid: .rrd, .viser/.html and .mp4"
+
+
+def configure(p) -> None:
+    """Options of replay."""
+    add_data_options(p, default_env="humanoidmaze")
+    p.add_argument("segment", metavar="index:T", help="the segment starting at dataset index T")
+    p.add_argument("--k", type=positive_int, default=None, help="segment length in steps (default: the env family's k)")
+    p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
+    p.add_argument("--fps", type=positive_float, default=None, help="mp4 frame rate (default: real time, 1/dt)")
+    add_run_options(p)
+
+
+def run(args) -> int:
+    """Write the replay files and print the segment's labels."""
+    from probe.analysis.neighbours.replay import replay_segment
+
+    r = replay_segment(args.segment, env=args.env, dataset=args.dataset, k=args.k, out=args.out,
+                       video=not args.no_video, fps=args.fps, progress=not args.no_progress)
+    d = r["dataset"]
+    print(f"dataset {d['name']} ({d['source']}): {d['steps']} steps from {d['path']}")
+    loc = r["where"]
+    print(f"segment index:{r['t']}: trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}, start (x, y) = "
+          f"{tuple(loc['start_xy'])}, {r['states']} states{' (truncated at the trajectory end)' if r['truncated'] else ''}; labels: {', '.join(r['labels']) or 'none'}; "
+          f"scores: {r['scores']}")
+    print("\nwrote:")
+    for v in r["written"].values():
+        print(f"  {v['path']}")
+    print("timings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["timings_s"].items()))
+    return 0

@@ -1,0 +1,40 @@
+"""``probe report``: success per arm with 95 % t-intervals, the paired difference and its verdict."""
+
+from __future__ import annotations
+
+from probe.cli.commands._common import writable_dir
+
+NAME = "report"
+HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-percent CI over seeds, paired differences"
+
+
+def configure(p) -> None:
+    """Options of ``probe report``."""
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="directories holding trials (run directories or their copies)")
+    p.add_argument("--spec", default=None, metavar="SPEC.toml",
+                   help="the sweep spec: its compare pair, the paper's numbers and its name as the title")
+    p.add_argument("--compare", default=None, metavar="A,B", help="paired difference A − B (default: the spec's)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: the first DIR)")
+
+
+def run(args) -> int:
+    """Write the report; print its summary and verdict."""
+    from probe.core.errors import ProbeError
+    from probe.experiments.report import report_markdown, write_report
+    from probe.experiments.sweep_spec import load_spec
+
+    spec = load_spec(args.spec) if args.spec else None
+    compare = spec.compare if spec else None
+    if args.compare:
+        parts = [x.strip() for x in args.compare.split(",")]
+        if len(parts) != 2 or not all(parts):
+            raise ProbeError(f"--compare must be two arms A,B, got {args.compare!r}")
+        compare = tuple(parts)
+    title = f"{spec.name}" if spec else "probe report"
+    planned = {"trials": len(spec.trials()), "steps": spec.steps} if spec else None
+    out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title, planned)
+    print(report_markdown(out["report"], title))
+    print("wrote:")
+    for path in out["paths"]:
+        print(f"  {path}")
+    return 0

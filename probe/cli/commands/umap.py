@@ -1,0 +1,66 @@
+"""``probe umap``: the paper's cluster figure (Q3) as a PNG, a rerun recording and numbers.
+
+Parses the options, calls :func:`probe.analysis.umap.study.run_umap` and prints what it wrote and
+the metrics table (``umap.png``, ``umap.rrd``, ``metrics.json`` in ``<out>/<dataset>/umap/``
+or ``--dest``).
+"""
+
+from __future__ import annotations
+
+from probe.cli.commands._common import (add_data_options, add_run_options, parse_list, positive_int, print_table, seed,
+                                    writable_dir)
+
+NAME = "umap"
+HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
+
+
+def configure(p) -> None:
+    """Options of ``probe umap``."""
+    add_data_options(p)
+    p.add_argument("--methods", default=None,
+                   help="comma-separated methods (default: the four trained methods, any other method found "
+                        "in the runs directory, and random)")
+    p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
+    p.add_argument("--per-direction", type=positive_int, default=500, help="probe pairs per cardinal direction")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
+    p.add_argument("--run-seed", type=seed, default=None, help="one training seed of the runs to use (default: every seed found)")
+    p.add_argument("--run-seeds", default=None, metavar="LIST",
+                   help="training seeds to aggregate over, e.g. 0-2 or 0,3 (default: every seed found)")
+    p.add_argument("--umap-seeds", type=positive_int, default=1,
+                   help="UMAP/k-means seeds per embedding, from --seed on (the U1 study uses 5)")
+    p.add_argument("--reference", default=None, metavar="METHOD",
+                   help="the method the paired differences start from (default: carl, else the first trained); "
+                        "an arm found in the runs directory works too, e.g. carl-b1024")
+    p.add_argument("--k", type=positive_int, default=None, help="probe horizon (default: the runs' k, which must agree)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: <out>/<dataset>/umap)")
+    add_run_options(p)
+
+
+def run(args) -> int:
+    """Run the UMAP study; print the written paths and the metrics table."""
+    from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
+    from probe.experiments.sweep_spec import parse_seeds
+    from probe.analysis.umap.study import run_umap
+
+    out = run_umap(env=args.env, dataset=args.dataset, out=args.out,
+                   methods=parse_list(args.methods, "method") if args.methods else None, probe=args.probe,
+                   per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed, k=args.k,
+                   dest=args.dest, device=args.device, progress=not args.no_progress, log=print,
+                   run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None,
+                   umap_seeds=args.umap_seeds, reference=args.reference)
+    print("\nwrote:")
+    for path in out["paths"].values():
+        print(f"  {path}")
+    print()
+    print("the drawn cell (each method's lowest training seed, the first UMAP seed):")
+    print_table(out["rows"], ["method", "probe", "step", *METRICS, *SEPARATION_METRICS])
+    print(f"\nmean ± sd over training seeds (UMAP seeds averaged within each):")
+    rows = out["summary_rows"]
+    print_table(rows, list(rows[0]) if rows else [])
+    v = out["study_verdict"]
+    if v is not None:
+        print(f"\nU1 verdict (studies/u1-umap-seeds.md, {v['metric']} on the dataset probe, {v['reference']} minus each): "
+              f"{v['verdict'].upper()}; {v['reference']} better than: {', '.join(v['reference_better_than']) or 'none'}; "
+              f"better than {v['reference']}: {', '.join(v['better_than_reference']) or 'none'}; "
+              f"HDBSCAN ARI above every ablation: {v['hdbscan_ari_above_every_ablation']}")
+    return 0

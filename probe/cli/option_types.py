@@ -1,0 +1,121 @@
+"""Argparse types with ranges: every numeric, seed and output-directory option is checked here, once.
+
+Used by every command (probe/cli/commands/); a bad value is a one-line usage error, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+MAX_SEED = 2**31 - 1  # seeds reach numpy, torch and the envs (val batches draw with seed + 10,000)
+MAX_COUNT = 10**12  # a step, batch or episode count beyond this is a typo
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr (exit 2), like ProbeError's."""
+
+    def error(self, message: str):
+        """Print ``<prog>: error: <message>`` as one line and exit 2 (no usage block)."""
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
+def _number(text: str, kind):
+    what = "an integer" if kind is int else "a number"
+    try:
+        value = kind(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if kind is float and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def int_at_least(minimum: int, maximum: int = MAX_COUNT):
+    """An argparse type: an integer in [minimum, maximum]."""
+    def parse(text: str) -> int:
+        value = _number(text, int)
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{minimum}, {maximum}], got {value}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+positive_int = int_at_least(1)
+nonneg_int = int_at_least(0)
+seed = int_at_least(0, MAX_SEED)
+port = int_at_least(1, 65535)
+
+
+def seed_list(text: str) -> list[int]:
+    """An argparse type: comma-separated seeds or ranges ``a-b`` (both ends included), each in [0, MAX_SEED]."""
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
+    seeds: list[int] = []
+    for item in items:
+        if "-" in item.strip("-"):
+            low, high = (seed(x) for x in item.split("-", 1))
+            if high < low or high - low >= 10_000:
+                raise argparse.ArgumentTypeError(f"expected a seed range low-high (at most 10,000 seeds), got {item!r}")
+            seeds.extend(range(low, high + 1))
+        else:
+            seeds.append(seed(item))
+    return seeds
+
+
+def int_list(text: str) -> list[int]:
+    """An argparse type: comma-separated non-negative integers (task ids)."""
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
+    return [nonneg_int(x) for x in items]
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    value = _number(text, float)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value}")
+    return value
+
+
+def nonneg_float(text: str) -> float:
+    """An argparse type: a finite number >= 0."""
+    value = _number(text, float)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
+def bin_size(text: str) -> str:
+    """An argparse type for ``--bin``: ``auto`` or a positive integer (kept as text)."""
+    if text.strip() == "auto":
+        return "auto"
+    return str(positive_int(text))
+
+
+def writable_dir(text: str) -> str:
+    """An argparse type for output directories: one that is, or can be made, writable."""
+    from probe.core.errors import ProbeError
+    from probe.core.io import check_writable_dir
+
+    try:
+        check_writable_dir(text, "directory")
+    except ProbeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def device(text: str) -> str:
+    """An argparse type for ``--device``: auto, cpu or cuda, resolved by :func:`probe.core.devices.resolve_device`
+    (``auto`` becomes cuda or cpu; ``cuda`` without CUDA is a usage error)."""
+    from probe.core.devices import resolve_device
+    from probe.core.errors import ProbeError
+
+    try:
+        return resolve_device(text)
+    except ProbeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

@@ -1,0 +1,408 @@
+"""Humanoidmaze data from an MPC expert, in OGBench's format (see DESIGN.md §3).
+
+The expert (``probe.data.generate.humanoid_mpc``) drives the real ``humanoidmaze-<size>-v0`` env
+through OGBench's navigate loop: start cell uniform over free cells, goal uniform over
+non-hallway cells, new goal on success; the oracle subgoal direction sets the commanded
+walking velocity; the gait (forward or backward walking) is resampled over time; the
+planner switches to a get-up mode after falls. The recorded action is the executed one
+(MPC output plus Gaussian noise, clipped), so the data are dynamics-consistent.
+
+Generation is resumable: every finished episode is written atomically to
+``<out_dir>/<name>.work/``; rerunning the same command skips finished episodes. Each
+episode is a pure function of (seed, split, index), so a resumed run equals an
+uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import multiprocessing as mp
+import os
+import pathlib
+import queue as queue_mod
+import time
+
+import numpy as np
+
+from probe.core.errors import ProbeError
+from probe.core import io as pio
+from probe.envs.maze import maze_cells
+
+GENERATOR = "probe.data.generate.humanoid (predictive-sampling MPC expert)"
+NOTE = "probe MPC sample, not OGBench's dataset"
+# OGBench's humanoidmaze episodes have 2001 steps; probe's default is 1001 (more episode
+# starts, hence get-ups, per transition), so that the plain command remakes the shipped sample.
+DEFAULT_EPISODE_STEPS = 1001
+DEFAULT_TRANSITIONS = 30_000
+VAL_FRACTION = 0.1
+
+
+@dataclasses.dataclass
+class ExpertConfig:
+    """Behaviour of the expert around the planner; recorded in the metadata."""
+
+    forward_speed: float = 0.9  # m/s
+    backward_speed: float = 0.6  # m/s
+    backward_prob: float = 0.4
+    gait_period_s: tuple = (2.0, 4.0)  # gait held for a uniform duration in this range
+    action_noise: float = 0.1
+
+
+# --- env helpers -------------------------------------------------------------------------
+
+
+def env_id_for(name: str) -> str:
+    """``humanoidmaze-medium-navigate-v0`` -> ``humanoidmaze-medium-v0`` (navigate datasets only)."""
+    parts = name.split("-")
+    if len(parts) != 4 or parts[0] != "humanoidmaze" or parts[2] != "navigate" or parts[3] != "v0":
+        raise ProbeError(f"unsupported humanoid dataset name {name!r}: expected humanoidmaze-<size>-navigate-v0")
+    if parts[1] not in ("medium", "large", "giant"):
+        raise ProbeError(f"unknown humanoidmaze size {parts[1]!r}: use medium, large or giant")
+    return f"humanoidmaze-{parts[1]}-v0"
+
+
+def make_env(env_id: str, episode_steps: int):
+    """The real OGBench env, as OGBench's data generation makes it."""
+    from probe.envs import ids as envs
+
+    return envs.make_env(env_id, terminate_at_goal=False, max_episode_steps=episode_steps)
+
+
+def subgoal_direction(env) -> np.ndarray:
+    """Unit vector from the agent to OGBench's oracle subgoal (the goal itself inside its cell)."""
+    u = env.unwrapped
+    xy = u.get_xy()
+    subgoal_xy, _ = u.get_oracle_subgoal(xy, u.cur_goal_xy)
+    if u.xy_to_ij(xy) == u.xy_to_ij(u.cur_goal_xy):
+        subgoal_xy = u.cur_goal_xy
+    d = np.asarray(subgoal_xy) - xy
+    return d / (np.linalg.norm(d) + 1e-6)
+
+
+def episode_seed(seed: int, split: str, index: int) -> np.random.SeedSequence:
+    """The seed sequence of one episode: a pure function of (seed, split, index)."""
+    return np.random.SeedSequence([seed, 0 if split == "train" else 1, index])
+
+
+# --- one episode -------------------------------------------------------------------------
+
+
+def run_episode(env, planner, expert: ExpertConfig, episode_steps: int, ss: np.random.SeedSequence,
+                progress=None) -> dict:
+    """Run one navigate episode with the MPC expert; return OGBench-format arrays.
+
+    ``progress``, if given, is called with the number of new steps every few steps.
+    """
+    from probe.data.generate.humanoid_mpc import GETUP_BELOW_HEAD, WALK_ABOVE_HEAD, WALK_ABOVE_UPRIGHT
+
+    s_env, s_np, s_act, s_exp, s_plan = ss.spawn(5)
+    rng = np.random.default_rng(s_exp)
+    planner.rng = np.random.default_rng(s_plan)
+    planner.reset()
+    # OGBench's env draws its goal noise from the global numpy RNG.
+    np.random.seed(s_np.generate_state(1)[0])
+    env.action_space.seed(int(s_act.generate_state(1)[0]))
+    all_cells, vertex_cells = maze_cells(env.unwrapped.maze_map)
+    init_ij = all_cells[rng.integers(len(all_cells))]
+    goal_ij = vertex_cells[rng.integers(len(vertex_cells))]
+    ob, _ = env.reset(seed=int(s_env.generate_state(1)[0]),
+                      options=dict(task_info=dict(init_ij=init_ij, goal_ij=goal_ij)))
+    u = env.unwrapped
+    dt = u.dt
+    obs, acts, qpos, qvel, modes, gaits = [], [], [], [], [], []
+    mode, facing, speed, gait_left = "getup", 1.0, expert.forward_speed, 0
+    for t in range(episode_steps):
+        head = u.data.xpos[2, 2]
+        up = u.data.xmat[1, 8]
+        if mode == "walk" and head < GETUP_BELOW_HEAD:
+            mode = "getup"
+        elif mode == "getup" and head > WALK_ABOVE_HEAD and up > WALK_ABOVE_UPRIGHT:
+            mode = "walk"
+        if gait_left <= 0:
+            backward = rng.random() < expert.backward_prob
+            facing = -1.0 if backward else 1.0
+            speed = expert.backward_speed if backward else expert.forward_speed
+            gait_left = int(rng.uniform(*expert.gait_period_s) / dt)
+        gait_left -= 1
+        cmd_vel = speed * subgoal_direction(env)
+        a = planner.act(u.model, u.data, cmd_vel, facing, mode)
+        a = np.clip(a + rng.normal(0.0, expert.action_noise, a.shape), -1.0, 1.0)
+        ob_next, _, terminated, truncated, info = env.step(a)
+        obs.append(ob)
+        acts.append(a)
+        qpos.append(info["prev_qpos"])
+        qvel.append(info["prev_qvel"])
+        modes.append(mode == "getup")
+        gaits.append(facing < 0)
+        ob = ob_next
+        if info["success"]:
+            u.set_goal(goal_ij=vertex_cells[rng.integers(len(vertex_cells))])
+        if progress is not None and (t + 1) % 20 == 0:
+            progress(20)
+    if progress is not None and episode_steps % 20:
+        progress(episode_steps % 20)
+    terminals = np.zeros(episode_steps, bool)
+    terminals[-1] = True
+    return dict(
+        observations=np.asarray(obs, np.float32),
+        actions=np.asarray(acts, np.float32),
+        terminals=terminals,
+        qpos=np.asarray(qpos, np.float32),
+        qvel=np.asarray(qvel, np.float32),
+        # Not OGBench keys: the expert's own annotations, kept only in the per-episode files.
+        expert_getup=np.asarray(modes, bool),
+        expert_backward=np.asarray(gaits, bool),
+    )
+
+
+OGBENCH_KEYS = ("observations", "actions", "terminals", "qpos", "qvel")
+
+
+# --- the job -----------------------------------------------------------------------------
+
+
+def episode_plan(train_episodes: int, val_episodes: int) -> list[tuple[str, int]]:
+    """Order in which episodes are run: validation episodes interleaved among the training
+    ones, so a partial run has both splits."""
+    order = []
+    every = max(1, math.ceil(train_episodes / max(1, val_episodes)))
+    v = 0
+    for i in range(train_episodes):
+        order.append(("train", i))
+        if (i + 1) % every == 0 and v < val_episodes:
+            order.append(("val", v))
+            v += 1
+    order.extend(("val", j) for j in range(v, val_episodes))
+    return order
+
+
+def episode_path(work: pathlib.Path, split: str, index: int) -> pathlib.Path:
+    """File of one finished episode in the work dir."""
+    return work / f"{split}_{index:05d}.npz"
+
+
+def _worker(job: dict, tasks: list, q) -> None:
+    """Worker process: run the given episodes, write each atomically, report steps on ``q``."""
+    parent = os.getppid()
+
+    def on_steps(n):
+        # An orphaned worker (parent killed) stops instead of racing a resumed run.
+        if os.getppid() != parent:
+            os._exit(3)
+        q.put(("steps", n))
+
+    _run_tasks(job, tasks, on_steps, lambda: q.put(("episode", 1)))
+
+
+def _run_tasks(job: dict, tasks: list, on_steps, on_episode) -> None:
+    """Run ``tasks`` [(split, index)] of ``job`` in this process, skipping finished episodes."""
+    from probe.data.generate.humanoid_mpc import MPCPlanner, PlannerConfig
+
+    work = pathlib.Path(job["work"])
+    env = make_env(job["env_id"], job["episode_steps"])
+    planner = MPCPlanner(env.unwrapped.fullpath, PlannerConfig(**job["planner"]), np.random.default_rng(0))
+    expert = ExpertConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in job["expert"].items()})
+    for split, index in tasks:
+        path = episode_path(work, split, index)
+        if path.exists():
+            continue
+        t0 = time.time()
+        ep = run_episode(env, planner, expert, job["episode_steps"], episode_seed(job["seed"], split, index),
+                         progress=on_steps)
+        ep["wall_time_s"] = np.float64(time.time() - t0)
+        pio.write_npz_atomic(path, ep)
+        on_episode()
+    env.close()
+
+
+def _job_params(name, seed, train_episodes, val_episodes, episode_steps, planner, expert) -> dict:
+    return dict(
+        name=name,
+        env_id=env_id_for(name),
+        seed=int(seed),
+        train_episodes=int(train_episodes),
+        val_episodes=int(val_episodes),
+        episode_steps=int(episode_steps),
+        planner=dataclasses.asdict(planner),
+        expert={k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(expert).items()},
+    )
+
+
+def changed_options(*, seed: int = 0, episodes: int | None = None, transitions: int | None = None,
+                    episode_steps: int | None = None, **_unused) -> list[str]:
+    """The options that make a generation differ from the default (the shipped sample's: seed 0,
+    ceil(30,000 / 1001) = 30 train episodes of 1001 steps), as ``--option value, default d``."""
+    steps = int(episode_steps or DEFAULT_EPISODE_STEPS)
+    default_episodes = math.ceil(DEFAULT_TRANSITIONS / DEFAULT_EPISODE_STEPS)
+    train = int(episodes) if episodes is not None else math.ceil(int(transitions or DEFAULT_TRANSITIONS) / steps)
+    out = [f"--seed {seed}, default 0"] if int(seed) != 0 else []
+    if steps != DEFAULT_EPISODE_STEPS:
+        out.append(f"--episode-steps {steps}, default {DEFAULT_EPISODE_STEPS}")
+    if train != default_episodes:
+        given = f"--episodes {episodes}" if episodes is not None else f"--transitions {transitions}"
+        out.append(f"{given}: {train} train episodes, default {default_episodes}")
+    return out
+
+
+def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int | None = None,
+             transitions: int | None = None, episode_steps: int | None = None, workers: int | None = None,
+             progress: bool = True, planner: dict | None = None, expert: dict | None = None,
+             partial_ok: bool = False, **kwargs) -> list[pathlib.Path]:
+    """Generate ``<out_dir>/<name>.npz``, ``<name>-val.npz`` and ``<name>.meta.json`` with the MPC expert.
+
+    Train episodes: ``episodes`` if given, else ``ceil(transitions / episode_steps)``;
+    validation episodes: about 10% of that (at least 1). ``planner`` / ``expert`` override
+    fields of :class:`PlannerConfig` / :class:`ExpertConfig` (tests use tiny planners).
+    With ``partial_ok``, the files are assembled from whatever episodes are finished
+    (at least one per split) and the metadata says ``partial: true``; otherwise the
+    function first runs the missing episodes. Returns the written paths.
+    """
+    from probe.data.generate.humanoid_mpc import PlannerConfig
+
+    env_id_for(name)
+    episode_steps = int(episode_steps or DEFAULT_EPISODE_STEPS)
+    if episode_steps < 2:
+        raise ProbeError("--episode-steps must be at least 2")
+    if episodes is not None:
+        train_episodes = int(episodes)
+    else:
+        train_episodes = math.ceil(int(transitions or DEFAULT_TRANSITIONS) / episode_steps)
+    if train_episodes < 1:
+        raise ProbeError("need at least one training episode")
+    val_episodes = max(1, round(VAL_FRACTION * train_episodes))
+    workers = int(workers or 1)
+    if workers < 1:
+        raise ProbeError("--workers must be at least 1")
+    try:
+        pcfg = PlannerConfig(**(planner or {}))
+        ecfg = ExpertConfig(**(expert or {}))
+    except TypeError as e:
+        raise ProbeError(f"bad planner/expert option: {e}") from None
+
+    out_dir = pathlib.Path(out_dir)
+    work = out_dir / f"{name}.work"
+    work.mkdir(parents=True, exist_ok=True)
+    params = _job_params(name, seed, train_episodes, val_episodes, episode_steps, pcfg, ecfg)
+    params_path = work / "params.json"
+    if params_path.exists():
+        old = json.loads(params_path.read_text())
+        if old != params:
+            diff = sorted(k for k in set(old) | set(params) if old.get(k) != params.get(k))
+            raise ProbeError(f"{work} holds a run with different parameters ({', '.join(diff)}); "
+                             "use another --out or delete it")
+    else:
+        pio.write_json_atomic(params_path, params)
+    job = dict(params, work=str(work))
+
+    t_start = time.time()
+    if not partial_ok:
+        _run_all(job, workers, progress)
+    return assemble(name, out_dir, work, params, wall_time_s=time.time() - t_start, partial_ok=partial_ok)
+
+
+def _done(work: pathlib.Path, plan: list) -> list:
+    return [t for t in plan if episode_path(work, *t).exists()]
+
+
+def _run_all(job: dict, workers: int, progress: bool) -> None:
+    work = pathlib.Path(job["work"])
+    plan = episode_plan(job["train_episodes"], job["val_episodes"])
+    todo = [t for t in plan if not episode_path(work, *t).exists()]
+    T = job["episode_steps"]
+    total = len(plan) * T
+    done = (len(plan) - len(todo)) * T
+    if not todo:
+        return
+    workers = min(workers, len(todo))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=done, unit="tr", desc=f"{job['name']} ({workers} worker{'s' * (workers > 1)})",
+                   dynamic_ncols=True, smoothing=0.05)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(job, todo[w::workers], q), daemon=True) for w in range(workers)]
+    # Each worker plans single-threaded: the parallelism is across worker processes.
+    for p in procs:
+        p.start()
+    try:
+        while any(p.is_alive() for p in procs) or not q.empty():
+            try:
+                kind, n = q.get(timeout=1.0)
+            except queue_mod.Empty:
+                continue
+            if kind == "steps" and bar is not None:
+                bar.update(n)
+    except KeyboardInterrupt:
+        for p in procs:
+            p.terminate()
+        raise
+    finally:
+        for p in procs:
+            p.join(timeout=5)
+        if bar is not None:
+            bar.close()
+    failed = [p.exitcode for p in procs if p.exitcode]
+    if failed:
+        raise RuntimeError(f"humanoid generation worker failed (exit codes {failed}); rerun to resume")
+
+
+def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict, *, wall_time_s: float,
+             partial_ok: bool = False) -> list[pathlib.Path]:
+    """Concatenate finished episodes into OGBench's train/val files plus metadata."""
+    plan = episode_plan(params["train_episodes"], params["val_episodes"])
+    done = _done(work, plan)
+    partial = len(done) < len(plan)
+    if partial and not partial_ok:
+        raise RuntimeError(f"{len(plan) - len(done)} episodes are missing in {work}")
+    paths, sha, counts, gen_wall = [], {}, {}, 0.0
+    for split, suffix in (("train", ""), ("val", "-val")):
+        eps = sorted(i for s, i in done if s == split)
+        if not eps:
+            raise ProbeError(f"no finished {split} episode in {work} yet")
+        arrays = {k: [] for k in OGBENCH_KEYS}
+        for i in eps:
+            with np.load(episode_path(work, split, i)) as z:
+                for k in OGBENCH_KEYS:
+                    arrays[k].append(z[k])
+                gen_wall += float(z["wall_time_s"])
+        arrays = {k: np.concatenate(v) for k, v in arrays.items()}
+        path = pathlib.Path(out_dir) / f"{name}{suffix}.npz"
+        pio.write_npz_atomic(path, arrays)
+        paths.append(path)
+        sha[path.name] = pio.sha256_file(path)
+        counts[split] = dict(episodes=len(eps), transitions=int(len(arrays["terminals"])))
+    meta = dict(
+        generator=GENERATOR,
+        note=NOTE,
+        source="generated",
+        name=name,
+        env_id=params["env_id"],
+        params=params,
+        seed=params["seed"],
+        sha256=sha,
+        wall_time_s=round(wall_time_s, 1),
+        episode_wall_time_s=round(gen_wall, 1),
+        counts=counts,
+        partial=partial,
+        transitions=counts["train"]["transitions"],
+        planned_episodes=dict(train=params["train_episodes"], val=params["val_episodes"]),
+        # Episode wall time is the time the workers spent; transitions per hour of one worker.
+        transitions_per_worker_hour=round(3600 * sum(c["transitions"] for c in counts.values()) / max(gen_wall, 1e-9)),
+        command=(f"probe data generate {name} --episodes {params['train_episodes']} "
+                 f"--episode-steps {params['episode_steps']} --seed {params['seed']}"),
+    )
+    try:
+        from probe.data.behaviours import behaviour_stats
+
+        with np.load(paths[0]) as z:
+            meta["behaviour_stats"] = behaviour_stats(z["qpos"], z["qvel"], z["terminals"])
+    except Exception as e:  # noqa: BLE001 - stats are informative, never block writing the data
+        meta["behaviour_stats_error"] = repr(e)
+    meta_path = pathlib.Path(out_dir) / f"{name}.meta.json"
+    pio.write_json_atomic(meta_path, meta)
+    paths.append(meta_path)
+    return paths

@@ -1,0 +1,206 @@
+"""Evaluation of a hierarchical agent in the real OGBench environment (OGBench's ``evaluate``).
+
+For each evaluation task (``env.reset(options=dict(task_id=...))``, five per env) run N
+episodes with the agent's deterministic policy (temperature 0, OGBench's evaluation
+default): high-level mean subgoal representation, length-normalised, then the low-level
+mean action, clipped to [-1, 1]. An episode ends when the env terminates (goal reached)
+or truncates (time limit); its success is the env's ``info['success']`` at the last step.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from probe.data import datasets
+from probe.core.errors import ProbeError
+from probe.core import io as pio
+
+
+def make_env(env_name: str):
+    """An OGBench evaluation env by id (``pointmaze-medium-v0``; see :func:`probe.data.datasets.env_name_for`)."""
+    from probe.envs import ids as envs
+
+    return envs.make_env(env_name)
+
+
+def episode_seed(seed: int, task_id: int, episode: int) -> int:
+    """The env reset seed of one evaluation episode (distinct per task and episode)."""
+    return int(seed) * 1_000_003 + int(task_id) * 10_007 + int(episode)
+
+
+def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, record: bool = False,
+                generator: torch.Generator | None = None, on_step=None) -> dict:
+    """One evaluation episode; returns success, length and (with ``record``) the states and subgoals.
+
+    ``on_step(env, t, done, info)``, if given, is called after the reset (t = 0) and after every
+    step t (a video recorder renders the env there).
+    """
+    # OGBench's maze reset draws its start noise from the global np.random and its warm-up actions from
+    # the action space: seed both for a reproducible episode, then give the global state back.
+    state = np.random.get_state()
+    np.random.seed(seed % 2**32)
+    env.action_space.seed(seed)
+    try:
+        obs, info = env.reset(seed=seed, options=dict(task_id=task_id, render_goal=False))
+    finally:
+        np.random.set_state(state)
+    goal = torch.as_tensor(np.asarray(info["goal"]), dtype=torch.float32)[None]
+    done, length = False, 0
+    states, subgoals = [obs], []
+    if on_step is not None:
+        on_step(env, 0, False, info)
+    while not done:
+        action, z = agent.act(torch.as_tensor(obs, dtype=torch.float32)[None], goal, temperature, generator)
+        obs, _reward, terminated, truncated, info = env.step(action[0].numpy().astype(np.float64))
+        done = bool(terminated or truncated)
+        length += 1
+        if on_step is not None:
+            on_step(env, length, done, info)
+        if record:
+            states.append(obs)
+            subgoals.append(z[0].numpy())
+    out = {"success": float(info.get("success", 0.0)), "length": length}
+    if record:
+        out.update(states=np.asarray(states), subgoals=np.asarray(subgoals), goal=np.asarray(goal[0]))
+    return out
+
+
+def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
+             temperature: float = 0.0, progress: bool = True, record: bool = False, observer=None) -> dict:
+    """Success per task and overall (the mean over tasks) of ``agent`` in the OGBench env ``env_name``.
+
+    ``observer(task_id, episode)``, if given, returns each episode's ``on_step`` callback for
+    :func:`run_episode` (or None), as :class:`viz.eval_video.EvalVideo` does.
+    """
+    from tqdm import tqdm
+
+    if episodes < 1:
+        raise ProbeError(f"--episodes must be at least 1, got {episodes}")
+    env = make_env(env_name)
+    task_infos = env.unwrapped.task_infos
+    tasks = list(tasks) if tasks else list(range(1, len(task_infos) + 1))
+    bad = [t for t in tasks if not 1 <= t <= len(task_infos)]
+    if bad:
+        raise ProbeError(f"task {bad[0]} does not exist: {env_name} has tasks 1..{len(task_infos)}")
+    generator = torch.Generator().manual_seed(seed)
+    rows, recorded = [], []
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(tasks) * episodes, desc="eval", unit="ep", disable=not progress, dynamic_ncols=True)
+    try:
+        for task_id in tasks:
+            results = []
+            for ep in range(episodes):
+                on_step = observer(task_id, ep) if observer is not None else None
+                res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), temperature, record, generator,
+                                  on_step)
+                results.append(res)
+                if record:
+                    recorded.append(dict(res, task_id=task_id, episode=ep))
+                bar.update(1)
+            success = float(np.mean([r["success"] for r in results]))
+            rows.append({"task_id": task_id, "task_name": task_infos[task_id - 1]["task_name"], "episodes": episodes,
+                         "success": success, "mean_length": float(np.mean([r["length"] for r in results]))})
+            bar.set_postfix(task=task_id, success=f"{success:.2f}")
+    finally:
+        bar.close()
+        env.close()
+    out = {"env": env_name, "episodes_per_task": episodes,
+           "temperature": temperature, "seed": seed, "tasks": rows,
+           "overall_success": float(np.mean([r["success"] for r in rows])), "wall_s": round(time.perf_counter() - t0, 2)}
+    if record:
+        out["recorded"] = recorded
+    return out
+
+
+def write_trajectories(path: Path, recorded: list[dict]) -> None:
+    """Recorded episodes as one npz: per episode ``states_<i>`` (T+1, obs), ``subgoals_<i>`` (T, rep), and
+    the arrays ``task_id``, ``episode``, ``success``, ``goal`` (for replays of the agent's paths)."""
+    arrays = {"task_id": np.array([r["task_id"] for r in recorded]), "episode": np.array([r["episode"] for r in recorded]),
+              "success": np.array([r["success"] for r in recorded]), "goal": np.stack([r["goal"] for r in recorded])}
+    for i, r in enumerate(recorded):
+        arrays[f"states_{i}"] = r["states"].astype(np.float32)
+        arrays[f"subgoals_{i}"] = r["subgoals"].astype(np.float32)
+    pio.write_npz_atomic(path, arrays)
+
+
+def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
+                 temperature: float = 0.0, progress: bool = True, record: bool = False,
+                 decode_every: int | None = None, decode_candidates: int | None = None, video: int = 0,
+                 video_every: int | None = None) -> dict:
+    """Evaluate the agent of a ``probe train`` run directory and write ``eval.json`` beside its checkpoint.
+
+    With ``record``, also ``eval_trajectories.npz`` (every episode's states and proposed subgoal
+    representations) and ``eval.rrd`` (:mod:`viz.rerun_eval`: the episodes on the maze, with the
+    subgoals proposed every ``decode_every`` steps decoded to positions by
+    :mod:`probe.evaluation.subgoal_decode` among ``decode_candidates`` observations of the run's dataset, a
+    sample fixed by seed 0 whatever the evaluation seed). With ``video`` N > 0, also
+    ``eval_video.mp4`` of the first N episodes (a frame every ``video_every`` steps). Every input is
+    checked, the decoding dataset included, before the first episode runs.
+    """
+    from probe.evaluation import subgoal_decode
+    from probe.training.runs import load_agent
+
+    decode_every = subgoal_decode.DEFAULT_EVERY if decode_every is None else int(decode_every)
+    decode_candidates = subgoal_decode.DEFAULT_CANDIDATES if decode_candidates is None else int(decode_candidates)
+    if video < 0:
+        raise ProbeError(f"--video must be >= 0 episodes, got {video}")
+    if video_every is not None and video_every < 1:
+        raise ProbeError(f"--video-every must be at least 1, got {video_every}")
+    if decode_every < 1:
+        raise ProbeError(f"--decode-every must be at least 1, got {decode_every}")
+    if decode_candidates < 1:
+        raise ProbeError(f"--decode-candidates must be at least 1, got {decode_candidates}")
+    run_dir = Path(run_dir)
+    agent, cfg = load_agent(run_dir)
+    if not cfg.get("env_name"):
+        raise ProbeError(f"{run_dir} has no OGBench env to evaluate in (a `probe rooms` run is evaluated by probe rooms)")
+    waypoints = None
+    if record:
+        waypoints = subgoal_decode.load_waypoints(cfg.get("dataset_path"), decode_candidates, seed=0,
+                                                  obs_dim=cfg["obs_dim"])
+    recorder = None
+    if video:
+        from viz.eval_video import DEFAULT_EVERY, EvalVideo
+
+        recorder = EvalVideo(run_dir / "eval_video.mp4", video, DEFAULT_EVERY if video_every is None else video_every)
+    try:
+        with torch.no_grad():
+            result = evaluate(agent, cfg["env_name"], episodes, tasks, seed, temperature, progress, record, recorder)
+            t0 = time.perf_counter()
+            decoded = [subgoal_decode.decode_subgoals(agent.encoder, r["states"], r["subgoals"], waypoints,
+                                                      decode_every) for r in result.get("recorded", [])]
+            decode_s = time.perf_counter() - t0
+        if record:
+            _write_recording(run_dir, cfg["env_name"], result, decoded, decode_every, len(waypoints), decode_s)
+        if recorder is not None:
+            result["video"] = dict(recorder.close(), render_s=round(recorder.seconds, 3))
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    result.update(dataset=cfg["dataset"], agent=cfg["agent"], step=cfg["step"], run_dir=str(run_dir), train_seed=cfg["seed"])
+    pio.write_json_atomic(run_dir / "eval.json", result)
+    return result
+
+
+def _write_recording(run_dir: Path, env_name: str, result: dict, decoded: list[dict], decode_every: int,
+                     candidates: int, decode_s: float) -> None:
+    from probe.envs.maze import maze_geometry
+    from viz.rerun_eval import write_eval_recording
+
+    recorded = result.pop("recorded")
+    write_trajectories(run_dir / "eval_trajectories.npz", recorded)
+    env = make_env(env_name)
+    try:
+        maze = maze_geometry(env)
+    finally:
+        env.close()
+    t0 = time.perf_counter()
+    write_eval_recording(run_dir / "eval.rrd", maze, recorded, decoded)
+    result["recording"] = {"decode_every": decode_every, "candidates": int(candidates),
+                           "decoded_steps": int(sum(len(d["steps"]) for d in decoded)),
+                           "decode_s": round(decode_s, 3), "rrd_s": round(time.perf_counter() - t0, 3)}

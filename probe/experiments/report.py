@@ -1,0 +1,258 @@
+"""``probe report``: turn finished trials into tables with honest statistics.
+
+Reads every trial under the given directories (``trial.json`` and ``eval_step<N>.json``,
+as :mod:`probe.experiments.sweep` writes them; the small files alone are enough), and computes with
+scipy.stats:
+
+- per arm and evaluation step, the mean success over seeds with a two-sided 95 % Student
+  t interval (``scipy.stats.t.interval``, n − 1 degrees of freedom);
+- the paired difference A − B of two arms over their common seeds, with the paired t
+  interval (``scipy.stats.ttest_rel(...).confidence_interval``) and a seed-level BCa
+  bootstrap (``scipy.stats.bootstrap``, 10,000 resamples, fixed seed);
+- a verdict from the paired t interval: ``A better`` / ``A worse`` when it excludes 0;
+  otherwise ``uninformative`` when it covers both 0 and the paper's effect, and
+  ``no effect of the paper's size`` when it covers 0 but excludes the paper's effect;
+  ``degenerate`` when every seed gives the same difference (a zero-width interval).
+
+Numbers are in percent (success × 100) for agents, and losses for methods.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.stats.intervals import t_interval
+
+CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_SEED = 0
+
+
+def find_trials(dirs: list[str | Path]) -> list[dict]:
+    """Every trial below ``dirs``: ``{"arm", "seed", "dir", "record", "evals": {step: eval json}}``.
+
+    A trial is a directory holding ``trial.json`` or ``eval_step*.json``; its arm is the
+    record's ``arm`` (else the parent directory's name) and its seed the ``seed<S>`` name.
+    The same (arm, seed) found twice (a run directory and its committed copy) counts once.
+    """
+    found: dict[tuple[str, int], dict] = {}
+    for root in map(Path, dirs):
+        if not root.exists():
+            raise ProbeError(f"no such directory: {root}")
+        candidates = {p.parent for p in root.rglob("eval_step*.json")} | {p.parent for p in root.rglob("trial.json")}
+        for d in sorted(candidates):
+            if not (d.name.startswith("seed") and d.name[4:].isdigit()):
+                continue
+            record = _read_json(d / "trial.json") or {}
+            arm = record.get("arm") or d.parent.name
+            seed = int(record.get("seed", d.name[4:]))
+            evals = {}
+            for p in d.glob("eval_step*.json"):
+                row = _read_json(p)
+                if row is not None and isinstance(row.get("step"), int):
+                    evals[row["step"]] = row
+            if evals and (arm, seed) not in found:
+                found[(arm, seed)] = {"arm": arm, "seed": seed, "dir": str(d), "record": record, "evals": evals}
+    return [found[k] for k in sorted(found)]
+
+
+def machines(trials: list[dict]) -> dict[str, int]:
+    """How many trials ran on each machine (trial.json's ``machine``; "not recorded" before it was)."""
+    counts: dict[str, int] = {}
+    for t in trials:
+        name = t["record"].get("machine") or "not recorded"
+        counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text()) if path.exists() else None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+
+
+def value_of(row: dict) -> float | None:
+    """The primary number of one evaluation: success in percent, else the validation loss."""
+    if row.get("overall_success") is not None:
+        return 100.0 * float(row["overall_success"])
+    return None if row.get("val_loss") is None else float(row["val_loss"])
+
+
+def mean_ci(values) -> dict:
+    """Mean, sd and the two-sided 95 % Student t interval of ``values`` (:func:`probe.stats.intervals.t_interval`)."""
+    return t_interval(values, CONFIDENCE)
+
+
+def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict:
+    """A − B over the seeds both have: mean, paired t interval and seed-level BCa bootstrap interval."""
+    from scipy import stats
+
+    seeds = sorted(set(a) & set(b))
+    d = np.array([a[s] - b[s] for s in seeds], dtype=float)
+    out = {"seeds": seeds, "n": len(seeds), "differences": d.tolist(),
+           "mean": float(d.mean()) if len(d) else None, "t_ci": [None, None], "bootstrap_ci": [None, None]}
+    if len(d) < 2:
+        return out
+    if np.all(d == d[0]):  # no spread: both intervals collapse to the value
+        out["t_ci"] = out["bootstrap_ci"] = [float(d[0]), float(d[0])]
+        return out
+    t_ci = stats.ttest_rel([a[s] for s in seeds], [b[s] for s in seeds]).confidence_interval(CONFIDENCE)
+    out["t_ci"] = [float(t_ci.low), float(t_ci.high)]
+    boot = stats.bootstrap((d,), np.mean, confidence_level=CONFIDENCE, n_resamples=BOOTSTRAP_RESAMPLES,
+                           method="BCa", rng=np.random.default_rng(BOOTSTRAP_SEED))
+    out["bootstrap_ci"] = [float(boot.confidence_interval.low), float(boot.confidence_interval.high)]
+    return out
+
+
+def verdict(ci: list[float | None], paper_effect: float | None, a: str, b: str) -> str:
+    """The pre-registered reading of a paired interval (see the module docstring)."""
+    lo, hi = ci
+    if lo is None or hi is None:
+        return "no interval (fewer than 2 paired seeds)"
+    if lo == hi:
+        return "degenerate (every paired seed gives the same difference: a zero-width interval supports no inference)"
+    if lo > 0:
+        return f"{a} better than {b} (interval excludes 0)"
+    if hi < 0:
+        return f"{a} worse than {b} (interval excludes 0)"
+    if paper_effect is None:
+        return "no difference resolved (interval covers 0; no paper effect given)"
+    if lo <= paper_effect <= hi:
+        return "uninformative (interval covers both 0 and the paper's effect)"
+    return "no effect of the paper's size (interval covers 0 and excludes the paper's effect)"
+
+
+def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None,
+                 planned: dict | None = None) -> dict:
+    """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict.
+
+    ``planned``: the study's pre-registered ``{"trials": n, "steps": budget}``; a report on
+    fewer finished trials, or short of the budget, is marked interim and gives no verdict.
+    """
+    if not trials:
+        raise ProbeError("no finished trials found (looked for trial.json / eval_step*.json in seed<S> directories)")
+    paper = paper or {}
+    arms = sorted({t["arm"] for t in trials})
+    steps = sorted({s for t in trials for s in t["evals"]})
+    by_arm = {arm: [t for t in trials if t["arm"] == arm] for arm in arms}
+    # The latest step that every arm has evaluated (the latest step of all when no step is shared).
+    shared = [s for s in steps if all(any(s in t["evals"] for t in by_arm[a]) for a in arms)]
+    final_step = max(shared or steps)
+
+    def values(arm, step):
+        return {t["seed"]: value_of(t["evals"][step]) for t in by_arm[arm]
+                if step in t["evals"] and value_of(t["evals"][step]) is not None}
+
+    summary = {arm: {str(step): mean_ci(values(arm, step).values()) for step in steps} for arm in arms}
+    tasks = {}
+    for arm in arms:
+        per_task: dict[str, list[float]] = {}
+        for t in by_arm[arm]:
+            for row in t["evals"].get(final_step, {}).get("tasks", []):
+                per_task.setdefault(f"task{row['task_id']}", []).append(100.0 * row["success"])
+        tasks[arm] = {name: mean_ci(v) for name, v in sorted(per_task.items())}
+    walls = [t["record"].get("train_wall_s") for t in trials if t["record"].get("train_wall_s") is not None]
+    per_step = [t["record"]["train_wall_s"] / t["record"]["steps"] * 1024 / t["record"]["batch_size"] for t in trials
+                if t["record"].get("train_wall_s") and t["record"].get("steps") and t["record"].get("batch_size")]
+    eval_s = [row.get("wall_s") for t in trials for row in t["evals"].values() if row.get("wall_s") is not None]
+    out = {"confidence": CONFIDENCE, "interval": "two-sided Student t over seeds", "arms": arms, "steps": steps,
+           "final_step": final_step, "summary": summary, "tasks": tasks,
+           "seeds": {arm: sorted(t["seed"] for t in by_arm[arm]) for arm in arms},
+           "wall": {"trials": len(walls), "train_wall_s_mean": float(np.mean(walls)) if walls else None,
+                    "train_wall_s_total": float(np.sum(walls)) if walls else None,
+                    "eval_wall_s_mean": float(np.mean(eval_s)) if eval_s else None,
+                    # the paper's budget, 1M steps x batch 1024, assuming a step's cost grows linearly
+                    # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
+                    "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
+                    "machines": machines(trials)},
+           "paper": {k: list(v) for k, v in paper.items()}}
+    if compare:
+        a, b = compare
+        if a not in arms or b not in arms:
+            raise ProbeError(f"cannot compare {a} and {b}: the trials hold arms {', '.join(arms)}")
+        diff = paired_difference(values(a, final_step), values(b, final_step))
+        effect = paper[a][0] - paper[b][0] if a in paper and b in paper else None
+        finished = sum(1 for t in trials if t["record"].get("status") == "done")
+        interim = planned is not None and (finished < planned["trials"] or final_step < planned["steps"])
+        diff.update(a=a, b=b, step=final_step, paper_effect=effect,
+                    verdict=(f"interim: {finished} of {planned['trials']} pre-registered trials finished; no verdict "
+                             f"until all have (the interval so far: {verdict(diff['t_ci'], effect, a, b)})")
+                    if interim else verdict(diff["t_ci"], effect, a, b),
+                    curve={str(s): paired_difference(values(a, s), values(b, s)) for s in steps})
+        out["difference"] = diff
+    return out
+
+
+def _fmt(stat: dict) -> str:
+    if stat.get("mean") is None:
+        return "-"
+    if stat.get("half_width") is None:
+        return f"{stat['mean']:.1f} (n={stat['n']})"
+    return f"{stat['mean']:.1f} ± {stat['half_width']:.1f} (n={stat['n']})"
+
+
+def report_markdown(rep: dict, title: str) -> str:
+    """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks."""
+    final = str(rep["final_step"])
+    lines = [f"# {title}", "",
+             f"Mean ± half-width of the two-sided {int(100 * rep['confidence'])} % Student t interval over seeds, "
+             f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI over 8 seeds at 1M steps "
+             "× batch 1024.", "", "| arm | ours | seeds | paper |", "|---|---|---|---|"]
+    for arm in rep["arms"]:
+        paper = rep["paper"].get(arm)
+        lines.append(f"| {arm} | {_fmt(rep['summary'][arm][final])} | {len(rep['seeds'][arm])} | "
+                     f"{f'{paper[0]:.1f} ± {paper[1]:.1f}' if paper else '-'} |")
+    diff = rep.get("difference")
+    if diff:
+        def ci(c):
+            return "-" if c[0] is None else f"[{c[0]:+.1f}, {c[1]:+.1f}]"
+
+        lines += ["", f"## Paired difference {diff['a']} − {diff['b']} (step {diff['step']}, {diff['n']} paired seeds)",
+                  "", f"- mean difference: {diff['mean']:+.1f} points" if diff["mean"] is not None else "- no pairs",
+                  f"- paired t 95 % CI: {ci(diff['t_ci'])}",
+                  f"- seed-level BCa bootstrap 95 % CI: {ci(diff['bootstrap_ci'])}",
+                  f"- the paper's effect: {diff['paper_effect']:+.1f} points" if diff["paper_effect"] is not None
+                  else "- the paper's effect: not given",
+                  f"- **verdict (paired t interval): {diff['verdict']}**"]
+    lines += ["", f"## Per task (step {final})", "", "| task | " + " | ".join(rep["arms"]) + " |",
+              "|---|" + "---|" * len(rep["arms"])]
+    names = sorted({n for arm in rep["arms"] for n in rep["tasks"][arm]})
+    for name in names:
+        lines.append(f"| {name} | " + " | ".join(_fmt(rep["tasks"][arm].get(name, {})) for arm in rep["arms"]) + " |")
+    lines += ["", "## Learning curve (mean ± t half-width per evaluation step)", "",
+              "| step | " + " | ".join(rep["arms"]) + " |", "|---|" + "---|" * len(rep["arms"])]
+    for step in rep["steps"]:
+        lines.append(f"| {step} | " + " | ".join(_fmt(rep["summary"][arm][str(step)]) for arm in rep["arms"]) + " |")
+    wall = rep["wall"]
+    if wall["trials"]:
+        ran_on = "; ".join(f"{name}: {n} trial{'s' if n != 1 else ''}" for name, n in wall.get("machines", {}).items())
+        lines += ["", "## Cost on the machine it ran on", "", f"- machines (trial.json): {ran_on or 'not recorded'}",
+                  f"- training: {wall['train_wall_s_mean']:.0f} s per trial on average, "
+                  f"{wall['train_wall_s_total'] / 3600:.2f} h summed over {wall['trials']} trials",
+                  f"- one evaluation (all tasks × episodes): {wall['eval_wall_s_mean']:.0f} s on average"
+                  if wall.get("eval_wall_s_mean") else "- evaluation: not timed"]
+        if wall.get("paper_budget_s_per_trial"):
+            days = wall["paper_budget_s_per_trial"] / 86400
+            lines.append(f"- the paper's budget (1M steps × batch 1024, step cost taken as linear in the batch): "
+                         f"~{days:.1f} days per trial, ~{days * len(rep['arms']) * 8:.0f} days for "
+                         f"{len(rep['arms'])} arms × 8 seeds, one trial per core")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, str] | None = None,
+                 paper: dict | None = None, title: str = "probe report", planned: dict | None = None) -> dict:
+    """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``."""
+    from viz.report_plots import learning_curves
+
+    rep = build_report(find_trials(dirs), compare, paper, planned)
+    out = Path(out)
+    pio.write_json_atomic(out / "report.json", rep)
+    pio.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(rep, title)))
+    learning_curves(rep, out / "curves.png", title)
+    return {"report": rep, "paths": [out / "report.md", out / "report.json", out / "curves.png"]}

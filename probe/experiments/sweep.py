@@ -1,0 +1,352 @@
+"""``probe sweep``: run every trial of a spec (:mod:`probe.experiments.sweep_spec`) as Ray tasks.
+
+Why Ray core tasks rather than Ray Tune: a sweep here is a fixed grid of independent
+trials with no search algorithm, scheduler or early stopping, and each trial already is an
+ordinary, resumable run directory (:mod:`probe.training.runs`). Tune would add a second experiment
+state and checkpoint layout beside ours; one ``@ray.remote(num_cpus=1)`` task per trial
+gives the same local and cluster execution (``ray.init(address=...)``) with nothing to
+keep in sync.
+
+Per trial (:func:`run_trial`, plain Python, usable without Ray): train to each evaluation
+step in turn (resuming the run's checkpoint), evaluate at that step into
+``eval_step<N>.json``, and write ``trial.json`` when the budget is reached. A rerun skips
+trials whose ``trial.json`` records the same trial key, resumes the others from their
+checkpoints, and gives the same files as an uninterrupted sweep. With ``results`` set, each
+finished trial's small files (config, metrics, evaluations, trial.json) are copied there, so
+that a study can be committed and resumed on a fresh machine from them alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from probe.data import datasets
+from probe.core import devices
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.training.run_config import build_run_config, resolve_run_dataset
+from probe.experiments.sweep_spec import SweepSpec, Trial, trial_key
+
+SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.json
+
+
+def dataset_for(spec: SweepSpec, progress: bool = True) -> tuple[datasets.DatasetRef, str]:
+    """The spec's dataset (generated once when it is the default pointmaze and missing) and its family name."""
+    return resolve_run_dataset(spec.env, spec.dataset, progress)
+
+
+def trial_dir(trial: Trial, dataset_name: str) -> Path:
+    """``<out>/<dataset>/<arm>/seed<S>``: an ordinary run directory."""
+    return trial.spec.out / dataset_name / trial.arm.name / f"seed{trial.seed}"
+
+
+def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str) -> dict:
+    """The run config of a trial: the agent's or method's defaults, the spec's budget and overrides."""
+    spec = trial.spec
+    overrides = {"steps": spec.steps, "batch_size": spec.batch_size, **spec.overrides, **trial.arm.overrides}
+    return build_run_config(spec.kind, trial.arm.target, ref, family_name, seed=trial.seed, preset=spec.preset,
+                            overrides=overrides, sha256=sha256, where=f"arm {trial.arm.name!r}")
+
+
+def _done_record(directory: Path) -> dict | None:
+    """The trial.json of a finished trial in ``directory`` (any key), or None (missing, unreadable, unfinished)."""
+    try:
+        record = json.loads((directory / "trial.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return record if isinstance(record, dict) and record.get("status") == "done" else None
+
+
+def _finished(directory: Path, key: dict) -> dict | None:
+    record = _done_record(directory)
+    return record if record is not None and record.get("key") == key else None
+
+
+def finished_trial(trial: Trial, dataset_name: str, sha256: str, results: Path | None) -> dict | None:
+    """The trial.json of a finished trial with this key (in the run directory or the results copy), or None."""
+    key = trial_key(trial, sha256)
+    for root in [trial.spec.out / dataset_name] + ([results] if results is not None else []):
+        record = _finished(root / trial.arm.name / f"seed{trial.seed}", key)
+        if record is not None:
+            return record
+    return None
+
+
+def changed_result(trial: Trial, sha256: str, results: Path | None) -> str | None:
+    """Why ``results`` holds a finished trial for this arm and seed under another key (None if it does not).
+
+    Such a copy is a committed result of another dataset or setting: the sweep would retrain the
+    trial and overwrite it. A dataset regenerated on another CPU differs bit-for-bit (seen between
+    an Intel and an AMD machine, studies/README.md), so its sha256, and every trial key, changes.
+    """
+    if results is None:
+        return None
+    directory = Path(results) / trial.arm.name / f"seed{trial.seed}"
+    record = _done_record(directory)
+    old, key = (record or {}).get("key"), trial_key(trial, sha256)
+    if not isinstance(old, dict) or old == key:
+        return None
+    fields = [f"{k} ({str(old.get(k))[:12]} there, {str(key.get(k))[:12]} here)"
+              for k in sorted(set(old) | set(key)) if old.get(k) != key.get(k)]
+    return f"{directory} holds a finished trial whose key differs in {', '.join(fields)}"
+
+
+def refuse_changed_results(trials: list[Trial], sha256: str, results: Path | None) -> None:
+    """ProbeError (one line) when any trial's committed result under ``results`` has another key."""
+    changed = [why for why in (changed_result(t, sha256, results) for t in trials) if why]
+    if changed:
+        more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+        raise ProbeError(f"{changed[0]}{more}; nothing ran: a sweep does not overwrite a finished result made under another key. "
+                         "Run on the dataset file they were made from (spec `dataset`), or give the spec "
+                         "another `results` folder")
+
+
+def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
+    """The evaluation record at ``step`` of a trial whose checkpoint is at that step."""
+    from probe.training.runs import final_losses, load_agent
+
+    spec = trial.spec
+    if spec.kind != "agent":
+        return dict(final_losses(directory), step=step)
+    from probe.evaluation.evaluate import evaluate
+
+    agent, cfg = load_agent(directory)
+    if cfg["step"] != step:
+        raise ProbeError(f"{directory}: checkpoint at step {cfg['step']}, expected {step}")
+    tasks = list(spec.eval_tasks) if spec.eval_tasks else None
+    result = evaluate(agent, cfg["env_name"], spec.eval_episodes, tasks, seed=spec.eval_seed, progress=False)
+    return dict(result, step=step, agent=cfg["agent"], arm=trial.arm.name, train_seed=trial.seed)
+
+
+def run_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
+              results: Path | None = None) -> dict:
+    """Train and evaluate one trial to its budget (resuming whatever exists); returns its trial.json record."""
+    return run_trials([trial], ref, family_name, sha256, device, results)[0]
+
+
+def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
+               results: Path | None = None) -> list[dict]:
+    """Train and evaluate trials to their budget; their trial.json records, in order.
+
+    One trial trains as an ordinary run. Several trials must be seeds of one arm: they train
+    as one batched model (:func:`probe.training.loop.train_method_seeds` / ``train_agent_seeds``), each
+    seed into its own run directory, and are evaluated one after the other at every step.
+    """
+    if len({(t.spec.name, t.arm.name) for t in trials}) != 1:
+        raise ProbeError("trials trained together must be seeds of one arm of one sweep")
+    keys = [trial_key(t, sha256) for t in trials]
+    dirs = [trial_dir(t, ref.name) for t in trials]
+    done = [_finished(d, k) for d, k in zip(dirs, keys)]
+    todo = [i for i, record in enumerate(done) if record is None]
+    if not todo:
+        return done
+    t0 = time.perf_counter()
+    train_data = datasets.load_dataset(ref.train_path)
+    val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
+    spec, arm = trials[0].spec, trials[0].arm
+    cfgs = {i: trial_config(trials[i], ref, family_name, sha256) for i in todo}
+    evals: dict[int, dict] = {i: {} for i in todo}
+    for step in spec.eval_steps():
+        _train_to(step, arm, spec.kind, [cfgs[i] for i in todo], [dirs[i] for i in todo], train_data, val_data,
+                  device)
+        for i in todo:
+            evals[i][step] = _evaluation_at(trials[i], dirs[i], step)
+    for i in todo:
+        done[i] = _finish(trials[i], dirs[i], keys[i], ref, evals[i], time.perf_counter() - t0, results)
+    return done
+
+
+def _train_to(step: int, arm, kind: str, cfgs: list[dict], dirs: list[Path], train_data: dict,
+              val_data: dict | None, device: str) -> None:
+    """Train one run, or several seeds as one batched model, to ``step``."""
+    from probe.training import loop as train
+
+    cfgs = [dict(cfg, steps=step) for cfg in cfgs]
+    if len(cfgs) == 1:
+        fit = train.train_agent if kind == "agent" else train.train_method
+        fit(arm.target, train_data, val_data, cfgs[0], dirs[0], progress=False, device=device)
+        return
+    fit_seeds = train.train_agent_seeds if kind == "agent" else train.train_method_seeds
+    fit_seeds(arm.target, train_data, val_data, cfgs[0], [cfg["seed"] for cfg in cfgs], dirs, progress=False,
+              device=device)
+
+
+def _evaluation_at(trial: Trial, directory: Path, step: int) -> dict:
+    """The trial's ``eval_step<step>.json``, evaluated now unless a matching one exists."""
+    path = directory / f"eval_step{step}.json"
+    record = json.loads(path.read_text()) if path.exists() else None
+    if record is None or record.get("step") != step or record.get("episodes_per_task", trial.spec.eval_episodes) \
+            != trial.spec.eval_episodes:
+        record = _evaluate_step(trial, directory, step)
+        pio.write_json_atomic(path, record)
+    return record
+
+
+def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, evals: dict, seconds: float,
+            results: Path | None) -> dict:
+    """Write a finished trial's trial.json (and its small files' copy under ``results``); the record."""
+    from probe.training.runs import read_metrics
+
+    rows = read_metrics(directory / "metrics.jsonl", trial.spec.steps)
+    final = evals[trial.spec.steps]
+    out = {"status": "done", "key": key, "arm": trial.arm.name, "target": trial.arm.target, "seed": trial.seed,
+           "steps": trial.spec.steps, "batch_size": trial.spec.batch_size, "dataset": ref.name,
+           "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
+           "train_wall_s": rows[-1].get("wall_s") if rows else None,
+           "this_run_s": round(seconds, 2), "run_dir": str(directory), "code": code_version(),
+           "niceness": os.nice(0), "machine": devices.cpu_model()}
+    pio.write_json_atomic(directory / "trial.json", out)
+    if results is not None:
+        copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
+    return out
+
+
+def code_version() -> dict:
+    """Where the running probe package lives and its git commit (None outside a git checkout)."""
+    import subprocess
+
+    import probe
+
+    root = Path(probe.__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"root": str(root), "commit": commit}
+
+
+def copy_small_files(directory: Path, dest: Path) -> None:
+    """Copy a trial's config, metrics, evaluations and trial.json (not its checkpoint) to ``dest``."""
+    names = [n for n in SMALL_FILES if (directory / n).exists()]
+    names += sorted(p.name for p in directory.glob("eval_step*.json"))
+    for name in names:
+        pio.write_bytes_atomic(dest / name, (directory / name).read_bytes())
+
+
+def _ray_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
+                results: Path | None) -> list[dict]:
+    """A Ray task: one torch thread (Ray also sets OMP_NUM_THREADS to the task's one CPU)."""
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return run_trials(trials, ref, family_name, sha256, device, results)
+
+
+def task_groups(trials: list[Trial], vectorize: bool) -> list[list[Trial]]:
+    """The Ray tasks of a sweep: one per trial, or with ``vectorize`` one per arm (its seeds as one batched model)."""
+    if not vectorize:
+        return [[t] for t in trials]
+    by_arm: dict[str, list[Trial]] = {}
+    for t in trials:
+        by_arm.setdefault(t.arm.name, []).append(t)
+    return list(by_arm.values())
+
+
+def _error_line(exc: BaseException) -> str:
+    cause = getattr(exc, "cause", None) or exc
+    text = str(cause).strip().splitlines()
+    return f"{type(cause).__name__}: {text[0] if text else ''}"[:300]
+
+
+def progress_line(name: str, total: int, done: int, failed: int, pending: int, slots: int, elapsed: float,
+                  ran: int) -> str:
+    """``sweep NAME: D/T done, R running, F failed, ETA …`` (ETA from this session's trials per second)."""
+    eta = "-"
+    if ran and pending:
+        seconds = elapsed / ran * pending
+        eta = f"{int(seconds // 3600)}h{int(seconds % 3600 // 60):02d}m" if seconds >= 3600 else \
+            f"{int(seconds // 60)}m{int(seconds % 60):02d}s"
+    return (f"sweep {name}: {done}/{total} done, {min(pending, slots)} running, {failed} failed, "
+            f"{elapsed / 60:.1f} min elapsed, ETA {eta}")
+
+
+def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None = None, device: str = "cpu",
+              results: Path | None = None, progress: bool = True, vectorize: bool = False,
+              dry_run: bool = False) -> dict:
+    """Run every unfinished trial of ``spec`` on Ray; returns counts, each trial's record and each failure.
+
+    ``address``: an existing Ray cluster (``auto`` inside a Slurm/Kubernetes allocation whose
+    job script started ``ray start``); by default a local Ray instance with ``workers`` CPUs
+    (default: every core), one trial per CPU. A trial that fails is reported with its error
+    and does not stop the others. ``vectorize``: the unfinished seeds of each arm train as one
+    batched model in one task (one CPU; worth it on a GPU, see bench/RESULTS.md), and a
+    failure fails that arm's whole group. ``dry_run``: check the spec, the dataset and the
+    committed results, and return what would run (``to_run``) without starting Ray.
+    """
+    import ray
+
+    results = results if results is not None else spec.results
+    ref, family_name = dataset_for(spec, progress)
+    sha = pio.sha256_file(ref.train_path)
+    trials = spec.trials()
+    for trial in trials:  # check every trial's config before any runs
+        trial_config(trial, ref, family_name, sha)
+    dataset_name = ref.name
+    records, failed = {}, {}
+    todo = []
+    for trial in trials:
+        record = finished_trial(trial, dataset_name, sha, results)
+        if record is not None:
+            records[trial.label] = record
+        else:
+            todo.append(trial)
+    refuse_changed_results(todo, sha, results)
+    summary = {"spec": spec.name, "dataset": ref.name, "trials": len(trials), "skipped": len(records), "ran": 0}
+    if dry_run:
+        return dict(summary, done=len(records), failed={}, to_run=[t.label for t in todo],
+                    records=[records[t.label] for t in trials if t.label in records])
+    if todo:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
+            # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
+            # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
+            # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
+            os.environ.setdefault("RAY_worker_niceness", "0")
+            try:
+                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                         object_store_memory=200 * 1024 * 1024)
+            except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
+                raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
+                                 "rerun when the machine is less loaded, or attach to a cluster with --address") from None
+        try:
+            task = ray.remote(num_cpus=1, max_retries=0)(_ray_trials)
+            pending = {task.remote(g, ref, family_name, sha, device, results): g for g in task_groups(todo, vectorize)}
+            slots = workers or int(ray.cluster_resources().get("CPU", 1))
+            if progress:
+                print(f"sweep {spec.name}: {len(trials)} trials, {len(records)} already finished, {len(todo)} to run "
+                      f"on {slots} CPUs ({'Ray cluster at ' + address if address else 'local Ray'})", flush=True)
+            t0, ran = time.perf_counter(), 0
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
+                for ref_ in ready:
+                    group = pending.pop(ref_)
+                    ran += len(group)  # finished or failed: the ETA's rate counts both
+                    try:
+                        for trial, record in zip(group, ray.get(ref_)):
+                            records[trial.label] = record
+                            summary["ran"] += 1
+                    except Exception as exc:  # one failing trial (or group) never stops the others
+                        for trial in group:
+                            failed[trial.label] = _error_line(exc)
+                            print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
+                    if progress:
+                        print(progress_line(spec.name, len(trials), len(records), len(failed),
+                                            sum(map(len, pending.values())), slots, time.perf_counter() - t0, ran),
+                              flush=True)
+        finally:
+            ray.shutdown()
+    summary.update(done=len(records), failed=failed,
+                   records=[records[t.label] for t in trials if t.label in records])
+    pio.write_json_atomic(spec.out / dataset_name / f"sweep-{spec.name}.json", summary)
+    if results is not None:
+        pio.write_json_atomic(Path(results) / f"sweep-{spec.name}.json",
+                              {k: v for k, v in summary.items() if k != "records"})
+    return summary
+

@@ -1,0 +1,266 @@
+"""Sweep specs: a small TOML file that names a grid of trials (``probe sweep``).
+
+A spec (``studies/<name>.toml``)::
+
+    name = "s1-hgcbc-carl"          # the study; its trials live in <out>/<dataset>/<arm>/seed<S>
+    kind = "agent"                  # "agent" (probe train + eval) or "method" (train-ablations)
+    env = "pointmaze"               # and/or dataset = "/path/to/file.npz" (env names its family)
+    seeds = "0-7"                   # "0-7", "0,3,5" or a list of integers
+    steps = 5000                    # training budget of every trial
+    batch_size = 256
+    eval_every = 2500               # evaluate at 2500, 5000 (eval_step<N>.json); 0: only at the budget
+    eval_episodes = 20              # per evaluation task (agents only)
+    eval_tasks = [1, 2]             # optional: a subset of the env's evaluation tasks (default: all)
+    out = "runs/studies"            # runs directory (relative to the current directory)
+    results = "studies/s1/trials"   # optional: where each finished trial's small files are copied
+    compare = ["hgcbc+carl", "hgcbc"]   # the paired difference the report leads with (A − B)
+    agents = ["hgcbc", "hgcbc+carl"]    # the grid's arms, or [[arms]] tables below
+    [overrides]                     # config overrides for every arm
+    [[arms]]                        # an arm: a name, its agent or method, its own overrides
+    name = "hiql-rep100"
+    agent = "hiql"
+    overrides = { rep_dim = 100 }
+    [paper]                         # the paper's numbers for the report: mean and 95 % CI half-width (%)
+    hgcbc = [0.0, 0.0]
+
+Every value is checked here, before any trial runs, with a one-line error naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import re
+import tomllib
+from pathlib import Path
+
+from probe.config import defaults as config
+from probe.core.errors import ProbeError
+
+KINDS = ("agent", "method")
+ARM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9+_.-]{0,63}$")
+TOP_KEYS = {"name", "kind", "env", "dataset", "seeds", "steps", "batch_size", "eval_every", "eval_episodes",
+            "eval_seed", "eval_tasks", "preset", "out", "results", "compare", "agents", "methods", "arms", "overrides", "paper",
+            "hypothesis", "primary_metric", "decision_rule", "budget_rule", "description"}
+# Config keys an override may not change: they are the trial's identity, set by the sweep itself.
+FIXED_KEYS = {"agent", "method", "seed", "steps", "batch_size", "dataset", "dataset_path", "dataset_sha256",
+              "dataset_source", "env_name", "obs_dim", "action_dim", "base", "aux"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """One column of the grid: a name (its run directory), the agent or method, its overrides."""
+
+    name: str
+    target: str
+    overrides: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Trial:
+    """One (arm, seed) of a sweep, with everything a worker needs to run it."""
+
+    arm: Arm
+    seed: int
+    spec: "SweepSpec"
+
+    @property
+    def label(self) -> str:
+        """``<arm>/seed<S>``."""
+        return f"{self.arm.name}/seed{self.seed}"
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """A parsed, checked sweep spec (see the module docstring for the file format)."""
+
+    name: str
+    kind: str
+    env: str | None
+    dataset: str | None
+    seeds: tuple[int, ...]
+    steps: int
+    batch_size: int
+    eval_every: int
+    eval_episodes: int
+    eval_seed: int
+    eval_tasks: tuple[int, ...] | None
+    preset: str
+    out: Path
+    results: Path | None
+    arms: tuple[Arm, ...]
+    overrides: dict
+    compare: tuple[str, str] | None
+    paper: dict
+    text: str  # the file as written (its sha256 identifies the spec)
+
+    @property
+    def sha256(self) -> str:
+        """sha256 of the spec file's text."""
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    def eval_steps(self) -> list[int]:
+        """Steps at which every trial is evaluated: multiples of ``eval_every`` and the budget."""
+        if self.eval_every <= 0:
+            return [self.steps]
+        return sorted(set(range(self.eval_every, self.steps + 1, self.eval_every)) | {self.steps})
+
+    def trials(self) -> list[Trial]:
+        """Every (arm, seed), seeds outermost so that a partial sweep holds paired seeds."""
+        return [Trial(arm, seed, self) for seed in self.seeds for arm in self.arms]
+
+
+def parse_seeds(value) -> tuple[int, ...]:
+    """``"0-7"``, ``"0,2,5"``, an integer or a list of integers -> a tuple of distinct seeds ≥ 0."""
+    if isinstance(value, bool):
+        raise ProbeError(f"seeds must be integers, got {value!r}")
+    if isinstance(value, int):
+        seeds = [value]
+    elif isinstance(value, list) and all(isinstance(s, int) and not isinstance(s, bool) for s in value):
+        seeds = list(value)
+    elif isinstance(value, str):
+        seeds = []
+        for part in (p.strip() for p in value.split(",") if p.strip()):
+            m = re.fullmatch(r"(\d{1,9})(?:-(\d{1,9}))?", part)
+            if not m:
+                raise ProbeError(f"seeds: cannot read {part!r} (use e.g. '0-7' or '0,3,5')")
+            lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+            if hi < lo:
+                raise ProbeError(f"seeds: range {part!r} is empty")
+            seeds.extend(range(lo, hi + 1))
+    else:
+        raise ProbeError(f"seeds must be a range such as '0-7' or a list of integers, got {value!r}")
+    if not seeds:
+        raise ProbeError("seeds: the list is empty")
+    if any(s < 0 or s >= 2**31 for s in seeds):
+        raise ProbeError(f"seeds must be in 0..2^31-1, got {min(seeds) if min(seeds) < 0 else max(seeds)}")
+    if len(set(seeds)) != len(seeds):
+        raise ProbeError("seeds: a seed is listed twice")
+    return tuple(seeds)
+
+
+def _positive_int(raw: dict, key: str, default: int | None, minimum: int = 1) -> int:
+    value = raw.get(key, default)
+    if value is None:
+        raise ProbeError(f"the spec has no {key!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ProbeError(f"{key} must be an integer ≥ {minimum}, got {value!r}")
+    return value
+
+
+def _tasks(value) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    if not (isinstance(value, list) and value and all(isinstance(t, int) and not isinstance(t, bool) and t >= 1
+                                                       for t in value)):
+        raise ProbeError(f"eval_tasks must be a non-empty list of task ids ≥ 1, got {value!r}")
+    return tuple(value)
+
+
+def _overrides(value, where: str) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ProbeError(f"{where} must be a table of config keys")
+    fixed = sorted(set(value) & FIXED_KEYS)
+    if fixed:
+        raise ProbeError(f"{where} may not set {fixed[0]!r}: the sweep sets it (use the spec's own key)")
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+
+
+def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
+    known = config.AGENTS if kind == "agent" else ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
+    field = "agent" if kind == "agent" else "method"
+    entries = []
+    for target in raw.get(f"{field}s", []) or []:
+        entries.append({"name": target, field: target})
+    for table in raw.get("arms", []) or []:
+        if not isinstance(table, dict):
+            raise ProbeError("each [[arms]] entry must be a table")
+        entries.append(table)
+    if not entries:
+        raise ProbeError(f"the spec names no arms: give {field}s = [...] or [[arms]] tables")
+    arms = []
+    for entry in entries:
+        target = entry.get(field)
+        if target not in known:
+            raise ProbeError(f"unknown {field} {target!r}: choose from {', '.join(known)}")
+        name = entry.get("name", target)
+        if not isinstance(name, str) or not ARM_NAME.match(name) or ".." in name:
+            raise ProbeError(f"arm name {name!r} must be letters, digits and + _ . - (it names a directory)")
+        extra = set(entry) - {"name", field, "overrides"}
+        if extra:
+            raise ProbeError(f"arm {name!r}: unknown key {sorted(extra)[0]!r}")
+        arms.append(Arm(name, target, _overrides(entry.get("overrides"), f"arm {name!r} overrides")))
+    names = [a.name for a in arms]
+    if len(set(names)) != len(names):
+        raise ProbeError(f"two arms are named {next(n for n in names if names.count(n) > 1)!r}")
+    return tuple(arms)
+
+
+def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] | tuple[str, ...] | None = None
+              ) -> SweepSpec:
+    """Read and check a sweep spec; ``out`` overrides the spec's runs directory, ``arms`` (names of
+    the spec's arms) keeps only those, in the spec's order (a trial's key does not depend on the
+    other arms, so the rest of the spec resumes later as if it had run in one go)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ProbeError(f"sweep spec not found: {path}")
+    text = path.read_text()
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProbeError(f"{path}: not a valid TOML file ({exc})") from None
+    unknown = sorted(set(raw) - TOP_KEYS)
+    if unknown:
+        raise ProbeError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(TOP_KEYS))})")
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not ARM_NAME.match(name):
+        raise ProbeError(f"{path}: name {name!r} must be letters, digits and + _ . -")
+    kind = raw.get("kind", "agent")
+    if kind not in KINDS:
+        raise ProbeError(f"{path}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    preset = raw.get("preset", "cpu")
+    if preset not in config.PRESETS:
+        raise ProbeError(f"{path}: preset must be one of {', '.join(config.PRESETS)}")
+    all_arms = _arms(raw, kind)
+    compare = raw.get("compare")
+    if compare is not None:
+        if not (isinstance(compare, list) and len(compare) == 2 and all(c in [a.name for a in all_arms] for c in compare)):
+            raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
+        compare = tuple(compare)
+    paper = raw.get("paper", {})
+    if not isinstance(paper, dict) or not all(isinstance(v, list) and len(v) == 2 for v in paper.values()):
+        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    if arms is not None:
+        names = [a.name for a in all_arms]
+        if not arms:
+            raise ProbeError(f"{path}: --arms names no arm")
+        unknown = [a for a in arms if a not in names]
+        if unknown:
+            raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(names)})")
+        all_arms = tuple(a for a in all_arms if a.name in arms)
+    steps = _positive_int(raw, "steps", None)
+    eval_every = _positive_int(raw, "eval_every", 0, minimum=0)
+    return SweepSpec(name=name, kind=kind, env=raw.get("env", None if "dataset" in raw else "pointmaze"),
+                     dataset=raw.get("dataset"), seeds=parse_seeds(raw.get("seeds", 0)), steps=steps,
+                     batch_size=_positive_int(raw, "batch_size", 256, minimum=2), eval_every=eval_every,
+                     eval_episodes=_positive_int(raw, "eval_episodes", 20),
+                     eval_seed=_positive_int(raw, "eval_seed", 0, minimum=0), eval_tasks=_tasks(raw.get("eval_tasks")),
+                     preset=preset,
+                     out=Path(out if out is not None else raw.get("out", "runs")),
+                     results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
+                     overrides=_overrides(raw.get("overrides"), "overrides"), compare=compare,
+                     paper={k: tuple(float(x) for x in v) for k, v in paper.items()}, text=text)
+
+
+def trial_key(trial: Trial, dataset_sha256: str) -> dict:
+    """What defines a trial's result: a finished trial whose recorded key differs is run again."""
+    spec = trial.spec
+    return json.loads(json.dumps({"kind": spec.kind, "target": trial.arm.target, "seed": trial.seed,
+                                  "overrides": dict(spec.overrides, **trial.arm.overrides), "steps": spec.steps,
+                                  "batch_size": spec.batch_size, "preset": spec.preset,
+                                  "eval_steps": spec.eval_steps(), "eval_episodes": spec.eval_episodes,
+                                  "eval_seed": spec.eval_seed, "eval_tasks": spec.eval_tasks,
+                                  "dataset_sha256": dataset_sha256}))

@@ -1,0 +1,64 @@
+"""The config a training run is started with: one builder for `probe train`, `train-ablations` and `probe sweep`.
+
+A run config is the family's or agent's defaults (:mod:`probe.config.defaults`), then the caller's
+overrides (budget, k, τ, rep_dim, ...), then the dataset's identity (name, path, source,
+sha256) and the seed. Every override must name an existing config key, so that a typo in a
+sweep spec or a flag that no longer exists fails before anything trains.
+"""
+
+from __future__ import annotations
+
+from probe.config import defaults as config
+from probe.data import datasets
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+
+KINDS = ("agent", "method")
+
+
+def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: bool = True
+                        ) -> tuple[datasets.DatasetRef, str]:
+    """The dataset of ``--env``/``--dataset`` (the default pointmaze is generated once when missing), and the
+    dataset name whose family sets the config and the env: the source's name for a filtered copy (its
+    metadata's ``base_name``), else the file's own name, or ``--env``'s canonical name when a ``--dataset``
+    file is named outside every known family."""
+    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True, progress=progress)
+    base = (ref.metadata() or {}).get("base_name")  # a filtered copy (probe data filter) trains as its source
+    name = datasets.canonical_name(str(base)) if base is not None else ref.name
+    if datasets.env_family(name) not in config.FAMILIES:
+        name = datasets.canonical_name(env or "pointmaze")
+    return ref, name
+
+
+def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_name: str, *, seed: int,
+                     preset: str = "cpu", overrides: dict | None = None, sha256: str | None = None,
+                     where: str | None = None) -> dict:
+    """The full config of one run of an agent (``kind="agent"``) or encoder method (``kind="method"``).
+
+    ``family_name`` is the dataset name that picks the family (see :func:`resolve_run_dataset`);
+    ``overrides`` are applied in order and must name existing keys (``where`` names the caller in the
+    error); ``sha256`` is the training file's hash (computed when not given).
+    """
+    if kind == "agent":
+        cfg = config.agent_config(target, family_name, preset)
+    elif kind == "method":
+        cfg = config.config_for(datasets.env_family(family_name), preset)
+    else:
+        raise ProbeError(f"unknown run kind {kind!r} (known: {', '.join(KINDS)})")
+    for key, value in (overrides or {}).items():
+        if key not in cfg:
+            raise ProbeError(f"{where or target}: override {key!r} is not a config key of {target}")
+        cfg[key] = value
+    cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
+               dataset_sha256=sha256 or pio.sha256_file(ref.train_path), seed=seed)
+    if kind == "agent":
+        cfg["env_name"] = datasets.env_name_for(family_name)
+    return cfg
+
+
+def agent_arm(agent: str, rep_dim: int | None, family_name: str, preset: str = "cpu") -> tuple[str, dict]:
+    """The run-directory name of an agent and the override its ``--rep-dim`` implies:
+    ``hiql --rep-dim 100`` trains into ``hiql-rep100/``; the agent's own width keeps its plain name."""
+    if rep_dim is None or rep_dim == config.agent_config(agent, family_name, preset)["rep_dim"]:
+        return agent, {}
+    return f"{agent}-rep{rep_dim}", {"rep_dim": rep_dim}
