@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from models.encoders import MLP, ActionEncoder, StateGoalEncoder
-import models.input_mask as input_mask
+from models import input_mask
 
 TRAINED_METHODS = ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
 METHODS = TRAINED_METHODS + ("random",)
