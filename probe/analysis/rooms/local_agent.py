@@ -29,8 +29,8 @@ IDENTITY_KEYS_EXTRA = ("actor_inputs",)
 class LocalInputsHIQL(HIQL):
     """HIQL whose actors take φ only: π^h(z | φ(s, g)), π^ℓ(a | z)."""
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: dict):
-        super().__init__(obs_dim, action_dim, cfg)
+    def __init__(self, obs_dim: int, action_dim: int, cfg: dict, window_len: int | None = None):
+        super().__init__(obs_dim, action_dim, cfg, window_len)
         rep = int(cfg["rep_dim"])
         self.high_actor = GaussianActor(rep, tuple(cfg["actor_hidden"]), rep)
         self.low_actor = GaussianActor(rep, tuple(cfg["actor_hidden"]), action_dim)
@@ -81,7 +81,9 @@ def build_local_agent(obs_dim: int, action_dim: int, cfg: dict) -> LocalInputsHI
     """The variant of a HIQL agent (``cfg['base']`` must be hiql), initialised per component from ``cfg['seed']``."""
     if cfg.get("base") != "hiql":
         raise ProbeError(f"--actor-inputs phi needs a HIQL agent, got {cfg.get('agent')!r}")
-    agent = LocalInputsHIQL(obs_dim, action_dim, cfg)
+    from probe.data.segments import window_len
+
+    agent = LocalInputsHIQL(obs_dim, action_dim, cfg, window_len(cfg["k"], cfg["stride"]) if cfg.get("aux") else None)
     if cfg.get("seed") is not None:
         agent.initialise(int(cfg["seed"]))
     return agent
