@@ -169,29 +169,33 @@ def find_dataset(env_or_name: str | None = None, dataset_path: str | Path | None
     return None
 
 
-def resolve_dataset(env_or_name: str | None = None, dataset_path: str | Path | None = None,
-                    generate_if_missing: bool = False, progress: bool = True) -> DatasetRef:
-    """Resolve a dataset; optionally generate the default when none exists (pointmaze only)."""
-    ref = find_dataset(env_or_name, dataset_path)
-    if ref is not None:
-        check_files(ref, family_of(ref, env_or_name))
-        if ref.source == "sample":
-            print(f"note: using probe's MPC humanoid sample ({ref.train_path}), not OGBench's dataset")
-        return ref
-    name = canonical_name(env_or_name or "pointmaze")
-    from probe.data import generate
+# Dataset names probe's generators can make (the medium navigate datasets the paper studies),
+# by env family; the generators themselves are in :mod:`probe.data.generate`.
+GENERATABLE = {
+    "pointmaze": ("pointmaze-medium-navigate-v0",),
+    "humanoidmaze": ("humanoidmaze-medium-navigate-v0",),
+}
 
-    if not generate_if_missing or not generate.can_generate(name):
+
+def can_generate(name: str) -> bool:
+    """Whether probe has a generator for this dataset name."""
+    return name in GENERATABLE.get(name.split("-")[0], ())
+
+
+def resolve_dataset(env_or_name: str | None = None, dataset_path: str | Path | None = None) -> DatasetRef:
+    """Resolve a dataset and check its files; a ProbeError naming where it looked when there is none
+    (:func:`probe.data.generate.resolve_or_generate` generates the default instead)."""
+    ref = find_dataset(env_or_name, dataset_path)
+    if ref is None:
+        name = canonical_name(env_or_name or "pointmaze")
         raise ProbeError(
             f"no dataset {name!r}: looked in {ogbench_dir()}, {data_dir()}"
-            + ("" if generate.can_generate(name) else "; probe cannot generate it")
-            + f"; pass --dataset PATH" + (f" or run `probe data generate {name}`" if generate.can_generate(name) else "")
+            + ("" if can_generate(name) else "; probe cannot generate it")
+            + "; pass --dataset PATH" + (f" or run `probe data generate {name}`" if can_generate(name) else "")
         )
-    print(f"no {name} dataset found; generating it into {data_dir()} (runs once)")
-    generate.run_generator(name, data_dir(), seed=0, progress=progress)
-    ref = find_dataset(name)
-    assert ref is not None
-    check_files(ref, env_family(name))
+    check_files(ref, family_of(ref, env_or_name))
+    if ref.source == "sample":
+        print(f"note: using probe's MPC humanoid sample ({ref.train_path}), not OGBench's dataset")
     return ref
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from probe.data import datasets
+from probe.data.generate import resolve_or_generate
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 
@@ -122,7 +123,7 @@ def x_split_of(dataset_name: str) -> float:
 def source_of(env: str | None, dataset: str | Path | None) -> tuple[datasets.DatasetRef, str]:
     """The dataset a copy is made from, and its ``base_name``: the source's own, or, for a copy of a copy,
     the name recorded in its metadata (the env and config it trains with)."""
-    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True)
+    ref = resolve_or_generate(env, dataset)
     return ref, (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
 
 

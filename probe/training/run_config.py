@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from probe.config import defaults as config
 from probe.data import datasets
+from probe.data.generate import resolve_or_generate
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 
@@ -22,7 +23,7 @@ def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: b
     dataset name whose family sets the config and the env: the source's name for a filtered copy (its
     metadata's ``base_name``), else the file's own name, or ``--env``'s canonical name when a ``--dataset``
     file is named outside every known family."""
-    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=True, progress=progress)
+    ref = resolve_or_generate(env, dataset, progress=progress)
     base = (ref.metadata() or {}).get("base_name")  # a filtered copy (probe data filter) trains as its source
     name = datasets.canonical_name(str(base)) if base is not None else ref.name
     if datasets.env_family(name) not in config.FAMILIES:

@@ -417,7 +417,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     if run_seed is not None and run_seeds:
         raise ProbeError("give --run-seed or --run-seeds, not both")
     start = time.perf_counter()
-    ref = datasets.resolve_dataset(env, dataset, generate_if_missing=False)
+    ref = datasets.resolve_dataset(env, dataset)
     if datasets.env_family(ref.name) not in MAZE_FAMILIES:
         raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
                          f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")

@@ -16,21 +16,25 @@ import importlib
 from pathlib import Path
 
 from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data.datasets import can_generate
 
 GENERATORS = {
     "pointmaze": "probe.data.generate.pointmaze",
     "humanoidmaze": "probe.data.generate.humanoid",
 }
-# Dataset names each generator can make (the medium navigate datasets the paper studies).
-SUPPORTED = {
-    "pointmaze": ("pointmaze-medium-navigate-v0",),
-    "humanoidmaze": ("humanoidmaze-medium-navigate-v0",),
-}
 
 
-def can_generate(name: str) -> bool:
-    """Whether probe has a generator for this dataset name."""
-    return name in SUPPORTED.get(name.split("-")[0], ())
+def resolve_or_generate(env_or_name: str | None = None, dataset_path: str | Path | None = None,
+                        progress: bool = True) -> datasets.DatasetRef:
+    """:func:`probe.data.datasets.resolve_dataset`, generating the default dataset first (into the probe
+    data directory) when none exists and probe can make it."""
+    if datasets.find_dataset(env_or_name, dataset_path) is None:
+        name = datasets.canonical_name(env_or_name or "pointmaze")
+        if datasets.can_generate(name):
+            print(f"no {name} dataset found; generating it into {datasets.data_dir()} (runs once)")
+            run_generator(name, datasets.data_dir(), seed=0, progress=progress)
+    return datasets.resolve_dataset(env_or_name, dataset_path)
 
 
 def run_generator(name: str, out_dir: Path, *, force: bool = False, **options) -> list[Path]:
@@ -38,7 +42,7 @@ def run_generator(name: str, out_dir: Path, *, force: bool = False, **options) -
     anything is written) for a non-default generation into a default data directory unless
     ``force`` (see :func:`check_default_name`)."""
     if not can_generate(name):
-        supported = sorted(n for names in SUPPORTED.values() for n in names)
+        supported = sorted(n for names in datasets.GENERATABLE.values() for n in names)
         raise ProbeError(f"probe cannot generate {name!r}; it can generate {supported}")
     module = importlib.import_module(GENERATORS[name.split("-")[0]])
     defaults = dict(seed=0, episodes=None, transitions=None, episode_steps=None, workers=None)
@@ -52,8 +56,6 @@ def run_generator(name: str, out_dir: Path, *, force: bool = False, **options) -
 
 def default_dirs() -> list[Path]:
     """The directories the default dataset lookup reads (:func:`probe.data.datasets.find_dataset`)."""
-    from probe.data import datasets
-
     return [datasets.ogbench_dir(), datasets.data_dir()]
 
 
