@@ -108,10 +108,10 @@ def test_dataset_probe_rules_on_hand_built_segments():
     index = SegmentIndex(data, k)
     probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, k, ROOM, 40,
                                  np.random.default_rng(0))
-    assert len(probe) == 160 and np.bincount(probe.analysis.neighbours.labels).tolist() == [40] * 4
+    assert len(probe) == 160 and np.bincount(probe.labels).tolist() == [40] * 4
     d = probe.displacement
     length = np.linalg.norm(d, axis=1)
-    cos = (d * DIRECTION_VECTORS[probe.analysis.neighbours.labels]).sum(1) / length
+    cos = (d * DIRECTION_VECTORS[probe.labels]).sum(1) / length
     assert (cos >= np.cos(np.deg2rad(15)) - 1e-6).all()
     assert (length >= probe.info["min_length"] - 1e-6).all()
     assert probe.info["min_length"] == pytest.approx(0.5 * probe.info["median_length_all_windows"])
@@ -132,7 +132,7 @@ def test_dataset_probe_balances_to_the_shortest_direction():
     index = SegmentIndex(data, 10)
     probe = probe_sets.dataset_probe(data["observations"], index.starts, index.end_of, 10, ROOM, 10_000,
                                  np.random.default_rng(0))
-    counts = np.bincount(probe.analysis.neighbours.labels)
+    counts = np.bincount(probe.labels)
     assert len(set(counts.tolist())) == 1 and counts[0] < 10_000
     assert probe.info["warnings"] and "per direction" in probe.info["warnings"][0]
 
@@ -144,8 +144,8 @@ def test_fixed_probe_goals_and_free_paths():
     index = SegmentIndex(data, 10)
     L = 1.5
     probe = probe_sets.fixed_probe(obs, index.starts, L, ROOM, 30, np.random.default_rng(1))
-    assert np.bincount(probe.analysis.neighbours.labels).tolist() == [30] * 4
-    np.testing.assert_allclose(probe.displacement, DIRECTION_VECTORS[probe.analysis.neighbours.labels] * L, atol=1e-5)
+    assert np.bincount(probe.labels).tolist() == [30] * 4
+    np.testing.assert_allclose(probe.displacement, DIRECTION_VECTORS[probe.labels] * L, atol=1e-5)
     np.testing.assert_array_equal(probe.s, obs[probe.start_index])
     assert (probe.goal_index == -1).all()
     frac = np.linspace(0, 1, 200)[None, :, None]

@@ -198,9 +198,9 @@ def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], 
         probe = sets[probe_name]
         emb = embed_pairs(models[method][0], probe.s, probe.g, EMBED_BATCH, device=device)
         xy = probe_metrics.fit_umap(emb, seed)
-        metrics = probe_metrics.cluster_metrics(emb, probe.analysis.neighbours.labels, probe.start_xy, maze.unit, xy,
+        metrics = probe_metrics.cluster_metrics(emb, probe.labels, probe.start_xy, maze.unit, xy,
                                                 cells=maze.cell_id(probe.start_xy), seed=seed)
-        panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.analysis.neighbours.labels, "segment": probe.start_index,
+        panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels, "segment": probe.start_index,
                                         "start_xy": probe.start_xy, "metrics": metrics}
     return {"probes": sets, "panels": panels, "maze": maze}
 
@@ -341,15 +341,15 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
         probe = sets[probe_name]
         model = per_seed[run_seed][0][method][0]
         emb = embed_pairs(model, probe.s, probe.g, EMBED_BATCH, device=device)
-        fixed = probe_metrics.embedding_metrics(emb, probe.analysis.neighbours.labels, probe.start_xy, maze.unit,
+        fixed = probe_metrics.embedding_metrics(emb, probe.labels, probe.start_xy, maze.unit,
                                                 cells=maze.cell_id(probe.start_xy))
         by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
         for u in u_seeds:
             xy = probe_metrics.fit_umap(emb, u)
-            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.analysis.neighbours.labels, xy, u))
+            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.labels, xy, u))
             by_umap[u] = {key: metrics[key] for key in probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS}
             if (probe_name, method) not in panels:  # the first cell drawn: lowest training seed, first UMAP seed
-                panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.analysis.neighbours.labels,
+                panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels,
                                                 "segment": probe.start_index, "start_xy": probe.start_xy,
                                                 "metrics": by_umap[u]}
     return {"probes": sets, "panels": panels, "maze": maze, "cells": cells}
