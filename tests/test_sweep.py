@@ -207,7 +207,7 @@ def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
                     if mode == "vectorised" else [[t.label] for t in spec.trials()])
         assert [[t.label for t in g] for g in groups] == expected
         if mode == "separate":
-            records = [sweep.run_trial(t, ref, family_name, sha) for t in trials]
+            records = [sweep.run_trials([t], ref, family_name, sha)[0] for t in trials]
         else:
             records = sweep.run_trials(trials, ref, family_name, sha)
         assert [r["status"] for r in records] == ["done", "done"]

@@ -79,17 +79,6 @@ def to_device(array: np.ndarray, device):
     return tensor.to(device)
 
 
-def describe(device: str) -> str:
-    """One line naming the device: the CPU's thread count, or the CUDA card and versions."""
-    import torch
-
-    if torch.device(device).type == "cuda":
-        index = torch.device(device).index or 0
-        return (f"cuda:{index} {torch.cuda.get_device_name(index)} (torch {torch.__version__}, "
-                f"CUDA {torch.version.cuda})")
-    return f"cpu, {torch.get_num_threads()} torch threads (torch {torch.__version__})"
-
-
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo`` on Linux, else :func:`platform.processor`) and its core count.
 

@@ -13,7 +13,6 @@ computed with MuJoCo's kinematics on the plain humanoid model.
 from __future__ import annotations
 
 import functools
-import os
 
 import mujoco
 import numpy as np
@@ -54,12 +53,6 @@ def heading_xy(qpos: np.ndarray) -> np.ndarray:
     """(T, 2) unit horizontal heading of the torso (its forward x axis projected on the floor)."""
     fwd = quat_to_mat(np.asarray(qpos, np.float64)[:, 3:7])[:, :2, 0]
     return fwd / (np.linalg.norm(fwd, axis=-1, keepdims=True) + 1e-9)
-
-
-def heading_angle(qpos: np.ndarray) -> np.ndarray:
-    """(T,) torso heading angle in the floor plane (rad, unwrapped), for turn detection."""
-    h = heading_xy(qpos)
-    return np.unwrap(np.arctan2(h[:, 1], h[:, 0]))
 
 
 @functools.lru_cache(maxsize=1)

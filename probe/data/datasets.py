@@ -263,6 +263,26 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
     claiming more than ``MAX_ROWS`` rows.
     """
     path = Path(path)
+    _check_zip_file(path)
+    headers = _member_headers(path)
+    for key, (shape, dtype) in headers.items():
+        _check_member(path, key, shape, dtype)
+    missing = [k for k in REQUIRED_KEYS if k not in headers]
+    if missing:
+        raise ProbeError(f"{path}: missing keys {missing} (an OGBench file has {list(REQUIRED_KEYS)})")
+
+    def rows(key):
+        shape = headers[key][0]
+        return shape[0] if shape else "no"
+
+    for key in REQUIRED_KEYS + VALUE_KEYS:
+        if key in headers and rows(key) != rows("observations"):
+            raise ProbeError(f"{path}: {key} has {rows(key)} rows but observations has {rows('observations')}")
+    return headers
+
+
+def _check_zip_file(path: Path) -> None:
+    """ProbeError unless ``path`` is an existing file that starts as a zip archive."""
     if not path.exists():
         raise ProbeError(f"dataset file not found: {path}")
     if path.is_dir():
@@ -273,6 +293,10 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
         raise ProbeError(f"{path}: not an npz file (a single .npy array under an .npz name; save with np.savez)")
     if not magic.startswith(b"PK"):
         raise ProbeError(f"{path}: not an npz file (no zip archive)")
+
+
+def _member_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """``{member: (shape, dtype)}`` read from each ``.npy`` member's header of the zip at ``path``."""
     headers = {}
     try:
         with zipfile.ZipFile(path) as z:
@@ -287,28 +311,21 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
                          f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
-    for key, (shape, dtype) in headers.items():
-        if dtype.hasobject:
-            raise ProbeError(f"{path}: {key} contains pickled (object) data, which probe never loads")
-        if key not in REQUIRED_KEYS + VALUE_KEYS:
-            continue
-        if dtype.kind == "c":
-            raise ProbeError(f"{path}: {key} has complex dtype {dtype}; expected real numbers")
-        if dtype.kind not in "biuf":
-            raise ProbeError(f"{path}: {key} has non-numeric dtype {dtype}")
-        if shape and shape[0] > MAX_ROWS:
-            raise ProbeError(f"{path}: {key}'s header claims {shape[0]} rows (more than {MAX_ROWS}); corrupt file?")
-    missing = [k for k in REQUIRED_KEYS if k not in headers]
-    if missing:
-        raise ProbeError(f"{path}: missing keys {missing} (an OGBench file has {list(REQUIRED_KEYS)})")
-    def rows(key):
-        shape = headers[key][0]
-        return shape[0] if shape else "no"
-
-    for key in REQUIRED_KEYS + VALUE_KEYS:
-        if key in headers and rows(key) != rows("observations"):
-            raise ProbeError(f"{path}: {key} has {rows(key)} rows but observations has {rows('observations')}")
     return headers
+
+
+def _check_member(path: Path, key: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
+    """ProbeError for a pickled member, and for a member probe reads with a non-real dtype or too many rows."""
+    if dtype.hasobject:
+        raise ProbeError(f"{path}: {key} contains pickled (object) data, which probe never loads")
+    if key not in REQUIRED_KEYS + VALUE_KEYS:
+        return
+    if dtype.kind == "c":
+        raise ProbeError(f"{path}: {key} has complex dtype {dtype}; expected real numbers")
+    if dtype.kind not in "biuf":
+        raise ProbeError(f"{path}: {key} has non-numeric dtype {dtype}")
+    if shape and shape[0] > MAX_ROWS:
+        raise ProbeError(f"{path}: {key}'s header claims {shape[0]} rows (more than {MAX_ROWS}); corrupt file?")
 
 
 def check_widths(headers: dict, widths: dict[str, int], family: str, path: str | Path) -> None:

@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from probe.data import datasets
-from probe.data.generate import resolve_or_generate
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data.generate import resolve_or_generate
 
 KINDS = ("coverage", "imbalance")
 DOWN = np.array([0.0, -1.0])

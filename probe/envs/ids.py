@@ -16,7 +16,6 @@ from probe.core.errors import ProbeError
 def known_env_ids() -> frozenset[str]:
     """Every env id that OGBench registers with gymnasium (entry points inside ``ogbench``)."""
     import gymnasium
-
     import ogbench  # noqa: F401  (registers the envs)
 
     return frozenset(k for k, spec in gymnasium.registry.items()

@@ -7,7 +7,7 @@ state and checkpoint layout beside ours; one ``@ray.remote(num_cpus=1)`` task pe
 gives the same local and cluster execution (``ray.init(address=...)``) with nothing to
 keep in sync.
 
-Per trial (:func:`run_trial`, plain Python, usable without Ray): train to each evaluation
+Per trial (:func:`run_trials`, plain Python, usable without Ray): train to each evaluation
 step in turn (resuming the run's checkpoint), evaluate at that step into
 ``eval_step<N>.json``, and write ``trial.json`` when the budget is reached. A rerun skips
 trials whose ``trial.json`` records the same trial key, resumes the others from their
@@ -23,12 +23,12 @@ import os
 import time
 from pathlib import Path
 
-from probe.data import datasets
 from probe.core import devices
 from probe.core import io as pio
 from probe.core.errors import ProbeError
-from probe.training.run_config import build_run_config, resolve_run_dataset
+from probe.data import datasets
 from probe.experiments.sweep_spec import SweepSpec, Trial, trial_key
+from probe.training.run_config import build_run_config, resolve_run_dataset
 
 SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.json
 
@@ -99,7 +99,8 @@ def refuse_changed_results(trials: list[Trial], sha256: str, results: Path | Non
     changed = [why for why in (changed_result(t, sha256, results) for t in trials) if why]
     if changed:
         more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
-        raise ProbeError(f"{changed[0]}{more}; nothing ran: a sweep does not overwrite a finished result made under another key. "
+        raise ProbeError(f"{changed[0]}{more}; nothing ran: a sweep does not overwrite a finished result made under "
+                         "another key. "
                          "Run on the dataset file they were made from (spec `dataset`), or give the spec "
                          "another `results` folder")
 
@@ -119,12 +120,6 @@ def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
     tasks = list(spec.eval_tasks) if spec.eval_tasks else None
     result = evaluate(agent, cfg["env_name"], spec.eval_episodes, tasks, seed=spec.eval_seed, progress=False)
     return dict(result, step=step, agent=cfg["agent"], arm=trial.arm.name, train_seed=trial.seed)
-
-
-def run_trial(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
-              results: Path | None = None) -> dict:
-    """Train and evaluate one trial to its budget (resuming whatever exists); returns its trial.json record."""
-    return run_trials([trial], ref, family_name, sha256, device, results)[0]
 
 
 def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str = "cpu",
@@ -301,20 +296,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         return dict(summary, done=len(records), failed={}, to_run=[t.label for t in todo],
                     records=[records[t.label] for t in trials if t.label in records])
     if todo:
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
-            # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
-            # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
-            # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
-            os.environ.setdefault("RAY_worker_niceness", "0")
-            try:
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                         object_store_memory=200 * 1024 * 1024)
-            except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
-                raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
-                                 "rerun when the machine is less loaded, or attach to a cluster with --address") from None
+        _start_ray(address, workers)
         try:
             task = ray.remote(num_cpus=1, max_retries=0)(_ray_trials)
             pending = {task.remote(g, ref, family_name, sha, device, results): g for g in task_groups(todo, vectorize)}
@@ -322,24 +304,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
             if progress:
                 print(f"sweep {spec.name}: {len(trials)} trials, {len(records)} already finished, {len(todo)} to run "
                       f"on {slots} CPUs ({'Ray cluster at ' + address if address else 'local Ray'})", flush=True)
-            t0, ran = time.perf_counter(), 0
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
-                for ref_ in ready:
-                    group = pending.pop(ref_)
-                    ran += len(group)  # finished or failed: the ETA's rate counts both
-                    try:
-                        for trial, record in zip(group, ray.get(ref_)):
-                            records[trial.label] = record
-                            summary["ran"] += 1
-                    except Exception as exc:  # one failing trial (or group) never stops the others
-                        for trial in group:
-                            failed[trial.label] = _error_line(exc)
-                            print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
-                    if progress:
-                        print(progress_line(spec.name, len(trials), len(records), len(failed),
-                                            sum(map(len, pending.values())), slots, time.perf_counter() - t0, ran),
-                              flush=True)
+            summary["ran"] = _collect(pending, records, failed, spec.name, len(trials), slots, progress)
         finally:
             ray.shutdown()
     summary.update(done=len(records), failed=failed,
@@ -349,4 +314,50 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         pio.write_json_atomic(Path(results) / f"sweep-{spec.name}.json",
                               {k: v for k, v in summary.items() if k != "records"})
     return summary
+
+
+def _start_ray(address: str | None, workers: int | None) -> None:
+    """Attach to the Ray cluster at ``address``, or start a local instance with ``workers`` CPUs."""
+    import ray
+
+    if address:
+        ray.init(address=address, log_to_driver=False)
+        return
+    # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
+    # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
+    # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
+    # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    try:
+        ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                 object_store_memory=200 * 1024 * 1024)
+    except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
+        raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
+                         "rerun when the machine is less loaded, or attach to a cluster with --address") from None
+
+
+def _collect(pending: dict, records: dict, failed: dict, name: str, n_trials: int, slots: int,
+             progress: bool) -> int:
+    """Wait for every pending Ray task, filling ``records`` (by trial label) and ``failed`` (label: error
+    line); returns how many trials finished. One failing trial (or group) never stops the others."""
+    import ray
+
+    t0, ran, finished = time.perf_counter(), 0, 0
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
+        for ref_ in ready:
+            group = pending.pop(ref_)
+            ran += len(group)  # finished or failed: the ETA's rate counts both
+            try:
+                for trial, record in zip(group, ray.get(ref_)):
+                    records[trial.label] = record
+                    finished += 1
+            except Exception as exc:
+                for trial in group:
+                    failed[trial.label] = _error_line(exc)
+                    print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
+            if progress:
+                print(progress_line(name, n_trials, len(records), len(failed), sum(map(len, pending.values())), slots,
+                                    time.perf_counter() - t0, ran), flush=True)
+    return finished
 

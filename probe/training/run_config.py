@@ -9,10 +9,10 @@ sweep spec or a flag that no longer exists fails before anything trains.
 from __future__ import annotations
 
 from probe.config import defaults as config
-from probe.data import datasets
-from probe.data.generate import resolve_or_generate
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data.generate import resolve_or_generate
 
 KINDS = ("agent", "method")
 
