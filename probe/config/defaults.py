@@ -52,7 +52,9 @@ FAMILIES = {
 # every method has made 95 % of its measured improvement by 16,750 steps, and the four
 # methods fit into 15 minutes on 2 cores (two at a time) up to ~20,600 steps at batch 256.
 # antmaze shares pointmaze's networks and k, so its budget is taken over, not measured.
-# humanoidmaze: NOT measured yet (placeholder; a humanoid step costs more, see RESULTS.md).
+# humanoidmaze: 3,000 steps take 3 min 24 s for CARL on the idle machine (bench/RESULTS.md, "Neighbours on
+# the shipped humanoid sample"); on the shipped 30k-step sample every method's validation minimum comes
+# earlier (500-1,250 steps) and retrieval at 3,000 is unchanged from the minimum's (RESULTS, "Early stopping").
 CPU_BUDGET = {
     "pointmaze": dict(steps=17000, batch_size=256),
     "antmaze": dict(steps=17000, batch_size=256),
@@ -127,7 +129,8 @@ LAMBDA_AUX = {
 }
 # Families of the paper's "other locomotion" (everything else but humanoidmaze is "others").
 LOCOMOTION = ("pointmaze", "antmaze")
-# CPU default budget of the agents (not measured yet: a placeholder that runs in minutes).
+# CPU default budget of the agents: a run of minutes. The studies chose their own budgets by pre-registered
+# rules (5,000 steps for S1/S2, bench/RESULTS.md "HIQL vs HIQL+CARL"); this default was not measured.
 AGENT_CPU_BUDGET = dict(steps=2000, batch_size=256)
 # OGBench's per-dataset HIQL settings (impls/hyperparameters.sh), by dataset type (the word
 # before the version): stitch datasets draw half the actor goals at random; explore datasets
