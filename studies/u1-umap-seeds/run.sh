@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# U1 at its pre-registered budget (studies/u1-umap-seeds.md): train the 4 encoders x 3 seeds, then
+# U1 at its pre-registered budget (studies/u1-umap-seeds/preregistration.md): train the 4 encoders x 3 seeds, then
 # probe umap over 3 training x 5 UMAP seeds. Run from the main checkout, in the background:
-#   bash studies/run_u1.sh        (resumable: finished runs are skipped, unfinished ones resume)
+#   bash studies/u1-umap-seeds/run.sh        (resumable: finished runs are skipped, unfinished ones resume)
 # The measurement's metrics.json and figures are copied to studies/u1-umap-seeds/ for committing.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 mkdir -p runs/u1
-.venv/bin/probe sweep studies/u1-umap-seeds.toml --workers 2 >> runs/u1/sweep.log 2>&1
+.venv/bin/probe sweep studies/u1-umap-seeds/spec.toml --workers 2 >> runs/u1/sweep.log 2>&1
 .venv/bin/probe umap --env pointmaze --out runs/u1 --umap-seeds 5 --run-seeds 0-2 --dest runs/u1/umap-b256 \
     --methods carl,single-action-carl,multi-action-idm,single-action-idm,random --no-progress >> runs/u1/umap.log 2>&1
 mkdir -p studies/u1-umap-seeds
