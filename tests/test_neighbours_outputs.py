@@ -19,7 +19,7 @@ from probe.core import io as pio
 
 @pytest.fixture(scope="module")
 def qpos_window(humanoid_file):
-    from probe.analysis.neighbours.search import segment_qpos
+    from probe.analysis.neighbours.replay import segment_qpos
 
     data = datasets.load_dataset(humanoid_file)
     return segment_qpos(data["qpos"], 5, 5 + TINY_K)
@@ -70,10 +70,12 @@ def _column(chunk, name):
 
 
 def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
-    from viz.rerun_humanoid import env_dt, write_rrd
+    from probe.analysis.neighbours.replay import replay_env
+    from viz.rerun_humanoid import write_rrd
 
+    model, dt = replay_env()
     path = tmp_path / "x.rrd"
-    facts = write_rrd(path, _groups(qpos_window), env_dt(), summary="# test")
+    facts = write_rrd(path, _groups(qpos_window), dt, model, summary="# test")
     assert facts["frames"] == TINY_K + 1
     chunks, reader = _chunks(path)
     assert reader.blueprints(), "no blueprint in the recording"
@@ -119,10 +121,12 @@ def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
 def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, qpos_window):
     """Read the blueprint back: a Tabs container whose active tab holds the overlay view of each
     method (origin /<m>/overlay) and whose other tabs are the methods' grid views (/<m>/grid)."""
-    from viz.rerun_humanoid import env_dt, write_rrd
+    from probe.analysis.neighbours.replay import replay_env
+    from viz.rerun_humanoid import write_rrd
     from viz.rrd_file import read_blueprint
 
-    write_rrd(tmp_path / "x.rrd", _groups(qpos_window), env_dt(), summary="# test")
+    model, dt = replay_env()
+    write_rrd(tmp_path / "x.rrd", _groups(qpos_window), dt, model, summary="# test")
     bp = read_blueprint(tmp_path / "x.rrd")
     tabs = [v for v in bp.values() if v["kind"] == "tabs"]
     assert len(tabs) == 1 and len(tabs[0]["contents"]) == 3
@@ -138,7 +142,7 @@ def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, q
 
 def _spread_groups(data, n=7, steps=40):
     """One method with n humanoids from far-apart windows of the tiny file, centred at their starts."""
-    from probe.analysis.neighbours.search import segment_qpos
+    from probe.analysis.neighbours.replay import segment_qpos
     from viz.rerun_humanoid import neighbour_color
 
     starts = np.linspace(0, len(data["qpos"]) - steps - 2, n).astype(int)
@@ -152,11 +156,14 @@ def test_viser_grid_keeps_every_humanoid_in_its_own_cell(tmp_path, humanoid_file
     """Read the .viser file back: in the grid, every humanoid's root (torso) stays in its own cell at
     every frame, more than BODY_REACH inside its edges, so no two roots come within 2 x BODY_REACH +
     CELL_GAP of each other and no two bodies overlap; the overlay shares one start."""
-    from viz.rerun_humanoid import BODY_REACH, CELL_GAP, env_dt
-    from viz.viser_scene import node_property, read_viser, scene_layout, write_viser
+    from probe.analysis.neighbours.replay import replay_env
+    from support.recordings import node_property, read_viser
+    from viz.rerun_humanoid import BODY_REACH, CELL_GAP
+    from viz.viser_scene import scene_layout, write_viser
 
     groups = _spread_groups(datasets.load_dataset(humanoid_file))
-    facts = write_viser(tmp_path / "g.viser", None, groups, env_dt())
+    model, dt = replay_env()
+    facts = write_viser(tmp_path / "g.viser", None, groups, dt, model)
     cell = facts["cell_m"]["carl"]
     centres = scene_layout(groups)[0]["grid"]
     header = read_viser(tmp_path / "g.viser")
@@ -175,11 +182,12 @@ def test_viser_grid_keeps_every_humanoid_in_its_own_cell(tmp_path, humanoid_file
 
 
 def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
-    from viz.rerun_humanoid import env_dt
-    from viz.viser_scene import frame_times, read_viser, write_viser
+    from probe.analysis.neighbours.replay import replay_env
+    from support.recordings import frame_times, read_viser
+    from viz.viser_scene import write_viser
 
-    dt = env_dt()
-    facts = write_viser(tmp_path / "x.viser", tmp_path / "x.html", _groups(qpos_window), dt)
+    model, dt = replay_env()
+    facts = write_viser(tmp_path / "x.viser", tmp_path / "x.html", _groups(qpos_window), dt, model)
     assert facts["frames"] == TINY_K + 1
     header = read_viser(tmp_path / "x.viser")
     assert header["durationSeconds"] == pytest.approx((TINY_K + 1) * dt)
@@ -248,7 +256,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
 
 def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
     from viz.render import count_frames
-    from viz.viser_scene import frame_times, read_viser
+    from support.recordings import frame_times, read_viser
 
     args = ["neighbours", "--dataset", str(humanoid_file), "--reference", "fall", "--methods", "carl,random",
             "--top", "4", "--bin", "auto", "--references", "3", "--out", str(humanoid_runs), "--no-progress"]
@@ -384,7 +392,8 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
 def test_truncated_windows_are_marked(humanoid_file):
     """A window that runs past its trajectory's end is marked in the facts, the mp4 caption and the
     grid label; a full one is not."""
-    from probe.analysis.neighbours.replay import caption, window_facts, window_qpos
+    from probe.analysis.neighbours.replay import caption, window_qpos
+    from probe.analysis.neighbours.search import window_facts
     from viz.rerun_humanoid import grid_label
 
     data = datasets.load_dataset(humanoid_file)
@@ -407,7 +416,7 @@ def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_ou
     """Every neighbour in neighbours.json says whether its window is truncated (t + k past its
     trajectory's end) and how many states it holds; --full-windows matches full windows only
     (written to its own ``dest``)."""
-    from probe.analysis.neighbours.search import find_neighbours
+    from probe.analysis.neighbours.find import find_neighbours
 
     data = datasets.load_dataset(humanoid_file)
     index = SegmentIndex(data, TINY_K, 1)

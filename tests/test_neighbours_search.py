@@ -5,7 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from probe.analysis.neighbours import replay, study
 from probe.analysis.neighbours import search as nb
+from probe.analysis.neighbours.find import check_options
+from probe.analysis.neighbours.stats import leaked
 from probe.core.errors import ProbeError
 
 
@@ -49,8 +52,12 @@ def test_bin_search_picks_the_best_of_each_bin():
     sims[[3, 12, 13, 24]] = [0.5, 0.9, 0.95, 0.7]
     rows, vals = nb.bin_search(sims, ref_pos=0, bin_size=10, top=5)  # bins 0-9 (ref), 10-19, 20-24
     assert rows.tolist() == [13, 24] and vals.tolist() == [0.95, 0.7]
-    with pytest.raises(ProbeError):
-        nb.bin_search(sims, 0, 0, 5)
+    for bad in (0, "0", "many"):  # refused once, at the edge, before any search
+        with pytest.raises(ProbeError, match="--bin"):
+            check_options("fall", ["carl"], 5, bad, None)
+    with pytest.raises(ProbeError, match="--top"):
+        check_options("fall", ["carl"], 0, 10, None)
+    assert check_options("fall", ["carl"], 5, "auto", None) == ("fall", None)
 
 
 def test_auto_bin_keeps_ten_bins_per_neighbour_and_at_least_k():
@@ -64,12 +71,12 @@ def test_auto_bin_keeps_ten_bins_per_neighbour_and_at_least_k():
 def test_centring_moves_the_start_to_the_origin():
     rng = np.random.default_rng(0)
     qpos = rng.normal(size=(9, 28))
-    c = nb.centre_qpos(qpos)
+    c = replay.centre_qpos(qpos)
     np.testing.assert_allclose(c[0, :2], 0.0)
     np.testing.assert_allclose(c[:, :2], qpos[:, :2] - qpos[0, :2])
     np.testing.assert_array_equal(c[:, 2:], qpos[:, 2:])
     assert not np.shares_memory(c, qpos)
-    seg = nb.segment_qpos(qpos, 3, 6)
+    seg = replay.segment_qpos(qpos, 3, 6)
     assert len(seg) == 4 and np.allclose(seg[0, :2], 0) and np.allclose(seg[1, :2], qpos[4, :2] - qpos[3, :2])
 
 
@@ -87,11 +94,12 @@ def test_references_one_per_bin_and_agreement():
     # a bin without a labelled row gives no reference, however high its scores
     assert nb.pick_references(scores, labelled & (np.arange(10) >= 3), None, 3).tolist() == [5, 6, 9]
     lab = np.array([[True], [False], [True], [True]])
-    assert nb.agreement(lab, np.array([0, 1, 2, 3]), 0) == 0.75
-    assert nb.agreement(lab, np.array([], np.int64), 0) == 0.0
+    assert study.agreement(lab, np.array([0, 1, 2, 3]), 0) == 0.75
+    assert study.agreement(lab, np.array([], np.int64), 0) == 0.0
 
 
 def test_overlaps_with_the_reference_window():
     starts = np.arange(10)
     goals = np.minimum(starts + 3, 9)
-    assert nb.overlaps(starts, goals, 5, np.array([0, 1, 2, 8, 9])).tolist() == [False, False, True, True, False]
+    _, over = leaked(starts, goals, np.zeros(10), 5, np.array([0, 1, 2, 8, 9]))
+    assert over.tolist() == [False, False, True, True, False]

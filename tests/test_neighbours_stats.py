@@ -1,6 +1,7 @@
 """The statistics of probe neighbours against hand computations on tiny constructed cases: the
 trajectory-clustered bootstrap, the leakage exclusion, precision@k, paired differences, the
-oracle gap fraction, the seed summary, the decision rule, and the oracle on a constructed motion."""
+oracle gap fraction, the seed summary, and the oracle on a constructed motion (N1's decision rule:
+tests/test_n1_rule.py)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from probe.analysis.neighbours import stats as ns
+from probe.stats import clustered as cl
 
 
 def test_clustered_bootstrap_on_a_hand_made_example():
@@ -16,7 +18,7 @@ def test_clustered_bootstrap_on_a_hand_made_example():
     gives AA (mean 1) with probability 1/4, AB or BA (2/3) with 1/2, BB (0) with 1/4, so the
     2.5 % and 97.5 % percentiles are 0 and 1, and the bootstrap standard error is the sd of
     that three-point distribution."""
-    r = ns.cluster_mean(np.array([1.0, 1.0, 0.0]), np.array([7, 7, 9]), method="percentile")
+    r = cl.cluster_mean(np.array([1.0, 1.0, 0.0]), np.array([7, 7, 9]), method="percentile")
     assert r["estimate"] == pytest.approx(2 / 3) and r["clusters"] == 2 and r["n"] == 3
     assert (r["low"], r["high"]) == (0.0, 1.0) and r["method"] == "percentile"
     values, probs = np.array([1.0, 2 / 3, 0.0]), np.array([0.25, 0.5, 0.25])
@@ -29,8 +31,8 @@ def test_clustering_widens_the_interval_as_trajectories_are_the_unit():
     bootstrap standard error is sd(trajectory means, ddof 0) / sqrt(4) = 0.5 / 2 = 0.25; treating
     the 20 references as independent it would be 0.5 / sqrt(20) = 0.112."""
     values = np.repeat([1.0, 0.0, 1.0, 0.0], 5)
-    clustered = ns.cluster_mean(values, np.repeat([0, 1, 2, 3], 5))
-    independent = ns.cluster_mean(values, np.arange(20))
+    clustered = cl.cluster_mean(values, np.repeat([0, 1, 2, 3], 5))
+    independent = cl.cluster_mean(values, np.arange(20))
     assert clustered["estimate"] == independent["estimate"] == 0.5
     assert clustered["standard_error"] == pytest.approx(0.25, rel=0.05)
     assert independent["standard_error"] == pytest.approx(0.5 / np.sqrt(20), rel=0.05)
@@ -39,13 +41,13 @@ def test_clustering_widens_the_interval_as_trajectories_are_the_unit():
 
 
 def test_bootstrap_edge_cases():
-    one = ns.cluster_mean(np.array([0.2, 0.4]), np.array([3, 3]))
+    one = cl.cluster_mean(np.array([0.2, 0.4]), np.array([3, 3]))
     assert one["estimate"] == pytest.approx(0.3) and one["low"] is None and one["clusters"] == 1
-    same = ns.cluster_mean(np.array([0.5, 0.5, 0.5, 0.5]), np.array([0, 0, 1, 1]))
+    same = cl.cluster_mean(np.array([0.5, 0.5, 0.5, 0.5]), np.array([0, 0, 1, 1]))
     assert (same["low"], same["high"], same["method"]) == (0.5, 0.5, "degenerate")
-    nan = ns.cluster_mean(np.array([np.nan, 1.0, 0.0, np.nan]), np.array([0, 0, 1, 1]))
+    nan = cl.cluster_mean(np.array([np.nan, 1.0, 0.0, np.nan]), np.array([0, 0, 1, 1]))
     assert nan["n"] == 2 and nan["left_out"] == 2 and nan["estimate"] == 0.5
-    empty = ns.cluster_mean(np.array([np.nan]), np.array([0]))
+    empty = cl.cluster_mean(np.array([np.nan]), np.array([0]))
     assert empty["estimate"] is None and empty["n"] == 0
 
 
@@ -71,7 +73,7 @@ def test_agreement_excludes_leaked_neighbours():
     (overlap, labelled), 3 (same trajectory, labelled), 25 (clean, labelled), 30 (clean, not
     labelled): agreement 1/2, not 3/4; 2 of its 4 neighbours excluded, 1 of them overlapping."""
     from probe.analysis.neighbours.labels import LABELS, SegmentLabels
-    from probe.analysis.neighbours.search import label_statistics
+    from probe.analysis.neighbours.study import label_statistics
 
     starts = np.arange(40)
     ends = np.where(starts < 20, 19, 39)
@@ -106,13 +108,13 @@ def test_paired_difference_and_gap_fraction_by_hand():
     0.4, 0.4) = (1/6) / (7/15) = 5/14."""
     random, oracle, method = np.array([0.2, 0.2, 0.4]), np.array([0.8, 0.6, 0.8]), np.array([0.5, 0.4, 0.4])
     clusters = np.array([0, 1, 2])
-    d = ns.paired_difference(method, random, clusters)
+    d = cl.paired_difference(method, random, clusters)
     assert d["estimate"] == pytest.approx(1 / 6) and d["n"] == 3
-    g = ns.gap_fraction(method, random, oracle, clusters)
+    g = cl.gap_fraction(method, random, oracle, clusters)
     assert g["estimate"] == pytest.approx(5 / 14) and g["n"] == 3
     assert g["low"] <= g["estimate"] <= g["high"]
     # a reference undefined for one method leaves the pair out
-    d2 = ns.paired_difference(np.array([0.5, np.nan, 0.4]), random, clusters)
+    d2 = cl.paired_difference(np.array([0.5, np.nan, 0.4]), random, clusters)
     assert d2["n"] == 2 and d2["estimate"] == pytest.approx(0.15)
 
 
@@ -128,19 +130,6 @@ def test_seed_summary_and_t_interval():
     half = 4.302652729911275 * sd / np.sqrt(3)
     t = r["t_over_seeds"]
     assert t["mean"] == pytest.approx(m) and (t["low"], t["high"]) == pytest.approx((m - half, m + half))
-
-
-@pytest.mark.parametrize("low,high,seeds,want", [
-    (0.12, 0.3, [0.2, 0.1, 0.3], "supported (δ = 0.1 or more)"),
-    (0.02, 0.3, [0.2, 0.1, 0.3], "CARL above random, smaller or unsure size"),
-    (0.02, 0.3, [0.2, -0.1, 0.3], "above random on the seed mean, not on every seed"),
-    (-0.02, 0.3, [0.2, 0.1, 0.3], "uninformative"),
-    (-0.02, 0.05, [0.0, 0.01, 0.02], "no meaningful difference"),
-    (-0.2, -0.01, [-0.1, -0.1, -0.1], "contradicted"),
-    (None, None, [0.1], "no interval"),
-])
-def test_decision_rule(low, high, seeds, want):
-    assert ns.verdict(low, high, seeds) == want
 
 
 def _upright_quat(yaw: np.ndarray) -> np.ndarray:

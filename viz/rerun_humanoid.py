@@ -1,7 +1,8 @@
 """Humanoid replays as rerun recordings (DESIGN §6 "Replay", §7).
 
 Geometry poses come from MuJoCo's kinematics (``mj_kinematics``) on the env's own model
-for each qpos. Shapes are logged once (static); poses per frame with ``send_columns`` on
+for each qpos; the caller builds that model (and the env's dt) and passes them in. Shapes
+are logged once (static); poses per frame with ``send_columns`` on
 the ``frame`` (sequence) and ``time`` (seconds) timelines.
 
 A *group* is one method: ``{"name": "carl", "title": "CARL", "humanoids":
@@ -26,7 +27,6 @@ rerun quaternions are xyzw, MuJoCo's wxyz.
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import mujoco
@@ -35,7 +35,6 @@ import numpy as np
 from probe.core.errors import ProbeError
 from viz.rrd_file import atomic_recording
 
-DEFAULT_ENV = "humanoidmaze-medium-v0"
 REFERENCE_COLOR = (115, 115, 115)  # grey; MuJoCo lighting brightens it
 # Top three as in the paper's figure (blue, yellow, red), then distinct hues.
 TOP_COLORS = [(31, 119, 180), (235, 190, 30), (214, 39, 40)]
@@ -54,37 +53,6 @@ def neighbour_color(rank: int) -> tuple[int, int, int]:
     h = (0.12 + 0.618034 * rank) % 1.0
     r, g, b = colorsys.hsv_to_rgb(h, 0.65, 0.9)
     return int(r * 255), int(g * 255), int(b * 255)
-
-
-@functools.lru_cache(maxsize=4)
-def env_model(env_name: str = DEFAULT_ENV) -> mujoco.MjModel:
-    """The MuJoCo model of an OGBench humanoid env (``env.unwrapped.model``)."""
-    from probe.envs.ids import make_env
-
-    env = make_env(env_name)
-    model = env.unwrapped.model
-    env.close()
-    return model
-
-
-@functools.lru_cache(maxsize=4)
-def env_dt(env_name: str = DEFAULT_ENV) -> float:
-    """Seconds between two dataset steps of an env (MuJoCo timestep x frame skip)."""
-    from probe.envs.ids import make_env
-
-    env = make_env(env_name)
-    dt = float(env.unwrapped.dt)
-    env.close()
-    return dt
-
-
-def humanoid_env_for(dataset_name: str) -> str:
-    """OGBench env id whose model replays a dataset (its own humanoidmaze env, else the default)."""
-    from probe.data.datasets import env_family, env_name_for
-
-    if env_family(dataset_name) == "humanoidmaze" and dataset_name.endswith("-v0") and dataset_name.count("-") >= 3:
-        return env_name_for(dataset_name)
-    return DEFAULT_ENV
 
 
 def grid_shift(qpos: np.ndarray) -> np.ndarray:
@@ -192,11 +160,11 @@ def grid_eye(centres: np.ndarray, cell: float, band: float = 0.0, aspect: float 
 
 
 class HumanoidKinematics:
-    """Geom poses of the humanoid (every geom on a non-world body) for qpos sequences."""
+    """Geom poses of the humanoid (every geom on a non-world body) of an env's MuJoCo ``model``
+    (``env.unwrapped.model``) for qpos sequences."""
 
-    def __init__(self, env_name: str = DEFAULT_ENV, model: mujoco.MjModel | None = None):
-        self.model = model if model is not None else env_model(env_name)
-        m = self.model
+    def __init__(self, model: mujoco.MjModel):
+        self.model = m = model
         self.data = mujoco.MjData(m)
         self.geoms = np.flatnonzero(m.geom_bodyid > 0)
         types = m.geom_type[self.geoms].astype(int)
@@ -292,17 +260,17 @@ def log_humanoid(rec, path: str, kin: HumanoidKinematics, qpos: np.ndarray, colo
     return T
 
 
-def write_rrd(path: str | Path, groups: list[dict], dt: float, *, summary: str | None = None,
-              env_name: str = DEFAULT_ENV, app_id: str = "probe-neighbours", progress: bool = False,
-              active_tab: int = 0) -> dict:
-    """Write a rerun recording of humanoid groups to ``path``: per group an overlay view (the
+def write_rrd(path: str | Path, groups: list[dict], dt: float, model: mujoco.MjModel, *, summary: str | None = None,
+              app_id: str = "probe-neighbours", progress: bool = False, active_tab: int = 0) -> dict:
+    """Write a rerun recording of humanoid groups, posed on the env's MuJoCo ``model`` and ``dt``
+    seconds apart, to ``path``: per group an overlay view (the
     reference and its top three) and a grid view (every humanoid in its own cell), as two tabs
     of the blueprint (``active_tab`` 0, the overlays, opens). ``progress`` shows a bar over the
     humanoids logged.
 
     Returns facts: entity paths of the humanoids, frames (the longest replay), cell width per group."""
     path = Path(path)
-    kin = HumanoidKinematics(env_name)
+    kin = HumanoidKinematics(model)
     with atomic_recording(path, app_id, recording_id=f"{app_id}-{path.parent.name}") as rec:
         facts = _log_groups(rec, groups, kin, dt, summary, progress, active_tab)
     return dict(path=str(path), **facts)

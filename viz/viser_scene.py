@@ -16,7 +16,7 @@ method and the view and a slider for the neighbour.
 
 The ``.viser`` format (viser 1.1): 8 bytes inner size, then a zstd stream of [8 bytes
 msgpack length][msgpack {durationSeconds, messages, viserVersion, binaryBufferLengths}]
-[aligned binary buffers]; :func:`read_viser` decodes it.
+[aligned binary buffers] (the tests decode it: tests/support/recordings.py).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rerun_humanoid import (DEFAULT_ENV, LABEL_LINE, OVERLAY_HUMANOIDS, HumanoidKinematics, cell_bounds,
+from viz.rerun_humanoid import (LABEL_LINE, OVERLAY_HUMANOIDS, HumanoidKinematics, cell_bounds,
                                 cell_label_lines, grid_cells, grid_label, grid_shift, label_band, label_offsets)
 from probe.core import io as pio
 
@@ -179,15 +179,15 @@ def set_frame(sections: list[dict], t: int) -> None:
             handle.batched_wxyzs = sec["quat"][t, :, j]
 
 
-def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: list[dict], dt: float, *,
-                env_name: str = DEFAULT_ENV, progress: bool = False) -> dict:
-    """Record the groups' humanoids (overlay and grid per group, :func:`build_scene`) into a
-    ``.viser`` file (and an ``.html`` page); ``progress`` shows a bar over the frames. Returns
+def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: list[dict], dt: float, model, *,
+                progress: bool = False) -> dict:
+    """Record the groups' humanoids, posed on the env's MuJoCo ``model`` (overlay and grid per
+    group, :func:`build_scene`), into a ``.viser`` file (and an ``.html`` page); ``progress`` shows a bar over the frames. Returns
     facts (frames, duration, bytes, cell width per group)."""
     import viser
     from tqdm import tqdm
 
-    kin = HumanoidKinematics(env_name)
+    kin = HumanoidKinematics(model)
     with contextlib.redirect_stdout(io.StringIO()):  # the server's banner: nobody opens it
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
@@ -209,16 +209,16 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
             "cell_m": {lay["name"]: lay["cell"] for lay in scene_layout(groups)}}
 
 
-def serve_scene(groups: list[dict], dt: float, *, env_name: str = DEFAULT_ENV, host: str = "127.0.0.1",
+def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1",
                 port: int = 8080, seconds: float | None = None) -> None:
-    """Serve the scene live (until Ctrl-C, or ``seconds``), looping the replays, with a GUI: a
-    dropdown for the method (or all), one for the view (overlay, grid, both) and a slider for
+    """Serve the scene (posed on the env's MuJoCo ``model``) live (until Ctrl-C, or ``seconds``),
+    looping the replays, with a GUI: a dropdown for the method (or all), one for the view (overlay, grid, both) and a slider for
     the neighbour (0: the top three; r: only neighbour r beside the reference, in the overlay)."""
     import time
 
     import viser
 
-    kin = HumanoidKinematics(env_name)
+    kin = HumanoidKinematics(model)
     server = viser.ViserServer(host=host, port=port)
     sections, frames = build_scene(server.scene, groups, kin)
     frame_camera(server, groups)
@@ -263,50 +263,3 @@ def serve_scene(groups: list[dict], dt: float, *, env_name: str = DEFAULT_ENV, h
             time.sleep(dt)
     finally:
         server.stop()
-
-
-def read_viser(path: str | Path) -> dict:
-    """Decode a ``.viser`` file: the msgpack header dict (``durationSeconds``, ``messages`` as
-    [time, message] pairs, ...) plus ``buffers`` (list of memoryviews)."""
-    import msgspec
-    import zstandard
-
-    raw = Path(path).read_bytes()
-    inner_size = int.from_bytes(raw[:8], "little")
-    inner = zstandard.ZstdDecompressor().decompress(raw[8:], max_output_size=inner_size)
-    n = int.from_bytes(inner[:8], "little")
-    header = msgspec.msgpack.decode(inner[8:8 + n])
-    header["inner_size"] = inner_size
-    buffers, offset = [], 8 + n
-    for length in header.get("binaryBufferLengths", ()):
-        offset += (8 - offset % 8) % 8  # each buffer is 8-byte aligned
-        buffers.append(memoryview(inner)[offset:offset + length])
-        offset += length
-    header["buffers"] = buffers
-    return header
-
-
-def node_property(header: dict, name: str, prop: str = "batched_positions", width: int = 3) -> list[np.ndarray]:
-    """Every value a node's array property takes in a decoded ``.viser`` file, in time order:
-    the value it was created with, then each update (arrays of shape (instances, width))."""
-    def decode(value):
-        return np.frombuffer(header["buffers"][value["__binary_index"]], np.dtype(value["dtype"])).reshape(-1, width)
-
-    out = []
-    for _t, msg in header["messages"]:
-        if not isinstance(msg, dict) or msg.get("name") != name:
-            continue
-        value = (msg.get("props") or {}).get(prop) if msg.get("type") != "SceneNodeUpdateMessage" \
-            else (msg.get("updates") or {}).get(prop)
-        if isinstance(value, dict) and "__binary_index" in value:
-            out.append(decode(value))
-    return out
-
-
-def frame_times(header: dict, prop: str = "batched_positions") -> list[float]:
-    """Distinct times at which some node's ``prop`` is set (one per frame after the first)."""
-    times = set()
-    for t, msg in header["messages"]:
-        if isinstance(msg, dict) and msg.get("type") == "SceneNodeUpdateMessage" and prop in (msg.get("updates") or {}):
-            times.add(round(float(t), 6))
-    return sorted(times)

@@ -8,14 +8,18 @@ written as ``replay.rrd``, ``.viser``/``.html`` and ``.mp4`` under
 
 from __future__ import annotations
 
+import functools
 import time
 from pathlib import Path
 
 import numpy as np
 
-from probe.data import datasets
+from probe.analysis.neighbours.search import window_facts
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data import datasets
+
+DEFAULT_ENV = "humanoidmaze-medium-v0"  # the env whose model replays a dataset of no humanoidmaze env
 
 
 def load_humanoid_dataset(env: str = "humanoidmaze", dataset: str | Path | None = None
@@ -65,19 +69,50 @@ def where(data: dict, t: int) -> dict:
             "start_xy": [round(float(xy[0]), 3), round(float(xy[1]), 3)]}
 
 
+def centre_qpos(qpos: np.ndarray) -> np.ndarray:
+    """A copy of a (T, nq) qpos window with the root's (x, y) shifted so the first state sits at
+    (0, 0); heights, orientation and joints are unchanged."""
+    out = np.array(qpos, dtype=np.float64, copy=True)
+    out[:, :2] -= out[0, :2]
+    return out
+
+
+def segment_qpos(qpos: np.ndarray, start: int, goal: int) -> np.ndarray:
+    """Centred qpos of a segment's states ``start .. goal`` (inclusive)."""
+    return centre_qpos(qpos[start:goal + 1])
+
+
 def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
     """Centred qpos of the k-step segment at t (states t .. min(t + k, trajectory end))."""
-    from probe.analysis.neighbours.search import segment_qpos
-
     return segment_qpos(data["qpos"], int(t), int(min(t + k, index.end_of[t])))
 
 
-def window_facts(index, t: int, k: int) -> dict:
-    """``states`` a k-step window at t holds, ``of`` (k + 1) and ``truncated`` (it runs past its
-    trajectory's end, so it holds fewer than k + 1 states)."""
-    states = int(min(t + k, index.end_of[t]) - t + 1)
-    return {"states": states, "of": int(k + 1), "truncated": states < k + 1}
+def humanoid_env_for(dataset_name: str) -> str:
+    """OGBench env id whose model replays a dataset (its own humanoidmaze env, else the default)."""
+    if datasets.env_family(dataset_name) == "humanoidmaze" and dataset_name.endswith("-v0") \
+            and dataset_name.count("-") >= 3:
+        return datasets.env_name_for(dataset_name)
+    return DEFAULT_ENV
 
+
+@functools.lru_cache(maxsize=4)
+def replay_env(env_name: str = DEFAULT_ENV) -> tuple:
+    """The MuJoCo model of an OGBench humanoid env (``env.unwrapped.model``) and the seconds
+    between two dataset steps (MuJoCo timestep x frame skip): what the viewers draw with."""
+    from probe.envs.ids import make_env
+
+    env = make_env(env_name)
+    model, dt = env.unwrapped.model, float(env.unwrapped.dt)
+    env.close()
+    return model, dt
+
+
+def serve_groups(groups: list[dict], env_name: str, port: int, seconds: float | None = None) -> None:
+    """Serve replay groups live with viser on 127.0.0.1:``port`` (until Ctrl-C, or ``seconds``)."""
+    from viz.viser_scene import serve_scene
+
+    model, dt = replay_env(env_name)
+    serve_scene(groups, dt, model=model, port=port, seconds=seconds)
 
 
 REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_replays may write, per stem
@@ -96,15 +131,15 @@ def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list
     from viz import render, rerun_humanoid, viser_scene
     from viz.outputs import prune_outputs
 
-    dt = rerun_humanoid.env_dt(env_name)
+    model, dt = replay_env(env_name)
     written = {}
     t0 = time.perf_counter()
-    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, summary=summary, env_name=env_name,
+    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, model, summary=summary,
                                               progress=progress)
     timings["rrd_s"] = round(time.perf_counter() - t0, 2)
     t0 = time.perf_counter()
     written["viser"] = viser_scene.write_viser(out_dir / f"{stem}.viser", out_dir / f"{stem}.html", groups, dt,
-                                               env_name=env_name, progress=progress)
+                                               model, progress=progress)
     written["html"] = {"path": str(out_dir / f"{stem}.html")}
     timings["viser_s"] = round(time.perf_counter() - t0, 2)
     if video_rows is not None:
@@ -191,7 +226,7 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     timings: dict = {}
     t0 = time.perf_counter()
     written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
-                            rows if video else None, rerun_humanoid.humanoid_env_for(ref.name), None, timings,
+                            rows if video else None, humanoid_env_for(ref.name), None, timings,
                             fps=fps, progress=progress,
                             title=f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}")
     timings["total_s"] = round(time.perf_counter() - t0, 2)

@@ -1,6 +1,6 @@
 """``probe neighbours``: nearest-neighbour segments of a reference behaviour, per method, as
 centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESIGN §6);
-:func:`probe.analysis.neighbours.search.find_neighbours`."""
+:func:`probe.analysis.neighbours.find.find_neighbours`."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
-    from probe.analysis.neighbours.search import find_neighbours
+    from probe.analysis.neighbours.find import find_neighbours
 
     r = find_neighbours(args.reference, env=args.env, dataset=args.dataset,
                         methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
@@ -86,9 +86,8 @@ def run(args) -> int:
               + ", ".join(f"{m} {c}" for m, c in truncated.items()) + "; --full-windows leaves them out")
     print("\ntimings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["report"]["timings_s"].items()))
     if args.serve is not None:
-        from viz.rerun_humanoid import env_dt
-        from viz.viser_scene import serve_scene
+        from probe.analysis.neighbours.replay import serve_groups
 
         print(f"\nserving the scene on http://127.0.0.1:{args.serve} (Ctrl-C stops)")
-        serve_scene(r["groups"], env_dt(r["env_name"]), env_name=r["env_name"], port=args.serve)
+        serve_groups(r["groups"], r["env_name"], port=args.serve)
     return 0

@@ -1,0 +1,225 @@
+"""``probe neighbours`` as a function (:func:`find_neighbours`): its inputs checked once, at the
+edge (:func:`check_inputs`), then the three stages: search
+(:mod:`probe.analysis.neighbours.search`: embeddings, bins, top-k, leakage), study
+(:mod:`probe.analysis.neighbours.study`: labels, agreement, precision@k, clustered intervals,
+oracle gap) and report (:mod:`probe.analysis.neighbours.report`: neighbours.json, summary,
+replays, precision plot).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from probe.analysis.neighbours import report as reporting
+from probe.analysis.neighbours import search as searching
+from probe.analysis.neighbours import study as studying
+from probe.analysis.neighbours.search import DEFAULT_REFERENCES, PAPER_BIN
+from probe.core.errors import ProbeError
+
+
+def check_options(reference: str, methods: list[str], top: int, bin_option: int | str,
+                  references: int | None) -> tuple[str, int | None]:
+    """ProbeError for an unknown or repeated method, a top / references count below 1
+    (``references`` None: all), a bin that is neither ``auto`` nor an integer of at least 1, or
+    a malformed reference; returns the parsed reference (:func:`probe.analysis.neighbours.replay.parse_reference`)."""
+    from probe.analysis.neighbours.replay import parse_reference
+
+    known = searching.known_methods()
+    unknown = [m for m in methods if m not in known]
+    if unknown:
+        raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(known)}")
+    if len(set(methods)) != len(methods):
+        raise ProbeError(f"--methods lists a method twice: {','.join(methods)}")
+    if top < 1:
+        raise ProbeError(f"--top must be at least 1, got {top}")
+    if references is not None and references < 1:
+        raise ProbeError(f"--references must be at least 1 or all, got {references}")
+    if bin_option != "auto":
+        try:
+            bin_size = int(bin_option)
+        except ValueError:
+            raise ProbeError(f"--bin must be an integer or auto, got {bin_option!r}") from None
+        if bin_size < 1:
+            raise ProbeError(f"--bin must be at least 1, got {bin_size}")
+    return parse_reference(reference)
+
+
+@dataclass
+class Inputs:
+    """Everything :func:`check_inputs` resolved and checked: the options as given, the dataset,
+    the trained runs, k, the segments with their labels, the reference and the bins."""
+
+    reference: str
+    methods: list[str]
+    top: int
+    bin_option: int | str
+    references: int | None
+    seed: int
+    out: Path
+    out_dir: Path
+    full_windows_only: bool
+    ref: object  # probe.data.datasets.DatasetRef
+    data: dict
+    sha: str
+    family_cfg: dict
+    dataset_line: str
+    runs: dict
+    k: int
+    index: object  # probe.data.segments.SegmentIndex
+    seg: object  # probe.analysis.neighbours.labels.SegmentLabels
+    ref_row: int
+    t_ref: int
+    loc: dict
+    target_labels: list[str]
+    bin_size: int
+    bins: int
+    traj_starts: np.ndarray
+    base: dict  # share of all segments carrying each label
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the dataset."""
+        return len(self.data["observations"])
+
+
+def _reference_row(kind: str, t_ref: int | None, index, seg) -> tuple[int, list[str], str]:
+    """The reference's row, the labels its agreement is measured on, and its output name."""
+    from probe.analysis.neighbours import labels as labelling
+    from probe.analysis.neighbours.replay import row_of_index
+
+    if kind == "index":
+        row = row_of_index(index, t_ref)
+        return row, seg.names_at(row), f"index-{t_ref}"
+    return labelling.best_of_label(seg, kind), [kind], kind
+
+
+def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: list[str], top: int,
+                 bin_option: int | str, references: int | None, seed: int, out: str | Path,
+                 runs: dict[str, str | Path] | None, full_windows_only: bool, dest: str | Path | None,
+                 log: Callable[[str], None]) -> Inputs:
+    """Check every input of :func:`find_neighbours` that can be refused, before anything is
+    written: the options (:func:`check_options`), the dataset (humanoid qpos), the trained runs
+    (:func:`probe.analysis.neighbours.search.method_runs`) and the reference (a labelled
+    segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
+    the reference."""
+    from probe.analysis.neighbours import labels as labelling
+    from probe.analysis.neighbours.replay import load_humanoid_dataset, where
+    from probe.config import defaults as config
+    from probe.data import datasets
+    from probe.data.segments import SegmentIndex
+
+    kind, t_ref = check_options(reference, methods, top, bin_option, references)
+    out, timings, t0 = Path(out), {}, time.perf_counter()
+    ref, data, sha = load_humanoid_dataset(env, dataset)
+    family = datasets.env_family(ref.name)
+    family_cfg = config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+    timings["load_s"] = round(time.perf_counter() - t0, 2)
+    n_steps = len(data["observations"])
+    log(f"dataset {ref.name} ({ref.source}): {n_steps} steps from {ref.train_path}")
+    found = searching.method_runs(methods, out, ref, sha, seed, runs)
+    trained = [m for m in methods if m in found]
+    k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
+    index = SegmentIndex(data, k, 1)  # segment starts and goals do not depend on the action stride
+    t0 = time.perf_counter()
+    seg = labelling.label_segments(data, index)
+    timings["labels_s"] = round(time.perf_counter() - t0, 2)
+    ref_row, target_labels, ref_name = _reference_row(kind, t_ref, index, seg)
+    t_ref = int(index.starts[ref_row])
+    loc = where(data, t_ref)
+    log(f"reference {reference}: segment at dataset index {t_ref} (trajectory {loc['trajectory']}, "
+        f"step {loc['step_in_trajectory']}, start (x, y) = {tuple(loc['start_xy'])}), k = {k}")
+    log(f"  labels: {', '.join(seg.names_at(ref_row)) or 'none'}; scores: {seg.scores_at(ref_row)}")
+    bin_size = searching.resolve_bin(bin_option, len(index), top, k)
+    out_dir = Path(dest) if dest else out / ref.name / "neighbours" / (ref_name + (f"-seed{seed}" if seed else ""))
+    return Inputs(reference=reference, methods=methods, top=top, bin_option=bin_option, references=references,
+                  seed=seed, out=out, out_dir=out_dir, full_windows_only=full_windows_only, ref=ref, data=data,
+                  sha=sha, family_cfg=family_cfg, dataset_line=f"{ref.name} ({ref.source}), {n_steps} steps, "
+                  f"{ref.train_path}", runs=found, k=k, index=index, seg=seg, ref_row=ref_row, t_ref=t_ref, loc=loc,
+                  target_labels=target_labels, bin_size=bin_size, bins=searching.n_bins(len(index), bin_size),
+                  traj_starts=datasets.dataset_bounds(data)[0], base=seg.base_rates(), timings=timings)
+
+
+def _search_notes(inp: Inputs, ks: dict[str, int], log: Callable[[str], None]) -> list[str]:
+    """Log why the search may mislead (methods of other k, too few bins); the bin warnings."""
+    if len(set(ks.values())) > 1:
+        log(f"warning: methods use different k ({ks}); labels and bins use k = {inp.k} (of {inp.methods[0]}), "
+            "each replay its method's own k")
+    notes = searching.bin_warnings(inp.bins, inp.bin_size, inp.top, inp.k, inp.bin_option == "auto")
+    for w in notes:
+        log(f"warning: {w}")
+    log(f"bins: {inp.bins} of {inp.bin_size} segments ({len(inp.index)} segments)")
+    return notes
+
+
+def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Path | None = None,
+                    methods: tuple[str, ...] | list[str] = ("carl", "random"), top: int = 30,
+                    bin_option: int | str = PAPER_BIN, references: int | None = DEFAULT_REFERENCES, seed: int = 0,
+                    out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
+                    full_windows_only: bool = False, fps: float | None = None,
+                    log: Callable[[str], None] | None = None, dest: str | Path | None = None,
+                    runs: dict[str, str | Path] | None = None) -> dict:
+    """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
+
+    ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
+    ``bin_option`` an integer or ``auto``. The trained methods' runs are ``runs``
+    (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``.
+    Label agreement is measured over many references
+    (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
+    with leaked neighbours excluded (:data:`probe.analysis.neighbours.search.LEAK_RULE`), 95 %
+    intervals clustered by trajectory, paired differences and the oracle gap
+    (studies/n1-neighbours.md). By default every segment may match and windows that run past
+    their trajectory's end are marked ``truncated`` (json, captions, viewers);
+    ``full_windows_only`` searches (and picks references among) full k-step windows only, as
+    the paper's "every k step segment" reads. ``fps`` None: the mp4 plays in real time. ``log``
+    receives progress lines (dataset, reference, warnings, bins) as they arise. Outputs go to
+    ``dest``, by default ``<out>/<dataset>/neighbours/<reference>`` for seed 0 and
+    ``<reference>-seed<S>`` for another seed (so seeds never overwrite each other); the random
+    encoder's embeddings are cached under ``out``. Everything that can be refused is checked
+    first (:func:`check_inputs`), before anything is written. Returns ``{"report":
+    <neighbours.json>, "table": <one row per method and label>, "comparisons": <paired
+    differences>, "summary": <markdown>, "written": <output name -> facts with path>, "json":
+    <path of neighbours.json>, "groups": <the replay groups>, "env_name": <the env replaying them>}``.
+    """
+    from probe.analysis.neighbours.replay import humanoid_env_for, neighbour_groups
+
+    log = log or (lambda _line: None)
+    t_start = time.perf_counter()
+    inp = check_inputs(reference, env, dataset, list(methods), top, bin_option, references, seed, out, runs,
+                       full_windows_only, dest, log)
+    timings = inp.timings
+    per_method, emb_t = searching.method_embeddings(inp.methods, inp.out, inp.ref, inp.data, inp.sha, inp.family_cfg,
+                                                    seed, progress, device, inp.runs)
+    timings.update(emb_t)
+    ks = {m: v[1]["k"] for m, v in per_method.items()}
+    bin_notes = _search_notes(inp, ks, log)
+
+    t0 = time.perf_counter()
+    allowed = searching.full_windows(inp.index, inp.k) if full_windows_only else None
+    if allowed is not None:
+        log(f"full windows only: {int(allowed.sum())} of {len(inp.index)} segments hold all k + 1 = {inp.k + 1} states")
+    refs = studying.label_references(inp.seg, inp.target_labels, allowed, references, inp.bin_size, log)
+    found = {m: searching.search_method(emb, inp.seg, inp.index, inp.data["qpos"], inp.ref_row, refs, inp.bin_size,
+                                        top, allowed, ks[m]) for m, (emb, _, _) in per_method.items()}
+    study = studying.label_study(inp.seg, found, {m: v[1] for m, v in per_method.items()}, refs,
+                                 studying.reference_clusters(inp.traj_starts, inp.index, refs),
+                                 searching.trajectory_ids(inp.index), inp.base, inp.ref_row)
+    timings["search_s"] = round(time.perf_counter() - t0, 2)
+
+    ref_labels = inp.seg.names_at(inp.ref_row)
+    groups, video_rows = neighbour_groups(study["results"], ks, inp.data, inp.index, inp.t_ref, ref_labels, inp.loc,
+                                          searching.VIDEO_NEIGHBOURS)
+    summary = reporting.summary_markdown(reference, inp.t_ref, inp.loc, ref_labels, inp.bin_size, study["results"],
+                                         inp.base, inp.dataset_line, study["comparisons"], study["oracle_gap"])
+    written = reporting.write_outputs(inp.out_dir, inp, groups, video_rows if video else None, study["results"],
+                                      summary, timings, fps, progress)
+    timings["total_s"] = round(time.perf_counter() - t_start, 2)
+    report = reporting.neighbours_report(inp, study, summary, bin_notes, written, timings)
+    return {"report": report, "table": study["table"], "comparisons": study["comparisons"], "summary": summary,
+            "written": written, "json": reporting.write_report(inp.out_dir, report), "groups": groups,
+            "env_name": humanoid_env_for(inp.ref.name)}
