@@ -3,15 +3,16 @@ sample, trained to the budget in stages with a copy of the run directory after e
 that the validation-best step's checkpoint exists without a retrain (a resumed run is
 bit-identical to an uninterrupted one at the same thread count).
 
-    nice -n 10 .venv/bin/python bench/n1_train.py --seed 0 [--method M] [--drop-xy] [--dataset PATH --name N]
-        [--out runs/n1]
+    nice -n 10 .venv/bin/python studies/n1-neighbours/train.py --seed 0 [--method M] [--drop-xy]
+        [--dataset PATH --name N] [--out runs/n1]
 
 writes ``<out>/<name>/budget/...`` (the run, resumed stage by stage) and
 ``<out>/<name>/step<S>/<dataset>/<method>/seed<S>`` (copies), ``name`` = the method, plus
 ``-drop-xy``, unless ``--name`` says otherwise (the data-size runs: ``--dataset`` a
 ``probe data filter humanoidmaze --trajectories N`` copy, ``--name carl-first<N>``).
-The config is train-ablations' (probe.config.defaults.config_for plus the dataset's identity), with
-``drop_xy`` set when asked (as `probe train-ablations --drop-xy` sets it).
+The config is train-ablations' (probe.training.run_config.build_run_config: the family's CPU
+config plus the dataset's identity and the seed), with ``drop_xy`` set when asked (as `probe
+train-ablations --drop-xy` sets it).
 """
 
 from __future__ import annotations
@@ -26,11 +27,10 @@ import torch
 
 def main() -> None:
     """Train in stages and copy the run directory after each."""
-    from probe.config import defaults as config
     from probe.data import datasets
-    from probe.core import io as pio
-    from probe.training.runs import run_dir
     from probe.training.loop import train_method
+    from probe.training.run_config import build_run_config, resolve_run_dataset
+    from probe.training.runs import run_dir
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=int, required=True)
@@ -42,13 +42,11 @@ def main() -> None:
     p.add_argument("--out", default="runs/n1")
     args = p.parse_args()
     torch.set_num_threads(1)
-    ref = datasets.resolve_dataset("humanoidmaze", args.dataset)
+    ref, family_name = resolve_run_dataset("humanoidmaze", args.dataset, progress=False)
     train = datasets.load_dataset(ref.train_path)
     val = datasets.load_dataset(ref.val_path)
-    base = config.config_for("humanoidmaze")
-    base.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
-                dataset_sha256=pio.sha256_file(ref.train_path), seed=args.seed)
-    if args.drop_xy:
+    base = build_run_config("method", args.method, ref, family_name, seed=args.seed)
+    if args.drop_xy:  # set only when asked, as train-ablations does, so earlier runs still resume
         base["drop_xy"] = True
     name = args.name or args.method + ("-drop-xy" if args.drop_xy else "")
     root = Path(args.out) / name

@@ -1,7 +1,8 @@
 """N1 measurements (studies/n1-neighbours.md): `probe neighbours --reference backward-walk` on the
-runs bench/n1_train.py made, per seed and setting, and the pre-registered seed summary.
+runs studies/n1-neighbours/train.py made, per seed and setting, and the pre-registered seed summary.
 
-    nice -n 10 .venv/bin/python bench/n1_neighbours.py [--root runs/n1] [--seeds 0,1,2] [--settings a,b]
+    nice -n 10 .venv/bin/python studies/n1-neighbours/run_neighbours.py [--root runs/n1] [--seeds 0,1,2]
+        [--settings a,b]
 
 Settings: ``val-best`` (each seed's validation-best step, from its budget run's metrics),
 ``budget`` (3,000 steps), ``drop-xy`` (CARL with drop_xy at its own validation-best step,
@@ -9,15 +10,18 @@ against its own random encoder, which drops (x, y) too), ``ablations`` (CARL and
 ablations, each at its own validation-best step, in one search per seed: secondary 4), and
 ``data-size`` (CARL seed 0 on the first 10 and 20 trajectories, ``carl-first10`` and
 ``carl-first20`` runs, at their validation-best step: secondary 5), where those runs exist.
-Merges into ``<root>/results/n1.json`` (one entry per setting) and keeps each run's
-neighbours.json beside it, and prints markdown tables.
+Each search is :func:`probe.analysis.neighbours.find.find_neighbours` given the map of its
+runs (``{method: the stage copy at that method's step}``), writing into
+``<root>/results/<setting>/seed<S>``. Merges into ``<root>/results/n1.json`` (one entry per
+setting, with the verdict of the study's rule, rule.py beside this file) and prints markdown
+tables.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -28,13 +32,39 @@ ABLATIONS = ["single-action-carl", "multi-action-idm", "single-action-idm"]
 DATASET = "humanoidmaze-medium-navigate-v0"
 SETTINGS = ("val-best", "budget", "drop-xy", "ablations", "data-size")
 SIZES = (10, 20)
+HERE = Path(__file__).resolve().parent
+
+
+def study_module(name: str):
+    """A module of this folder (rule.py, read.py) by its path: the folder is not a package."""
+    spec = importlib.util.spec_from_file_location(f"n1_{name}", HERE / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def val_best(budget_run: Path) -> tuple[int, float]:
-    """(step, validation loss) of the lowest validation loss after step 0 in a run's metrics.jsonl."""
-    rows = [json.loads(line) for line in (budget_run / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    """(step, validation loss) of the lowest validation loss after step 0 in a run's metrics
+    (:func:`probe.training.runs.read_metrics`)."""
+    from probe.training.runs import read_metrics
+
+    rows = read_metrics(budget_run / "metrics.jsonl", 1 << 62)
     vals = [(r["step"], r["val_loss"]) for r in rows if r.get("val_loss") is not None and r["step"] > 0]
     return min(vals, key=lambda sv: (sv[1], sv[0]))
+
+
+def budget_run(root: Path, name: str, method: str, seed: int, dataset: str = DATASET) -> Path:
+    """The budget run of ``method`` under ``root/<name>/budget`` (train.py's layout)."""
+    from probe.training.runs import run_dir
+
+    return run_dir(root / name / "budget", dataset, method, seed)
+
+
+def stage_copy(root: Path, name: str, method: str, seed: int, step: int, dataset: str = DATASET) -> Path:
+    """train.py's copy of a run at ``step``: ``root/<name>/step<S>/<dataset>/<method>/seed<S>``."""
+    from probe.training.runs import run_dir
+
+    return run_dir(root / name / f"step{step}", dataset, method, seed)
 
 
 def per_reference(report: dict, method: str) -> np.ndarray:
@@ -44,33 +74,33 @@ def per_reference(report: dict, method: str) -> np.ndarray:
 
 
 def run_setting(root: Path, setting: str, name: str, seeds: list[int], step_of) -> dict:
-    """find_neighbours per seed on ``root/<name>/step<S>``; the reports by seed (missing runs skipped)."""
+    """find_neighbours per seed on CARL's stage copy at ``step_of(budget run)``; the reports by
+    seed (missing runs skipped)."""
     reports = {}
     for s in seeds:
-        budget = root / name / "budget" / DATASET / "carl" / f"seed{s}"
+        budget = budget_run(root, name, "carl", s)
         if not (budget / "metrics.jsonl").exists():
             print(f"{name} seed {s}: no run")
             continue
         step = step_of(budget)
-        out = root / name / f"step{step}"
-        if not (out / DATASET / "carl" / f"seed{s}" / "checkpoint.pt").exists():
-            print(f"{name} seed {s}: no copy at step {step} (train it: bench/n1_train.py --stages {step})")
+        copy = stage_copy(root, name, "carl", s, step)
+        if not (copy / "checkpoint.pt").exists():
+            print(f"{name} seed {s}: no copy at step {step} (train it: studies/n1-neighbours/train.py --stages {step})")
             continue
-        reports[s] = search(root, setting, s, out, METHODS, {"carl": step})
+        reports[s] = search(root, setting, s, METHODS, {"carl": copy}, {"carl": step})
     return reports
 
 
-def search(root: Path, setting: str, seed: int, out: Path, methods: list[str], steps: dict,
+def search(root: Path, setting: str, seed: int, methods: list[str], runs: dict[str, Path], steps: dict,
            dataset: Path | None = None) -> dict:
-    """One ``probe neighbours`` search (find_neighbours) over ``methods``' runs under ``out``; keeps its
-    neighbours.json in ``root/results/<setting>/seed<S>`` and returns the report, ``n1_steps`` added."""
-    from probe.analysis.neighbours.search import find_neighbours
+    """One ``probe neighbours`` search (find_neighbours) over ``methods``, the trained ones from
+    ``runs``; writes into ``root/results/<setting>/seed<S>`` and returns the report, ``n1_steps``
+    added."""
+    from probe.analysis.neighbours.find import find_neighbours
 
     r = find_neighbours(LABEL, dataset=dataset, methods=methods, top=30, bin_option="auto", references=None,
-                        seed=seed, out=out, video=False)
-    keep = root / "results" / setting.replace(" ", "-") / f"seed{seed}"
-    keep.mkdir(parents=True, exist_ok=True)
-    shutil.copy(r["json"], keep / "neighbours.json")
+                        seed=seed, out=root, runs=runs, video=False,
+                        dest=root / "results" / setting.replace(" ", "-") / f"seed{seed}")
     r["report"]["n1_step"] = steps.get("carl")
     r["report"]["n1_steps"] = steps
     c = {f"{x['a']}-{x['b']}": x for x in r["report"]["comparisons"][LABEL]}
@@ -80,27 +110,23 @@ def search(root: Path, setting: str, seed: int, out: Path, methods: list[str], s
 
 
 def run_ablations(root: Path, seeds: list[int]) -> dict:
-    """Secondary 4: CARL and each ablation at its own validation-best step, one search per seed (the
-    runs are gathered under ``root/ablations-val-best``); seeds missing any method are skipped."""
+    """Secondary 4: CARL and each ablation at its own validation-best step, one search per seed
+    over the map of their stage copies; seeds missing any method are skipped."""
     methods = ["carl", *ABLATIONS]
     reports = {}
     for s in seeds:
-        budgets = {m: root / m / "budget" / DATASET / m / f"seed{s}" for m in methods}
+        budgets = {m: budget_run(root, m, m, s) for m in methods}
         missing = [m for m, b in budgets.items() if not (b / "metrics.jsonl").exists()]
         if missing:
             print(f"ablations seed {s}: no run of {', '.join(missing)}")
             continue
         steps = {m: best_step(b) for m, b in budgets.items()}
-        out = root / "ablations-val-best"
-        for m, step in steps.items():
-            copy = root / m / f"step{step}" / DATASET / m / f"seed{s}"
+        runs = {m: stage_copy(root, m, m, s, step) for m, step in steps.items()}
+        for m, copy in runs.items():
             if not (copy / "checkpoint.pt").exists():
-                raise SystemExit(f"{m} seed {s}: no copy at step {step} (train it: bench/n1_train.py --stages {step})")
-            dest = out / DATASET / m / f"seed{s}"
-            if dest.exists():
-                shutil.rmtree(dest)
-            shutil.copytree(copy, dest, ignore=shutil.ignore_patterns(".lock", "embeddings.*"))
-        reports[s] = search(root, "ablations", s, out, [*methods, "random", "oracle"], steps)
+                raise SystemExit(f"{m} seed {s}: no copy at step {steps[m]} "
+                                 f"(train it: studies/n1-neighbours/train.py --stages {steps[m]})")
+        reports[s] = search(root, "ablations", s, [*methods, "random", "oracle"], runs, steps)
     return reports
 
 
@@ -112,7 +138,7 @@ def run_data_size(root: Path, sizes=SIZES, seed: int = 0) -> dict:
     reports = {}
     for n in sizes:
         name = f"{DATASET}-first{n}"
-        budget = root / f"carl-first{n}" / "budget" / name / "carl" / f"seed{seed}"
+        budget = budget_run(root, f"carl-first{n}", "carl", seed, name)
         if not (budget / "metrics.jsonl").exists():
             print(f"data size {n}: no run ({budget})")
             continue
@@ -120,8 +146,8 @@ def run_data_size(root: Path, sizes=SIZES, seed: int = 0) -> dict:
         if not path.exists():
             path = datasets.data_dir() / f"{name}.npz"
         step = best_step(budget)
-        out = root / f"carl-first{n}" / f"step{step}"
-        reports[n] = search(root, f"data-size first{n}", seed, out, METHODS, {"carl": step}, dataset=path)
+        runs = {"carl": stage_copy(root, f"carl-first{n}", "carl", seed, step, name)}
+        reports[n] = search(root, f"data-size first{n}", seed, METHODS, runs, {"carl": step}, dataset=path)
     return reports
 
 
@@ -138,8 +164,9 @@ def best_step(run: Path) -> int:
 def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
     """The pre-registered seed summary of one setting: per method agreement, carl − random,
     oracle − random, and carl − / − random of every other trained method, pooled over seeds, the
-    verdict, and each trained method's gap fraction."""
+    verdict of the study's rule (rule.py), and each trained method's gap fraction."""
     from probe.analysis.neighbours import stats as ns
+    from probe.stats import clustered
 
     seeds = sorted(reports)
     first = reports[seeds[0]]
@@ -160,7 +187,7 @@ def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
                                                for s in seeds],
                                 excluded_per_seed=[reports[s]["methods"][m]["label_agreement"][LABEL]["excluded"]
                                                    for s in seeds],
-                                pooled=ns.cluster_mean(mean[m], clusters))
+                                pooled=clustered.cluster_mean(mean[m], clusters))
                         for m in methods}
     trained = [m for m in methods if m not in ("random", "oracle")]
     pairs = [("carl", "random"), ("oracle", "random"), ("oracle", "carl")]
@@ -168,10 +195,10 @@ def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
     diffs = {f"{a}-{b}": ns.pooled_over_seeds([x - y for x, y in zip(arr[a], arr[b])], clusters) for a, b in pairs}
     out["differences"] = diffs
     head = diffs["carl-random"]
-    out["verdict"] = ns.verdict(head["pooled"]["low"], head["pooled"]["high"], head["per_seed"])
+    out["verdict"] = study_module("rule").verdict(head["pooled"]["low"], head["pooled"]["high"], head["per_seed"])
     ceiling = diffs["oracle-random"]["pooled"]
     has_ceiling = ceiling["low"] is not None and ceiling["low"] > 0
-    out["gap_fraction"] = {m: (ns.gap_fraction(mean[m], mean["random"], mean["oracle"], clusters) if has_ceiling
+    out["gap_fraction"] = {m: (clustered.gap_fraction(mean[m], mean["random"], mean["oracle"], clusters) if has_ceiling
                                else dict(note="no ceiling above random")) for m in trained}
     out["gap_fraction_carl"] = out["gap_fraction"]["carl"]
     out["precision_at_k"] = {m: np.nanmean([reports[s]["methods"][m]["label_agreement"][LABEL]["precision_at_k"]
