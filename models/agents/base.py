@@ -136,34 +136,38 @@ class HierarchicalAgent(nn.Module):
             device = generator.device if generator is not None else x.device
             return torch.randn(x.shape, generator=generator, dtype=x.dtype, device=device).to(x.device)
 
-        z = self.high_actor(torch.cat([obs, goal], dim=-1))
+        z = self.high_actor(self.high_actor_input(obs, goal))
         if temperature > 0:
             z = z + temperature * noise(z)
         z = length_normalize(z)
-        a = self.low_actor(torch.cat([obs, z], dim=-1))
+        a = self.low_actor(self.low_actor_input(obs, z))
         if temperature > 0:
             a = a + temperature * noise(a)
         return a.clamp(-1.0, 1.0), z
 
+    def high_actor_input(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """What π^h reads for state ``obs`` and goal ``goal``: [s; g] (paper Algorithm 2)."""
+        return torch.cat([obs, goal], dim=-1)
+
+    def low_actor_input(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """What π^ℓ reads for state ``obs`` and subgoal representation ``z``: [s; z] (paper Algorithm 2)."""
+        return torch.cat([obs, z], dim=-1)
+
     def high_actor_bc(self, batch: dict, weights: torch.Tensor | None) -> tuple[torch.Tensor, dict]:
-        """-mean(w · log π^h(φ(s, s_target) | s, g)); the target φ gets no gradient."""
+        """-mean(w · log π^h(φ(s, s_target) | high_actor_input(s, g))); the target φ gets no gradient."""
         with torch.no_grad():
             target = self.goal_rep(batch["observations"], batch["high_targets"])
-        mean = self.high_actor(torch.cat([batch["observations"], batch["high_goals"]], dim=-1))
+        mean = self.high_actor(self.high_actor_input(batch["observations"], batch["high_goals"]))
         return weighted_bc(mean, target, weights)
 
     def low_actor_bc(self, batch: dict, weights: torch.Tensor | None, rep_grad: bool,
                      z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
-        """-mean(w · log π^ℓ(a | s, φ(s, w))); φ gets the gradient only when ``rep_grad``.
+        """-mean(w · log π^ℓ(a | low_actor_input(s, φ(s, w)))); φ gets the gradient only when ``rep_grad``.
 
         ``z``: φ(s, w) computed already without gradient (reused when ``rep_grad`` is False).
         """
         if rep_grad or z is None:
             with torch.set_grad_enabled(rep_grad and torch.is_grad_enabled()):
                 z = self.goal_rep(batch["observations"], batch["low_goals"])
-        mean = self.low_actor(torch.cat([batch["observations"], z], dim=-1))
-        log_prob = GaussianActor.log_prob(mean, batch["actions"])
-        w = torch.ones_like(log_prob) if weights is None else weights
-        loss = -(w * log_prob).mean()
-        return loss, {"actor_loss": loss.detach(), "bc_log_prob": log_prob.detach().mean(),
-                      "mse": ((mean - batch["actions"]) ** 2).detach().mean()}
+        mean = self.low_actor(self.low_actor_input(batch["observations"], z))
+        return weighted_bc(mean, batch["actions"], weights)
