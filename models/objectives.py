@@ -19,15 +19,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from models.encoders import MLP, ActionEncoder, StateGoalEncoder
 from models import input_mask
+from models.encoders import MLP, ActionEncoder, StateGoalEncoder
 
 TRAINED_METHODS = ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
 METHODS = TRAINED_METHODS + ("random",)
 IDM_REDUCTIONS = ("mean", "sum")  # of the IDM regression loss; see probe.config.defaults's ``idm_reduction``
 
 
-def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Tensor, dict]:
+def info_nce(phi: torch.Tensor, psi: torch.Tensor, temperature: float) -> tuple[torch.Tensor, dict]:
     """InfoNCE over the batch, positives on the diagonal, score ⟨φ/‖φ‖, ψ/‖ψ‖⟩ / τ (paper App. A).
 
     The normalised dot products are computed in fp32 also under bf16 autocast: in bf16 the
@@ -35,14 +35,14 @@ def info_nce(phi: torch.Tensor, psi: torch.Tensor, tau: float) -> tuple[torch.Te
     loss would not be comparable with the (fp32) validation loss.
     """
     with torch.autocast(phi.device.type, enabled=False):
-        logits = F.normalize(phi.float(), dim=-1) @ F.normalize(psi.float(), dim=-1).T / tau
+        logits = F.normalize(phi.float(), dim=-1) @ F.normalize(psi.float(), dim=-1).T / temperature
     labels = torch.arange(len(logits), device=logits.device)
     loss = F.cross_entropy(logits, labels)
     with torch.no_grad():
         # diagonal ≥ row max rather than argmax: the same top-1 accuracy (up to exact
         # ties), but argmax over a 1024×1024 matrix costs ~10 % of a step (bench/RESULTS.md)
         accuracy = (logits.diagonal() >= logits.amax(dim=1)).float().mean()
-        pos = logits.diagonal().mean() * tau
+        pos = logits.diagonal().mean() * temperature
     return loss, {"loss": loss.detach(), "accuracy": accuracy, "positive_cosine": pos}
 
 
@@ -56,7 +56,7 @@ class Method(nn.Module):
         self.name = name
         self.single = name.startswith("single-action")
         self.contrastive = name.endswith("carl")
-        self.tau = float(cfg["tau"])
+        self.temperature = float(cfg["temperature"])
         # Runs saved before the key existed were trained with "mean" (probe.training.runs.LATER_IDENTITY_DEFAULTS).
         self.idm_reduction = cfg.get("idm_reduction", "mean")
         if self.idm_reduction not in IDM_REDUCTIONS:
@@ -76,7 +76,7 @@ class Method(nn.Module):
         """Objective on a batch from :class:`probe.data.segments.SegmentBatcher`."""
         z = self.phi(batch["s"], batch["g"])
         if self.contrastive:
-            return info_nce(z, self.psi(batch["a"]), self.tau)
+            return info_nce(z, self.psi(batch["a"]), self.temperature)
         if self.head is None:
             raise RuntimeError("the random encoder has no objective; it is never trained")
         if self.idm_reduction == "mean":  # mean over the batch and the window × action entries

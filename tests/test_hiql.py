@@ -130,7 +130,8 @@ def test_total_loss_weighting_and_shared_phi():
     assert lam == 0.3 and agent.cfg["rep_dim"] == 4 and agent.aux.phi is agent.goal_rep
     with torch.no_grad():
         parts = sum(fn(b)[0] for fn in (agent.value_loss, agent.low_actor_loss, agent.high_actor_loss))
-        nce, _ = info_nce(agent.goal_rep(b["observations"], b["aux_goals"]), agent.aux.psi(b["aux_actions"]), agent.aux.tau)
+        nce, _ = info_nce(agent.goal_rep(b["observations"], b["aux_goals"]), agent.aux.psi(b["aux_actions"]),
+                          agent.aux.temperature)
         loss, info = agent.loss(b)
     torch.testing.assert_close(loss, (1 - lam) * parts + lam * nce)
     assert info["loss"].item() == pytest.approx(loss.item()) and "aux_accuracy" in info

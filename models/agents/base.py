@@ -48,8 +48,8 @@ class HierarchicalAgent(nn.Module):
         self.aux = None
         if self.aux_name:
             if window_len is None:
-                raise ValueError(f"an agent with an auxiliary objective ({self.aux_name}) needs window_len, the actions "
-                                 "per segment window")
+                raise ValueError(f"an agent with an auxiliary objective ({self.aux_name}) needs window_len, the "
+                                 "actions per segment window")
             aux_cfg = dict(cfg, phi_hidden=tuple(cfg["value_hidden"]))
             self.aux = build_method(self.aux_name, obs_dim, action_dim, aux_cfg, window_len=window_len)
             del self.aux.phi  # replaced by the shared φ below (one set of weights)

@@ -35,16 +35,18 @@ COMMON = dict(
     checkpoint_interval=500,  # steps between checkpoints
 )
 
+# τ, the InfoNCE temperature, is the key ``temperature``: in OGBench ``tau`` is the target-update
+# rate (``tau_target`` here), so a flag ported from there must not silently set the temperature.
 FAMILIES = {
     # locomotion: k = 25, τ = 0.1, no stride
-    "pointmaze": dict(k=25, stride=1, tau=0.1),
-    "antmaze": dict(k=25, stride=1, tau=0.1),
+    "pointmaze": dict(k=25, stride=1, temperature=0.1),
+    "antmaze": dict(k=25, stride=1, temperature=0.1),
     # humanoidmaze: k = 100 with action stride 4, τ = 0.1
-    "humanoidmaze": dict(k=100, stride=4, tau=0.1),
+    "humanoidmaze": dict(k=100, stride=4, temperature=0.1),
     # manipulation ("others" in the paper's table): k = 10, τ = 0.05
-    "cube": dict(k=10, stride=1, tau=0.05),
-    "scene": dict(k=10, stride=1, tau=0.05),
-    "puzzle": dict(k=10, stride=1, tau=0.05),
+    "cube": dict(k=10, stride=1, temperature=0.05),
+    "scene": dict(k=10, stride=1, temperature=0.05),
+    "puzzle": dict(k=10, stride=1, temperature=0.05),
 }
 
 # CPU default budget per family (steps, batch size); see bench/RESULTS.md for the measurement.
@@ -177,7 +179,8 @@ def agent_config(agent: str, dataset_name: str, preset: str = "cpu") -> dict:
         raise ProbeError(f"unknown env family {family!r} of dataset {dataset_name!r} (known: {', '.join(FAMILIES)})")
     fam = FAMILIES[family]
     base, aux = split_agent(agent)
-    cfg = dict(HIQL_COMMON, k=fam["k"], stride=fam["stride"], tau=fam["tau"], subgoal_steps=fam["k"],
+    cfg = dict(HIQL_COMMON, k=fam["k"], stride=fam["stride"], temperature=fam["temperature"],
+               subgoal_steps=fam["k"],
                discount=discount_for(dataset_name), agent=agent, base=base, aux=aux,
                rep_dim=AUX_REP_DIM if aux else PLAIN_REP_DIM,
                lambda_aux=LAMBDA_AUX[aux][family_group(family)] if aux else 0.0)
@@ -194,7 +197,7 @@ def agent_config(agent: str, dataset_name: str, preset: str = "cpu") -> dict:
 
 # Five-rooms experiment (paper §5.1; the paper gives no hyperparameters for it): short
 # subgoals for 7 × 7 rooms, smaller networks so that `probe rooms` runs in minutes on a CPU.
-ROOMS = dict(k=4, subgoal_steps=4, stride=1, tau=0.1, discount=0.95, actor_hidden=(256, 256),
+ROOMS = dict(k=4, subgoal_steps=4, stride=1, temperature=0.1, discount=0.95, actor_hidden=(256, 256),
              value_hidden=(256, 256), psi_hidden=(128, 128), head_hidden=(128, 128),
              steps=3000, batch_size=256, eval_interval=1000, checkpoint_interval=1000,
              episodes_per_room=40, episode_steps=200)

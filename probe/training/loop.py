@@ -272,7 +272,8 @@ def train_runs(kind: str, target: str, train_data: dict, val_data: dict | None, 
 
 
 def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,
-                 progress: bool = True, device: str = "cpu", position: int | None = None, compile: bool = False) -> dict:
+                 progress: bool = True, device: str = "cpu", position: int | None = None,
+                 compile: bool = False) -> dict:
     """Train (or resume) one method to ``cfg['steps']``; returns the final metrics row.
 
     ``cfg`` must hold the dataset identity (``dataset``, ``dataset_sha256``), ``seed``,

@@ -1,7 +1,7 @@
 """The config a training run is started with: one builder for `probe train`, `train-ablations` and `probe sweep`.
 
 A run config is the family's or agent's defaults (:mod:`probe.config.defaults`), then the caller's
-overrides (budget, k, τ, rep_dim, ...), then the dataset's identity (name, path, source,
+overrides (budget, k, the temperature τ, rep_dim, ...), then the dataset's identity (name, path, source,
 sha256) and the seed. Every override must name an existing config key, so that a typo in a
 sweep spec or a flag that no longer exists fails before anything trains.
 """
@@ -13,6 +13,7 @@ from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
+from probe.training.runs import LEGACY_KEYS
 
 KINDS = ("agent", "method")
 
@@ -48,7 +49,8 @@ def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_na
         raise ProbeError(f"unknown run kind {kind!r} (known: {', '.join(KINDS)})")
     for key, value in (overrides or {}).items():
         if key not in cfg:
-            raise ProbeError(f"{where or target}: override {key!r} is not a config key of {target}")
+            renamed = f" (it is now {LEGACY_KEYS[key]!r})" if key in LEGACY_KEYS else ""
+            raise ProbeError(f"{where or target}: override {key!r} is not a config key of {target}{renamed}")
         cfg[key] = value
     cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
                dataset_sha256=sha256 or pio.sha256_file(ref.train_path), seed=seed)

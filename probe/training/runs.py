@@ -37,11 +37,11 @@ CHECKPOINT_FORMAT = 2
 READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
 # Config entries that define a run: a checkpoint trained with other values is not resumed.
 # IDENTITY_KEYS for the encoders of train-ablations, AGENT_IDENTITY_KEYS for probe train's agents.
-IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
+IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "temperature", "lr", "batch_size",
                  "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision",
                  "idm_reduction", "drop_xy")
-AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "tau", "lr", "batch_size",
-                       "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
+AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "temperature", "lr",
+                       "batch_size", "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
                        "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha", "adv_clip",
                        "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
                        "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
@@ -50,6 +50,24 @@ AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "strid
 # Identity keys added after runs already existed: a saved config (or a config) without one
 # means this value.
 LATER_IDENTITY_DEFAULTS = {"precision": "fp32", "idm_reduction": "mean", "random_streams": "shared"}
+# Config keys renamed since runs were saved: old name -> today's (applied to every saved config
+# read, by :func:`upgrade_config`). ``tau`` was the InfoNCE temperature; OGBench's tau is the
+# target-update rate (``tau_target``), so the temperature got a name of its own.
+LEGACY_KEYS = {"tau": "temperature"}
+
+
+def upgrade_config(cfg: dict) -> dict:
+    """A saved config with its :data:`LEGACY_KEYS` renamed in place (order kept); today's name wins if both exist."""
+    if not any(old in cfg for old in LEGACY_KEYS):
+        return cfg
+    out = {}
+    for key, value in cfg.items():
+        new = LEGACY_KEYS.get(key)
+        if new is None:
+            out[key] = value
+        elif new not in cfg:
+            out[new] = value
+    return out
 
 def build_agent_for(cfg: dict) -> HierarchicalAgent:
     """The agent of a run config (``obs_dim``, ``action_dim`` and the agent's settings), its
@@ -107,6 +125,7 @@ def load_checkpoint(path: Path) -> dict:
         raise ProbeError(f"corrupt checkpoint {path}: missing or malformed config")
     if not _is_int(out["step"], 0):
         raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")
+    out["config"] = upgrade_config(out["config"])
     _check_config(out["config"], path)
     rng = out["rng"]
     if not (isinstance(rng, dict) and isinstance(rng.get("bit_generator"), str) and isinstance(rng.get("state"), dict)):
@@ -282,7 +301,7 @@ def check_finite_row(row: dict, directory: Path) -> None:
         kept = f"the last good checkpoint (step {load_checkpoint(ckpt)['step']}) is kept" if ckpt.exists() else \
             "no checkpoint was written"
         raise ProbeError(f"training diverged at step {row['step']}: {bad[0]} is {row[bad[0]]} (mean over the logged "
-                         f"window); {kept} in {directory}; check the dataset's values or lower lr/--tau")
+                         f"window); {kept} in {directory}; check the dataset's values or lower lr/--temperature")
 
 
 def check_identity(cfg: dict, saved: dict, where: Path, keys: tuple[str, ...]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from models import TRAINED_METHODS
@@ -17,6 +18,19 @@ NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
 
 
+class _RenamedTau(argparse.Action):
+    """``--tau``, the InfoNCE temperature's former name: a one-line usage error (exit 2) naming ``--temperature``.
+
+    Refused rather than kept as an alias: in OGBench ``tau`` is the target-update rate, so a
+    flag ported from there would silently change the temperature.
+    """
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        """Refuse the option."""
+        parser.error("--tau is now --temperature (the InfoNCE temperature); OGBench's tau is the target-update "
+                     "rate, tau_target here, not an option of train-ablations")
+
+
 def configure(p) -> None:
     """Options of train-ablations."""
     add_data_options(p)
@@ -29,7 +43,9 @@ def configure(p) -> None:
                         "writes its own run directory")
     p.add_argument("--compile", action="store_true", help="run the training loss through torch.compile (opt-in)")
     p.add_argument("--k", type=positive_int, default=None, help="segment horizon k (default: the env family's)")
-    p.add_argument("--tau", type=positive_float, default=None, help="InfoNCE temperature (default: the env family's)")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="InfoNCE temperature τ (default: the env family's)")
+    p.add_argument("--tau", nargs="?", action=_RenamedTau, help=argparse.SUPPRESS)
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")
     p.add_argument("--drop-xy", action="store_true",
                    help="φ without the observation's global (x, y) (maze envs); trains into <method>-drop-xy/")
@@ -64,8 +80,9 @@ def run(args) -> int:
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    overrides = {key: value for key, value in (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k),
-                                               ("tau", args.tau), ("precision", args.precision)) if value is not None}
+    options = (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k),
+               ("temperature", args.temperature), ("precision", args.precision))
+    overrides = {key: value for key, value in options if value is not None}
     if args.surface:
         overrides["interior"] = False
     # One config per method differs only in the seed; the method itself is not a config key.

@@ -1,0 +1,109 @@
+"""The InfoNCE temperature's config key is ``temperature``; runs saved with its old name ``tau`` load and resume."""
+
+import json
+
+import pytest
+import torch
+
+from probe.cli.main import main
+from probe.config import defaults as config
+from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.training.loop import train_agent, train_method
+from probe.training.runs import LEGACY_KEYS, load_agent, load_checkpoint, load_method, save_checkpoint, upgrade_config
+
+
+def _method_cfg(tiny_pointmaze, steps):
+    cfg = config.config_for("pointmaze")
+    cfg.update(steps=steps, batch_size=32, k=5, seed=2, eval_interval=10, checkpoint_interval=10,
+               phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
+               dataset="tiny", dataset_sha256=pio.sha256_file(tiny_pointmaze))
+    return cfg
+
+
+def _as_saved_before_the_rename(directory):
+    """Rewrite a run's checkpoint and config.json with the temperature under its old key ``tau``."""
+    ckpt = load_checkpoint(directory / "checkpoint.pt")
+    old = {("tau" if k == "temperature" else k): v for k, v in ckpt["config"].items()}
+    assert "tau" in old and "temperature" not in old
+    save_checkpoint(directory / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"], old)
+    saved = json.loads((directory / "config.json").read_text())
+    saved["tau"] = saved.pop("temperature")
+    pio.write_json_atomic(directory / "config.json", saved)
+
+
+def test_the_defaults_name_the_temperature_and_not_tau():
+    assert LEGACY_KEYS == {"tau": "temperature"}
+    for cfg in (config.config_for("pointmaze"), config.agent_config("hiql+carl", "pointmaze-medium-navigate-v0"),
+                config.rooms_config("hiql+carl")):
+        assert "temperature" in cfg and "tau" not in cfg
+    assert config.agent_config("hiql", "pointmaze-medium-navigate-v0")["tau_target"] == 0.005  # OGBench's tau
+
+
+def test_upgrade_config_renames_in_place_and_keeps_todays_key():
+    assert list(upgrade_config({"k": 5, "tau": 0.1, "lr": 1.0})) == ["k", "temperature", "lr"]
+    assert upgrade_config({"k": 5, "tau": 0.1})["temperature"] == 0.1
+    assert upgrade_config({"tau": 0.1, "temperature": 0.2}) == {"temperature": 0.2}
+    plain = {"temperature": 0.1}
+    assert upgrade_config(plain) is plain
+
+
+def test_a_method_run_saved_with_tau_loads_embeds_and_resumes_the_same(tmp_path, tiny_pointmaze):
+    data = datasets.load_dataset(tiny_pointmaze)
+    val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
+    full, old = tmp_path / "full", tmp_path / "old"
+    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 20), full, progress=False)
+    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 10), old, progress=False)
+    _as_saved_before_the_rename(old)
+    before = load_checkpoint(old / "checkpoint.pt")
+    assert before["config"]["temperature"] == 0.1 and "tau" not in before["config"]
+    model, cfg = load_method(old)
+    assert cfg["temperature"] == 0.1 and model.temperature == 0.1
+    again = train_method("carl", data, val, _method_cfg(tiny_pointmaze, 10), tmp_path / "again", progress=False)
+    fresh, _ = load_method(tmp_path / "again")
+    s = torch.as_tensor(data["observations"][:16])
+    g = torch.as_tensor(data["observations"][5:21])
+    assert torch.equal(model.embed(s, g), fresh.embed(s, g)) and again["step"] == 10
+    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 20), old, progress=False)  # resumes the old run
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(old / "checkpoint.pt")
+    assert a["step"] == b["step"] == 20 and a["rng"] == b["rng"]
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert json.loads((old / "config.json").read_text())["temperature"] == 0.1
+    with pytest.raises(ProbeError, match="temperature: 0.1 in the run, 0.2 now"):
+        train_method("carl", data, val, dict(_method_cfg(tiny_pointmaze, 30), temperature=0.2), old, progress=False)
+
+
+def test_an_agent_run_saved_with_tau_loads_and_resumes(tmp_path, tiny_pointmaze):
+    data = datasets.load_dataset(tiny_pointmaze)
+    cfg = config.agent_config("hiql+carl", "pointmaze-medium-navigate-v0")
+    cfg.update(steps=4, batch_size=16, k=5, subgoal_steps=5, rep_dim=8, value_hidden=(16, 16),
+               actor_hidden=(16, 16), psi_hidden=(16,), seed=0, eval_interval=2, checkpoint_interval=2,
+               dataset="tiny", dataset_sha256="x")
+    full, old = tmp_path / "full", tmp_path / "old"
+    train_agent("hiql+carl", data, None, dict(cfg, steps=6), full, progress=False)
+    train_agent("hiql+carl", data, None, cfg, old, progress=False)
+    _as_saved_before_the_rename(old)
+    agent, saved = load_agent(old)
+    assert saved["temperature"] == agent.aux.temperature == cfg["temperature"]
+    train_agent("hiql+carl", data, None, dict(cfg, steps=6), old, progress=False)
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(old / "checkpoint.pt")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_tau_on_train_ablations_is_refused_in_one_line(capsys):
+    for argv in (["--tau", "0.1"], ["--tau"], ["--tau=0.05"]):
+        assert main(["train-ablations", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--tau is now --temperature" in err and "target-update" in err
+
+
+def test_a_tau_override_names_its_new_key(tiny_pointmaze):
+    from probe.training.run_config import build_run_config
+
+    ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
+    with pytest.raises(ProbeError, match="override 'tau' is not a config key of carl \\(it is now 'temperature'\\)"):
+        build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={"tau": 0.2})
+    cfg = build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0,
+                           overrides={"temperature": 0.2})
+    assert cfg["temperature"] == 0.2
