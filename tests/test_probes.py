@@ -8,10 +8,10 @@ import pytest
 
 from probe.analysis.umap import metrics as probe_metrics
 from probe.analysis.umap import probe_sets
-from probe.core.errors import ProbeError
-from probe.envs.maze import Maze, maze_cells
 from probe.analysis.umap.probe_sets import CLEARANCE_FRAC, DIRECTION_VECTORS, PATH_STEP_FRAC
+from probe.core.errors import ProbeError
 from probe.data.segments import SegmentIndex
+from probe.envs.maze import Maze, maze_cells
 
 # An open 10x10 room (walls on the border) plus one wall cell at (3, 3); unit 2, cell (1, 1) at xy (0, 0).
 OPEN = np.ones((12, 12), dtype=int)
@@ -37,7 +37,6 @@ def line(start, heading_deg, speed, steps) -> np.ndarray:
 def test_maze_matches_real_env():
     """The vectorised xy_to_ij and the free-cell test agree with OGBench's pointmaze-medium env."""
     import gymnasium
-
     import ogbench.locomaze  # noqa: F401
 
     env = gymnasium.make("pointmaze-medium-v0")

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from probe.envs import rooms
 from probe.cli.main import main
+from probe.envs import rooms
 
 
 def test_rooms_are_identical_up_to_translation():
@@ -32,6 +32,8 @@ def test_rooms_are_disconnected_and_data_stays_in_its_room():
     world = rooms.Rooms(5)
     reach = world._distances((1, 1))
     assert {world.room_of(c) for c in reach} == {0}
+    assert world.distance((1, 1), (1, 1)) == 0 and world.distance((1, 3), (1, 1)) == reach[(1, 3)] == 2
+    assert world.distance(np.array([1, 1]) + rooms.room_origin(3), (1, 1)) is None  # another room: unreachable
     data = rooms.generate(world, [0, 3], episodes_per_room=2, episode_steps=50, seed=0)
     assert data["observations"].shape == (2 * 2 * 51, 2) and data["terminals"].sum() == 4
     room = np.array([world.room_of(xy) for xy in data["observations"]])
@@ -128,7 +130,7 @@ def test_probe_rooms_seeds_variant_and_intervals(tmp_path, capsys):
     rc = main(["rooms", "--steps", "4", "--batch-size", "16", "--seeds", "0,1", "--actor-inputs", "both",
                "--out", str(tmp_path), "--no-progress"])
     out = capsys.readouterr().out
-    assert rc == 0 and "floor: greedy" in out and "verdict hiql+carl vs hiql:" in out
+    assert rc == 0 and "floor: greedy" in out and "verdict" not in out  # R1's reading is its reader's
     s = json.loads((tmp_path / "rooms5" / "rooms-summary-both.json").read_text())
     assert set(s["arms"]) == {"hiql", "hiql+carl", "hiql-phi", "hiql+carl-phi"} and s["seeds"] == [0, 1]
     seeds = [json.loads((tmp_path / "rooms5" / f"rooms-seed{k}.json").read_text()) for k in (0, 1)]
@@ -147,7 +149,7 @@ def test_probe_rooms_seeds_variant_and_intervals(tmp_path, capsys):
     assert d == pytest.approx({str(k): seeds[k]["arms"]["hiql+carl"]["held_out_success"]
                                - seeds[k]["arms"]["hiql"]["held_out_success"] for k in (0, 1)})
     assert s["floors"]["greedy"]["mean"] == pytest.approx(0.4) and s["floors"]["constant +x"]["ci95"] == [0.2, 0.2]
-    assert set(s["verdicts"]) == {"hiql+carl vs hiql", "hiql+carl-phi vs hiql-phi"}
+    assert "verdicts" not in s and s["rules"]["decision"] == "studies/r1-rooms/rule.py"
     from PIL import Image
 
     with Image.open(tmp_path / "rooms5" / "rooms-summary-both.png") as png:

@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from probe.experiments import report
+from probe.stats import verdicts
 from probe.core.errors import ProbeError
 from probe.training.runs import load_checkpoint
 from probe.experiments.sweep_spec import load_spec, parse_seeds
@@ -146,7 +147,7 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     lo, hi = diff["bootstrap_ci"]
     assert min(d) <= lo < dm < hi <= max(d)  # a bootstrap interval of the mean lies within the data
     assert diff["paper_effect"] == 30.0
-    assert diff["verdict"] == report.verdict(diff["t_ci"], 30.0, "carl", "base")
+    assert diff["verdict"] == verdicts.read(diff["t_ci"], 30.0, "carl", "base")
     assert rep["tasks"]["carl"]["task1"]["mean"] == pytest.approx(mean)
     md = report.report_markdown(rep, "hand")
     assert f"{dm:+.1f} points" in md and "30.0 ± 5.0" in md
@@ -159,13 +160,9 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     assert not done["difference"]["verdict"].startswith("interim")
 
 
-def test_verdict_rules():
-    assert report.verdict([1.0, 5.0], 10.0, "A", "B").startswith("A better")
-    assert report.verdict([-5.0, -1.0], 10.0, "A", "B").startswith("A worse")
-    assert report.verdict([-3.0, 12.0], 10.0, "A", "B").startswith("uninformative")
-    assert report.verdict([-3.0, 4.0], 10.0, "A", "B").startswith("no effect of the paper's size")
-    assert report.verdict([0.0, 0.0], 10.0, "A", "B").startswith("degenerate")
-    assert report.verdict([None, None], 10.0, "A", "B").startswith("no interval")
+def test_report_reads_its_interval_in_the_verdict_words():
+    """report.json's verdict is probe.stats.verdicts' reading (every word: tests/test_stats.py)."""
+    assert verdicts.read([-3.0, 4.0], 10.0, "A", "B").startswith("no effect of the paper's size")
 
 
 def test_spec_errors_are_one_line(tmp_path):

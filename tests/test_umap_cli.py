@@ -8,9 +8,9 @@ import shutil
 import numpy as np
 import pytest
 
-from probe.cli.main import main
 from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
 from probe.analysis.umap.probe_sets import DIRECTIONS, PROBES
+from probe.cli.main import main
 from viz.rerun_umap import entity_path, read_umap_recording
 
 PER_DIRECTION = 50

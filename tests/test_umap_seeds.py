@@ -1,4 +1,5 @@
-"""Aggregation of `probe umap` over training and UMAP seeds: hand computations and one multi-seed run."""
+"""Aggregation of `probe umap` over training and UMAP seeds: hand computations and one multi-seed run
+(U1's decision rule on planted inputs: tests/test_study_rules.py)."""
 
 from __future__ import annotations
 
@@ -11,16 +12,7 @@ import pytest
 
 from probe.analysis.umap import seeds as umap_seeds
 from probe.cli.main import main
-
-
-def test_t_interval_by_hand():
-    """[1, 2, 3]: mean 2, sd 1, sem 1/√3, t(0.975, 2) = 4.302653 -> 2 ± 2.484138."""
-    lo, hi = umap_seeds.t_interval([1.0, 2.0, 3.0])
-    half = 4.302652729911275 / math.sqrt(3)
-    assert lo == pytest.approx(2 - half) and hi == pytest.approx(2 + half)
-    assert umap_seeds.t_interval([5.0]) is None  # one seed: no interval
-    assert umap_seeds.t_interval([0.5, 0.5, 0.5]) == (0.5, 0.5)  # all equal: zero width
-    assert umap_seeds.t_interval([1.0, float("nan"), 3.0]) == pytest.approx((2 - 12.7062047 * 1, 2 + 12.7062047))
+from probe.stats.verdicts import reference_reading
 
 
 def test_summarize_and_paired_by_hand():
@@ -37,10 +29,7 @@ def test_summarize_and_paired_by_hand():
     d = umap_seeds.paired(sa, sb, ("m",))["m"]
     assert d["diffs"] == pytest.approx({"0": 0.2, "1": 0.4}) and d["mean"] == pytest.approx(0.3) and d["n"] == 2
     assert d["ci95"] == pytest.approx([0.3 - 12.706204736 * 0.1, 0.3 + 12.706204736 * 0.1])
-    assert umap_seeds.verdict(d) == "not shown"
-    assert umap_seeds.verdict({"ci95": [0.01, 0.2]}) == "reference better"
-    assert umap_seeds.verdict({"ci95": [-0.3, -0.1]}) == "other better"
-    assert umap_seeds.verdict({"ci95": None}) == "too few seeds"
+    assert reference_reading(d["ci95"]) == "not shown"
     assert umap_seeds.mean_sd_text(sa["m"]) == "0.500 ± 0.283" and umap_seeds.diff_text(d) == "+0.300 [-0.971, +1.571]"
     # a seed only one method has is left out of the paired difference
     sc = umap_seeds.summarize({0: {0: {"m": 0.0}}}, ("m",))
@@ -90,8 +79,8 @@ def test_aggregates_every_seed_found(tiny_pointmaze, two_seed_runs, tmp_path, ca
     d = m["paired"]["dataset"]["random"]["kmeans_ari"]
     assert d["diffs"] == pytest.approx({s: carl[s] - rnd[s] for s in carl}) and d["n"] == 2
     assert d["verdict"] in ("reference better", "other better", "not shown")
-    # two of the three ablations were not trained: U1's verdict does not apply, and says so by its absence
-    assert m["study_verdict"] is None and "U1 verdict" not in out
+    # the library computes no study verdict: U1's rule is studies/u1-umap-seeds/rule.py
+    assert "study_verdict" not in m and "U1 verdict" not in out
     # the random encoder differs between training seeds (seeded by them)
     assert m["methods"]["random"]["cells"]["dataset"]["0"]["0"] != m["methods"]["random"]["cells"]["dataset"]["1"]["0"]
 
@@ -116,45 +105,3 @@ def test_one_seed_and_an_arm_as_reference(tiny_pointmaze, two_seed_runs, tmp_pat
     assert main(base + ["--run-seed", "0", "--run-seeds", "0,1", "--dest", str(tmp_path / "d")]) == 2
     assert "not both" in capsys.readouterr().err
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
-
-
-def _study(carl: list[float], ablations: dict[str, list[float]], random: list[float],
-           hdbscan: dict[str, float]) -> tuple[dict, dict]:
-    """summary and paired of a planted study: three training seeds, one UMAP seed each."""
-    keys = ("kmeans_ari", "hdbscan_ari")
-    methods = {"carl": carl, **ablations, "random": random}
-    summary = {m: umap_seeds.summarize({s: {0: {"kmeans_ari": v, "hdbscan_ari": hdbscan.get(m, 0.0)}}
-                                        for s, v in enumerate(vals)}, keys) for m, vals in methods.items()}
-    paired = {m: umap_seeds.paired(summary["carl"], summary[m], keys) for m in methods if m != "carl"}
-    return summary, paired
-
-
-def test_study_verdict_follows_the_preregistered_rule():
-    """Every branch of U1's rule on planted k-means ARIs (diffs with sd 0.01 over 3 seeds are decided;
-    diffs of +0.3, -0.3, +0.1 are not)."""
-    good, bad = [0.90, 0.91, 0.92], [0.10, 0.12, 0.11]
-    mixed = [0.6 - 0.3, 0.6 + 0.3, 0.6 - 0.1]  # carl 0.6: diffs +0.3, -0.3, +0.1 -> interval covers 0
-    abl = umap_seeds.ABLATIONS
-    low_h = {"carl": 0.8, **{a: 0.2 for a in abl}}
-    v = umap_seeds.study_verdict(*_study(good, {a: bad for a in abl}, bad, low_h))
-    assert v["verdict"] == "supported" and v["reference_better_than"] == list(abl)
-    # the same ARIs, but an ablation's HDBSCAN ARI above CARL's: not "supported" in full
-    v = umap_seeds.study_verdict(*_study(good, {a: bad for a in abl}, bad, dict(low_h, **{abl[0]: 0.9})))
-    assert v["verdict"] == "partly supported" and not v["hdbscan_ari_above_every_ablation"]
-    v = umap_seeds.study_verdict(*_study([0.6] * 3, {abl[0]: [0.1, 0.11, 0.12], abl[1]: mixed, abl[2]: mixed},
-                                         bad, low_h))
-    assert v["verdict"] == "partly supported" and v["reference_better_than"] == [abl[0]]
-    v = umap_seeds.study_verdict(*_study([0.6] * 3, {a: mixed for a in abl}, bad, low_h))
-    assert v["verdict"] == "not supported" and v["per_method"][abl[0]] == "not shown"
-    v = umap_seeds.study_verdict(*_study(bad, {abl[0]: good, abl[1]: bad, abl[2]: bad}, bad, low_h))
-    assert v["verdict"] == "contradicted" and v["better_than_reference"] == [abl[0]]
-    # co-trained agents: hiql+carl against the three hiql+<ablation> agents
-    summary, paired = _study(good, {a: bad for a in abl}, bad, low_h)
-    rename = lambda d: {("hiql+" + m if m != "random" else m): e for m, e in d.items()}
-    v = umap_seeds.study_verdict(rename(summary), rename(paired), "hiql+carl")
-    assert v["verdict"] == "supported" and v["reference_better_than"] == ["hiql+" + a for a in abl]
-    # a missing ablation, or one training seed (no interval): no verdict
-    s, p = _study(good, {a: bad for a in abl[:2]}, bad, low_h)
-    assert umap_seeds.study_verdict(s, p) is None
-    s, p = _study(good[:1], {a: bad[:1] for a in abl}, bad[:1], low_h)
-    assert umap_seeds.study_verdict(s, p) is None

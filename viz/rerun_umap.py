@@ -46,9 +46,12 @@ def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title:
 def write_umap_recording(path: str | Path, panels: dict, methods: list[str], probes: list[str],
                          directions: tuple[str, ...], colors: tuple[tuple[int, int, int], ...],
                          figure_png: str | Path | None = None, application_id: str = "probe_umap",
-                         title: str = "", caption: str = "") -> Path:
+                         title: str = "", caption: str = "", primary: str | None = None) -> Path:
     """Save an .rrd with a 2-D view per (probe, method) panel (named with its metrics), a legend
     and a text panel (``title``, ``caption``, metrics table); no viewer is started.
+
+    ``primary``: the metric each view's name leads with, starred (the caller's study primary), beside
+    ``hdbscan_ari``.
 
     ``panels[(probe, method)]`` holds ``xy`` (n, 2), ``labels`` (n,), ``segment`` (n,)
     dataset index of each start, ``start_xy`` (n, 2) and optionally ``metrics``.
@@ -56,7 +59,6 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from probe.analysis.umap.seeds import STUDY_PRIMARY
     from viz.figures import metric_text
 
     path = Path(path)
@@ -87,7 +89,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
                 if metrics:
                     rec.log(f"{ent}/metrics", rr.AnyValues(**{k: [v] for k, v in metrics.items()}), static=True)
                 shown = panel.get("metrics") or {}
-                named = "  ".join(metric_text(k, shown[k], STUDY_PRIMARY) for k in (STUDY_PRIMARY, "hdbscan_ari")
+                named = "  ".join(metric_text(k, shown[k], primary) for k in dict.fromkeys((primary, "hdbscan_ari"))
                                   if k in shown)
                 views.append(rrb.Spatial2DView(origin=ent, name=f"{method} · {probe} · {named}" if named
                                                else f"{method} · {probe}"))

@@ -92,6 +92,11 @@ class Rooms:
                 best = i
         return 0 if best is None else best
 
+    def distance(self, xy, goal) -> int | None:
+        """Shortest-path length in moves from cell ``xy`` to cell ``goal`` (BFS over the free cells,
+        cached per goal); None when ``xy`` cannot reach it."""
+        return self._distances((int(goal[0]), int(goal[1]))).get((int(xy[0]), int(xy[1])))
+
     def _distances(self, goal: tuple[int, int]) -> dict:
         cache = self.__dict__.setdefault("_bfs", {})
         if goal not in cache:

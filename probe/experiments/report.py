@@ -9,10 +9,10 @@ scipy.stats:
 - the paired difference A − B of two arms over their common seeds, with the paired t
   interval (``scipy.stats.ttest_rel(...).confidence_interval``) and a seed-level BCa
   bootstrap (``scipy.stats.bootstrap``, 10,000 resamples, fixed seed);
-- a verdict from the paired t interval: ``A better`` / ``A worse`` when it excludes 0;
-  otherwise ``uninformative`` when it covers both 0 and the paper's effect, and
-  ``no effect of the paper's size`` when it covers 0 but excludes the paper's effect;
-  ``degenerate`` when every seed gives the same difference (a zero-width interval).
+- the reading of the paired t interval in :mod:`probe.stats.verdicts`' words (against 0 and the
+  paper's effect), which the S studies' rules (``studies/<id>/rule.py``) decide by.
+
+The statistics are :mod:`probe.stats`' (intervals, the paired difference, the verdict words).
 
 Numbers are in percent (success × 100) for agents, and losses for methods.
 """
@@ -26,11 +26,9 @@ import numpy as np
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
-from probe.stats.intervals import t_interval
-
-CONFIDENCE = 0.95
-BOOTSTRAP_RESAMPLES = 10_000
-BOOTSTRAP_SEED = 0
+from probe.stats import verdicts
+from probe.stats.intervals import CONFIDENCE, t_interval
+from probe.stats.paired import paired_difference
 
 
 def find_trials(dirs: list[str | Path]) -> list[dict]:
@@ -89,45 +87,6 @@ def mean_ci(values) -> dict:
     return t_interval(values, CONFIDENCE)
 
 
-def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict:
-    """A − B over the seeds both have: mean, paired t interval and seed-level BCa bootstrap interval."""
-    from scipy import stats
-
-    seeds = sorted(set(a) & set(b))
-    d = np.array([a[s] - b[s] for s in seeds], dtype=float)
-    out = {"seeds": seeds, "n": len(seeds), "differences": d.tolist(),
-           "mean": float(d.mean()) if len(d) else None, "t_ci": [None, None], "bootstrap_ci": [None, None]}
-    if len(d) < 2:
-        return out
-    if np.all(d == d[0]):  # no spread: both intervals collapse to the value
-        out["t_ci"] = out["bootstrap_ci"] = [float(d[0]), float(d[0])]
-        return out
-    t_ci = stats.ttest_rel([a[s] for s in seeds], [b[s] for s in seeds]).confidence_interval(CONFIDENCE)
-    out["t_ci"] = [float(t_ci.low), float(t_ci.high)]
-    boot = stats.bootstrap((d,), np.mean, confidence_level=CONFIDENCE, n_resamples=BOOTSTRAP_RESAMPLES,
-                           method="BCa", rng=np.random.default_rng(BOOTSTRAP_SEED))
-    out["bootstrap_ci"] = [float(boot.confidence_interval.low), float(boot.confidence_interval.high)]
-    return out
-
-
-def verdict(ci: list[float | None], paper_effect: float | None, a: str, b: str) -> str:
-    """The pre-registered reading of a paired interval (see the module docstring)."""
-    lo, hi = ci
-    if lo is None or hi is None:
-        return "no interval (fewer than 2 paired seeds)"
-    if lo == hi:
-        return "degenerate (every paired seed gives the same difference: a zero-width interval supports no inference)"
-    if lo > 0:
-        return f"{a} better than {b} (interval excludes 0)"
-    if hi < 0:
-        return f"{a} worse than {b} (interval excludes 0)"
-    if paper_effect is None:
-        return "no difference resolved (interval covers 0; no paper effect given)"
-    if lo <= paper_effect <= hi:
-        return "uninformative (interval covers both 0 and the paper's effect)"
-    return "no effect of the paper's size (interval covers 0 and excludes the paper's effect)"
-
-
 def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None,
                  planned: dict | None = None) -> dict:
     """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict.
@@ -182,8 +141,8 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
         interim = planned is not None and (finished < planned["trials"] or final_step < planned["steps"])
         diff.update(a=a, b=b, step=final_step, paper_effect=effect,
                     verdict=(f"interim: {finished} of {planned['trials']} pre-registered trials finished; no verdict "
-                             f"until all have (the interval so far: {verdict(diff['t_ci'], effect, a, b)})")
-                    if interim else verdict(diff["t_ci"], effect, a, b),
+                             f"until all have (the interval so far: {verdicts.read(diff['t_ci'], effect, a, b)})")
+                    if interim else verdicts.read(diff["t_ci"], effect, a, b),
                     curve={str(s): paired_difference(values(a, s), values(b, s)) for s in steps})
         out["difference"] = diff
     return out

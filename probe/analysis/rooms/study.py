@@ -5,8 +5,8 @@ arm (resumable), and measures every room's success, the floors (:func:`probe.env
 the invariance probe and the oracle-subgoal test (:mod:`probe.analysis.rooms.probes`); it writes
 ``rooms-seed<S>.json`` per seed, ``rooms-summary.json`` with, per arm, the mean and a
 two-sided 95 % Student t interval over seeds and the paired difference of each
-``+carl`` arm to its plain one, read by the rule pre-registered in ``studies/r1-rooms.md``, and
-``rooms-summary.png`` (:func:`viz.rooms_plot.write_rooms_figure`: success against the floors, per room).
+``+carl`` arm to its plain one (:mod:`probe.stats`), and ``rooms-summary.png`` (:func:`viz.rooms_plot.write_rooms_figure`: success against the floors, per room). Study R1's
+reading of these numbers is the study's (``studies/r1-rooms/rule.py``, printed by ``studies/r1-rooms/read.py``).
 """
 
 from __future__ import annotations
@@ -17,13 +17,12 @@ from typing import Callable
 import numpy as np
 
 from probe.config import defaults as config
-from probe.data import datasets
 from probe.core import io as pio
-from probe.envs import rooms
 from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.envs import rooms
 
 ACTOR_INPUTS = ("state", "phi", "both")  # state: Algorithm 2 (paper-faithful); phi: both actors through φ
-PAPER_SOLVED_FRACTION = 0.875  # "solves all held-out rooms": at least 3.5 of 4 on average (r1-rooms.md)
 MEASURES = ("held_out_success", "held_out_solved", "train_success", "oracle_held_out_success",
             "invariance_cos", "invariance_chance")
 
@@ -64,8 +63,8 @@ def train_arm(arm: str, agent_name: str, inputs: str, paths: dict[str, Path], na
               steps: int | None, batch_size: int | None, progress: bool, device: str):
     """Train (or resume) one arm of one seed; returns (agent, saved config, run directory)."""
     from probe.analysis.rooms.local_agent import load_local_agent, train_local_agent
-    from probe.training.runs import load_agent, run_dir
     from probe.training.loop import train_agent
+    from probe.training.runs import load_agent, run_dir
 
     cfg = config.rooms_config(agent_name)
     for key, value in (("steps", steps), ("batch_size", batch_size)):
@@ -112,6 +111,7 @@ def summarize_seeds(per_seed: dict[int, dict], arms: list[str], floor_names: lis
     """Per arm and measure: per-seed values, mean and 95 % t interval; per floor the same; the
     paired ``<agent>+carl − <agent>`` differences within each reading."""
     from probe.stats.intervals import t_interval
+    from probe.stats.paired import differences
 
     def stat(values: dict) -> dict:
         vals = list(values.values())
@@ -131,31 +131,12 @@ def summarize_seeds(per_seed: dict[int, dict], arms: list[str], floor_names: lis
         base = arm.replace("+carl", "")
         if base not in arms:
             continue
-        diffs = {}
-        for m in MEASURES:
-            common = [s for s, r in per_seed.items() if arm in r["arms"] and base in r["arms"]]
-            diffs[m] = stat({s: per_seed[s]["arms"][arm][m] - per_seed[s]["arms"][base][m] for s in common})
-        out["paired"][f"{arm} - {base}"] = diffs
+        common = [s for s, r in per_seed.items() if arm in r["arms"] and base in r["arms"]]
+        out["paired"][f"{arm} - {base}"] = {
+            m: stat(differences({s: per_seed[s]["arms"][arm][m] for s in common},
+                                {s: per_seed[s]["arms"][base][m] for s in common}, order=common.index))
+            for m in MEASURES}
     return out
-
-
-def verdict(summary: dict, arm: str, base: str, n_held: int) -> str:
-    """The pre-registered reading (studies/r1-rooms.md) of ``arm`` (with CARL) against ``base``."""
-    diff = summary["paired"].get(f"{arm} - {base}", {}).get("held_out_success")
-    if not diff or diff["ci95"] is None:
-        return "too few seeds"
-    lo, hi = diff["ci95"]
-    best_floor = max(v["mean"] for v in summary["floors"].values())
-    mine = summary["arms"][arm]
-    paper_effect = 1.0 - summary["arms"][base]["held_out_success"]["mean"]
-    if lo > 0:
-        ci = mine["held_out_success"]["ci95"]
-        if ci and ci[0] > best_floor and mine["held_out_solved"]["mean"] >= PAPER_SOLVED_FRACTION * n_held:
-            return "reproduced"
-        return "CARL helps, below the paper"
-    if lo <= paper_effect <= hi:
-        return "not reproduced (uninformative: the interval covers 0 and the paper's effect)"
-    return "not reproduced"
 
 
 def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int] | None = None,
@@ -164,7 +145,7 @@ def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int
               log: Callable[[str], None] | None = None) -> dict:
     """Every seed and arm: train, measure, floors; write rooms-seed<S>.json and rooms-summary.json.
 
-    Returns ``{"summary", "rows", "paths", "verdicts"}``: rows one per arm and floor for printing.
+    Returns ``{"summary", "rows", "paths"}``: rows one per arm and floor for printing.
     """
     log = log or (lambda _line: None)
     agents = list(agents or ["hiql", "hiql+carl"])
@@ -197,15 +178,10 @@ def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int
         per_seed[seed] = record
     floor_names = list(next(iter(per_seed.values()))["floors"])
     summary = summarize_seeds(per_seed, [a for a, _g, _i in arms], floor_names)
-    verdicts = {}
-    for arm, _agent, _inputs in arms:
-        base = arm.replace("+carl", "")
-        if "+carl" in arm and base in summary["arms"]:
-            verdicts[f"{arm} vs {base}"] = verdict(summary, arm, base, len(held))
-    summary.update(world=name, seeds=seeds, held_out_rooms=held, verdicts=verdicts,
+    summary.update(world=name, seeds=seeds, held_out_rooms=held,
                    rules={"interval": "two-sided 95 % Student t over seeds (scipy.stats.t, n - 1 df)",
                           "paired": "<agent>+carl minus <agent> per seed (same data and initial weights)",
-                          "decision": "studies/r1-rooms.md", "paper_solved_fraction": PAPER_SOLVED_FRACTION})
+                          "decision": "studies/r1-rooms/rule.py"})
     tag = "" if actor_inputs == "state" else f"-{actor_inputs}"
     summary_path = root / f"rooms-summary{tag}.json"
     pio.write_json_atomic(summary_path, summary)
@@ -213,10 +189,9 @@ def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int
     from viz.rooms_plot import write_rooms_figure
 
     figure = write_rooms_figure(root / f"rooms-summary{tag}.png", summary, per_seed, list(spec["train_rooms"]),
-                                title=f"{name}: {', '.join(f'{k}: {v}' for k, v in verdicts.items())}")
+                                title=f"{name}: held-out success over {len(seeds)} seed(s)")
     paths_written.append(Path(figure["path"]))
-    return {"summary": summary, "rows": summary_rows(summary, len(held)), "paths": paths_written,
-            "verdicts": verdicts}
+    return {"summary": summary, "rows": summary_rows(summary, len(held)), "paths": paths_written}
 
 
 def _ci_text(entry: dict, digits: int = 2) -> str:

@@ -8,11 +8,12 @@ probe, scores them (:mod:`probe.analysis.umap.metrics`) and writes ``umap.png``,
 (:func:`load_models`, :func:`resolve_k`, :func:`build_probe_sets`, :func:`study`,
 :func:`report`) are public, for notebooks.
 
-Seeds (issue 14, ``studies/u1-umap-seeds.md``): every training seed found (or the ones
-asked for) is embedded, each with ``umap_seeds`` UMAP/k-means seeds; metrics.json holds every
+Seeds (issue 14, ``studies/u1-umap-seeds/preregistration.md``): every training seed found (or the
+ones asked for) is embedded, each with ``umap_seeds`` UMAP/k-means seeds; metrics.json holds every
 cell, the mean ± sd per method (:mod:`probe.analysis.umap.seeds`) and the paired difference to the
 reference method with its 95 % t interval. The figures show one cell: each method's lowest
-training seed and the first UMAP seed.
+training seed and the first UMAP seed. Study U1's verdict is not computed here: its rule is
+``studies/u1-umap-seeds/rule.py``, and ``studies/u1-umap-seeds/read.py`` reads metrics.json by it.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ from pathlib import Path
 from typing import Callable
 
 from models import TRAINED_METHODS
-from probe.data import datasets
 from probe.analysis.umap import metrics as probe_metrics
 from probe.analysis.umap import probe_sets
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data import datasets
 from probe.envs.maze import Maze
 
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
@@ -115,8 +116,8 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     encoder copies the architecture of the first encoder run (:func:`probe.analysis.embed.random_config`);
     ``env``/``dataset`` only word the training hints.
     """
-    from probe.config import defaults as config
     from probe.analysis.embed import random_config
+    from probe.config import defaults as config
     from probe.training.runs import find_runs, load_method, random_encoder
 
     root = Path(out) / ref.name
@@ -280,7 +281,7 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
                 suptitle=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY, saturated=SATURATED)
     write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
-                         title=title, caption=caption)
+                         title=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY)
     return png, rrd
 
 
@@ -359,6 +360,7 @@ def seed_summary(result: dict, methods: list[str], reference: str | None) -> dic
     """``{"summary": {probe: {method: mean ± sd per metric}}, "paired": {probe: {method: reference − method}}}``
     from a :func:`seeded_study`'s cells (:mod:`probe.analysis.umap.seeds`)."""
     from probe.analysis.umap import seeds as umap_seeds
+    from probe.stats.verdicts import reference_reading
 
     keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
     summary, pairs = {}, {}
@@ -372,7 +374,7 @@ def seed_summary(result: dict, methods: list[str], reference: str | None) -> dic
                     continue
                 diff = umap_seeds.paired(summary[probe][reference], summary[probe][m], keys)
                 for entry in diff.values():
-                    entry["verdict"] = umap_seeds.verdict(entry)
+                    entry["verdict"] = reference_reading(entry["ci95"])
                 pairs[probe][m] = diff
     return {"summary": summary, "paired": pairs}
 
@@ -455,32 +457,21 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
         entry["cells"] = {p: {str(s): {str(u): v for u, v in by_u.items()}
                               for s, by_u in result["cells"][(p, m)].items()} for p in result["probes"]}
     record["summary"], record["paired"] = stats["summary"], stats["paired"]
-    record["study_verdict"] = umap_seeds_verdict(stats, reference)
     record["wall_s"] = round(time.perf_counter() - start, 2)
     pio.write_json_atomic(dest / "metrics.json", record)
     return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
             "rows": table_rows(models, result),
-            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result,
-            "study_verdict": record["study_verdict"]}
-
-
-def umap_seeds_verdict(stats: dict, reference: str | None) -> dict | None:
-    """U1's verdict on the dataset probe (:func:`probe.analysis.umap.seeds.study_verdict`), None where it does not apply."""
-    from probe.analysis.umap import seeds as umap_seeds
-
-    probe = umap_seeds.STUDY_PROBE
-    if reference is None or probe not in stats["summary"] or probe not in stats["paired"]:
-        return None
-    return umap_seeds.study_verdict(stats["summary"][probe], stats["paired"][probe], reference)
+            "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
 
 
 def seed_rules() -> dict:
-    """The aggregation rules over seeds (pre-registered, ``studies/u1-umap-seeds.md``)."""
+    """The aggregation rules over seeds (pre-registered, ``studies/u1-umap-seeds/preregistration.md``)."""
     from probe.analysis.umap import seeds as umap_seeds
+    from probe.stats.intervals import CONFIDENCE
 
     return {"aggregation": "per (method, probe, training seed) the mean over UMAP seeds; mean and sd (ddof 1) over "
                            "training seeds of those; sd_cells over every cell",
-            "paired": f"reference minus method per training seed, two-sided {umap_seeds.CONFIDENCE:.0%} Student t "
+            "paired": f"reference minus method per training seed, two-sided {CONFIDENCE:.0%} Student t "
                       "interval (scipy.stats.t, n - 1 df)",
             "verdict": "reference better: lower bound > 0; other better: upper bound < 0; else not shown",
             "study_primary": umap_seeds.STUDY_PRIMARY,

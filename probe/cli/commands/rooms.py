@@ -3,13 +3,13 @@
 Parses the options, calls :func:`probe.analysis.rooms.study.run_rooms` and prints what it wrote and the
 table: per arm the mean and 95 % t interval over seeds of the training-room and held-out
 success, rooms solved, the oracle-subgoal test and the invariance probe; the floors; the paired
-differences; the pre-registered verdicts (``studies/r1-rooms.md``).
+differences. Study R1's reading of them is its reader's (``studies/r1-rooms/read.py``).
 """
 
 from __future__ import annotations
 
-from probe.config import defaults as config
 from probe.cli.commands._common import device, int_at_least, parse_list, positive_int, print_table, seed, writable_dir
+from probe.config import defaults as config
 
 NAME = "rooms"
 HELP = "train HIQL and HIQL+CARL in the training rooms, evaluate zero-shot in every room; print rooms solved"
@@ -35,9 +35,9 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
-    """Run every seed and arm; print the written paths, the table and the verdicts."""
-    from probe.core.errors import ProbeError
+    """Run every seed and arm; print the written paths and the table."""
     from probe.analysis.rooms.study import run_rooms
+    from probe.core.errors import ProbeError
     from probe.experiments.sweep_spec import parse_seeds
 
     if args.seed is not None and args.seeds:
@@ -51,6 +51,4 @@ def run(args) -> int:
     print(f"\nheld-out rooms, mean [95 % t interval] over {len(seeds)} seed(s):")
     rows = out["rows"]
     print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
-    for pair, text in out["verdicts"].items():
-        print(f"verdict {pair}: {text}")
     return 0

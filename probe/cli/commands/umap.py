@@ -1,14 +1,22 @@
 """``probe umap``: the paper's cluster figure (Q3) as a PNG, a rerun recording and numbers.
 
-Parses the options, calls :func:`probe.analysis.umap.study.run_umap` and prints what it wrote and
-the metrics table (``umap.png``, ``umap.rrd``, ``metrics.json`` in ``<out>/<dataset>/umap/``
-or ``--dest``).
+Parses the options, calls :func:`probe.analysis.umap.study.run_umap` and prints what it wrote, the
+metrics table and the mean ± sd rows with the paired intervals (``umap.png``, ``umap.rrd``,
+``metrics.json`` in ``<out>/<dataset>/umap/`` or ``--dest``). A study's verdict is its reader's
+(``studies/u1-umap-seeds/read.py``), not this command's.
 """
 
 from __future__ import annotations
 
-from probe.cli.commands._common import (add_data_options, add_run_options, parse_list, positive_int, print_table, seed,
-                                    writable_dir)
+from probe.cli.commands._common import (
+    add_data_options,
+    add_run_options,
+    parse_list,
+    positive_int,
+    print_table,
+    seed,
+    writable_dir,
+)
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -39,8 +47,8 @@ def configure(p) -> None:
 def run(args) -> int:
     """Run the UMAP study; print the written paths and the metrics table."""
     from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
-    from probe.experiments.sweep_spec import parse_seeds
     from probe.analysis.umap.study import run_umap
+    from probe.experiments.sweep_spec import parse_seeds
 
     out = run_umap(env=args.env, dataset=args.dataset, out=args.out,
                    methods=parse_list(args.methods, "method") if args.methods else None, probe=args.probe,
@@ -54,13 +62,7 @@ def run(args) -> int:
     print()
     print("the drawn cell (each method's lowest training seed, the first UMAP seed):")
     print_table(out["rows"], ["method", "probe", "step", *METRICS, *SEPARATION_METRICS])
-    print(f"\nmean ± sd over training seeds (UMAP seeds averaged within each):")
+    print("\nmean ± sd over training seeds (UMAP seeds averaged within each):")
     rows = out["summary_rows"]
     print_table(rows, list(rows[0]) if rows else [])
-    v = out["study_verdict"]
-    if v is not None:
-        print(f"\nU1 verdict (studies/u1-umap-seeds.md, {v['metric']} on the dataset probe, {v['reference']} minus each): "
-              f"{v['verdict'].upper()}; {v['reference']} better than: {', '.join(v['reference_better_than']) or 'none'}; "
-              f"better than {v['reference']}: {', '.join(v['better_than_reference']) or 'none'}; "
-              f"HDBSCAN ARI above every ablation: {v['hdbscan_ari_above_every_ablation']}")
     return 0

@@ -1,0 +1,53 @@
+"""R1's reading of a rooms summary by its rule (``rule.py``): the table ``probe rooms`` prints, then one
+verdict line per pair.
+
+    .venv/bin/python studies/r1-rooms/read.py [rooms-summary.json]    (default: the committed rooms-summary-both.json)
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import json
+import sys
+from contextlib import redirect_stdout
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def load_rule():
+    """This study's ``rule.py`` as a module (loaded from its path: the study folders are not packages)."""
+    spec = importlib.util.spec_from_file_location("study_r1_rooms_rule", HERE / "rule.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def verdicts(summary: dict) -> dict[str, str]:
+    """``{"<arm> vs <base>": reading}`` of ``summary`` by R1's rule."""
+    return load_rule().study_verdicts(summary)
+
+
+def reading(summary: dict) -> str:
+    """The table of ``summary`` (:func:`probe.analysis.rooms.study.summary_rows`) and the verdict lines."""
+    from probe.analysis.rooms.study import summary_rows
+    from probe.cli.commands._common import print_table
+
+    rows = summary_rows(summary, len(summary["held_out_rooms"]))
+    table = io.StringIO()
+    with redirect_stdout(table):
+        print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
+    lines = [f"R1 verdict {pair}: {text}" for pair, text in verdicts(summary).items()]
+    return table.getvalue() + "\n" + "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    """Print the reading of ``argv[0]`` (default: the committed rooms-summary-both.json)."""
+    path = Path(argv[0]) if argv else HERE / "rooms-summary-both.json"
+    sys.stdout.write(reading(json.loads(path.read_text())))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

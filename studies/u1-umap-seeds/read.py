@@ -1,0 +1,65 @@
+"""U1's reading of a committed metrics.json by its rule (``rule.py``); prints what ``reading.txt`` holds.
+
+    .venv/bin/python studies/u1-umap-seeds/read.py [METRICS.json [REFERENCE]]
+
+METRICS.json defaults to this study's committed one, REFERENCE to carl (the secondary arms' readers,
+``studies/u1-umap-cotrained/read.py`` and ``studies/u1-umap-carl-b1024/read.py``, pass theirs).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def load_rule():
+    """This study's ``rule.py`` as a module (loaded from its path: the study folders are not packages)."""
+    spec = importlib.util.spec_from_file_location("study_u1_umap_seeds_rule", HERE / "rule.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _label(reference: str) -> str:
+    return "CARL" if reference == "carl" else reference  # the committed reading names the main reference so
+
+
+def reading(metrics: dict, reference: str = "carl") -> str:
+    """The reading, line by line: the seeds, each method's primary metric, each paired difference with its
+    interval, and the rule's verdict (or why there is none)."""
+    rule = load_rule()
+    summary, paired = metrics["summary"][rule.PROBE], metrics["paired"][rule.PROBE]
+    lines = [f"seeds {metrics['seeds']}"]
+    for meth, e in summary.items():
+        lines.append(f"{meth:20s} kmeans_ari {e['kmeans_ari']['mean']:.3f} ± {e['kmeans_ari']['sd'] or 0:.3f} per seed "
+                     f"{ {k: round(v, 3) for k, v in e['kmeans_ari']['per_seed'].items()} }  hdbscan_ari "
+                     f"{e['hdbscan_ari']['mean']:.3f}  kmeans_nmi {e['kmeans_nmi']['mean']:.3f}")
+    ablations = rule.ablations_of(reference)
+    for meth in [a for a in ablations if a in paired] + [x for x in paired if x not in ablations]:
+        d = paired[meth]["kmeans_ari"]
+        lines.append(f"{reference} - {meth:20s} {d['mean']:+.3f} CI {[round(x, 3) for x in d['ci95']]} diffs "
+                     f"{ {k: round(v, 3) for k, v in d['diffs'].items()} } -> {d['verdict']}")
+    v = rule.study_verdict(summary, paired, reference)
+    if v is None:
+        lines.append(f"no verdict: {reference} or one of {ablations} is missing, or too few seeds")
+    else:
+        who = _label(reference)
+        lines.append(f"{who} beats: {v['reference_better_than']} | ablation beats CARL: {v['better_than_reference']} "
+                     f"| {who} hdbscan above every ablation: {v['hdbscan_ari_above_every_ablation']} "
+                     f"| verdict: {v['verdict'].upper()}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    """Print the reading of ``argv[0]`` (default: the committed metrics.json) with reference ``argv[1]``."""
+    path = Path(argv[0]) if argv else HERE / "metrics.json"
+    sys.stdout.write(reading(json.loads(path.read_text()), argv[1] if len(argv) > 1 else "carl"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

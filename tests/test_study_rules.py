@@ -1,0 +1,162 @@
+"""Each study's decision rule (studies/<id>/rule.py) on synthetic inputs, and each reader against its
+committed reading, byte for byte. No test here asserts what a study found: a new result changes the
+committed reading and its reader's output together."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+from probe.analysis.umap import seeds as umap_seeds
+
+STUDIES = Path(__file__).resolve().parents[1] / "studies"
+
+
+def study_module(study: str, name: str):
+    """``studies/<study>/<name>.py`` as a module, loaded from its path."""
+    path = STUDIES / study / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"test_{study.replace('-', '_')}_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+U1 = study_module("u1-umap-seeds", "rule")
+
+
+def _study(carl: list[float], ablations: dict[str, list[float]], random: list[float],
+           hdbscan: dict[str, float]) -> tuple[dict, dict]:
+    """summary and paired of a planted study: three training seeds, one UMAP seed each."""
+    keys = ("kmeans_ari", "hdbscan_ari")
+    methods = {"carl": carl, **ablations, "random": random}
+    summary = {m: umap_seeds.summarize({s: {0: {"kmeans_ari": v, "hdbscan_ari": hdbscan.get(m, 0.0)}}
+                                        for s, v in enumerate(vals)}, keys) for m, vals in methods.items()}
+    paired = {m: umap_seeds.paired(summary["carl"], summary[m], keys) for m in methods if m != "carl"}
+    return summary, paired
+
+
+GOOD, BAD = [0.90, 0.91, 0.92], [0.10, 0.12, 0.11]
+MIXED = [0.6 - 0.3, 0.6 + 0.3, 0.6 - 0.1]  # carl 0.6: diffs +0.3, -0.3, +0.1 -> interval covers 0
+ABL = U1.ABLATIONS
+LOW_H = {"carl": 0.8, **{a: 0.2 for a in ABL}}
+
+
+def test_u1_rule_every_branch():
+    """Every branch of U1's rule on planted k-means ARIs (diffs with sd 0.01 over 3 seeds are decided;
+    diffs of +0.3, -0.3, +0.1 are not)."""
+    v = U1.study_verdict(*_study(GOOD, {a: BAD for a in ABL}, BAD, LOW_H))
+    assert v["verdict"] == "supported" and v["reference_better_than"] == list(ABL)
+    # the same ARIs, but an ablation's HDBSCAN ARI above CARL's: not "supported" in full
+    v = U1.study_verdict(*_study(GOOD, {a: BAD for a in ABL}, BAD, dict(LOW_H, **{ABL[0]: 0.9})))
+    assert v["verdict"] == "partly supported" and not v["hdbscan_ari_above_every_ablation"]
+    v = U1.study_verdict(*_study([0.6] * 3, {ABL[0]: [0.1, 0.11, 0.12], ABL[1]: MIXED, ABL[2]: MIXED}, BAD, LOW_H))
+    assert v["verdict"] == "partly supported" and v["reference_better_than"] == [ABL[0]]
+    v = U1.study_verdict(*_study([0.6] * 3, {a: MIXED for a in ABL}, BAD, LOW_H))
+    assert v["verdict"] == "not supported" and v["per_method"][ABL[0]] == "not shown"
+    v = U1.study_verdict(*_study(BAD, {ABL[0]: GOOD, ABL[1]: BAD, ABL[2]: BAD}, BAD, LOW_H))
+    assert v["verdict"] == "contradicted" and v["better_than_reference"] == [ABL[0]]
+    # a missing ablation, or one training seed (no interval): no verdict
+    assert U1.study_verdict(*_study(GOOD, {a: BAD for a in ABL[:2]}, BAD, LOW_H)) is None
+    assert U1.study_verdict(*_study(GOOD[:1], {a: BAD[:1] for a in ABL}, BAD[:1], LOW_H)) is None
+    summary, paired = _study(GOOD, {a: BAD for a in ABL}, BAD, LOW_H)
+    assert U1.verdict_of({"summary": {"dataset": summary}, "paired": {"dataset": paired}})["verdict"] == "supported"
+    assert U1.verdict_of({"summary": {"fixed": summary}, "paired": {"fixed": paired}}) is None
+
+
+def test_u1_secondary_arms_use_the_rule_with_their_reference():
+    """The co-trained arm: hiql+carl against the three hiql+<ablation> agents; batch 1024: carl-b1024
+    against the plain ablations."""
+    summary, paired = _study(GOOD, {a: BAD for a in ABL}, BAD, LOW_H)
+    def rename(d: dict, ref: str) -> dict:
+        prefix = "hiql+" if ref == "hiql+carl" else ""
+        return {(ref if m == "carl" else m if m == "random" else prefix + m): e for m, e in d.items()}
+
+    cot = study_module("u1-umap-cotrained", "rule")
+    v = cot.study_verdict(rename(summary, "hiql+carl"), rename(paired, "hiql+carl"))
+    assert v["verdict"] == "supported" and v["reference_better_than"] == ["hiql+" + a for a in ABL]
+    b1024 = study_module("u1-umap-carl-b1024", "rule")
+    v = b1024.study_verdict(rename(summary, "carl-b1024"), rename(paired, "carl-b1024"))
+    assert v["verdict"] == "supported" and v["reference"] == "carl-b1024"
+    assert b1024.study_verdict(summary, paired) is None  # carl-b1024 not among the methods
+
+
+@pytest.mark.parametrize("folder, reader, reference", [
+    ("u1-umap-seeds", "u1-umap-seeds", "carl"),
+    ("u1-umap-cotrained", "u1-umap-cotrained", None),
+    ("u1-umap-carl-b1024/partial", "u1-umap-carl-b1024", None)])
+def test_u1_readers_reproduce_the_committed_readings(folder, reader, reference):
+    """Each U1 reader prints its committed reading.txt byte for byte from the committed metrics.json."""
+    metrics = json.loads((STUDIES / folder / "metrics.json").read_text())
+    module = study_module(reader, "read")
+    text = module.reading(metrics, reference) if reference else module.reading(metrics)
+    assert text == (STUDIES / folder / "reading.txt").read_text()
+
+
+def _rooms_summary(diff_ci, arm_ci, solved, base_mean=0.2, floors=(0.4, 0.2)):
+    """A rooms-summary record with one pair hiql+carl − hiql and four held-out rooms."""
+    return {"held_out_rooms": [1, 2, 3, 4],
+            "arms": {"hiql": {"held_out_success": {"mean": base_mean, "ci95": [0.1, 0.3]},
+                              "held_out_solved": {"mean": 0}},
+                     "hiql+carl": {"held_out_success": {"mean": 0.8, "ci95": arm_ci},
+                                   "held_out_solved": {"mean": solved}}},
+            "floors": {f"floor{i}": {"mean": v} for i, v in enumerate(floors)},
+            "paired": {"hiql+carl - hiql": {"held_out_success": {"ci95": diff_ci}}}}
+
+
+def test_r1_rule_every_branch():
+    """R1's reading: above 0 and above the best floor with 3.5 of 4 rooms solved; above 0 otherwise; covering
+    0 and the paper's effect (1 − 0.2 = 0.8); covering 0 only; no interval."""
+    rule = study_module("r1-rooms", "rule")
+
+    def read(summary: dict) -> str:
+        return rule.study_verdicts(summary)["hiql+carl vs hiql"]
+
+    assert read(_rooms_summary([0.5, 0.7], [0.7, 0.9], 3.5)) == "reproduced"
+    assert read(_rooms_summary([0.5, 0.7], [0.7, 0.9], 3.4)).startswith("CARL helps, below the paper")
+    assert read(_rooms_summary([0.5, 0.7], [0.3, 0.9], 4)).startswith("CARL helps, below the paper")  # not above 0.4
+    assert read(_rooms_summary([-0.1, 0.9], [0.3, 0.9], 0)).startswith("not reproduced (uninformative")
+    assert read(_rooms_summary([-0.1, 0.3], [0.3, 0.9], 0)) == "not reproduced"
+    assert read(_rooms_summary([-0.5, -0.1], [0.3, 0.9], 0)) == "not reproduced"
+    assert read(_rooms_summary(None, None, 0)) == "too few seeds"
+    assert rule.PAPER_SOLVED_FRACTION == 0.875
+
+
+@pytest.mark.parametrize("name", ["rooms-summary.json", "rooms-summary-phi.json", "rooms-summary-both.json"])
+def test_r1_reader_reproduces_the_committed_verdicts(name):
+    """The committed summaries still hold the verdicts `probe rooms` wrote before the rule moved to the study:
+    the reader's rule gives the same ones, and its table and verdict lines are those of rooms-stdout.txt."""
+    summary = json.loads((STUDIES / "r1-rooms" / name).read_text())
+    read = study_module("r1-rooms", "read")
+    assert read.verdicts(summary) == summary["verdicts"]
+    if name == "rooms-summary-both.json":
+        stdout = (STUDIES / "r1-rooms" / "rooms-stdout.txt").read_text().splitlines()
+        table = [line for line in read.reading(summary).splitlines() if line and not line.startswith("R1 verdict")]
+        assert all(line in stdout for line in table)
+        assert [f"verdict {p}: {t}" for p, t in read.verdicts(summary).items()] == [
+            line for line in stdout if line.startswith("verdict ")]
+
+
+def test_s_rules():
+    """The S studies' rule: the paired t interval against 0 and the spec's paper effect."""
+    for study in ("s1-hgcbc-carl", "s2-hiql100-carl", "s3-imbalance75"):
+        rule = study_module(study, "rule")
+        assert rule.paper_effect({"a": (13.6, 1.8), "b": (0.0, 0.0)}, "a", "b") == 13.6
+        assert rule.paper_effect({"a": (13.6, 1.8)}, "a", "b") is None
+        assert rule.verdict([1.0, 5.0], 13.6, "a", "b").startswith("a better than b")
+        assert rule.verdict([-1.0, 15.0], 13.6, "a", "b").startswith("uninformative")
+        assert rule.verdict([-1.0, 5.0], 13.6, "a", "b").startswith("no effect of the paper's size")
+        assert rule.verdict([2.0, 2.0], 13.6, "a", "b").startswith("degenerate")
+
+
+@pytest.mark.parametrize("study", ["s1-hgcbc-carl", "s2-hiql100-carl"])
+def test_s_readers_reproduce_the_committed_readings(study):
+    """Each S reader prints its committed reading.txt from the committed report.json, and the rule's verdict
+    is the one `probe report` wrote there."""
+    report = json.loads((STUDIES / study / "report.json").read_text())
+    read = study_module(study, "read")
+    assert read.reading(report) == (STUDIES / study / "reading.txt").read_text()
+    d = report["difference"]
+    assert study_module(study, "rule").verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"]) == d["verdict"]
