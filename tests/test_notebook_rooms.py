@@ -24,6 +24,7 @@ def test_notebook_runs_top_to_bottom(tmp_path, monkeypatch):
     text, images = execute(NOTEBOOK, monkeypatch)
     summary = json.loads((STUDY / "rooms-summary-both.json").read_text())
     assert "greedy         held-out success per seed [0.4, 0.4, 0.4, 0.4, 0.4]" in text
+    # R1's reading by its reader; the committed summary still holds the verdicts probe rooms wrote then
     for pair, verdict in summary["verdicts"].items():
         assert f"R1 verdict {pair}: {verdict}" in text
     assert "floor: greedy" in text and "hiql+carl-phi - hiql-phi" in text

@@ -22,24 +22,17 @@ def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkey
     monkeypatch.setenv("PROBE_UMAP_NOTEBOOK_OUT", str(tmp_path / "out"))
     text, images = execute(NOTEBOOK, monkeypatch)
     assert "silhouette_embedding" in text and "highest silhouette_embedding" in text
-    # section 5: this run's separation metrics, then study U1's committed result read by the library's rule
+    # section 5: this run's separation metrics, then study U1's committed results, each read by its study's reader
+    # (what the readers print is checked against the committed readings in tests/test_study_rules.py)
     assert "kmeans_ari" in text and "hdbscan_ari" in text
-    assert "U1 verdict: CONTRADICTED" in text and "carl minus it:" in text
-    # the secondary arms: each committed result read by the same rule, or a plain "not run yet"
-    import json
-
-    from probe.analysis.umap import seeds as umap_seeds
-
-    for label, folder, reference in (("co-trained", "u1-umap-cotrained", "hiql+carl"),
-                                     ("batch 1024", "u1-umap-carl-b1024", "carl-b1024")):
-        path = NOTEBOOK.parents[1] / "studies" / folder / "metrics.json"
+    studies = NOTEBOOK.parents[1] / "studies"
+    assert (studies / "u1-umap-seeds" / "reading.txt").read_text() in text
+    for label, folder in (("co-trained", "u1-umap-cotrained"), ("batch 1024", "u1-umap-carl-b1024")):
+        path = studies / folder / "metrics.json"
         if not path.exists() and (path.parent / "partial" / "metrics.json").exists():
             path = path.parent / "partial" / "metrics.json"
         if path.exists():
-            result = json.loads(path.read_text())
-            v = umap_seeds.study_verdict(result["summary"]["dataset"], result["paired"]["dataset"], reference)
-            expected = v["verdict"].upper() if v else "none (an ablation or a seed is missing)"
-            assert f"U1 {label} verdict: {expected}" in text and f"{reference} minus it:" in text
+            assert f"U1 {label} (" in text and (path.parent / "reading.txt").read_text() in text
         else:
             assert f"U1 {label}: not run yet" in text
     assert (tmp_path / "out" / "umap.png").exists()

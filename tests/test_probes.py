@@ -60,7 +60,8 @@ def test_path_free_blocks_walls_and_keeps_clearance():
     ok = ROOM.path_free(starts, np.array([8.0, 0.0]), PATH_STEP_FRAC, CLEARANCE_FRAC)
     # through the wall; a row above it; 0.1 above the wall's top edge (5.0) < clearance 0.2; 0.5 above; off the map
     assert ok.tolist() == [False, True, False, True, False]
-    assert ROOM.path_free(np.array([[0.0, 0.0]]), np.array([0.0, 0.0]), PATH_STEP_FRAC, CLEARANCE_FRAC).tolist() == [True]
+    free = ROOM.path_free(np.array([[0.0, 0.0]]), np.array([0.0, 0.0]), PATH_STEP_FRAC, CLEARANCE_FRAC)
+    assert free.tolist() == [True]
 
 
 def test_direction_of_angles():
@@ -229,7 +230,8 @@ def test_angle_and_length_thresholds_are_the_recorded_ones():
     """The dataset probe applies the recorded 15° and 0.5 x median, not other values: 14.9° in, 15.1° out,
     and a pair at 0.49 of the median dropped while 0.51 is kept (hand-built two-length dataset)."""
     rules = probe_sets.rules()
-    assert rules["dataset_probe"]["max_angle_deg"] == 15.0 and rules["dataset_probe"]["min_length_frac_of_median"] == 0.5
+    assert rules["dataset_probe"]["max_angle_deg"] == 15.0
+    assert rules["dataset_probe"]["min_length_frac_of_median"] == 0.5
     delta = np.array([[np.cos(np.deg2rad(a)), np.sin(np.deg2rad(a))] for a in (14.9, 15.1, 90 - 14.9, 90 + 15.1)])
     assert probe_sets.direction_of(delta).tolist() == [1, -1, 0, -1]
     # east runs moving 1.0 per window (the median) and one at 0.49, one at 0.51 of it: k = 1

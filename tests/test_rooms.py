@@ -161,7 +161,9 @@ def test_rooms_figure_per_room_means():
     """The figure's per-room grid is the mean over seeds of each arm's success in each room (hand-computed)."""
     from viz.rooms_plot import _floor_lines, per_room_means
 
-    rec = lambda a, b: {"arms": {"x": {"rooms": [{"room": 0, "success": a}, {"room": 1, "success": b}]}}}
+    def rec(a, b):
+        return {"arms": {"x": {"rooms": [{"room": 0, "success": a}, {"room": 1, "success": b}]}}}
+
     rooms_ids, grid = per_room_means({0: rec(1.0, 0.2), 1: rec(0.6, 0.4)}, ["x"])
     assert rooms_ids == [0, 1] and np.allclose(grid, [[0.8, 0.3]])
     floors = {"greedy": {"mean": 0.4}, "constant +x": {"mean": 0.2}, "constant -x": {"mean": 0.0},

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-from probe.experiments import report
-from probe.stats import verdicts
 from probe.core.errors import ProbeError
-from probe.training.runs import load_checkpoint
+from probe.experiments import report
 from probe.experiments.sweep_spec import load_spec, parse_seeds
+from probe.stats import verdicts
+from probe.training.runs import load_checkpoint
 
 DATASET = "pointmaze-medium-navigate-v0"
 
@@ -128,7 +128,8 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     for seed, (x, y) in enumerate(zip(a, b)):
         _write_trial(tmp_path, "carl", seed, {100: x / 2, 200: x})
         _write_trial(tmp_path, "base", seed, {100: y / 2, 200: y})
-    rep = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), {"carl": (30.0, 5.0), "base": (0.0, 1.0)})
+    rep = report.build_report(report.find_trials([tmp_path]), ("carl", "base"),
+                              {"carl": (30.0, 5.0), "base": (0.0, 1.0)})
     # per-arm mean and t interval, by hand: mean ± t_{0.975, n-1} · sd / sqrt(n)
     t3 = 3.182446305284263  # Student t 0.975 quantile, 3 degrees of freedom
     xs = [100 * v for v in a]

@@ -116,7 +116,8 @@ def test_missing_method_warns_with_the_command(tiny_pointmaze, tiny_runs, tmp_pa
     assert list(m["methods"]) == ["carl", "random"] and list(m["methods"]["carl"]["probes"]) == ["fixed"]
     assert len(m["warnings"]) == 3
     rec = read_umap_recording(dest / "umap.rrd")
-    assert {k for k in rec if k.startswith("/umap/") and "n_points" in rec[k]} == {"/umap/fixed/carl", "/umap/fixed/random"}
+    drawn = {k for k in rec if k.startswith("/umap/") and "n_points" in rec[k]}
+    assert drawn == {"/umap/fixed/carl", "/umap/fixed/random"}
 
 
 def test_no_runs_is_a_clear_error(tiny_pointmaze, tmp_path, capsys):
@@ -155,8 +156,8 @@ def test_accepts_co_trained_agent_runs(tiny_pointmaze, tiny_runs, tmp_path, caps
     """A `probe train` run (HIQL+CARL) is embedded with its subgoal representation beside an encoder run."""
     runs = tmp_path / "runs"
     shutil.copytree(tiny_runs / "pointmaze-medium-navigate-v0" / "carl", runs / "pointmaze-medium-navigate-v0" / "carl")
-    assert main(["train", "--agent", "hiql+carl", "--dataset", str(tiny_pointmaze), "--steps", "5", "--batch-size", "16",
-                 "--out", str(runs), "--no-progress"]) == 0
+    assert main(["train", "--agent", "hiql+carl", "--dataset", str(tiny_pointmaze), "--steps", "5",
+                 "--batch-size", "16", "--out", str(runs), "--no-progress"]) == 0
     base = ["umap", "--dataset", str(tiny_pointmaze), "--out", str(runs), "--probe", "dataset", "--per-direction", "20",
             "--dest", str(tmp_path / "umap"), "--no-progress", "--methods", "carl,hiql+carl,hgcbc"]
     assert main(base) == 2  # the agent's k (25) differs from the encoder run's (10)

@@ -63,7 +63,8 @@ def test_aggregates_every_seed_found(tiny_pointmaze, two_seed_runs, tmp_path, ca
     out = capsys.readouterr().out
     assert rc == 0 and "mean ± sd over training seeds" in out
     m = json.loads((dest / "metrics.json").read_text())
-    assert m["seeds"]["run_seeds"] == [0, 1] and m["seeds"]["umap_seeds"] == [0, 1] and m["seeds"]["reference"] == "carl"
+    seeds = m["seeds"]
+    assert seeds["run_seeds"] == [0, 1] and seeds["umap_seeds"] == [0, 1] and seeds["reference"] == "carl"
     for method in ("carl", "single-action-idm", "random"):
         cells = m["methods"][method]["cells"]["dataset"]
         assert set(cells) == {"0", "1"} and all(set(c) == {"0", "1"} for c in cells.values())

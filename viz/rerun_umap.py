@@ -38,8 +38,8 @@ def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title:
     for probe in probes:
         for method in methods:
             m = (panels.get((probe, method)) or {}).get("metrics") or {}
-            lines.append(f"| {probe} | {method} | " + " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in keys)
-                         + " |")
+            cells = " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in keys)
+            lines.append(f"| {probe} | {method} | {cells} |")
     return "\n".join(lines)
 
 
@@ -63,8 +63,8 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
 
     path = Path(path)
     with atomic_recording(path, application_id) as rec:
-        rec.log("/", rr.AnnotationContext([rr.AnnotationInfo(id=i, label=d, color=colors[i]) for i, d in enumerate(directions)]),
-                static=True)
+        classes = [rr.AnnotationInfo(id=i, label=d, color=colors[i]) for i, d in enumerate(directions)]
+        rec.log("/", rr.AnnotationContext(classes), static=True)
         rec.log("legend", rr.Points2D([[2.0 * i, 0.0] for i in range(len(directions))], radii=0.3,
                                       class_ids=np.arange(len(directions)), labels=list(directions), show_labels=True),
                 static=True)
@@ -81,7 +81,8 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
                 labels = np.asarray(panel["labels"], dtype=np.uint16)
                 start = np.asarray(panel["start_xy"], dtype=np.float64)
                 ent = entity_path(probe, method)
-                extras = dict(segment=np.asarray(panel["segment"], dtype=np.int64), start_x=start[:, 0], start_y=start[:, 1],
+                extras = dict(segment=np.asarray(panel["segment"], dtype=np.int64), start_x=start[:, 0],
+                              start_y=start[:, 1],
                               direction=[directions[i] for i in labels], umap_y=-xy[:, 1])
                 metrics = {f"metric_{k}": float(v) for k, v in (panel.get("metrics") or {}).items() if v is not None}
                 span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
@@ -107,7 +108,8 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
             contents.append(rrb.Spatial2DView(origin="figure", name="umap.png"))
         if not contents:
             contents = [rrb.TextDocumentView(origin="about", name="metrics and abbreviations")]
-        rec.send_blueprint(rrb.Blueprint(rrb.Tabs(*contents) if len(contents) > 1 else contents[0], collapse_panels=True))
+        root = rrb.Tabs(*contents) if len(contents) > 1 else contents[0]
+        rec.send_blueprint(rrb.Blueprint(root, collapse_panels=True))
     return path
 
 

@@ -50,7 +50,8 @@ def invariance(embed, world: rooms_world.Rooms, room_ids: list[int]) -> dict:
     for r, q in itertools.combinations(room_ids, 2):
         same.append(float((emb[r] * emb[q]).sum(1).mean()))
         chance.append(float((emb[r] * emb[q][perm]).sum(1).mean()))
-    return {"mean_cos": float(np.mean(same)) if same else None, "chance_cos": float(np.mean(chance)) if chance else None,
+    return {"mean_cos": float(np.mean(same)) if same else None,
+            "chance_cos": float(np.mean(chance)) if chance else None,
             "pairs": int(len(s)), "room_pairs": len(same)}
 
 

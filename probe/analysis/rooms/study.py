@@ -5,8 +5,10 @@ arm (resumable), and measures every room's success, the floors (:func:`probe.env
 the invariance probe and the oracle-subgoal test (:mod:`probe.analysis.rooms.probes`); it writes
 ``rooms-seed<S>.json`` per seed, ``rooms-summary.json`` with, per arm, the mean and a
 two-sided 95 % Student t interval over seeds and the paired difference of each
-``+carl`` arm to its plain one (:mod:`probe.stats`), and ``rooms-summary.png`` (:func:`viz.rooms_plot.write_rooms_figure`: success against the floors, per room). Study R1's
-reading of these numbers is the study's (``studies/r1-rooms/rule.py``, printed by ``studies/r1-rooms/read.py``).
+``+carl`` arm to its plain one (:mod:`probe.stats`), and ``rooms-summary.png``
+(:func:`viz.rooms_plot.write_rooms_figure`: success against the floors, per room). Study R1's
+reading of these numbers is the study's (``studies/r1-rooms/rule.py``, printed by
+``studies/r1-rooms/read.py``).
 """
 
 from __future__ import annotations
@@ -203,14 +205,16 @@ def _ci_text(entry: dict, digits: int = 2) -> str:
 
 
 def summary_rows(summary: dict, n_held: int) -> list[dict]:
-    """Rows for the printed table: each arm's measures (mean [95 % CI]), then each floor, then each paired difference."""
+    """Rows for the printed table: each arm's measures (mean [95 % CI]), then each floor, then each paired
+    difference."""
     rows = []
     for arm, m in summary["arms"].items():
         rows.append({"arm": arm, "seeds": m["held_out_success"]["n"], "train_success": _ci_text(m["train_success"]),
                      "held_out_success": _ci_text(m["held_out_success"]),
                      f"held_out_solved (of {n_held})": _ci_text(m["held_out_solved"], 1),
                      "oracle_subgoal_success": _ci_text(m["oracle_held_out_success"]),
-                     "invariance_cos": _ci_text(m["invariance_cos"], 3), "chance_cos": _ci_text(m["invariance_chance"], 3)})
+                     "invariance_cos": _ci_text(m["invariance_cos"], 3),
+                     "chance_cos": _ci_text(m["invariance_chance"], 3)})
     for f, v in summary["floors"].items():
         rows.append({"arm": f"floor: {f}", "seeds": v["n"], "held_out_success": _ci_text(v)})
     for pair, d in summary["paired"].items():

@@ -83,7 +83,8 @@ def knn_vote_accuracy(emb: np.ndarray, labels: np.ndarray, k: int = KNN_K, allow
     for lo in range(0, n, 1024):
         sim = z[lo:lo + 1024] @ z.T
         rows = np.arange(lo, min(lo + 1024, n))
-        mask = np.ones_like(sim, dtype=bool) if allowed is None else np.asarray(allowed[lo:lo + 1024], dtype=bool).copy()
+        mask = (np.ones_like(sim, dtype=bool) if allowed is None
+                else np.asarray(allowed[lo:lo + 1024], dtype=bool).copy())
         mask[np.arange(len(rows)), rows] = False
         sim = np.where(mask, sim, -np.inf)
         kk = min(k, n - 1)

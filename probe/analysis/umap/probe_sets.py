@@ -129,7 +129,8 @@ def _balance(per_dir: list[np.ndarray], per_direction: int) -> tuple[int, list[s
         short = ", ".join(f"{d} {c}" for d, c in zip(DIRECTIONS, counts) if c < per_direction)
         warnings.append(f"only {n} pairs per direction (asked {per_direction}; candidates: {short})")
     if n == 0:
-        raise ProbeError(f"no candidate pairs for some direction ({', '.join(f'{d} {c}' for d, c in zip(DIRECTIONS, counts))})")
+        found = ", ".join(f"{d} {c}" for d, c in zip(DIRECTIONS, counts))
+        raise ProbeError(f"no candidate pairs for some direction ({found})")
     return n, warnings
 
 

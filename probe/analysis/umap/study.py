@@ -72,7 +72,8 @@ def select_runs(runs: dict[str, list[Path]], methods: list[str], run_seed: int |
             if match:
                 chosen[method] = match[0]
             continue
-        chosen[method] = sorted(dirs, key=lambda d: int(d.name.removeprefix("seed")) if d.name[4:].isdigit() else 1 << 30)[0]
+        chosen[method] = sorted(dirs, key=lambda d: int(d.name.removeprefix("seed")) if d.name[4:].isdigit()
+                                else 1 << 30)[0]
     return chosen
 
 
@@ -131,7 +132,8 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     models = {m: load_method(chosen[m]) for m in methods if m != "random" and m in chosen}
     if not models:
         seed_note = f" with seed {run_seed}" if run_seed is not None else ""
-        raise ProbeError(f"no runs{seed_note} of {', '.join(m for m in methods if m != 'random') or 'any trained method'} "
+        named = ", ".join(m for m in methods if m != "random") or "any trained method"
+        raise ProbeError(f"no runs{seed_note} of {named} "
                          f"under {root} (found: {', '.join(sorted(runs))})")
     encoder_cfgs = [cfg for _m, cfg in models.values() if not cfg.get("agent")]
     ref_cfg = encoder_cfgs[0] if encoder_cfgs else next(iter(models.values()))[1]
@@ -260,7 +262,8 @@ def figure_title(ref: datasets.DatasetRef, models: dict[str, tuple], k: int, ste
             f"{'/'.join(str(b) for b in batches) or '-'} · training steps: {per}")
 
 
-def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict, k: int) -> tuple[Path, Path]:
+def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict,
+                  k: int) -> tuple[Path, Path]:
     """``umap.png`` (a panel per method and probe) and ``umap.rrd`` (the same points) in ``dest``."""
     from probe.analysis.umap import seeds as umap_seeds
     from viz.figures import umap_figure
@@ -438,7 +441,8 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
             if m in per_seed[s][1]:
                 chosen.setdefault(m, per_seed[s][1][m])
     models = {m: models[m] for m in method_order}
-    k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
+    k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e
+                   for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
     log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP seeds {seed}..{seed + umap_seeds - 1}")
     result = seeded_study(ref, per_seed, probe_names(probe), per_direction, seed, k, umap_seeds, device, progress)
     for w in probe_warnings(result):

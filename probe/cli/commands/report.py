@@ -10,11 +10,13 @@ HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-p
 
 def configure(p) -> None:
     """Options of ``probe report``."""
-    p.add_argument("dirs", nargs="+", metavar="DIR", help="directories holding trials (run directories or their copies)")
+    p.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="directories holding trials (run directories or their copies)")
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="the sweep spec: its compare pair, the paper's numbers and its name as the title")
     p.add_argument("--compare", default=None, metavar="A,B", help="paired difference A − B (default: the spec's)")
-    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: the first DIR)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: the first DIR)")
 
 
 def run(args) -> int:

@@ -21,7 +21,8 @@ def configure(p) -> None:
                    help="5: train in room 0, test in rooms 1-4; 20: train in rooms 0-3, test in 4-19")
     p.add_argument("--agents", default="hiql,hiql+carl", help="comma-separated agents")
     p.add_argument("--steps", type=positive_int, default=None, help=f"gradient steps (default {config.ROOMS['steps']})")
-    p.add_argument("--batch-size", type=int_at_least(2), default=None, help=f"batch size (default {config.ROOMS['batch_size']})")
+    p.add_argument("--batch-size", type=int_at_least(2), default=None,
+                   help=f"batch size (default {config.ROOMS['batch_size']})")
     p.add_argument("--seed", type=seed, default=None, help="one seed of data, weights and sampler (default 0)")
     p.add_argument("--seeds", default=None, metavar="LIST",
                    help="seeds to run and aggregate, e.g. 0-4 (the R1 study: at least 5)")

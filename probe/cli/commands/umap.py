@@ -31,7 +31,8 @@ def configure(p) -> None:
     p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
     p.add_argument("--per-direction", type=positive_int, default=500, help="probe pairs per cardinal direction")
     p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
-    p.add_argument("--run-seed", type=seed, default=None, help="one training seed of the runs to use (default: every seed found)")
+    p.add_argument("--run-seed", type=seed, default=None,
+                   help="one training seed of the runs to use (default: every seed found)")
     p.add_argument("--run-seeds", default=None, metavar="LIST",
                    help="training seeds to aggregate over, e.g. 0-2 or 0,3 (default: every seed found)")
     p.add_argument("--umap-seeds", type=positive_int, default=1,
@@ -39,8 +40,10 @@ def configure(p) -> None:
     p.add_argument("--reference", default=None, metavar="METHOD",
                    help="the method the paired differences start from (default: carl, else the first trained); "
                         "an arm found in the runs directory works too, e.g. carl-b1024")
-    p.add_argument("--k", type=positive_int, default=None, help="probe horizon (default: the runs' k, which must agree)")
-    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir, help="output directory (default: <out>/<dataset>/umap)")
+    p.add_argument("--k", type=positive_int, default=None,
+                   help="probe horizon (default: the runs' k, which must agree)")
+    p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: <out>/<dataset>/umap)")
     add_run_options(p)
 
 
