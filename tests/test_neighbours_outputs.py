@@ -350,13 +350,13 @@ def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
 
 
 def test_random_config_copies_the_runs_architecture():
-    """The random baseline's config: the run's architecture, k, stride and τ over the family defaults;
+    """The random baseline's config: the run's architecture, k, stride and temperature over the family defaults;
     nothing else of the run (its seed, lr, method) and the defaults alone when there is no run."""
     from probe.analysis.embed import random_config
 
-    family = {"k": 100, "stride": 4, "tau": 0.1, "rep_dim": 100, "phi_hidden": (512, 512), "lr": 3e-4}
+    family = {"k": 100, "stride": 4, "temperature": 0.1, "rep_dim": 100, "phi_hidden": (512, 512), "lr": 3e-4}
     run = {"k": 16, "rep_dim": 8, "phi_hidden": [32], "layer_norm": False, "lr": 1.0, "seed": 7, "method": "carl"}
-    assert random_config(family, run) == {"k": 16, "stride": 4, "tau": 0.1, "rep_dim": 8, "phi_hidden": [32],
+    assert random_config(family, run) == {"k": 16, "stride": 4, "temperature": 0.1, "rep_dim": 8, "phi_hidden": [32],
                                           "lr": 3e-4, "layer_norm": False}
     assert random_config(family, None) == family and random_config(family, None) is not family
 

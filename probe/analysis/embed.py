@@ -24,7 +24,7 @@ from probe.core import io as pio
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
 # What the random baseline copies from the trained run beside it (probe umap, probe neighbours).
-ARCHITECTURE_KEYS = ("k", "stride", "tau", "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
+ARCHITECTURE_KEYS = ("k", "stride", "temperature", "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
                      "drop_xy")
 
 
