@@ -32,7 +32,7 @@ from probe.envs.maze import Maze
 
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
 EMBED_BATCH = 4096  # probe pairs per forward pass
-CONFIG_KEYS = ("k", "tau", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
+CONFIG_KEYS = ("k", "temperature", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
 SATURATED = 0.99  # a metric at or above this leaves no room to separate methods
 ABBREVIATIONS = ("ARI: k-means (4 clusters) on φ/‖φ‖ scored against the direction by adjusted Rand index, "
                  "study U1's primary metric (*); HDB ARI: HDBSCAN clusters in the UMAP plane, the same score; "
@@ -53,7 +53,8 @@ def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "po
         return f"probe train {data} --agent {method} --out {out}"
     extra = ""
     if cfg and not cfg.get("agent"):
-        extra = f" --k {cfg['k']} --steps {cfg['steps']} --batch-size {cfg['batch_size']} --tau {cfg['tau']}"
+        extra = (f" --k {cfg['k']} --steps {cfg['steps']} --batch-size {cfg['batch_size']}"
+                 f" --temperature {cfg['temperature']}")
         if not cfg.get("interior", True):
             extra += " --surface"
         extra += f" --seeds {cfg['seed']}"
