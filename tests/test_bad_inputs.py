@@ -40,7 +40,7 @@ TRAIN = ["--agent", "hgcbc", "--steps", "2", "--batch-size", "8", "--no-progress
 # an interrupted run has a checkpoint to resume from within a second.
 FAST = dict(checkpoint_interval=20, eval_interval=20, phi_hidden=(32,), psi_hidden=(32,), head_hidden=(32,),
             rep_dim=8, actor_hidden=(32,), value_hidden=(32,))
-_FAST_MAIN = ("import sys; from probe import config; "
+_FAST_MAIN = ("import sys; from probe.config import defaults as config; "
               "[d.update({k: v for k, v in %r.items() if k in d or k in ('phi_hidden', 'rep_dim')}) "
               "for d in (config.COMMON, config.HIQL_COMMON)]; "
               "from probe.cli.main import main; sys.exit(main(sys.argv[1:]))")

@@ -50,11 +50,11 @@ def test_spawned_workers_inherit_the_rule(tmp_path):
     """train-ablations --jobs workers are spawned: they start with the parent's environment."""
     script = tmp_path / "spawn_check.py"
     script.write_text("import os, multiprocessing as mp\n"
-                      "from probe import cli\n"
+                      "from probe.cli.main import apply_thread_rule\n"
                       "def policy():\n"
                       "    return os.environ.get('OMP_WAIT_POLICY')\n"
                       "if __name__ == '__main__':\n"
-                      "    cli.apply_thread_rule()\n"
+                      "    apply_thread_rule()\n"
                       "    with mp.get_context('spawn').Pool(1) as pool:\n"
                       "        print(pool.apply(policy))\n")
     env = {k: v for k, v in os.environ.items() if k not in THREAD_RULE}
