@@ -4,6 +4,7 @@ import json
 
 import pytest
 import torch
+from support import tiny_method_config
 
 from probe.cli.main import main
 from probe.config import defaults as config
@@ -14,12 +15,8 @@ from probe.training.loop import train_agent, train_method
 from probe.training.runs import LEGACY_KEYS, load_agent, load_checkpoint, load_method, save_checkpoint, upgrade_config
 
 
-def _method_cfg(tiny_pointmaze, steps):
-    cfg = config.config_for("pointmaze")
-    cfg.update(steps=steps, batch_size=32, k=5, seed=2, eval_interval=10, checkpoint_interval=10,
-               phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
-               dataset="tiny", dataset_sha256=pio.sha256_file(tiny_pointmaze))
-    return cfg
+def _method_cfg(dataset_path, steps: int) -> dict:
+    return tiny_method_config(dataset_path, steps, seed=2)
 
 
 def _as_saved_before_the_rename(directory):

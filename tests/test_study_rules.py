@@ -74,24 +74,19 @@ def test_u1_secondary_arms_use_the_rule_with_their_reference():
         prefix = "hiql+" if ref == "hiql+carl" else ""
         return {(ref if m == "carl" else m if m == "random" else prefix + m): e for m, e in d.items()}
 
-    cot = study_module("u1-umap-cotrained", "rule")
-    v = cot.study_verdict(rename(summary, "hiql+carl"), rename(paired, "hiql+carl"))
+    v = U1.study_verdict(rename(summary, "hiql+carl"), rename(paired, "hiql+carl"), "hiql+carl")
     assert v["verdict"] == "supported" and v["reference_better_than"] == ["hiql+" + a for a in ABL]
-    b1024 = study_module("u1-umap-carl-b1024", "rule")
-    v = b1024.study_verdict(rename(summary, "carl-b1024"), rename(paired, "carl-b1024"))
+    v = U1.study_verdict(rename(summary, "carl-b1024"), rename(paired, "carl-b1024"), "carl-b1024")
     assert v["verdict"] == "supported" and v["reference"] == "carl-b1024"
-    assert b1024.study_verdict(summary, paired) is None  # carl-b1024 not among the methods
+    assert U1.study_verdict(summary, paired, "carl-b1024") is None  # carl-b1024 not among the methods
 
 
-@pytest.mark.parametrize("folder, reader, reference", [
-    ("u1-umap-seeds", "u1-umap-seeds", "carl"),
-    ("u1-umap-cotrained", "u1-umap-cotrained", None),
-    ("u1-umap-carl-b1024/partial", "u1-umap-carl-b1024", None)])
-def test_u1_readers_reproduce_the_committed_readings(folder, reader, reference):
-    """Each U1 reader prints its committed reading.txt byte for byte from the committed metrics.json."""
+@pytest.mark.parametrize("folder, reference", [
+    ("u1-umap-seeds", "carl"), ("u1-umap-cotrained", "hiql+carl"), ("u1-umap-carl-b1024/partial", "carl-b1024")])
+def test_u1_reader_reproduces_the_committed_readings(folder, reference):
+    """U1's reader prints each arm's committed reading.txt byte for byte from its committed metrics.json."""
     metrics = json.loads((STUDIES / folder / "metrics.json").read_text())
-    module = study_module(reader, "read")
-    text = module.reading(metrics, reference) if reference else module.reading(metrics)
+    text = study_module("u1-umap-seeds", "read").reading(metrics, reference)
     assert text == (STUDIES / folder / "reading.txt").read_text()
 
 
@@ -139,10 +134,12 @@ def test_r1_reader_reproduces_the_committed_verdicts(name):
             line for line in stdout if line.startswith("verdict ")]
 
 
+TWO_ARM = study_module(".", "two_arm")
+
+
 def test_s_rules():
     """The S studies' rule: the paired t interval against 0 and the spec's paper effect."""
-    for study in ("s1-hgcbc-carl", "s2-hiql100-carl", "s3-imbalance75"):
-        rule = study_module(study, "rule")
+    for rule in (TWO_ARM,):
         assert rule.paper_effect({"a": (13.6, 1.8), "b": (0.0, 0.0)}, "a", "b") == 13.6
         assert rule.paper_effect({"a": (13.6, 1.8)}, "a", "b") is None
         assert rule.verdict([1.0, 5.0], 13.6, "a", "b").startswith("a better than b")
@@ -156,7 +153,6 @@ def test_s_readers_reproduce_the_committed_readings(study):
     """Each S reader prints its committed reading.txt from the committed report.json, and the rule's verdict
     is the one `probe report` wrote there."""
     report = json.loads((STUDIES / study / "report.json").read_text())
-    read = study_module(study, "read")
-    assert read.reading(report) == (STUDIES / study / "reading.txt").read_text()
+    assert TWO_ARM.reading(report, study) == (STUDIES / study / "reading.txt").read_text()
     d = report["difference"]
-    assert study_module(study, "rule").verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"]) == d["verdict"]
+    assert TWO_ARM.verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"]) == d["verdict"]

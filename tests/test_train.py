@@ -5,21 +5,16 @@ import json
 import numpy as np
 import pytest
 import torch
+from support import tiny_method_config
 
-from probe.config import defaults as config
-from probe.data import datasets
 from probe.core.errors import ProbeError
-from probe.training.runs import final_losses, load_checkpoint, load_method, save_checkpoint
+from probe.data import datasets
 from probe.training.loop import fit, train_method, window_means
-from probe.core import io as pio
+from probe.training.runs import final_losses, load_checkpoint, load_method, save_checkpoint
 
 
-def _cfg(tiny_pointmaze, steps):
-    cfg = config.config_for("pointmaze")
-    cfg.update(steps=steps, batch_size=32, k=5, seed=1, eval_interval=10, checkpoint_interval=10,
-               phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
-               dataset="tiny", dataset_sha256=pio.sha256_file(tiny_pointmaze))
-    return cfg
+def _cfg(dataset_path, steps: int) -> dict:
+    return tiny_method_config(dataset_path, steps, seed=1)
 
 
 def _state(directory):

@@ -6,22 +6,20 @@ verdict line per pair.
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import json
+import runpy
 import sys
 from contextlib import redirect_stdout
 from pathlib import Path
+from types import SimpleNamespace
 
 HERE = Path(__file__).resolve().parent
 
 
-def load_rule():
-    """This study's ``rule.py`` as a module (loaded from its path: the study folders are not packages)."""
-    spec = importlib.util.spec_from_file_location("study_r1_rooms_rule", HERE / "rule.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def load_rule() -> SimpleNamespace:
+    """This study's ``rule.py``, run from its path (the study folders are not packages): its names as attributes."""
+    return SimpleNamespace(**runpy.run_path(str(HERE / "rule.py")))
 
 
 def verdicts(summary: dict) -> dict[str, str]:

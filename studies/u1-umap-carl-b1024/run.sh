@@ -24,4 +24,4 @@ fi
 mkdir -p "$KEEP"
 cp "$DEST/metrics.json" "$DEST/umap.png" "$KEEP/"
 cp "$DEST.log" "$KEEP/umap-stdout.txt"
-.venv/bin/python studies/u1-umap-carl-b1024/read.py "$KEEP/metrics.json" > "$KEEP/reading.txt"
+.venv/bin/python studies/u1-umap-seeds/read.py "$KEEP/metrics.json" carl-b1024 > "$KEEP/reading.txt"

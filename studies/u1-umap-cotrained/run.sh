@@ -15,4 +15,5 @@ mkdir -p runs/u1
 mkdir -p studies/u1-umap-cotrained
 cp runs/u1/umap-cotrained/metrics.json runs/u1/umap-cotrained/umap.png studies/u1-umap-cotrained/
 cp runs/u1/umap-cotrained.log studies/u1-umap-cotrained/umap-stdout.txt
-.venv/bin/python studies/u1-umap-cotrained/read.py > studies/u1-umap-cotrained/reading.txt
+.venv/bin/python studies/u1-umap-seeds/read.py studies/u1-umap-cotrained/metrics.json hiql+carl \
+    > studies/u1-umap-cotrained/reading.txt

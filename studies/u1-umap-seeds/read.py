@@ -2,26 +2,25 @@
 
     .venv/bin/python studies/u1-umap-seeds/read.py [METRICS.json [REFERENCE]]
 
-METRICS.json defaults to this study's committed one, REFERENCE to carl (the secondary arms' readers,
-``studies/u1-umap-cotrained/read.py`` and ``studies/u1-umap-carl-b1024/read.py``, pass theirs).
+METRICS.json defaults to this study's committed one, REFERENCE to carl. The secondary arms are read with
+their own reference: ``read.py studies/u1-umap-cotrained/metrics.json hiql+carl`` and
+``read.py studies/u1-umap-carl-b1024/partial/metrics.json carl-b1024``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
+import runpy
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 HERE = Path(__file__).resolve().parent
 
 
-def load_rule():
-    """This study's ``rule.py`` as a module (loaded from its path: the study folders are not packages)."""
-    spec = importlib.util.spec_from_file_location("study_u1_umap_seeds_rule", HERE / "rule.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def load_rule() -> SimpleNamespace:
+    """This study's ``rule.py``, run from its path (the study folders are not packages): its names as attributes."""
+    return SimpleNamespace(**runpy.run_path(str(HERE / "rule.py")))
 
 
 def _label(reference: str) -> str:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from probe.config import defaults as config
+from probe.core import io as pio
 from probe.training.runs import build_agent_for
 
 
@@ -9,3 +11,13 @@ def build_agent(obs_dim: int, action_dim: int, cfg: dict):
     """The agent of ``cfg`` at the given sizes, built as probe's training builds it
     (:func:`probe.training.runs.build_agent_for`: the auxiliary window from ``cfg``'s k and stride)."""
     return build_agent_for(dict(cfg, obs_dim=obs_dim, action_dim=action_dim))
+
+
+def tiny_method_config(dataset_path, steps: int, seed: int) -> dict:
+    """A small pointmaze method config (k 5, batch 32, φ of width 32) for ``steps`` steps, validated and
+    checkpointed every 10 steps, with the identity of the dataset file at ``dataset_path``."""
+    cfg = config.config_for("pointmaze")
+    cfg.update(steps=steps, batch_size=32, k=5, seed=seed, eval_interval=10, checkpoint_interval=10,
+               phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
+               dataset="tiny", dataset_sha256=pio.sha256_file(dataset_path))
+    return cfg

@@ -1,12 +1,7 @@
-"""The rooms variant in which both actors see the state only through φ (issue 14, ``--actor-inputs phi``).
+"""The rooms variant in which both actors see the state only through φ (``--actor-inputs phi``).
 
-Paper-faithful HIQL(+CARL) (Algorithm 2) feeds the actors raw state: π^h(z | s, g) and
-π^ℓ(a | s, z). With global (x, y) in s, zero-shot transfer to another room would need the
-actors to extrapolate. The paper's text also says "the policy should transfer through the
-shared representation", and its Algorithm 1 writes the learner as π(· | φ(s, g)). This
-variant reads it that way: π^h(z | φ(s, g)) and π^ℓ(a | z), everything else (value, φ, the
-auxiliary objective, AWR weights, sampling) as HIQL. The high actor's input φ(s, g) carries
-no gradient into φ (HIQL's high actor does not train φ either).
+Why the variant exists (the paper's Algorithm 1 reading of "transfer through the shared representation"):
+see :mod:`models.agents.local_inputs`.
 
 Runs live in ``<out>/rooms<N>/<agent>-phi/seed<S>`` with ``actor_inputs = "phi"`` in their config.
 The model is :class:`models.agents.local_inputs.LocalInputsHIQL`; this module builds, trains (with
