@@ -1,4 +1,4 @@
-"""Wall time of the UMAP fit that `probe umap` runs, at its default probe size (issue 6, item 7).
+"""Wall time of the UMAP fit that `probe umap` runs, at its default probe size.
 
     .venv/bin/python bench/umap_time.py [--per-direction 500] [--dim 100] [--repeats 3]
 

@@ -1,4 +1,4 @@
-"""Bad input, as a table of cases x commands (issue 12).
+"""Bad input, as a table of cases x commands.
 
 Every case runs ``probe.cli.main`` in-process and asserts README's promise: exit code 2, one
 line on stderr naming the problem, no traceback, and every file already in the output tree

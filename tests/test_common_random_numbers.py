@@ -1,4 +1,4 @@
-"""Common random numbers for paired comparisons (issue 13): same seed, same shared weights and HIQL batches."""
+"""Common random numbers for paired comparisons: same seed, same shared weights and HIQL batches."""
 
 from __future__ import annotations
 

@@ -7,15 +7,14 @@ import shutil
 import numpy as np
 import pytest
 import torch
+from support.recordings import count_frames, frames_per_episode, read_eval_recording
 
 from probe.cli.main import main
 from probe.data.datasets import val_path_for
+from probe.envs.maze import maze_geometry
 from probe.evaluation.subgoal_decode import decode_subgoals, load_waypoints
 from probe.training.runs import load_agent
-from viz.eval_video import frames_per_episode
-from viz.render import count_frames
-from probe.envs.maze import maze_geometry
-from viz.rerun_eval import episode_entity, read_eval_recording
+from viz.rerun_eval import episode_entity
 
 DECODE_EVERY = 25
 VIDEO_EVERY = 5

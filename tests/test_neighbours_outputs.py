@@ -8,13 +8,12 @@ import json
 import mujoco
 import numpy as np
 import pytest
-
 from test_neighbours_data import TINY_K
 
-from probe.data import datasets
 from probe.cli.main import main
-from probe.data.segments import SegmentIndex
 from probe.core import io as pio
+from probe.data import datasets
+from probe.data.segments import SegmentIndex
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,6 @@ def _groups(qpos):
 def _mujoco_geom_poses(qpos_row):
     """Geom poses of the humanoid for one qpos, straight from MuJoCo on the env's model."""
     import gymnasium
-
     import ogbench.locomaze  # noqa: F401
 
     env = gymnasium.make("humanoidmaze-medium-v0")
@@ -121,9 +119,10 @@ def test_rrd_reads_back_with_mujoco_poses(tmp_path, qpos_window):
 def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, qpos_window):
     """Read the blueprint back: a Tabs container whose active tab holds the overlay view of each
     method (origin /<m>/overlay) and whose other tabs are the methods' grid views (/<m>/grid)."""
+    from support.recordings import read_blueprint
+
     from probe.analysis.neighbours.replay import replay_env
     from viz.rerun_humanoid import write_rrd
-    from viz.rrd_file import read_blueprint
 
     model, dt = replay_env()
     write_rrd(tmp_path / "x.rrd", _groups(qpos_window), dt, model, summary="# test")
@@ -156,8 +155,9 @@ def test_viser_grid_keeps_every_humanoid_in_its_own_cell(tmp_path, humanoid_file
     """Read the .viser file back: in the grid, every humanoid's root (torso) stays in its own cell at
     every frame, more than BODY_REACH inside its edges, so no two roots come within 2 x BODY_REACH +
     CELL_GAP of each other and no two bodies overlap; the overlay shares one start."""
-    from probe.analysis.neighbours.replay import replay_env
     from support.recordings import node_property, read_viser
+
+    from probe.analysis.neighbours.replay import replay_env
     from viz.rerun_humanoid import BODY_REACH, CELL_GAP
     from viz.viser_scene import scene_layout, write_viser
 
@@ -182,8 +182,9 @@ def test_viser_grid_keeps_every_humanoid_in_its_own_cell(tmp_path, humanoid_file
 
 
 def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
-    from probe.analysis.neighbours.replay import replay_env
     from support.recordings import frame_times, read_viser
+
+    from probe.analysis.neighbours.replay import replay_env
     from viz.viser_scene import write_viser
 
     model, dt = replay_env()
@@ -204,7 +205,9 @@ def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
 
 
 def test_mp4_frame_count(tmp_path, qpos_window):
-    from viz.render import count_frames, write_mp4
+    from support.recordings import count_frames
+
+    from viz.render import write_mp4
 
     rows = [[dict(qpos=qpos_window, color=(150, 150, 150), caption="ref"),
              dict(qpos=qpos_window[:5], color=(31, 119, 180), caption="n1")]]
@@ -230,8 +233,9 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     emb2, info2, _ = embed.run_embeddings(run, data, sha, progress=False)
     assert info2["cached"] and np.array_equal(emb, emb2)
     # the embedding is phi(s_t, s_{t+k}) with the goal cut at trajectory ends
-    from probe.training.runs import load_checkpoint, load_method, save_checkpoint
     import torch
+
+    from probe.training.runs import load_checkpoint, load_method, save_checkpoint
 
     model, _ = load_method(run)
     rows = np.array([0, len(index) - 1])
@@ -255,8 +259,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
 
 
 def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
-    from viz.render import count_frames
-    from support.recordings import frame_times, read_viser
+    from support.recordings import count_frames, frame_times, read_viser
 
     args = ["neighbours", "--dataset", str(humanoid_file), "--reference", "fall", "--methods", "carl,random",
             "--top", "4", "--bin", "auto", "--references", "3", "--out", str(humanoid_runs), "--no-progress"]
@@ -336,7 +339,7 @@ def test_neighbours_bad_input(humanoid_file, humanoid_runs, tmp_path, capsys):
 
 
 def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
-    from viz.render import count_frames
+    from support.recordings import count_frames
 
     assert main(["replay", "index:3", "--dataset", str(humanoid_file), "--k", "8", "--out", str(tmp_path),
                  "--no-progress"]) == 0
@@ -365,10 +368,10 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
     """A CARL run with a small φ (rep_dim 8, hidden 32): neighbours' random encoder embeds with the same
     widths (the family default rep_dim is 100), as probe umap's does."""
     from models import build_method
-    from probe.config import defaults as config
     from probe.analysis.neighbours import search as neighbours
-    from probe.training.runs import jsonable_config, save_checkpoint
+    from probe.config import defaults as config
     from probe.data.segments import window_len
+    from probe.training.runs import jsonable_config, save_checkpoint
 
     data = datasets.load_dataset(humanoid_file)
     sha = pio.sha256_file(humanoid_file)

@@ -1,11 +1,12 @@
-"""The neighbours mp4 and PNG carry the dataset line (name, source, size) in a strip above the grid
-(issue 16), read back from the written files."""
+"""The neighbours mp4 and PNG carry the dataset line (name, source, size) in a strip above the grid,
+read back from the written files."""
 
 from __future__ import annotations
 
 import numpy as np
+from support.recordings import count_frames
 
-from viz.render import BANNER, banner, count_frames, write_mp4
+from viz.render import BANNER, banner, write_mp4
 
 
 def _qpos(n: int = 6) -> np.ndarray:

@@ -302,7 +302,7 @@ def test_maze_cell_centres_and_bounds():
 
 
 def test_separation_metrics_on_planted_clusters():
-    """Issue 14's metrics against hand-made cases: a perfect and a shuffled clustering."""
+    """The non-saturating cluster metrics against hand-made cases: a perfect and a shuffled clustering."""
     from probe.analysis.umap import metrics as pm
 
     rng = np.random.default_rng(0)

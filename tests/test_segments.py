@@ -1,4 +1,4 @@
-"""Segment index edge cases on hand-built trajectories (DESIGN §4)."""
+"""Segment index edge cases on hand-built trajectories."""
 
 import numpy as np
 import pytest

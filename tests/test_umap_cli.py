@@ -7,11 +7,12 @@ import shutil
 
 import numpy as np
 import pytest
+from support.recordings import read_umap_recording
 
 from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
 from probe.analysis.umap.probe_sets import DIRECTIONS, PROBES
 from probe.cli.main import main
-from viz.rerun_umap import entity_path, read_umap_recording
+from viz.rerun_umap import entity_path
 
 PER_DIRECTION = 50
 ALL_METHODS = ["carl", "single-action-carl", "multi-action-idm", "single-action-idm", "random"]
@@ -193,7 +194,7 @@ def test_png_and_recording_explain_themselves(umap_out):
     colours), a text panel with the abbreviations and every metric, and panels named with the
     primary metric; points are drawn y-up like the PNG; metrics.json lists saturated metrics and
     the dataset's size."""
-    from viz.rrd_file import read_blueprint, record_batches
+    from support.recordings import read_blueprint, record_batches
 
     dest, _ = umap_out
     m = json.loads((dest / "metrics.json").read_text())

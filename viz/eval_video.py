@@ -24,11 +24,6 @@ DEFAULT_SIZE = 200  # pixels, square frames
 DEFAULT_FPS = 30
 
 
-def frames_per_episode(length: int, every: int) -> int:
-    """Frames an episode of ``length`` steps gives (steps 0, every, …, and the last step)."""
-    return len(range(0, length + 1, every)) + (1 if length % every else 0)
-
-
 class EvalVideo:
     """Collects frames of the first ``episodes`` evaluation episodes into one mp4.
 

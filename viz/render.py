@@ -1,4 +1,4 @@
-"""Offscreen MuJoCo renders of humanoid replays (``mujoco.Renderer``; DESIGN §7).
+"""Offscreen MuJoCo renders of humanoid replays (``mujoco.Renderer``).
 
 On a CPU machine set ``MUJOCO_GL=egl`` (Mesa llvmpipe) before MuJoCo creates a context.
 Shadows, reflections and multisampling are turned off (measured here: 56 ms -> 24 ms per
@@ -150,9 +150,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     """Render the grid to an H.264 mp4 (through a temp file and a rename); optionally save one
     frame as a PNG; ``progress`` shows a bar over the frames; ``title`` is drawn above the grid
     on every frame (:func:`grid_frames`). Returns facts (frames, size, fps, title)."""
-    from tqdm import tqdm
-
     import imageio.v2 as imageio
+    from tqdm import tqdm
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -173,14 +172,3 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     tmp.replace(path)
     return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None,
             "fps": float(fps), "title": title}
-
-
-def count_frames(path: str | Path) -> int:
-    """Number of video frames in a file (decoded, not estimated)."""
-    import imageio.v2 as imageio
-
-    reader = imageio.get_reader(str(path))
-    try:
-        return sum(1 for _ in reader)
-    finally:
-        reader.close()

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rrd_file import atomic_recording, record_batches
+from viz.rrd_file import atomic_recording
 
 SUCCESS_COLOR = (44, 160, 44)
 FAILURE_COLOR = (214, 39, 40)
@@ -121,32 +121,3 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
         layout = rrb.Tabs(*views) if len(views) > 1 else (views[0] if views else rrb.Spatial3DView(origin="/"))
         rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded"), collapse_panels=True))
     return {"path": str(path), "entities": entities}
-
-
-def read_eval_recording(path: str | Path) -> dict[str, dict]:
-    """Read an .rrd back: per entity, its ``columns``, and where present ``positions`` (n, 3)
-    of Points3D, ``strips`` (list of (m, 3)) of LineStrips3D, ``box_centers`` (n, 3),
-    ``steps`` (the ``step`` timeline values) and ``values`` (AnyValues, name -> list)."""
-    out: dict[str, dict] = {}
-    for entity, names, batch in record_batches(path):
-        entry = out.setdefault(entity, {"columns": set()})
-        entry["columns"].update(names)
-        if "Points3D:positions" in names:
-            pts = [np.asarray(v, np.float64).reshape(-1, 3)
-                   for v in batch.column("Points3D:positions").to_pylist() if v]
-            if pts:
-                entry["positions"] = np.concatenate([entry.get("positions", np.zeros((0, 3)))] + pts)
-        if "LineStrips3D:strips" in names:
-            strips = [np.asarray(s, np.float64).reshape(-1, 3) for v in batch.column("LineStrips3D:strips").to_pylist()
-                      if v for s in v]
-            entry.setdefault("strips", []).extend(strips)
-        if "Boxes3D:centers" in names:
-            entry["box_centers"] = np.concatenate([np.asarray(v, np.float64).reshape(-1, 3)
-                                                   for v in batch.column("Boxes3D:centers").to_pylist() if v])
-        if "step" in names:
-            entry.setdefault("steps", []).extend(int(s) for s in batch.column("step").to_pylist())
-        for name in names:
-            if ":" not in name and name not in ("step", "log_tick", "log_time", "rerun.controls.RowId") \
-                    and not name.startswith("rerun"):
-                entry.setdefault("values", {})[name] = [x for v in batch.column(name).to_pylist() if v for x in v]
-    return out

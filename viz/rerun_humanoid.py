@@ -1,4 +1,4 @@
-"""Humanoid replays as rerun recordings (DESIGN §6 "Replay", §7).
+"""Humanoid replays as rerun recordings.
 
 Geometry poses come from MuJoCo's kinematics (``mj_kinematics``) on the env's own model
 for each qpos; the caller builds that model (and the env's dt) and passes them in. Shapes

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rrd_file import atomic_recording, record_batches
+from viz.rrd_file import atomic_recording
 
 
 def entity_path(probe: str, method: str) -> str:
@@ -111,21 +111,3 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
         root = rrb.Tabs(*contents) if len(contents) > 1 else contents[0]
         rec.send_blueprint(rrb.Blueprint(root, collapse_panels=True))
     return path
-
-
-def read_umap_recording(path: str | Path) -> dict[str, dict]:
-    """Read an .rrd back: for each entity with points, its point count, class ids and hover columns."""
-    out: dict[str, dict] = {}
-    for entity, names, batch in record_batches(path):
-        entry = out.setdefault(entity, {"columns": set()})
-        entry["columns"].update(names)
-        if "Points2D:class_ids" in names:
-            entry["class_ids"] = np.concatenate([np.asarray(v) for v in batch.column("Points2D:class_ids").to_pylist()])
-        if "Points2D:positions" in names:
-            entry["n_points"] = sum(len(v) for v in batch.column("Points2D:positions").to_pylist())
-        for name in ("segment", "start_x", "start_y", "direction", "umap_y"):
-            if name in names:
-                entry[name] = [x for v in batch.column(name).to_pylist() for x in v]
-        if "EncodedImage:blob" in names:
-            entry["image"] = True
-    return out

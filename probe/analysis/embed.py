@@ -1,4 +1,4 @@
-"""Embed every segment of a dataset, φ(s_t, s_{t+k}) with i = k, cached on disk (DESIGN §2, §4).
+"""Embed every segment of a dataset, φ(s_t, s_{t+k}) with i = k, cached on disk.
 
 The cache sits beside the run: ``<run>/embeddings.npy`` and its key ``embeddings.json``
 (checkpoint sha256, k, dataset sha256, number of segments). A changed checkpoint, k or

@@ -1,4 +1,4 @@
-"""Hyperparameters, in one place (paper App. B, Table "Hyperparameters"; DESIGN §5).
+"""Hyperparameters, in one place (paper App. B, Table "Hyperparameters").
 
 ``config_for(family, preset)`` returns the training config of one env family. The
 ``paper`` preset is the paper's GPU schedule; ``cpu`` (the default) keeps every
@@ -95,7 +95,7 @@ HIQL_COMMON = dict(
     SHARED,
     # "separate": every network initialised from its own (seed, name) generator and the
     # auxiliary segments drawn from their own stream, so that two agents with one seed share
-    # weights and HIQL batches (common random numbers, issue 13). Runs made before this
+    # weights and HIQL batches (common random numbers). Runs made before this
     # read as "shared" (one generator for everything) and are not resumed by this version.
     random_streams="separate",
     actor_hidden=(512, 512, 512),  # OGBench actor_hidden_dims (its actors have a constant unit std, const_std)

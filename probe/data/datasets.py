@@ -1,6 +1,6 @@
 """Find, load and validate OGBench-format datasets.
 
-Resolution order for a dataset name (DESIGN §3):
+Resolution order for a dataset name:
   1. ``--dataset PATH`` (the user's file, official or not),
   2. OGBench's own ``~/.ogbench/data/<name>.npz`` (the official files),
   3. probe's generated data (``$PROBE_DATA`` or ``~/.cache/probe/data``),
@@ -33,7 +33,7 @@ import numpy as np
 from probe.core.errors import ProbeError
 from probe.core.io import sha256_file
 
-# Short names accepted by --env: the medium navigate datasets (DESIGN §3).
+# Short names accepted by --env: the medium navigate datasets.
 ENV_ALIASES = {
     "pointmaze": "pointmaze-medium-navigate-v0",
     "antmaze": "antmaze-medium-navigate-v0",

@@ -1,4 +1,4 @@
-"""Lazy k-step segment index (DESIGN §4).
+"""Lazy k-step segment index.
 
 A segment at t has the state s_t, the action window a_t, a_{t+stride}, ...,
 a_{t+k-stride} (k // stride actions) and a goal s_{t+i}. Training samples the goal

@@ -174,7 +174,7 @@ def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:
 
 
 def floor_policies(seed: int = 0) -> dict:
-    """The trivial policies every result is read against (issue 14): each constant action, greedy
+    """The trivial policies every result is read against: each constant action, greedy
     move-toward-goal along the axis of the larger remaining distance, and uniform random actions."""
     rng = np.random.default_rng(seed)
     policies = {f"constant {name}": (lambda d: lambda xy, goal: d.astype(np.float64))(d)

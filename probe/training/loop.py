@@ -1,4 +1,4 @@
-"""One training loop (:func:`fit_runs`) for one seed or N seeds, the four objectives and the agents (DESIGN §2, §5).
+"""One training loop (:func:`fit_runs`) for one seed or N seeds, the four objectives and the agents.
 
 :func:`train_runs` builds a run's models (one per seed, each from its own seed) and its batch
 samplers (:func:`probe.training.samplers.build_samplers`) and calls :func:`fit_runs`;

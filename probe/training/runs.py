@@ -1,4 +1,4 @@
-"""Run directories: layout, checkpoints, metrics files and the loaders (DESIGN §2, §5).
+"""Run directories: layout, checkpoints, metrics files and the loaders.
 
 A run lives in ``<out>/<dataset>/<method or agent>/seed<S>/`` with ``config.json``,
 ``checkpoint.pt`` and ``metrics.jsonl``, all written atomically. Checkpoints load with

@@ -22,7 +22,7 @@ PRECISIONS = ("fp32", "bf16")
 
 def make_optimizer(params, cfg: dict) -> torch.optim.Adam:
     """Adam at ``cfg['lr']`` with the fused kernel: the same update rule as the default
-    implementation, in one pass over all parameters (bench/RESULTS.md, issue 6)."""
+    implementation, in one pass over all parameters (bench/RESULTS.md, "Training throughput")."""
     return torch.optim.Adam(params, lr=cfg["lr"], fused=True)
 
 

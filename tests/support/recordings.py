@@ -1,5 +1,6 @@
-"""Readers of the replay recordings, for the tests only: a ``.viser`` file decoded, a node's
-property over time, its frame times (moved out of viz/viser_scene.py, which only writes)."""
+"""Readers of what probe writes, for the tests only (viz only writes): a ``.viser`` file decoded, a node's
+property over time and its frame times; an ``.rrd``'s chunks, blueprint, UMAP points and evaluation
+entities; an mp4's frame count and the frames an evaluation episode gives."""
 
 from __future__ import annotations
 
@@ -53,3 +54,112 @@ def frame_times(header: dict, prop: str = "batched_positions") -> list[float]:
         if isinstance(msg, dict) and msg.get("type") == "SceneNodeUpdateMessage" and prop in (msg.get("updates") or {}):
             times.add(round(float(t), 6))
     return sorted(times)
+
+
+def count_frames(path: str | Path) -> int:
+    """Number of video frames in a file (decoded, not estimated)."""
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(str(path))
+    try:
+        return sum(1 for _ in reader)
+    finally:
+        reader.close()
+
+
+
+def frames_per_episode(length: int, every: int) -> int:
+    """Frames an episode of ``length`` steps gives (steps 0, every, …, and the last step)."""
+    return len(range(0, length + 1, every)) + (1 if length % every else 0)
+
+
+
+def record_batches(path: str | Path):
+    """Yield ``(entity_path, column_names, record_batch)`` for every chunk of an .rrd file
+    (the readers the tests use to check what a recording holds)."""
+    import rerun as rr
+
+    for chunk in rr.chunk.RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        yield str(chunk.entity_path), batch.schema.names, batch
+
+
+
+CONTAINER_KINDS = {1: "tabs", 2: "horizontal", 3: "vertical", 4: "grid"}  # rerun's ContainerKind values
+
+
+
+def read_blueprint(path: str | Path) -> dict[str, dict]:
+    """The blueprint of an .rrd file: for each container and view (by blueprint entity path)
+    its ``kind`` (tabs, horizontal, vertical, grid, or ``view``), ``name``, ``contents``
+    (child paths), ``active_tab`` and, for a view, ``origin``."""
+    import rerun as rr
+
+    reader = rr.chunk.RrdReader(str(path))
+    out: dict[str, dict] = {}
+    first = lambda batch, name: batch.column(name).to_pylist()[-1][0] if name in batch.schema.names else None  # noqa: E731
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            ent, batch = str(chunk.entity_path), chunk.to_record_batch()
+            names = batch.schema.names
+            if "ContainerBlueprint:container_kind" in names:
+                contents = batch.column("ContainerBlueprint:contents").to_pylist()[-1] \
+                    if "ContainerBlueprint:contents" in names else []
+                out[ent] = dict(kind=CONTAINER_KINDS.get(first(batch, "ContainerBlueprint:container_kind"), "?"),
+                                name=first(batch, "ContainerBlueprint:display_name"),
+                                contents=["/" + c.lstrip("/") for c in contents or []],
+                                active_tab=("/" + first(batch, "ContainerBlueprint:active_tab").lstrip("/"))
+                                if "ContainerBlueprint:active_tab" in names else None)
+            elif "ViewBlueprint:space_origin" in names:
+                out[ent] = dict(kind="view", name=first(batch, "ViewBlueprint:display_name"),
+                                origin=first(batch, "ViewBlueprint:space_origin"), contents=[], active_tab=None)
+    return out
+
+
+
+def read_umap_recording(path: str | Path) -> dict[str, dict]:
+    """Read an .rrd back: for each entity with points, its point count, class ids and hover columns."""
+    out: dict[str, dict] = {}
+    for entity, names, batch in record_batches(path):
+        entry = out.setdefault(entity, {"columns": set()})
+        entry["columns"].update(names)
+        if "Points2D:class_ids" in names:
+            entry["class_ids"] = np.concatenate([np.asarray(v) for v in batch.column("Points2D:class_ids").to_pylist()])
+        if "Points2D:positions" in names:
+            entry["n_points"] = sum(len(v) for v in batch.column("Points2D:positions").to_pylist())
+        for name in ("segment", "start_x", "start_y", "direction", "umap_y"):
+            if name in names:
+                entry[name] = [x for v in batch.column(name).to_pylist() for x in v]
+        if "EncodedImage:blob" in names:
+            entry["image"] = True
+    return out
+
+
+
+def read_eval_recording(path: str | Path) -> dict[str, dict]:
+    """Read an .rrd back: per entity, its ``columns``, and where present ``positions`` (n, 3)
+    of Points3D, ``strips`` (list of (m, 3)) of LineStrips3D, ``box_centers`` (n, 3),
+    ``steps`` (the ``step`` timeline values) and ``values`` (AnyValues, name -> list)."""
+    out: dict[str, dict] = {}
+    for entity, names, batch in record_batches(path):
+        entry = out.setdefault(entity, {"columns": set()})
+        entry["columns"].update(names)
+        if "Points3D:positions" in names:
+            pts = [np.asarray(v, np.float64).reshape(-1, 3)
+                   for v in batch.column("Points3D:positions").to_pylist() if v]
+            if pts:
+                entry["positions"] = np.concatenate([entry.get("positions", np.zeros((0, 3)))] + pts)
+        if "LineStrips3D:strips" in names:
+            strips = [np.asarray(s, np.float64).reshape(-1, 3) for v in batch.column("LineStrips3D:strips").to_pylist()
+                      if v for s in v]
+            entry.setdefault("strips", []).extend(strips)
+        if "Boxes3D:centers" in names:
+            entry["box_centers"] = np.concatenate([np.asarray(v, np.float64).reshape(-1, 3)
+                                                   for v in batch.column("Boxes3D:centers").to_pylist() if v])
+        if "step" in names:
+            entry.setdefault("steps", []).extend(int(s) for s in batch.column("step").to_pylist())
+        for name in names:
+            if ":" not in name and name not in ("step", "log_tick", "log_time", "rerun.controls.RowId") \
+                    and not name.startswith("rerun"):
+                entry.setdefault("values", {})[name] = [x for v in batch.column(name).to_pylist() if v for x in v]
+    return out

@@ -1,5 +1,5 @@
 """Segment behaviour labels for humanoid data: backward-walk, forward-walk, stand-up, fall,
-turn-left, turn-right (DESIGN §6 "Neighbours").
+turn-left, turn-right.
 
 A segment at t covers the states s_t .. s_g with g = min(t + k, end of t's trajectory)
 (the same window the embedding's goal uses, i = k). Each label has a score per segment

@@ -1,5 +1,5 @@
 """Nearest neighbours of a reference segment, as in the paper's App. "Humanoid Visualization
-Details" (DESIGN §6): cosine similarity to the reference, consecutive bins of segments,
+Details": cosine similarity to the reference, consecutive bins of segments,
 the best match per bin (the reference's own bin excluded), the top matches across bins.
 
 Positions here are rows of the segment index (``SegmentIndex.starts[pos]`` is the dataset
@@ -59,6 +59,17 @@ def n_bins(n_segments: int, bin_size: int) -> int:
     return -(-n_segments // bin_size)
 
 
+def best_per_bin(values: np.ndarray, bin_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(row, value) of the largest value in each bin of ``bin_size`` consecutive rows (ties: the earlier
+    row); the last bin is padded with -inf, so a bin without a finite value gives -inf."""
+    nb = n_bins(len(values), bin_size)
+    padded = np.full(nb * bin_size, -np.inf)
+    padded[:len(values)] = values
+    grid = padded.reshape(nb, bin_size)
+    best = np.argmax(grid, axis=1)
+    return np.arange(nb) * bin_size + best, grid[np.arange(nb), best]
+
+
 def bin_search(sims: np.ndarray, ref_pos: int, bin_size: int, top: int,
                allowed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Best row per bin of ``bin_size`` consecutive rows (the reference's bin excluded), then
@@ -69,15 +80,8 @@ def bin_search(sims: np.ndarray, ref_pos: int, bin_size: int, top: int,
     sims = np.asarray(sims, np.float64)
     if allowed is not None:
         sims = np.where(allowed, sims, -np.inf)
-    n = len(sims)
-    nb = n_bins(n, bin_size)
-    padded = np.full(nb * bin_size, -np.inf)
-    padded[:n] = sims
-    grid = padded.reshape(nb, bin_size)
-    best_in_bin = np.argmax(grid, axis=1)
-    rows = np.arange(nb) * bin_size + best_in_bin
-    vals = grid[np.arange(nb), best_in_bin]
-    keep = (np.arange(nb) != ref_pos // bin_size) & np.isfinite(vals)
+    rows, vals = best_per_bin(sims, bin_size)
+    keep = (np.arange(len(rows)) != ref_pos // bin_size) & np.isfinite(vals)
     rows, vals = rows[keep], vals[keep]
     order = np.lexsort((rows, -vals))[:top]  # by similarity, descending; ties: earlier row
     return rows[order], vals[order]
@@ -95,14 +99,8 @@ def pick_references(scores: np.ndarray, labelled: np.ndarray, n: int | None, bin
     labelled row, the best-fitting (highest score; ties: the earlier row) of that bin, in row
     order; with more such bins than ``n``, ``n`` of them evenly spaced over the list (``n``
     None: all). Not the n best-fitting overall, which cluster in a few trajectories."""
-    masked = np.where(labelled, scores, -np.inf)
-    nb = n_bins(len(masked), bin_size)
-    padded = np.full(nb * bin_size, -np.inf)
-    padded[:len(masked)] = masked
-    grid = padded.reshape(nb, bin_size)
-    best = np.argmax(grid, axis=1)
-    vals = grid[np.arange(nb), best]
-    rows = (np.arange(nb) * bin_size + best)[np.isfinite(vals)]
+    rows, vals = best_per_bin(np.where(labelled, scores, -np.inf), bin_size)
+    rows = rows[np.isfinite(vals)]
     if n is not None and len(rows) > n:
         rows = rows[np.unique(np.rint(np.linspace(0, len(rows) - 1, n)).astype(np.int64))]
     return rows

@@ -1,4 +1,4 @@
-"""Probes of the rooms experiment beyond success (issue 14, ``studies/r1-rooms/preregistration.md``).
+"""Probes of the rooms experiment beyond success (``studies/r1-rooms/preregistration.md``).
 
 - :func:`invariance`: is φ translation invariant? The mean cos(φ(s, g), φ(s + Δ, g + Δ)) over
   every local pair (s, g) of free room cells (s ≠ g) and every pair of distinct rooms, Δ the

@@ -1,6 +1,6 @@
 """Cluster metrics of `probe umap`: how well embeddings of the probe sets separate by direction.
 
-Every rule below was fixed before any method was compared with it (issue 3); they are
+Every rule below was fixed before any method was compared with it; they are
 written into ``metrics.json`` through :func:`rules`. Labels are direction ids 0..3
 (:data:`probe.analysis.umap.probe_sets.DIRECTIONS`), so chance is 0.25 for the votes.
 """
@@ -18,7 +18,7 @@ UMAP_PARAMS = dict(n_components=2, n_neighbors=15, min_dist=0.1, metric="cosine"
 # secondary; kNN accuracy is reported but is known to be saturated by locality.
 PRIMARY_METRIC = "silhouette_embedding"
 METRICS = ("knn_accuracy", "far_agreement", "silhouette_embedding", "silhouette_umap")
-# Metrics that do not saturate (issue 14), fixed 2026-12-16 before any method was scored with them.
+# Metrics that do not saturate, fixed 2026-12-16 before any method was scored with them.
 KMEANS_CLUSTERS = 4  # one per cardinal direction
 KMEANS_N_INIT = 10
 HDBSCAN_MIN_CLUSTER_SIZE = 25  # sklearn's HDBSCAN in the UMAP plane, other parameters at sklearn's defaults

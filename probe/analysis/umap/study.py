@@ -8,7 +8,7 @@ probe, scores them (:mod:`probe.analysis.umap.metrics`) and writes ``umap.png``,
 (:func:`load_models`, :func:`resolve_k`, :func:`build_probe_sets`, :func:`study`,
 :func:`report`) are public, for notebooks.
 
-Seeds (issue 14, ``studies/u1-umap-seeds/preregistration.md``): every training seed found (or the
+Seeds (``studies/u1-umap-seeds/preregistration.md``): every training seed found (or the
 ones asked for) is embedded, each with ``umap_seeds`` UMAP/k-means seeds; metrics.json holds every
 cell, the mean ± sd per method (:mod:`probe.analysis.umap.seeds`) and the paired difference to the
 reference method with its 95 % t interval. The figures show one cell: each method's lowest

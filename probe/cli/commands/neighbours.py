@@ -1,5 +1,5 @@
 """``probe neighbours``: nearest-neighbour segments of a reference behaviour, per method, as
-centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4; DESIGN §6);
+centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4);
 :func:`probe.analysis.neighbours.find.find_neighbours`."""
 
 from __future__ import annotations

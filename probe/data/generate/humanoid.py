@@ -1,4 +1,4 @@
-"""Humanoidmaze data from an MPC expert, in OGBench's format (see DESIGN.md §3).
+"""Humanoidmaze data from an MPC expert, in OGBench's format.
 
 The expert (``probe.data.generate.humanoid_mpc``) drives the real ``humanoidmaze-<size>-v0`` env
 through OGBench's navigate loop: start cell uniform over free cells, goal uniform over
