@@ -405,10 +405,10 @@ def test_stale_temp_file_of_a_killed_write_is_removed(small, tmp_path):
 
 def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path):
     """An embedding cache full of NaN, or of another width, is recomputed even when its key matches."""
-    from probe.data import datasets
-    from probe.analysis.embed import run_embeddings
-
     import shutil
+
+    from probe.analysis.embed import run_embeddings
+    from probe.data import datasets
 
     out = tmp_path / "runs"
     shutil.copytree(small["runs"], out)
@@ -427,8 +427,8 @@ def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path
 def test_a_run_whose_loss_turns_nan_stops_and_keeps_its_last_good_checkpoint(tmp_path, capsys):
     """fit checks the logged window means (no per-step sync): the run stops with one line, exit 2."""
     from probe.core.errors import ProbeError
-    from probe.training.runs import load_checkpoint
     from probe.training.loop import TRAIN_LOG_INTERVAL, fit
+    from probe.training.runs import load_checkpoint
 
     class Toy(torch.nn.Module):
         def __init__(self):
@@ -659,6 +659,7 @@ def _interrupt_after_checkpoint(argv: list[str], ckpt: Path, sig: int) -> subpro
     return subprocess.CompletedProcess(argv, proc.returncode, out, err)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", (signal.SIGKILL, signal.SIGINT), ids=("SIGKILL", "SIGINT"))
 def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, sig):
     """Interrupted after its first checkpoint (step 20), then the same command again: equal to an uninterrupted run."""
@@ -682,6 +683,7 @@ def test_interrupted_train_ablations_resumes_bit_identically(tmp_path, small, si
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
 
+@pytest.mark.slow
 def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
     """SIGINT after probe train's first checkpoint, then the same command: equal to an uninterrupted run."""
     from probe.training.runs import load_checkpoint
@@ -700,6 +702,7 @@ def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
 
+@pytest.mark.slow
 def test_killed_data_generate_resumes_to_the_same_files(tmp_path):
     """SIGKILL during probe data generate, then the same command: the files equal an uninterrupted generation."""
     argv = ["data", "generate", "pointmaze", "--episodes", "4", "--episode-steps", "100", "--seed", "3", "--no-progress"]
@@ -739,6 +742,7 @@ def test_second_process_on_a_locked_run_directory_exits_2_naming_the_holder(caps
                  *TRAIN_A[4:]]) == 0
 
 
+@pytest.mark.slow
 def test_two_identical_train_ablations_at_once_never_interleave(capsys, tmp_path, small):
     """A second identical command while the first one trains: exit 2 naming the first's pid; the first goes on."""
     argv = ["train-ablations", "--dataset", str(small["data"]), "--methods", "single-action-idm", "--steps", "100000",
@@ -761,6 +765,7 @@ def test_duplicate_methods_train_one_directory_once(capsys, tmp_path, small):
     assert capsys.readouterr().out.count("carl/seed0/{config.json") == 1
 
 
+@pytest.mark.slow
 def test_jobs_workers_die_with_their_parent(tmp_path, monkeypatch):
     """--jobs N spawn workers run probe.training.runs.die_with_parent in their initializer: SIGKILL to the
     parent kills them too (checked on a child that calls it, then on its parent's death)."""

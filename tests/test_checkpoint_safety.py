@@ -13,9 +13,9 @@ import shutil
 import pytest
 import torch
 
-from probe.envs import ids as envs
 from probe.cli.main import main
 from probe.core.errors import ProbeError
+from probe.envs import ids as envs
 from probe.training.runs import load_checkpoint
 
 HUMANOID = "humanoidmaze-medium-navigate-v0"

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from probe.cli.main import main
-from probe.training.runs import load_checkpoint, read_metrics
 from probe.core import io as pio
+from probe.training.runs import load_checkpoint, read_metrics
 
 TINY = ["--steps", "20", "--batch-size", "32", "--k", "10", "--no-progress"]
 

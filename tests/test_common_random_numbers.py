@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from support import build_agent
+
 from probe.config import defaults as config
 from probe.data import datasets
 from probe.data.goal_sampling import AgentBatcher, aux_stream

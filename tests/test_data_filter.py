@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe.data import filters as data_filter
-from probe.data import datasets
 from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data import filters as data_filter
 
 
 def test_chunk_bounds_cut_each_trajectory_into_consecutive_chunks():

@@ -7,10 +7,10 @@ import shutil
 import numpy as np
 import pytest
 
-from probe.data import datasets
 from probe.cli.main import main
-from probe.data.generate import humanoid, pointmaze
 from probe.core import io as pio
+from probe.data import datasets
+from probe.data.generate import humanoid, pointmaze
 
 NAME = "pointmaze-medium-navigate-v0"
 SMALL = ["--episodes", "2", "--episode-steps", "50", "--no-progress"]

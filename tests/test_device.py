@@ -15,11 +15,11 @@ import sys
 import numpy as np
 import pytest
 import torch
+from test_vectorize import tiny_data
 
 from probe.config import defaults as config
 from probe.core.devices import resolve_device, to_device
 from probe.core.errors import ProbeError
-from test_vectorize import tiny_data
 
 CUDA = torch.cuda.is_available()
 needs_cuda = pytest.mark.skipif(not CUDA, reason="needs a CUDA device")
@@ -55,8 +55,9 @@ def test_to_device_on_cpu_shares_the_array_values():
 
 def _losses(device: str, kind: str, steps: int = 5) -> list[float]:
     """Losses of ``steps`` training steps of CARL (kind 'carl') or HIQL+CARL (kind 'hiql+carl') on ``device``."""
-    from models import build_method
     from support import build_agent
+
+    from models import build_method
     from probe.core.devices import prepare
     from probe.data.goal_sampling import AgentBatcher, aux_stream
     from probe.data.segments import SegmentBatcher, SegmentIndex
@@ -115,6 +116,7 @@ def test_a_cuda_training_step_never_syncs_the_host(kind):
 def _steps_without_reading(device: str, kind: str) -> None:
     """A few training steps whose results are never read on the host."""
     from support import build_agent
+
     from probe.data.goal_sampling import AgentBatcher, aux_stream
     from probe.training.loop import make_optimizer
 
@@ -135,8 +137,8 @@ def _steps_without_reading(device: str, kind: str) -> None:
 
 @needs_cuda
 def test_fit_trains_a_run_on_cuda_that_loads_on_cpu(tmp_path):
-    from probe.training.runs import load_method
     from probe.training.loop import train_method
+    from probe.training.runs import load_method
 
     data = tiny_data(6, 40)
     cfg = dict(config.config_for("pointmaze"), k=5, batch_size=32, steps=60, eval_interval=30, eval_batches=2,

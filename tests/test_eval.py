@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 import torch
-
 from support import build_agent
-from probe.config import defaults as config
+
 from probe.cli.main import main
+from probe.config import defaults as config
 from probe.evaluation.evaluate import evaluate, make_env, run_episode
 
 

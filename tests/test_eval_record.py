@@ -48,6 +48,7 @@ def recorded(hiql_run):
     return hiql_run, buf.getvalue()
 
 
+@pytest.mark.slow
 def test_wrote_block_names_the_recording_and_the_video(recorded):
     run, out = recorded
     wrote = out.split("wrote:")[1].split("\n\n")[0]
@@ -56,6 +57,7 @@ def test_wrote_block_names_the_recording_and_the_video(recorded):
     assert not [p.name for p in run.iterdir() if p.name.startswith(".") and p.name != ".lock"]  # no temp file left
 
 
+@pytest.mark.slow
 def test_recording_holds_maze_path_and_decoded_subgoals(recorded):
     run, _ = recorded
     result = json.loads((run / "eval.json").read_text())
@@ -109,6 +111,7 @@ def test_recording_holds_maze_path_and_decoded_subgoals(recorded):
     assert rec["decoded_steps"] == K and rec["candidates"] == len(w) and rec["decode_every"] == DECODE_EVERY
 
 
+@pytest.mark.slow
 def test_video_has_a_frame_every_k_steps_and_the_last(recorded):
     import imageio.v2 as imageio
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from probe.config import defaults as config
-from probe.data import datasets
 from probe.core.errors import ProbeError
+from probe.data import datasets
 from probe.data.goal_sampling import AgentBatcher, HGCSampler
 
 N = 200_000  # draws per proportion check: 4 sigma of a proportion is < 0.005

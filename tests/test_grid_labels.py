@@ -4,8 +4,18 @@ its humanoid never leaves; replays centred on their paths; the viser overlay in 
 import numpy as np
 
 from probe.data.datasets import SAMPLES_DIR
-from viz.rerun_humanoid import (BODY_REACH, LABEL_LINE, cell_bounds, cell_label_lines, grid_cells, grid_columns,
-                                grid_shift, label_band, label_offsets, neighbour_color)
+from viz.rerun_humanoid import (
+    BODY_REACH,
+    LABEL_LINE,
+    cell_bounds,
+    cell_label_lines,
+    grid_cells,
+    grid_columns,
+    grid_shift,
+    label_band,
+    label_offsets,
+    neighbour_color,
+)
 from viz.viser_scene import initial_camera, scene_layout
 
 

@@ -5,15 +5,15 @@ import math
 
 import pytest
 import torch
-
 from support import build_agent
+
 from models.agents.common import GaussianActor, awr_weights, expectile_loss, length_normalize
 from models.objectives import info_nce
 from probe.config import defaults as config
-from probe.data import datasets
-from probe.training.runs import load_agent, load_checkpoint, load_encoder, load_method
-from probe.training.loop import train_agent
 from probe.core import io as pio
+from probe.data import datasets
+from probe.training.loop import train_agent
+from probe.training.runs import load_agent, load_checkpoint, load_encoder, load_method
 
 OBS, ACT, B = 2, 2, 5
 

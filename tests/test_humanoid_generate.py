@@ -11,10 +11,10 @@ import numpy as np
 import ogbench
 import pytest
 
-from probe.data import datasets
-from probe.core.errors import ProbeError
-from probe.data.generate import humanoid as H
 from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data.generate import humanoid as H
 
 NAME = "humanoidmaze-medium-navigate-v0"
 TINY = dict(samples=6, iterations=1, horizon=8)
@@ -84,6 +84,7 @@ def _generate_cmd(out):
     return [sys.executable, "-c", code]
 
 
+@pytest.mark.slow
 def test_resume_after_interruption_equals_uninterrupted(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     H.generate(NAME, a, seed=5, episodes=2, episode_steps=STEPS, workers=1, progress=False, planner=TINY)

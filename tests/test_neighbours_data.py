@@ -21,7 +21,6 @@ _CACHE: dict = {}
 def humanoid_episodes(n: int, steps: int, seed: int) -> dict:
     """OGBench-format arrays of ``n`` episodes of ``steps`` random-control steps each."""
     import gymnasium
-
     import ogbench.locomaze  # noqa: F401
 
     env = gymnasium.make("humanoidmaze-medium-v0", max_episode_steps=steps)

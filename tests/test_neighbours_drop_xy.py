@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from probe.config import defaults as config
 from models import input_mask
-from probe.envs.ids import check_xy_family
+from probe.config import defaults as config
 from probe.core.errors import ProbeError
+from probe.envs.ids import check_xy_family
 
 
 def _cfg(**extra):
@@ -51,8 +51,8 @@ def test_phi_ignores_xy_with_the_key_and_sees_it_without():
 
 def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
     """A run trained with drop_xy reloads with the mask, and is not resumed without the key."""
-    from probe.training.runs import load_method
     from probe.training.loop import train_method
+    from probe.training.runs import load_method
 
     rng = np.random.default_rng(0)
     n = 200

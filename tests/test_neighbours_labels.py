@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from probe.data import behaviours
 from probe.analysis.neighbours import labels
 from probe.core.errors import ProbeError
+from probe.data import behaviours
 from probe.data.segments import SegmentIndex
 
 DT = 0.025

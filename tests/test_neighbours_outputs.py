@@ -204,6 +204,7 @@ def test_viser_file_decodes_with_its_frames(tmp_path, qpos_window):
     assert "__VISER_EMBED_DATA__" in html and html.rstrip().endswith("</html>")
 
 
+@pytest.mark.slow
 def test_mp4_frame_count(tmp_path, qpos_window):
     from support.recordings import count_frames
 
@@ -258,6 +259,7 @@ def test_embedding_cache_is_keyed_by_checkpoint_and_k(tmp_path, humanoid_file, h
     assert not info4["cached"]
 
 
+@pytest.mark.slow
 def test_neighbours_end_to_end(tmp_path, humanoid_file, humanoid_runs, capsys):
     from support.recordings import count_frames, frame_times, read_viser
 
@@ -338,6 +340,7 @@ def test_neighbours_bad_input(humanoid_file, humanoid_runs, tmp_path, capsys):
     assert "no trained 'carl' run" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_replay_writes_one_segment(humanoid_file, tmp_path, capsys):
     from support.recordings import count_frames
 

@@ -4,6 +4,7 @@ read back from the written files."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from support.recordings import count_frames
 
 from viz.render import BANNER, banner, write_mp4
@@ -26,6 +27,7 @@ def test_banner_wraps_to_the_width():
     assert wrapped.shape == (BANNER * 4, 160, 3) and wrapped.shape[0] % 8 == 0
 
 
+@pytest.mark.slow
 def test_mp4_and_png_carry_the_dataset_line(tmp_path):
     import imageio.v2 as imageio
 

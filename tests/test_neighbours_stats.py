@@ -143,8 +143,8 @@ def test_oracle_on_a_constructed_motion():
     heading frame is 0.25 m backward (forward = -0.25) and 0 to the left; the head is at 1.3 +
     0.19 at every boundary; no heading change. A second segment turns left by π/2 over its
     window while standing still: heading change π/8 per part."""
-    from probe.data import behaviours
     from probe.analysis.neighbours import oracle
+    from probe.data import behaviours
 
     T = 101
     qpos = np.zeros((2 * T, 28))
@@ -169,8 +169,8 @@ def test_oracle_on_a_constructed_motion():
 def test_oracle_finds_the_backward_walk_and_random_does_not():
     """On constructed windows (backward walks and forward walks, alternating trajectories), the
     oracle's nearest neighbour of a backward walk is a backward walk."""
-    from probe.analysis.neighbours import search as nb
     from probe.analysis.neighbours import oracle
+    from probe.analysis.neighbours import search as nb
 
     rng = np.random.default_rng(0)
     T, n = 101, 8

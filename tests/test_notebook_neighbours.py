@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from notebook_utils import assert_stripped, execute
-
 from test_neighbours_data import tiny_humanoid_file, tiny_humanoid_runs
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "neighbours.ipynb"
@@ -17,6 +17,7 @@ def test_notebook_is_stripped():
     assert_stripped(NOTEBOOK)
 
 
+@pytest.mark.slow
 def test_notebook_runs_top_to_bottom(tmp_path_factory, monkeypatch):
     """Execute every cell with nbclient in a fresh kernel of this interpreter."""
     data = tiny_humanoid_file(tmp_path_factory)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from notebook_utils import assert_stripped, execute
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -17,6 +18,7 @@ def test_notebook_is_stripped():
     assert_stripped(NOTEBOOK)
 
 
+@pytest.mark.slow
 def test_notebook_runs_top_to_bottom(tmp_path, monkeypatch):
     """Every cell runs in a fresh kernel; it prints the floors, the committed table and its verdicts, and draws
     the world map and the summary figure."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from notebook_utils import assert_stripped, execute
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "umap.ipynb"
@@ -14,6 +15,7 @@ def test_notebook_is_stripped():
     assert_stripped(NOTEBOOK)
 
 
+@pytest.mark.slow
 def test_notebook_runs_top_to_bottom(tiny_pointmaze, tiny_runs, tmp_path, monkeypatch):
     """Execute every cell with nbclient in a fresh kernel of this interpreter."""
     monkeypatch.setenv("PROBE_UMAP_DATASET", str(tiny_pointmaze))

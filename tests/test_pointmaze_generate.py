@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 
+from probe.core import io as pio
 from probe.data import datasets
 from probe.data.generate import pointmaze
 from probe.envs.maze import maze_cells
-from probe.core import io as pio
 
 
 def test_actions_are_clipped_oracle_directions_plus_noise_and_goals_renew():

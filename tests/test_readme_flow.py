@@ -11,8 +11,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from probe.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]

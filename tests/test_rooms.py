@@ -43,6 +43,7 @@ def test_rooms_are_disconnected_and_data_stays_in_its_room():
     assert set(np.unique(steps)) <= {0.0, 1.0}  # one cell or a wall bump per step
 
 
+@pytest.mark.slow
 def test_probe_rooms_tiny_run(tmp_path, capsys):
     rc = main(["rooms", "--steps", "10", "--batch-size", "32", "--out", str(tmp_path), "--no-progress"])
     assert rc == 0
@@ -121,6 +122,7 @@ def test_oracle_subgoal_on_a_constructed_room():
         assert action == pytest.approx([0.3, 0.1]) and agent.widths == [width]  # w − s = (4, 2) − (1, 1)
 
 
+@pytest.mark.slow
 def test_probe_rooms_seeds_variant_and_intervals(tmp_path, capsys):
     """Two seeds, both readings (paper-faithful and φ-only actors): every arm is trained and measured per
     seed; the summary's mean and 95 % t interval are those of the per-seed values (recomputed here with

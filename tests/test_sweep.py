@@ -61,6 +61,7 @@ def _files(out: Path) -> dict:
     return found
 
 
+@pytest.mark.slow
 def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointmaze):
     bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\noverrides = { k = 100000 }\n'
     # uninterrupted, with one arm whose every trial fails (k longer than every trajectory)
@@ -190,6 +191,7 @@ def test_spec_errors_are_one_line(tmp_path):
     assert np.all(np.array(load_spec(_spec(tmp_path, Path("d.npz"), "ok", tmp_path)).eval_steps()) == [25, 50])
 
 
+@pytest.mark.slow
 def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
     """--vectorize: an arm's seeds as one batched model give each seed's separate trial (fp tolerance)."""
     from probe.experiments import sweep
@@ -225,6 +227,7 @@ def test_vectorised_trials_match_separate_trials(tmp_path, tiny_pointmaze):
         sweep.run_trials(spec.trials()[:2], ref, family_name, sweep.pio.sha256_file(ref.train_path))
 
 
+@pytest.mark.slow
 def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_pointmaze):
     """A committed finished trial under `results` whose key differs (here: the dataset's sha256, as when the
     dataset is regenerated on another CPU) stops the sweep with one line before Ray starts; nothing is written."""

@@ -53,6 +53,7 @@ def two_seed_runs(tiny_pointmaze, tiny_runs, tmp_path_factory):
     return runs
 
 
+@pytest.mark.slow
 def test_aggregates_every_seed_found(tiny_pointmaze, two_seed_runs, tmp_path, capsys):
     """Seeds 0 and 1 are found; each cell is in metrics.json; the summary is the mean of the per-seed
     means of the UMAP seeds (recomputed here from the cells), the paired difference per seed too."""
@@ -86,6 +87,7 @@ def test_aggregates_every_seed_found(tiny_pointmaze, two_seed_runs, tmp_path, ca
     assert m["methods"]["random"]["cells"]["dataset"]["0"]["0"] != m["methods"]["random"]["cells"]["dataset"]["1"]["0"]
 
 
+@pytest.mark.slow
 def test_one_seed_and_an_arm_as_reference(tiny_pointmaze, two_seed_runs, tmp_path, capsys):
     """--run-seeds 1 uses seed 1 only; the arm carl-b1024 (seed 0 only) can be picked and be the reference;
     a reference that is not among the methods, and --run-seed with --run-seeds, are one-line errors."""

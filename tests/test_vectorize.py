@@ -16,8 +16,8 @@ import torch
 
 from probe.config import defaults as config
 from probe.core.errors import ProbeError
-from probe.training.runs import load_checkpoint, load_encoder, load_method, read_metrics
 from probe.training.loop import train_agent, train_agent_seeds, train_method, train_method_seeds
+from probe.training.runs import load_checkpoint, load_encoder, load_method, read_metrics
 
 SEEDS = [0, 3, 5]
 
@@ -66,6 +66,7 @@ def assert_runs_match(separate, vectorised, rtol, atol):
                 assert rb[key] == pytest.approx(ra[key], rel=rtol * 10, abs=atol * 10), (ra["step"], key)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["carl", "multi-action-idm"])
 def test_vectorised_method_seeds_match_separate_runs(tmp_path, method):
     data, cfg = tiny_data(), method_cfg(200)
@@ -83,6 +84,7 @@ def test_vectorised_method_seeds_match_separate_runs(tmp_path, method):
     assert not torch.equal(state(vec[0])["phi.net.0.weight"], state(vec[1])["phi.net.0.weight"])
 
 
+@pytest.mark.slow
 def test_vectorised_agent_seeds_match_separate_runs(tmp_path):
     data, cfg = tiny_data(), agent_cfg("hiql+carl", 300)
     vec = [tmp_path / "vec" / f"seed{s}" for s in SEEDS[:2]]
@@ -95,6 +97,7 @@ def test_vectorised_agent_seeds_match_separate_runs(tmp_path):
         assert saved["seed"] == s and saved["step"] == 300
 
 
+@pytest.mark.slow
 def test_a_vectorised_run_resumes_and_a_separate_run_resumes_it(tmp_path):
     data = tiny_data()
     vec = [tmp_path / "carl" / f"seed{s}" for s in SEEDS[:2]]
@@ -115,6 +118,7 @@ def test_seeds_at_different_steps_are_refused(tmp_path):
     assert not (dirs[1] / "checkpoint.pt").exists()
 
 
+@pytest.mark.slow
 def test_cli_vectorize_writes_every_seeds_run(tmp_path, tiny_pointmaze):
     from probe.cli.main import main
 
