@@ -1,6 +1,6 @@
 """Sweep specs: a small TOML file that names a grid of trials (``probe sweep``).
 
-A spec (``studies/<name>.toml``)::
+A spec (``studies/<name>/spec.toml``)::
 
     name = "s1-hgcbc-carl"          # the study; its trials live in <out>/<dataset>/<arm>/seed<S>
     kind = "agent"                  # "agent" (probe train + eval) or "method" (train-ablations)

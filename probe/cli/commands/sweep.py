@@ -10,7 +10,7 @@ HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray
 
 def configure(p) -> None:
     """Options of ``probe sweep``."""
-    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (see studies/*.toml and probe.experiments.sweep_spec)")
+    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (see studies/*/spec.toml and probe.experiments.sweep_spec)")
     p.add_argument("--address", default=None,
                    help="an existing Ray cluster to attach to ('auto' inside a job that ran `ray start`); "
                         "default: start a local Ray instance")
