@@ -17,11 +17,24 @@ import time
 import numpy as np
 import torch
 
-from probe.training.runs import build_agent_for
 from probe.config import defaults as config
 from probe.data import datasets
 from probe.data.goal_sampling import AgentBatcher
 from probe.training.loop import make_optimizer
+from probe.training.runs import build_agent_for
+
+
+def make_step(batcher, rng, bs, agent, opt):
+    """One full training step of ``agent`` on a batch of ``bs`` (sampled with ``rng``), as a function."""
+    def step():
+        batch = batcher.sample(rng, bs, aux=agent.aux is not None, single=agent.single)
+        loss, _ = agent.loss(batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        agent.update_target()
+
+    return step
 
 
 def main() -> None:
@@ -49,18 +62,12 @@ def main() -> None:
         cfg = config.agent_config(name, ref.name)
         batcher = AgentBatcher(data, cfg, args.device, with_segments=cfg["aux"] is not None)
         torch.manual_seed(0)
-        agent = build_agent_for(dict(cfg, obs_dim=data["observations"].shape[1], action_dim=data["actions"].shape[1])).to(args.device)
+        agent = build_agent_for(dict(cfg, obs_dim=data["observations"].shape[1],
+                                     action_dim=data["actions"].shape[1])).to(args.device)
         opt = make_optimizer(agent.parameters(), cfg)
         rng = np.random.default_rng(0)
         for bs in [int(x) for x in args.batch_sizes.split(",")]:
-            def step():
-                batch = batcher.sample(rng, bs, aux=agent.aux is not None, single=agent.single)
-                loss, _ = agent.loss(batch)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                agent.update_target()
-
+            step = make_step(batcher, rng, bs, agent, opt)
             for _ in range(3):
                 step()
             if args.device == "cuda":

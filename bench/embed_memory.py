@@ -18,9 +18,9 @@ import time
 import numpy as np
 import torch
 
-from probe.config import defaults as config
 from probe.analysis.embed import embed_segments
 from probe.analysis.neighbours.search import bin_search, normalise
+from probe.config import defaults as config
 from probe.data.segments import SegmentIndex
 from probe.training.runs import random_encoder
 
@@ -60,7 +60,8 @@ def main() -> None:
     t0 = time.perf_counter()
     emb = embed_segments(model, data, index, progress=False)
     dt = time.perf_counter() - t0
-    rows.append(("embed (fp32)", f"{len(emb) / dt:,.0f} seg/s, {2 * macs * len(emb) / dt / 1e9:.0f} GFLOP/s, {dt:.0f} s",
+    rows.append(("embed (fp32)",
+                 f"{len(emb) / dt:,.0f} seg/s, {2 * macs * len(emb) / dt / 1e9:.0f} GFLOP/s, {dt:.0f} s",
                  f"peak RSS {peak_rss_gb():.2f} GB"))
     unit = normalise(emb, out=emb)  # in place: the search needs only the unit-length rows
     t0 = time.perf_counter()

@@ -205,7 +205,8 @@ def main() -> None:
     if args.write_results:
         results = HERE / "RESULTS.md"
         with results.open("a") as f:
-            f.write("\n## Peer benchmark: OGBench JAX HIQL vs probe (bench/peer_ogbench.py)\n\n" + "\n".join(lines) + "\n")
+            f.write("\n## Peer benchmark: OGBench JAX HIQL vs probe (bench/peer_ogbench.py)\n\n"
+                    + "\n".join(lines) + "\n")
         print(f"appended to {results}")
 
 

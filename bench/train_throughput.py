@@ -92,7 +92,8 @@ def bench(shape: str, method: str, precision: str, batch_size: int, steps: int,
         loss.backward()
         opt.step()
     per_step = (time.perf_counter() - t0) / steps
-    return {"shape": shape, "method": method, "precision": precision, "optimizer": optimizer, "ms_per_step": per_step * 1e3,
+    return {"shape": shape, "method": method, "precision": precision, "optimizer": optimizer,
+            "ms_per_step": per_step * 1e3,
             "steps_per_s": 1 / per_step, "gflops": step_flops(model, batch_size) / per_step / 1e9,
             "sample_frac": sample_s / steps / per_step}
 
@@ -107,13 +108,15 @@ def main() -> None:
     p.add_argument("--methods", default=",".join(TRAINED_METHODS))
     p.add_argument("--precisions", default="fp32,bf16")
     p.add_argument("--optimizers", default="fused", help="fused (probe's) and/or foreach (PyTorch's default Adam)")
-    p.add_argument("--compile", action="store_true", help="torch.compile the loss (one graph: the losses make no .item() call)")
+    p.add_argument("--compile", action="store_true",
+                   help="torch.compile the loss (one graph: the losses make no .item() call)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     roof = {"fp32": matmul_gflops(torch.float32), "bf16": matmul_gflops(torch.bfloat16)}
     print(f"# {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
           f"batch {args.batch_size}; roofline fp32 {roof['fp32']:.0f} GFLOP/s, bf16 {roof['bf16']:.0f} GFLOP/s")
-    print(f"{'shape':<10} {'method':<19} {'prec':<5} {'adam':<7} {'ms/step':>8} {'steps/s':>8} {'GFLOP/s':>8} {'roof':>5} {'sample':>6}")
+    print(f"{'shape':<10} {'method':<19} {'prec':<5} {'adam':<7} {'ms/step':>8} {'steps/s':>8} "
+          f"{'GFLOP/s':>8} {'roof':>5} {'sample':>6}")
     for shape, method, precision, optimizer in itertools.product(
             args.shapes.split(","), args.methods.split(","), args.precisions.split(","), args.optimizers.split(",")):
         r = bench(shape, method, precision, args.batch_size, args.steps, optimizer, args.compile)

@@ -35,11 +35,11 @@ def build(kind: str, seeds: list[int], batch_size: int, device: str, data_path: 
     ``data_path``: an OGBench-format pointmaze file (default: probe's default pointmaze dataset).
     """
     from models import build_method
-    from probe.training.runs import build_agent_for
     from probe.config import defaults as config
     from probe.data import datasets
     from probe.data.goal_sampling import AgentBatcher, aux_stream
     from probe.data.segments import SegmentBatcher, SegmentIndex
+    from probe.training.runs import build_agent_for
 
     ref = datasets.resolve_dataset("pointmaze", data_path)
     data = datasets.load_dataset(ref.train_path)

@@ -3,4 +3,5 @@
 from models.encoders import MLP, ActionEncoder, StateGoalEncoder
 from models.objectives import METHODS, TRAINED_METHODS, Method, build_method, info_nce
 
-__all__ = ["MLP", "ActionEncoder", "StateGoalEncoder", "METHODS", "TRAINED_METHODS", "Method", "build_method", "info_nce"]
+__all__ = ["MLP", "ActionEncoder", "StateGoalEncoder", "METHODS", "TRAINED_METHODS", "Method", "build_method",
+           "info_nce"]

@@ -68,7 +68,8 @@ def snapshot(*roots: Path) -> dict[str, str]:
     out = {}
     for root in roots:
         root = Path(root)
-        files = [root] if root.is_file() else (sorted(p for p in root.rglob("*") if p.is_file()) if root.exists() else [])
+        files = ([root] if root.is_file() else
+                 (sorted(p for p in root.rglob("*") if p.is_file()) if root.exists() else []))
         for p in files:
             if p.name != ".lock":
                 out[str(p)] = pio.sha256_file(p)
@@ -112,76 +113,117 @@ def npz_with_header_rows(path: Path, rows: int) -> None:
             z.writestr(f"{key}.npy", buf.getvalue())
 
 
+def _text_file(path: Path, a: dict) -> Path:
+    path.write_text("observations,actions\n1,2\n")
+    return path
+
+
+def _npy_under_npz_name(path: Path, a: dict) -> Path:
+    np.save(open(path, "wb"), a["observations"])
+    return path
+
+
+def _directory(path: Path, a: dict) -> Path:
+    path.mkdir()
+    return path
+
+
+def _header_claims_1e12_rows(path: Path, a: dict) -> Path:
+    npz_with_header_rows(path, 10**12)
+    return path
+
+
+def _truncated_zip(path: Path, a: dict) -> Path:
+    np.savez(path, **a)
+    path.write_bytes(path.read_bytes()[:-100])
+    return path
+
+
+# The cases written as a file of their own (not an npz of the arrays): case -> (path, arrays) -> the path to pass.
+RAW_DATASETS = {
+    "text_file": _text_file,
+    "npy_under_npz_name": _npy_under_npz_name,
+    "directory": _directory,
+    "missing_path": lambda path, a: path.parent / "nope.npz",
+    "header_claims_1e12_rows": _header_claims_1e12_rows,
+    "truncated_zip": _truncated_zip,
+}
+
+
+def _drop_actions(a: dict) -> None:
+    del a["actions"]
+
+
+def _set(key: str, value):
+    """An edit that replaces array ``key`` by ``value(arrays)``."""
+    def edit(a: dict) -> None:
+        a[key] = value(a)
+
+    return edit
+
+
+def _set_item(key: str, index, value):
+    """An edit that writes ``value`` at ``index`` of array ``key``."""
+    def edit(a: dict) -> None:
+        a[key][index] = value
+
+    return edit
+
+
+# The cases saved as an npz of the arrays: case -> an edit of the arrays in place, returning the -val.npz to write
+# beside them (arrays, "corrupt" or None for none).
+ARRAY_EDITS = {
+    "missing_key": _drop_actions,
+    "length_mismatch": _set("actions", lambda a: a["actions"][:-1]),
+    "obs_width": _set("observations", lambda a: np.zeros((N, 3), np.float32)),
+    "action_width": _set("actions", lambda a: np.zeros((N, 5), np.float32)),
+    "qpos_width": _set("qpos", lambda a: np.zeros((N, 7), np.float32)),
+    "val_width": lambda a: arrays(obs_dim=4),
+    "corrupt_val": lambda a: "corrupt",
+    "all_terminals_zero": _set_item("terminals", slice(None), False),
+    "cut_off_file": _set_item("terminals", -1, False),
+    "object_dtype": _set("actions", lambda a: np.array([object()] * N, dtype=object)),
+    "complex": _set("observations", lambda a: a["observations"].astype(np.complex64)),
+    "absurd_values": _set_item("observations", (3, 0), 1e30),
+    "nan": _set_item("observations", (5, 1), np.nan),
+    "wrong_rank": _set("actions", lambda a: a["actions"][:, 0]),
+    "string_dtype": _set("observations", lambda a: np.array([["a", "b"]] * N)),
+    "metadata_list": lambda a: None,
+    "val_from_another_generation": lambda a: None,
+}
+
+
+def _val_from_another_generation(path: Path, val_path: Path) -> None:
+    np.savez(val_path, **arrays())
+    sha = {path.name: pio.sha256_file(path), val_path.name: "0" * 64}
+    path.with_name(f"{NAME}.meta.json").write_text(json.dumps({"source": "generated", "sha256": sha}))
+
+
+# What a case writes after its npz and -val.npz: case -> (path, val_path) -> None.
+AFTER_SAVE = {
+    "metadata_list": lambda path, val_path: path.with_name(f"{NAME}.meta.json").write_text("[1, 2]"),
+    "val_from_another_generation": _val_from_another_generation,
+}
+
+
 def make_dataset(case: str, d: Path) -> Path:
     """Write the bad dataset of ``case`` into directory ``d``; return the path to pass."""
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"{NAME}.npz"  # an OGBench name: every command knows its family
     a = arrays()
-    if case == "text_file":
-        path.write_text("observations,actions\n1,2\n")
-        return path
-    if case == "npy_under_npz_name":
-        np.save(open(path, "wb"), a["observations"])
-        return path
-    if case == "directory":
-        path.mkdir()
-        return path
-    if case == "missing_path":
-        return d / "nope.npz"
-    if case == "header_claims_1e12_rows":
-        npz_with_header_rows(path, 10**12)
-        return path
-    if case == "truncated_zip":
-        np.savez(path, **a)
-        path.write_bytes(path.read_bytes()[:-100])
-        return path
-    val = None
-    if case == "missing_key":
-        del a["actions"]
-    elif case == "length_mismatch":
-        a["actions"] = a["actions"][:-1]
-    elif case == "obs_width":
-        a["observations"] = np.zeros((N, 3), np.float32)
-    elif case == "action_width":
-        a["actions"] = np.zeros((N, 5), np.float32)
-    elif case == "qpos_width":
-        a["qpos"] = np.zeros((N, 7), np.float32)
-    elif case == "val_width":
-        val = arrays(obs_dim=4)
-    elif case == "corrupt_val":
-        val = "corrupt"
-    elif case == "all_terminals_zero":
-        a["terminals"][:] = False
-    elif case == "cut_off_file":
-        a["terminals"][-1] = False
-    elif case == "object_dtype":
-        a["actions"] = np.array([object()] * N, dtype=object)
-    elif case == "complex":
-        a["observations"] = a["observations"].astype(np.complex64)
-    elif case == "absurd_values":
-        a["observations"][3, 0] = 1e30
-    elif case == "nan":
-        a["observations"][5, 1] = np.nan
-    elif case == "wrong_rank":
-        a["actions"] = a["actions"][:, 0]
-    elif case == "string_dtype":
-        a["observations"] = np.array([["a", "b"]] * N)
-    elif case in ("metadata_list", "val_from_another_generation"):
-        pass
-    else:
+    if case in RAW_DATASETS:
+        return RAW_DATASETS[case](path, a)
+    if case not in ARRAY_EDITS:
         raise AssertionError(case)
+    val = ARRAY_EDITS[case](a)
     np.savez(path, **a)
     val_path = path.with_name(f"{NAME}-val.npz")
     if val == "corrupt":
         val_path.write_bytes(b"PK\x03\x04 not a zip")
     elif val is not None:
         np.savez(val_path, **val)
-    if case == "metadata_list":
-        path.with_name(f"{NAME}.meta.json").write_text("[1, 2]")
-    if case == "val_from_another_generation":
-        np.savez(val_path, **arrays())
-        sha = {path.name: pio.sha256_file(path), val_path.name: "0" * 64}
-        path.with_name(f"{NAME}.meta.json").write_text(json.dumps({"source": "generated", "sha256": sha}))
+    if case in AFTER_SAVE:
+        AFTER_SAVE[case](path, val_path)
     return path
 
 
@@ -293,52 +335,69 @@ class _Payload:
         return (open, (self.marker, "w"))
 
 
-def craft(case: str, good: Path, other: Path, marker: Path) -> None:
-    """Replace checkpoint ``good`` by the crafted checkpoint of ``case`` (``other``: another method's)."""
-    from probe.training.runs import load_checkpoint, save_checkpoint
+class _Crafting:
+    """One checkpoint to craft: its path ``good``, its bytes and loaded contents, another method's ``other``."""
 
-    raw = good.read_bytes()
-    ck = load_checkpoint(good)
-    cfg = ck["config"]
+    def __init__(self, good: Path, other: Path, marker: Path):
+        from probe.training.runs import load_checkpoint
 
-    def save(**changes):
-        fields = dict(model=ck["model"], optimizer_state=ck["optimizer"], rng_state=ck["rng"], step=ck["step"], cfg=cfg)
+        self.good, self.other, self.marker = good, other, marker
+        self.raw = good.read_bytes()
+        self.ck = load_checkpoint(good)
+        self.cfg = self.ck["config"]
+
+    def save(self, **changes):
+        """Save the checkpoint the normal way, with ``changes`` to its fields."""
+        from probe.training.runs import save_checkpoint
+
+        ck = self.ck
+        fields = dict(model=ck["model"], optimizer_state=ck["optimizer"], rng_state=ck["rng"], step=ck["step"],
+                      cfg=self.cfg)
         fields.update(changes)
-        save_checkpoint(good, fields["model"], fields["optimizer_state"], fields["rng_state"], fields["step"],
+        save_checkpoint(self.good, fields["model"], fields["optimizer_state"], fields["rng_state"], fields["step"],
                         fields["cfg"])
 
-    def save_meta(meta):
-        torch.save({"format": 2, "model": ck["model"], "optimizer": ck["optimizer"], "meta": json.dumps(meta)}, good)
+    def save_meta(self, meta):
+        """Save the checkpoint's model and optimizer with the hand-made ``meta``."""
+        ck = self.ck
+        torch.save({"format": 2, "model": ck["model"], "optimizer": ck["optimizer"], "meta": json.dumps(meta)},
+                   self.good)
 
-    if case == "truncated":
-        good.write_bytes(raw[: len(raw) // 2])
-    elif case == "random_bytes":
-        good.write_bytes(np.random.default_rng(0).bytes(4096))
-    elif case == "pickle_payload":
-        torch.save({"format": 2, "model": _Payload(marker), "meta": "{}"}, good)
-    elif case == "missing_config":
-        save_meta({"rng": ck["rng"], "step": ck["step"]})
-    elif case == "bad_rng":
-        save_meta({"rng": "nope", "step": ck["step"], "config": cfg})
-    elif case == "missing_rng":
-        save_meta({"step": ck["step"], "config": cfg})
-    elif case == "string_step":
-        save_meta({"rng": ck["rng"], "step": "2", "config": cfg})
-    elif case == "negative_step":
-        save_meta({"rng": ck["rng"], "step": -3, "config": cfg})
-    elif case == "config_without_k":
-        save(cfg={k: v for k, v in cfg.items() if k != "k"})
-    elif case == "unknown_method":
-        save(cfg=dict(cfg, method="byol", agent=None) if not cfg.get("agent") else dict(cfg, agent="sac"))
-    elif case == "nan_weights":
-        model = {k: (v.clone().fill_(float("nan")) if v.is_floating_point() else v) for k, v in ck["model"].items()}
-        save(model=model)
-    elif case == "other_method":
-        good.write_bytes(other.read_bytes())
-    elif case == "other_env":
-        save(cfg=dict(cfg, dataset="humanoidmaze-medium-navigate-v0", obs_dim=69, action_dim=21))
-    else:
+
+def _unknown_method(c: _Crafting) -> None:
+    c.save(cfg=dict(c.cfg, method="byol", agent=None) if not c.cfg.get("agent") else dict(c.cfg, agent="sac"))
+
+
+def _nan_weights(c: _Crafting) -> None:
+    model = {k: (v.clone().fill_(float("nan")) if v.is_floating_point() else v) for k, v in c.ck["model"].items()}
+    c.save(model=model)
+
+
+# case -> what it does to the checkpoint
+CRAFTS = {
+    "truncated": lambda c: c.good.write_bytes(c.raw[: len(c.raw) // 2]),
+    "random_bytes": lambda c: c.good.write_bytes(np.random.default_rng(0).bytes(4096)),
+    "pickle_payload": lambda c: torch.save({"format": 2, "model": _Payload(c.marker), "meta": "{}"}, c.good),
+    "missing_config": lambda c: c.save_meta({"rng": c.ck["rng"], "step": c.ck["step"]}),
+    "bad_rng": lambda c: c.save_meta({"rng": "nope", "step": c.ck["step"], "config": c.cfg}),
+    "missing_rng": lambda c: c.save_meta({"step": c.ck["step"], "config": c.cfg}),
+    "string_step": lambda c: c.save_meta({"rng": c.ck["rng"], "step": "2", "config": c.cfg}),
+    "negative_step": lambda c: c.save_meta({"rng": c.ck["rng"], "step": -3, "config": c.cfg}),
+    "config_without_k": lambda c: c.save(cfg={k: v for k, v in c.cfg.items() if k != "k"}),
+    "unknown_method": _unknown_method,
+    "nan_weights": _nan_weights,
+    "other_method": lambda c: c.good.write_bytes(c.other.read_bytes()),
+    "other_env": lambda c: c.save(cfg=dict(c.cfg, dataset="humanoidmaze-medium-navigate-v0", obs_dim=69,
+                                           action_dim=21)),
+}
+
+
+def craft(case: str, good: Path, other: Path, marker: Path) -> None:
+    """Replace checkpoint ``good`` by the crafted checkpoint of ``case`` (``other``: another method's)."""
+    c = _Crafting(good, other, marker)
+    if case not in CRAFTS:
         raise AssertionError(case)
+    CRAFTS[case](c)
 
 
 CHECKPOINT_CASES = {
@@ -607,7 +666,8 @@ def test_read_only_directory(capsys, tmp_path, small):
 
 
 def test_full_disk_keeps_checkpoint_and_config(capsys, tmp_path, small, monkeypatch):
-    """ENOSPC while the resumed run writes its checkpoint: one line, exit 2; checkpoint, config and metrics as they were."""
+    """ENOSPC while the resumed run writes its checkpoint: one line, exit 2; checkpoint, config and metrics as
+    they were."""
     import shutil
 
     out = tmp_path / "runs"
@@ -705,7 +765,8 @@ def test_interrupted_probe_train_resumes_bit_identically(tmp_path, small):
 @pytest.mark.slow
 def test_killed_data_generate_resumes_to_the_same_files(tmp_path):
     """SIGKILL during probe data generate, then the same command: the files equal an uninterrupted generation."""
-    argv = ["data", "generate", "pointmaze", "--episodes", "4", "--episode-steps", "100", "--seed", "3", "--no-progress"]
+    argv = ["data", "generate", "pointmaze", "--episodes", "4", "--episode-steps", "100", "--seed", "3",
+            "--no-progress"]
     part, full = tmp_path / "part", tmp_path / "full"
     proc = subprocess.Popen(_cli(*argv, "--out", str(part)), env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)

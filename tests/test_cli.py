@@ -65,7 +65,8 @@ def test_unknown_method(capsys, tiny_pointmaze):
 
 def test_missing_dataset_that_cannot_be_generated(capsys):
     rc, err = run_err(capsys, ["train-ablations", "--env", "antmaze"] + TINY)
-    assert rc == 2 and len(err) == 1 and "no dataset 'antmaze-medium-navigate-v0'" in err[0] and "cannot generate" in err[0]
+    assert (rc == 2 and len(err) == 1 and "no dataset 'antmaze-medium-navigate-v0'" in err[0]
+            and "cannot generate" in err[0])
 
 
 def test_missing_dataset_file(capsys, tmp_path):

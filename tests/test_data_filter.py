@@ -155,8 +155,10 @@ def test_first_trajectories_keeps_whole_trajectories_and_the_source_val(tiny_poi
     before = sorted(p.name for p in tmp_path.iterdir())
     with pytest.raises(ProbeError, match=f"has {len(ends)} trajectories"):
         data_filter.first_trajectories(dataset=tiny_pointmaze, trajectories=len(ends), out=tmp_path)
-    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "0", "--out", str(tmp_path)]) == 2
+    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "0",
+                 "--out", str(tmp_path)]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == before
     # the command writes the same file again (same rule, same source: allowed)
-    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "2", "--out", str(tmp_path)]) == 0
+    assert main(["data", "filter", "--dataset", str(tiny_pointmaze), "--trajectories", "2",
+                 "--out", str(tmp_path)]) == 0
     assert "the first 2 of" in capsys.readouterr().out

@@ -45,7 +45,7 @@ def test_label_lines_sit_in_their_own_cells_band_above_the_square():
     cell, centres = grid_cells(hs)
     band = label_band(hs)
     lo, hi = cell_bounds(cell, band)
-    for h, c in zip(hs, centres):
+    for h, _c in zip(hs, centres):
         at = label_offsets(len(cell_label_lines(h["info"])), cell)
         assert (at[:, 1] > cell / 2).all() and (at[:, 1] + LABEL_LINE * cell / 2 <= hi[1] + 1e-9).all()
         assert np.allclose(at[:, 0], 0) and (np.diff(at[:, 1]) < -0.99 * LABEL_LINE * cell).all()  # one line apart

@@ -196,7 +196,8 @@ def test_act_samples_on_the_models_device():
 
 
 def test_losses_return_detached_tensors():
-    """No .item() inside a step: every info value is a 0-d tensor without a graph (probe.training.loop converts them)."""
+    """No .item() inside a step: every info value is a 0-d tensor without a graph (probe.training.loop
+    converts them)."""
     for name in ("hiql+carl", "hiql+multi-action-idm", "hgcbc+carl"):
         agent = _agent(name)
         b = _batch(5, aux_window=1 if agent.single else 3)

@@ -53,7 +53,8 @@ def tiny_humanoid_file(tmp_path_factory) -> Path:
         d = tmp_path_factory.mktemp("humanoid")
         path = d / "humanoidmaze-medium-navigate-v0.npz"
         np.savez_compressed(path, **humanoid_episodes(TINY_HUMANOID_EPISODES, TINY_HUMANOID_STEPS, 0))
-        np.savez_compressed(d / "humanoidmaze-medium-navigate-v0-val.npz", **humanoid_episodes(1, TINY_HUMANOID_STEPS, 1))
+        np.savez_compressed(d / "humanoidmaze-medium-navigate-v0-val.npz",
+                            **humanoid_episodes(1, TINY_HUMANOID_STEPS, 1))
         _CACHE["data"] = path
     return _CACHE["data"]
 

@@ -431,7 +431,8 @@ def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_ou
                             references=2, out=humanoid_runs, video=False, full_windows_only=full,
                             dest=tmp_path / "full" if full else None)
         assert r["json"] == (tmp_path / "full" / "neighbours.json" if full else
-                             humanoid_runs / "humanoidmaze-medium-navigate-v0" / "neighbours" / "fall" / "neighbours.json")
+                             humanoid_runs / "humanoidmaze-medium-navigate-v0" / "neighbours" / "fall"
+                             / "neighbours.json")
         assert r["json"].exists() and r["report"]["reference"]["k"] == TINY_K
         neigh = r["report"]["methods"]["random"]["neighbours"]
         for n in neigh:

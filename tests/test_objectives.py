@@ -49,7 +49,8 @@ def test_info_nce_logits_are_fp32_under_bf16_autocast():
 
 
 def test_losses_return_detached_tensors():
-    """No .item() inside a step: info holds 0-d tensors without a graph (probe.training.loop converts them when it logs)."""
+    """No .item() inside a step: info holds 0-d tensors without a graph (probe.training.loop converts them
+    when it logs)."""
     cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(8,), psi_hidden=(8,), head_hidden=(8,), rep_dim=4)
     for method in TRAINED_METHODS:
         model = build_method(method, 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
@@ -62,7 +63,8 @@ def test_losses_return_detached_tensors():
 @pytest.mark.parametrize("method", TRAINED_METHODS)
 def test_each_objective_learns_a_small_problem(method):
     """Actions are a deterministic function of (s, g): every loss must drop clearly."""
-    cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(64, 64), psi_hidden=(64,), head_hidden=(64,), rep_dim=16)
+    cfg = dict(config.config_for("pointmaze"), k=4, phi_hidden=(64, 64), psi_hidden=(64,), head_hidden=(64,),
+               rep_dim=16)
     torch.manual_seed(0)
     model = build_method(method, 2, 2, cfg, window_len=window_len(cfg["k"], cfg["stride"]))
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
@@ -106,7 +108,8 @@ def test_build_method_window_is_the_index_window(method, k, stride):
     data = {"observations": np.random.default_rng(0).standard_normal((n, 2), dtype=np.float32),
             "actions": np.random.default_rng(1).uniform(-1, 1, (n, act)).astype(np.float32), "valids": valids}
     index = SegmentIndex(data, k, stride)
-    cfg = dict(config.config_for("pointmaze"), k=k, stride=stride, phi_hidden=(8,), psi_hidden=(8,), head_hidden=(8,), rep_dim=4)
+    cfg = dict(config.config_for("pointmaze"), k=k, stride=stride, phi_hidden=(8,), psi_hidden=(8,),
+               head_hidden=(8,), rep_dim=4)
     model = build_method(method, 2, act, cfg, window_len=index.window_len)
     width = (1 if model.single else index.window_len) * act
     first = (model.psi.net if model.psi is not None else model.head)
@@ -123,7 +126,8 @@ def test_idm_reduction_sum_is_mean_times_window_entries():
     cfg = dict(config.config_for("pointmaze"), k=k, phi_hidden=(8,), head_hidden=(8,), rep_dim=4)
     assert cfg["idm_reduction"] == "mean"  # today's default
     g = torch.Generator().manual_seed(0)
-    batch = {"s": torch.randn(7, 2, generator=g), "g": torch.randn(7, 2, generator=g), "a": torch.randn(7, k * act, generator=g)}
+    batch = {"s": torch.randn(7, 2, generator=g), "g": torch.randn(7, 2, generator=g),
+             "a": torch.randn(7, k * act, generator=g)}
     losses = {}
     for reduction in ("mean", "sum"):
         torch.manual_seed(0)

@@ -56,5 +56,6 @@ def test_generate_writes_train_val_and_metadata(tiny_pointmaze):
 def test_same_seed_same_file(tmp_path, tiny_pointmaze):
     from probe.data.generate import run_generator
 
-    again = run_generator("pointmaze-medium-navigate-v0", tmp_path, seed=0, episodes=6, episode_steps=300, progress=False)
+    again = run_generator("pointmaze-medium-navigate-v0", tmp_path, seed=0, episodes=6, episode_steps=300,
+                          progress=False)
     assert pio.sha256_file(again[0]) == pio.sha256_file(tiny_pointmaze)

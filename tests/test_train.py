@@ -88,13 +88,15 @@ def test_run_saved_before_precision_existed_resumes_as_fp32_only(tmp_path, tiny_
     with pytest.raises(ProbeError, match="precision: 'fp32' in the run, 'bf16' now"):
         train_method("single-action-idm", data, None, dict(_cfg(tiny_pointmaze, 20), precision="bf16"), directory,
                      progress=False)
-    assert train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 20), directory, progress=False)["step"] == 20
+    assert train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 20), directory,
+                        progress=False)["step"] == 20
 
 
 def test_unknown_precision_is_a_clear_error(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     with pytest.raises(ProbeError, match="unknown precision 'fp16'"):
-        train_method("carl", data, None, dict(_cfg(tiny_pointmaze, 10), precision="fp16"), tmp_path / "r", progress=False)
+        train_method("carl", data, None, dict(_cfg(tiny_pointmaze, 10), precision="fp16"), tmp_path / "r",
+                     progress=False)
 
 
 class _Line(torch.nn.Module):

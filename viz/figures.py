@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 SHORT = {"kmeans_ari": "ARI", "hdbscan_ari": "HDB ARI", "silhouette_embedding": "sil emb", "silhouette_umap": "umap",
          "knn_accuracy": "kNN", "far_agreement": "far"}  # also the column order of the recording's metrics table
 PANEL_METRICS = (("kmeans_ari", "hdbscan_ari"), ("silhouette_embedding", "silhouette_umap"))  # two title lines

@@ -161,7 +161,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
                                 ffmpeg_log_level="error")
     try:
         T = max(len(c["qpos"]) for row in rows for c in row)
-        frames = tqdm(grid_frames(rows, tile, title), total=T, desc="mp4", unit="frame", disable=not progress, leave=False)
+        frames = tqdm(grid_frames(rows, tile, title), total=T, desc="mp4", unit="frame", disable=not progress,
+                      leave=False)
         for i, frame in enumerate(frames):
             writer.append_data(frame)
             if png_path is not None and i == (png_frame or 0):

@@ -98,8 +98,9 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
                          application_id: str = "probe_eval") -> dict:
     """Save an .rrd of evaluation episodes on the maze (through a temp file and a rename).
 
-    ``maze`` from :func:`probe.envs.maze.maze_geometry`; ``episodes`` as ``probe.evaluation.evaluate.evaluate(record=True)``
-    returns them (``states``, ``goal``, ``task_id``, ``episode``, ``success``); ``decoded[i]``
+    ``maze`` from :func:`probe.envs.maze.maze_geometry`; ``episodes`` as
+    ``probe.evaluation.evaluate.evaluate(record=True)`` returns them (``states``, ``goal``, ``task_id``,
+    ``episode``, ``success``); ``decoded[i]``
     the :func:`probe.evaluation.subgoal_decode.decode_subgoals` of episode i (None: no subgoals drawn).
     Returns facts: ``path`` and the episode ``entities``.
     """

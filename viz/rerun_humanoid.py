@@ -13,7 +13,8 @@ reference first, every replay centred at its own start. Each group is drawn twic
   (grey, blue, yellow, red) sharing the reference's start;
 * ``/<group>/grid``: every humanoid in its own cell (:func:`grid_cells`: a square wide enough
   that no root leaves it, each replay centred on its path by :func:`grid_shift`, under a band
-  holding its text, one label per line (rank, similarity, labels, truncation: :func:`cell_label_lines`), one tab per method.
+  holding its text, one label per line (rank, similarity, labels, truncation:
+  :func:`cell_label_lines`), one tab per method.
 
 Entities: ``/<group>/<view>/<slot>`` (per-humanoid data as AnyValues; in the grid also its
 cell's Transform3D), ``.../capsules`` (Capsules3D), ``.../spheres`` (Ellipsoids3D),
@@ -81,7 +82,8 @@ def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
     return float(cell), centres
 
 
-GRID_VIEW_ASPECT = 2.0  # width / height of a grid view (a 1400 x 900 window less the collapsed time panel and the summary)
+# width / height of a grid view (a 1400 x 900 window less the collapsed time panel and the summary)
+GRID_VIEW_ASPECT = 2.0
 
 
 def grid_columns(n: int, pitch: float) -> int:
@@ -303,19 +305,20 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
                                           name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
                                                "(grey; blue, yellow, red)",
                                           eye_controls=rrb.archetypes.EyeControls3D(
-                                              position=(4.5, -4.5, 3.0), look_target=(0.0, 0.0, 0.7), eye_up=(0, 0, 1))))
+                                              position=(4.5, -4.5, 3.0), look_target=(0.0, 0.0, 0.7),
+                                              eye_up=(0, 0, 1))))
         cell, centres = grid_cells(hs)
         grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"grid: {title}, all {len(hs) - 1} neighbours",
-                                       eye_controls=rrb.archetypes.EyeControls3D(**grid_eye(centres, cell, label_band(hs)),
-                                                                                 eye_up=(0, 0, 1))))
+                                       eye_controls=rrb.archetypes.EyeControls3D(
+                                           **grid_eye(centres, cell, label_band(hs)), eye_up=(0, 0, 1))))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
     if grids:  # one tab per method's grid: a whole window for its cells
         layout = rrb.Tabs(layout, *grids, active_tab=active_tab, name="views")
     if summary:
         layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[6, 1])
     # the time panel collapsed to its playback bar: the views get the height
-    return rrb.Blueprint(layout, rrb.TimePanel(state="collapsed", timeline="frame", play_state="playing", loop_mode="all",
-                                               fps=1.0 / dt),
+    return rrb.Blueprint(layout, rrb.TimePanel(state="collapsed", timeline="frame", play_state="playing",
+                                               loop_mode="all", fps=1.0 / dt),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 

@@ -6,8 +6,9 @@ records the scene: static meshes once, then per frame the poses of every geom, w
 front, the paper's overlay (the reference and its top three neighbours sharing the start,
 grey, blue, yellow, red) and behind it the grid: every humanoid in its own cell
 (:func:`viz.rerun_humanoid.grid_cells`), each with a floor grid and a text label (rank,
-similarity, labels, truncation). The initial camera (:func:`initial_camera`) frames all of it. Per section there is one batched mesh per humanoid geom
-whose instances are the section's humanoids, coloured per instance. viser quaternions are
+similarity, labels, truncation). The initial camera (:func:`initial_camera`) frames all of
+it. Per section there is one batched mesh per humanoid geom whose instances are the
+section's humanoids, coloured per instance. viser quaternions are
 wxyz, like MuJoCo's.
 
 A recorded scene carries no GUI (viser leaves GUI messages out of ``.viser`` files and
@@ -28,9 +29,19 @@ from pathlib import Path
 
 import numpy as np
 
-from viz.rerun_humanoid import (LABEL_LINE, OVERLAY_HUMANOIDS, HumanoidKinematics, cell_bounds,
-                                cell_label_lines, grid_cells, grid_label, grid_shift, label_band, label_offsets)
 from probe.core import io as pio
+from viz.rerun_humanoid import (
+    LABEL_LINE,
+    OVERLAY_HUMANOIDS,
+    HumanoidKinematics,
+    cell_bounds,
+    cell_label_lines,
+    grid_cells,
+    grid_label,
+    grid_shift,
+    label_band,
+    label_offsets,
+)
 
 GROUP_GAP = 1.5  # m of empty floor between two methods' columns
 
@@ -119,7 +130,8 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
                     nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=cell, height=float(hi[1] - lo[1]),
                                                 position=tuple(c + [0.0, (lo[1] + hi[1]) / 2, 0.0]), cell_size=0.5,
                                                 section_size=cell,
-                                                plane_color=(225, 228, 235), plane_opacity=1.0, cell_color=(190, 194, 204),
+                                                plane_color=(225, 228, 235), plane_opacity=1.0,
+                                                cell_color=(190, 194, 204),
                                                 section_color=(90, 94, 110), section_thickness=2.0))
                 if view == "grid":
                     lines = cell_label_lines(h.get("info"))  # sized in metres: they shrink with their cells
@@ -182,8 +194,8 @@ def set_frame(sections: list[dict], t: int) -> None:
 def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: list[dict], dt: float, model, *,
                 progress: bool = False) -> dict:
     """Record the groups' humanoids, posed on the env's MuJoCo ``model`` (overlay and grid per
-    group, :func:`build_scene`), into a ``.viser`` file (and an ``.html`` page); ``progress`` shows a bar over the frames. Returns
-    facts (frames, duration, bytes, cell width per group)."""
+    group, :func:`build_scene`), into a ``.viser`` file (and an ``.html`` page); ``progress`` shows a
+    bar over the frames. Returns facts (frames, duration, bytes, cell width per group)."""
     import viser
     from tqdm import tqdm
 
@@ -212,8 +224,9 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
 def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1",
                 port: int = 8080, seconds: float | None = None) -> None:
     """Serve the scene (posed on the env's MuJoCo ``model``) live (until Ctrl-C, or ``seconds``),
-    looping the replays, with a GUI: a dropdown for the method (or all), one for the view (overlay, grid, both) and a slider for
-    the neighbour (0: the top three; r: only neighbour r beside the reference, in the overlay)."""
+    looping the replays, with a GUI: a dropdown for the method (or all), one for the view (overlay,
+    grid, both) and a slider for the neighbour (0: the top three; r: only neighbour r beside the
+    reference, in the overlay)."""
     import time
 
     import viser

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from probe.data.segments import SegmentIndex
 from probe.core import io as pio
+from probe.data.segments import SegmentIndex
 
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
@@ -163,7 +163,8 @@ def run_embeddings(run_dir: Path, data: dict, dataset_sha256: str, *, progress: 
 
 
 def random_embeddings(cache_dir: Path, family_cfg: dict, data: dict, k: int, dataset_sha256: str, *,
-                      seed: int = 0, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
+                      seed: int = 0, progress: bool = True,
+                      device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment under the random encoder (φ at its seeded initialisation),
     cached in ``cache_dir`` (keyed by the sha256 of its parameters)."""
     from probe.training.runs import random_encoder

@@ -345,7 +345,8 @@ def check_terminals(terminals: np.ndarray, where: str) -> None:
     if terminals.ndim != 1:
         raise ProbeError(f"{where}: terminals must be 1-D, got shape {terminals.shape}")
     if len(terminals) and not np.any(terminals):
-        raise ProbeError(f"{where}: every terminal is 0: no trajectory ends (expected 1 on each trajectory's last step)")
+        raise ProbeError(f"{where}: every terminal is 0: no trajectory ends "
+                         "(expected 1 on each trajectory's last step)")
     if len(terminals) and not terminals[-1]:
         raise ProbeError(f"{where}: the last terminal is 0, expected 1: a cut-off (truncated) file?")
 

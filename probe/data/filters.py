@@ -155,7 +155,8 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
     ref, base_name = source_of(env, dataset)
     family = datasets.env_family(base_name)
     if family not in ("pointmaze", "antmaze", "humanoidmaze"):
-        raise ProbeError(f"{ref.name}: the left-half filters need a locomaze dataset (pointmaze, antmaze, humanoidmaze)")
+        raise ProbeError(f"{ref.name}: the left-half filters need a locomaze dataset "
+                         "(pointmaze, antmaze, humanoidmaze)")
     from probe.config import defaults as config
 
     chunk = chunk or config.FAMILIES[family]["k"]

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from probe.data.datasets import dataset_bounds
-from probe.core.errors import ProbeError
 from probe.core.devices import to_device
+from probe.core.errors import ProbeError
+from probe.data.datasets import dataset_bounds
 from probe.data.segments import SegmentBatcher, SegmentIndex, rows
 
 
@@ -123,7 +123,8 @@ class AgentBatcher:
         """Tensors for the index arrays of :meth:`HGCSampler.sample`."""
         batch = {"observations": rows(self.obs, idx["t"]), "next_observations": rows(self.obs, idx["next"]),
                  "actions": rows(self.actions, idx["t"])}
-        batch.update({key: rows(self.obs, idx[key]) for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
+        batch.update({key: rows(self.obs, idx[key])
+                      for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
         batch.update({key: to_device(np.asarray(idx[key], dtype=np.float32), self.device)
                       for key in ("rewards", "masks")})
         return batch

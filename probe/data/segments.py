@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from probe.data.datasets import dataset_bounds
 from probe.core.devices import to_device
 from probe.core.errors import ProbeError
+from probe.data.datasets import dataset_bounds
 
 
 def window_len(k: int, stride: int) -> int:
@@ -48,7 +48,8 @@ class SegmentIndex:
             raise ProbeError("every trajectory has a single state: no transitions to index")
         longest_transitions = int(lengths.max() - 1)
         if k > longest_transitions:
-            raise ProbeError(f"--k {k} is longer than every trajectory (the longest has {longest_transitions} transitions)")
+            raise ProbeError(f"--k {k} is longer than every trajectory "
+                             f"(the longest has {longest_transitions} transitions)")
         n = len(data["observations"])
         # end_of[t]: inclusive index of the last state of t's trajectory (int32 keeps 2M steps at 8 MB).
         self.end_of = np.repeat(ends.astype(np.int32), lengths)

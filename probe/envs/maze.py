@@ -102,8 +102,10 @@ def maze_cells(maze_map: np.ndarray) -> tuple[list, list]:
             if maze_map[i, j] != 0:
                 continue
             all_cells.append((i, j))
-            vertical_hall = maze_map[i - 1, j] == 0 and maze_map[i + 1, j] == 0 and maze_map[i, j - 1] == 1 and maze_map[i, j + 1] == 1
-            horizontal_hall = maze_map[i, j - 1] == 0 and maze_map[i, j + 1] == 0 and maze_map[i - 1, j] == 1 and maze_map[i + 1, j] == 1
+            vertical_hall = (maze_map[i - 1, j] == 0 and maze_map[i + 1, j] == 0
+                             and maze_map[i, j - 1] == 1 and maze_map[i, j + 1] == 1)
+            horizontal_hall = (maze_map[i, j - 1] == 0 and maze_map[i, j + 1] == 0
+                               and maze_map[i - 1, j] == 1 and maze_map[i + 1, j] == 1)
             if not (vertical_hall or horizontal_hall):
                 vertex_cells.append((i, j))
     return all_cells, vertex_cells

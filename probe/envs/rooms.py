@@ -173,12 +173,16 @@ def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:
     return evaluate_policy(policy, world, rooms)
 
 
+def constant_policy(d: np.ndarray):
+    """The policy that always takes the action ``d`` (as float64), whatever the position and goal."""
+    return lambda xy, goal: d.astype(np.float64)
+
+
 def floor_policies(seed: int = 0) -> dict:
     """The trivial policies every result is read against: each constant action, greedy
     move-toward-goal along the axis of the larger remaining distance, and uniform random actions."""
     rng = np.random.default_rng(seed)
-    policies = {f"constant {name}": (lambda d: lambda xy, goal: d.astype(np.float64))(d)
-                for name, d in zip(("+x", "-x", "+y", "-y"), DIRECTIONS)}
+    policies = {f"constant {name}": constant_policy(d) for name, d in zip(("+x", "-x", "+y", "-y"), DIRECTIONS)}
     policies["greedy"] = lambda xy, goal: np.asarray(goal, dtype=np.float64) - np.asarray(xy, dtype=np.float64)
     policies["random"] = lambda xy, goal: rng.uniform(-1.0, 1.0, 2)
     return policies

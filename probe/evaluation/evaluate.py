@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from probe.data import datasets
-from probe.core.errors import ProbeError
 from probe.core import io as pio
+from probe.core.errors import ProbeError
 
 
 def make_env(env_name: str):
@@ -110,7 +109,8 @@ def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None =
         env.close()
     out = {"env": env_name, "episodes_per_task": episodes,
            "temperature": temperature, "seed": seed, "tasks": rows,
-           "overall_success": float(np.mean([r["success"] for r in rows])), "wall_s": round(time.perf_counter() - t0, 2)}
+           "overall_success": float(np.mean([r["success"] for r in rows])),
+           "wall_s": round(time.perf_counter() - t0, 2)}
     if record:
         out["recorded"] = recorded
     return out
@@ -119,7 +119,8 @@ def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None =
 def write_trajectories(path: Path, recorded: list[dict]) -> None:
     """Recorded episodes as one npz: per episode ``states_<i>`` (T+1, obs), ``subgoals_<i>`` (T, rep), and
     the arrays ``task_id``, ``episode``, ``success``, ``goal`` (for replays of the agent's paths)."""
-    arrays = {"task_id": np.array([r["task_id"] for r in recorded]), "episode": np.array([r["episode"] for r in recorded]),
+    arrays = {"task_id": np.array([r["task_id"] for r in recorded]),
+              "episode": np.array([r["episode"] for r in recorded]),
               "success": np.array([r["success"] for r in recorded]), "goal": np.stack([r["goal"] for r in recorded])}
     for i, r in enumerate(recorded):
         arrays[f"states_{i}"] = r["states"].astype(np.float32)
@@ -157,7 +158,8 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
     run_dir = Path(run_dir)
     agent, cfg = load_agent(run_dir)
     if not cfg.get("env_name"):
-        raise ProbeError(f"{run_dir} has no OGBench env to evaluate in (a `probe rooms` run is evaluated by probe rooms)")
+        raise ProbeError(f"{run_dir} has no OGBench env to evaluate in "
+                         "(a `probe rooms` run is evaluated by probe rooms)")
     waypoints = None
     if record:
         waypoints = subgoal_decode.load_waypoints(cfg.get("dataset_path"), decode_candidates, seed=0,
@@ -182,7 +184,8 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
         if recorder is not None:
             recorder.abort()
         raise
-    result.update(dataset=cfg["dataset"], agent=cfg["agent"], step=cfg["step"], run_dir=str(run_dir), train_seed=cfg["seed"])
+    result.update(dataset=cfg["dataset"], agent=cfg["agent"], step=cfg["step"], run_dir=str(run_dir),
+                  train_seed=cfg["seed"])
     pio.write_json_atomic(run_dir / "eval.json", result)
     return result
 

@@ -32,8 +32,9 @@ import dataclasses
 import hashlib
 import json
 import re
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 from probe.config import defaults as config
 from probe.core.errors import ProbeError
@@ -41,8 +42,8 @@ from probe.core.errors import ProbeError
 KINDS = ("agent", "method")
 ARM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9+_.-]{0,63}$")
 TOP_KEYS = {"name", "kind", "env", "dataset", "seeds", "steps", "batch_size", "eval_every", "eval_episodes",
-            "eval_seed", "eval_tasks", "preset", "out", "results", "compare", "agents", "methods", "arms", "overrides", "paper",
-            "hypothesis", "primary_metric", "decision_rule", "budget_rule", "description"}
+            "eval_seed", "eval_tasks", "preset", "out", "results", "compare", "agents", "methods", "arms", "overrides",
+            "paper", "hypothesis", "primary_metric", "decision_rule", "budget_rule", "description"}
 # Config keys an override may not change: they are the trial's identity, set by the sweep itself.
 FIXED_KEYS = {"agent", "method", "seed", "steps", "batch_size", "dataset", "dataset_path", "dataset_sha256",
               "dataset_source", "env_name", "obs_dim", "action_dim", "base", "aux"}
@@ -170,7 +171,8 @@ def _overrides(value, where: str) -> dict:
 
 
 def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
-    known = config.AGENTS if kind == "agent" else ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
+    known = (config.AGENTS if kind == "agent"
+             else ("carl", "single-action-carl", "multi-action-idm", "single-action-idm"))
     field = "agent" if kind == "agent" else "method"
     entries = []
     for target in raw.get(f"{field}s", []) or []:
@@ -227,7 +229,8 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     all_arms = _arms(raw, kind)
     compare = raw.get("compare")
     if compare is not None:
-        if not (isinstance(compare, list) and len(compare) == 2 and all(c in [a.name for a in all_arms] for c in compare)):
+        if not (isinstance(compare, list) and len(compare) == 2
+                and all(c in [a.name for a in all_arms] for c in compare)):
             raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
         compare = tuple(compare)
     paper = raw.get("paper", {})

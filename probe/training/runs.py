@@ -41,8 +41,9 @@ IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "
                  "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision",
                  "idm_reduction", "drop_xy")
 AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "temperature", "lr",
-                       "batch_size", "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
-                       "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha", "adv_clip",
+                       "batch_size", "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim",
+                       "layer_norm", "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha",
+                       "adv_clip",
                        "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
                        "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
                        "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision",
@@ -105,7 +106,8 @@ def load_checkpoint(path: Path) -> dict:
                          f"code from a checkpoint. If an older probe wrote it, remove {path.parent} and train it "
                          "again") from None
     except Exception as exc:  # torch raises many types for truncated/corrupt zips
-        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
+        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS or "model" not in ckpt:
         raise ProbeError(f"corrupt checkpoint {path}: not a probe checkpoint (format {CHECKPOINT_FORMAT})")
     if ckpt["format"] >= 2:
@@ -154,7 +156,8 @@ def _check_config(cfg: dict, path: Path) -> None:
         raise ProbeError(f"corrupt checkpoint {path}: unknown method {method!r} (known: {', '.join(METHODS)})")
     for key in ("k", "stride", "obs_dim", "action_dim"):
         if not _is_int(cfg.get(key), 1):
-            raise ProbeError(f"corrupt checkpoint {path}: config {key} is {cfg.get(key)!r}, expected a positive integer")
+            raise ProbeError(f"corrupt checkpoint {path}: config {key} is {cfg.get(key)!r}, "
+                             "expected a positive integer")
 
 
 def check_layout(directory: Path, cfg: dict) -> None:
@@ -162,8 +165,8 @@ def check_layout(directory: Path, cfg: dict) -> None:
     and a run of that dataset's env family (name and observation width). Run directories
     outside that layout (a copy elsewhere) are not checked."""
     from models import METHODS
-    from probe.data import datasets
     from probe.config.defaults import AGENTS
+    from probe.data import datasets
 
     directory = Path(directory)
     if not re.fullmatch(r"seed\d+", directory.name):
@@ -221,7 +224,8 @@ def load_method(directory: Path) -> tuple[Method, dict]:
     if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
         return load_encoder(directory)
     window = window_len(cfg["k"], cfg["stride"])
-    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window), ckpt, ckpt_path)
+    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window), ckpt,
+                    ckpt_path)
 
 
 def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
@@ -231,7 +235,8 @@ def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: li
     :func:`resume_run` warns when a run resumes with another (it is not an identity key)."""
     save_checkpoint(directory / "checkpoint.pt", model.state_dict(), opt.state_dict(), rng.bit_generator.state,
                     step, cfg)
-    pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(dict(cfg, torch_threads=torch.get_num_threads())))
+    pio.write_json_atomic(Path(directory) / "config.json",
+                          jsonable_config(dict(cfg, torch_threads=torch.get_num_threads())))
     write_metrics(directory / "metrics.jsonl", metrics)
 
 

@@ -18,8 +18,8 @@ import dataclasses
 
 import numpy as np
 
-from probe.data import behaviours
 from probe.core.errors import ProbeError
+from probe.data import behaviours
 
 LABELS = ("backward-walk", "forward-walk", "stand-up", "fall", "turn-left", "turn-right")
 
@@ -177,7 +177,8 @@ def label_segments(data: dict, index) -> SegmentLabels:
     if "qpos" not in data or "qvel" not in data:
         raise ProbeError("the dataset has no qpos/qvel: behaviour labels need them (OGBench files with add_info)")
     if data["qpos"].shape[1] < 7:
-        raise ProbeError(f"qpos has {data['qpos'].shape[1]} columns: behaviour labels need a humanoid (free root joint)")
+        raise ProbeError(f"qpos has {data['qpos'].shape[1]} columns: "
+                         "behaviour labels need a humanoid (free root joint)")
     feat = step_features(data["qpos"], data["qvel"], index.end_of)
     starts = index.starts
     return label_windows(feat, starts, index.goal_indices(starts, index.k), index.k)

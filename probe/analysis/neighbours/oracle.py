@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from probe.data import behaviours
 from probe.analysis.neighbours.labels import wrap_angle
+from probe.data import behaviours
 
 PARTS = 4
 FEATURES = 2 * PARTS + (PARTS + 1) + PARTS

@@ -197,8 +197,8 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     Returns ``{"dataset" (name, source, steps, path), "t", "k", "where", "labels", "scores",
     "states", "truncated", "written" (output name -> facts with ``path``), "timings_s"}``.
     """
-    from probe.config import defaults as config
     from probe.analysis.neighbours import labels as labelling
+    from probe.config import defaults as config
     from probe.data.segments import SegmentIndex
     from viz import rerun_humanoid
 

@@ -2,8 +2,9 @@
 
 Paper Q3 ("Ablating CARL's Design") builds "state-goal pairs corresponding to motion in
 cardinal directions" and shows their UMAP by eye. This module makes the two probe sets
-(the dataset probe and the fixed probe); :mod:`probe.analysis.umap.metrics` puts numbers on them. Every rule and threshold
-below was fixed before any method was compared with it; they are written into
+(the dataset probe and the fixed probe); :mod:`probe.analysis.umap.metrics` puts numbers on
+them. Every rule and threshold below was fixed before any method was compared with it; they
+are written into
 ``metrics.json`` through :func:`rules`.
 
 Conventions: positions are the first two observation coordinates (pointmaze's

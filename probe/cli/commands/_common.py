@@ -9,8 +9,22 @@ from __future__ import annotations
 import argparse
 
 from probe.cli.option_types import (  # noqa: F401  (the commands import these from here)
-    MAX_COUNT, MAX_SEED, OneLineParser, bin_size, device, int_at_least, int_list, nonneg_float, nonneg_int, port,
-    positive_float, positive_int, seed, seed_list, writable_dir)
+    MAX_COUNT,
+    MAX_SEED,
+    OneLineParser,
+    bin_size,
+    device,
+    int_at_least,
+    int_list,
+    nonneg_float,
+    nonneg_int,
+    port,
+    positive_float,
+    positive_int,
+    seed,
+    seed_list,
+    writable_dir,
+)
 
 
 def add_data_options(p: argparse.ArgumentParser, default_env: str = "pointmaze") -> None:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from probe.data import datasets
-from probe.data import generate
 from probe.cli.commands._common import int_at_least, positive_int, seed, writable_dir
 from probe.core.errors import ProbeError
+from probe.data import datasets, generate
 
 percent = int_at_least(0, 100)
 NAME = "data"
@@ -20,23 +19,29 @@ def configure(p) -> None:
     sub = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
     g = sub.add_parser("generate", help="generate a dataset (train, -val and metadata files)")
     g.add_argument("name", help="dataset name or env short name, e.g. pointmaze-medium-navigate-v0 or pointmaze")
-    g.add_argument("--episodes", type=positive_int, default=None, help="train episodes (pointmaze default 1000; +10%% val)")
+    g.add_argument("--episodes", type=positive_int, default=None,
+                   help="train episodes (pointmaze default 1000; +10%% val)")
     g.add_argument("--transitions", type=positive_int, default=None, help="train transitions (humanoid generator)")
-    g.add_argument("--episode-steps", type=positive_int, default=None, help="steps per episode (default: the generator's)")
+    g.add_argument("--episode-steps", type=positive_int, default=None,
+                   help="steps per episode (default: the generator's)")
     g.add_argument("--workers", type=positive_int, default=None, help="worker processes (humanoid generator)")
     g.add_argument("--seed", type=seed, default=0, help="random seed")
-    g.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
+    g.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
+                   help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
     g.add_argument("--force", action="store_true",
                    help="allow a non-default generation (other --episodes, --transitions, --episode-steps or --seed) "
                         "under the default name in the default data directory, replacing the default dataset")
     g.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    f = sub.add_parser("filter", help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze), "
-                                         "or its first N trajectories")
+    f = sub.add_parser("filter",
+                       help="the paper's coverage or imbalance copy of a maze dataset (left half of the maze), "
+                            "or its first N trajectories")
     f.add_argument("name", nargs="?", default="pointmaze", help="dataset name or env short name (default: pointmaze)")
     f.add_argument("--dataset", default=None, metavar="PATH", help="filter this .npz instead of the named dataset")
     which = f.add_mutually_exclusive_group(required=True)
-    which.add_argument("--imbalance", type=percent, metavar="P", help="remove P %% of the k-step chunks that start in the left half of the maze and move down")
-    which.add_argument("--coverage", type=percent, metavar="P", help="keep P %% of the k-step chunks that start in the left half of the maze")
+    which.add_argument("--imbalance", type=percent, metavar="P",
+                       help="remove P %% of the k-step chunks that start in the left half of the maze and move down")
+    which.add_argument("--coverage", type=percent, metavar="P",
+                       help="keep P %% of the k-step chunks that start in the left half of the maze")
     which.add_argument("--trajectories", type=positive_int, metavar="N",
                        help="keep the first N trajectories, whole (a data-size curve; any env)")
     f.add_argument("--chunk", type=positive_int, default=None, help="chunk length (default: the family's k)")
@@ -90,7 +95,8 @@ def _info(args) -> int:
     else:
         ref = datasets.find_dataset(target)
         if ref is None:
-            raise ProbeError(f"no dataset {datasets.canonical_name(target)!r} found; run `probe data generate {target}`")
+            raise ProbeError(f"no dataset {datasets.canonical_name(target)!r} found; "
+                             f"run `probe data generate {target}`")
     info = datasets.describe(ref)
     if datasets.env_family(ref.name) == "humanoidmaze" or ref.name.startswith("humanoidmaze"):
         try:
@@ -102,7 +108,8 @@ def _info(args) -> int:
             if "qpos" in data and "qvel" in data:
                 import numpy as np
 
-                info["behaviour"] = behaviours.behaviour_stats(data["qpos"], data["qvel"], np.load(ref.train_path)["terminals"])
+                info["behaviour"] = behaviours.behaviour_stats(data["qpos"], data["qvel"],
+                                                               np.load(ref.train_path)["terminals"])
     if args.json:
         print(json.dumps(info, indent=2))
         return 0

@@ -17,12 +17,14 @@ def configure(p) -> None:
     """Options of eval."""
     p.add_argument("run_dir", metavar="RUN_DIR", type=writable_dir, help="a run directory written by `probe train`")
     p.add_argument("--episodes", type=positive_int, default=20, help="episodes per task (paper: 20)")
-    p.add_argument("--tasks", default=None, type=int_list, help="comma-separated task ids (default: all of the env's tasks)")
+    p.add_argument("--tasks", default=None, type=int_list,
+                   help="comma-separated task ids (default: all of the env's tasks)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the episodes' initial states")
     p.add_argument("--temperature", type=nonneg_float, default=0.0,
                    help="std of both actors' Gaussians (0: their means, OGBench's evaluation default)")
     p.add_argument("--record", action="store_true",
-                   help="also write eval_trajectories.npz (every episode's states and proposed subgoal representations) "
+                   help="also write eval_trajectories.npz "
+                        "(every episode's states and proposed subgoal representations) "
                         "and eval.rrd (a rerun recording of the episodes on the maze with their decoded subgoals)")
     p.add_argument("--decode-every", type=positive_int, default=None, metavar="N",
                    help="with --record: decode the proposed subgoal every N steps (default 25)")

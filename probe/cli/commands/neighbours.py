@@ -4,8 +4,18 @@ centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4);
 
 from __future__ import annotations
 
-from probe.cli.commands._common import (add_data_options, add_run_options, bin_size, parse_list, port, positive_float,
-                                    positive_int, print_table, seed, writable_dir)
+from probe.cli.commands._common import (
+    add_data_options,
+    add_run_options,
+    bin_size,
+    parse_list,
+    port,
+    positive_float,
+    positive_int,
+    print_table,
+    seed,
+    writable_dir,
+)
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"

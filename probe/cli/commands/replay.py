@@ -29,7 +29,9 @@ def run(args) -> int:
     print(f"dataset {d['name']} ({d['source']}): {d['steps']} steps from {d['path']}")
     loc = r["where"]
     print(f"segment index:{r['t']}: trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}, start (x, y) = "
-          f"{tuple(loc['start_xy'])}, {r['states']} states{' (truncated at the trajectory end)' if r['truncated'] else ''}; labels: {', '.join(r['labels']) or 'none'}; "
+          f"{tuple(loc['start_xy'])}, {r['states']} states"
+          f"{' (truncated at the trajectory end)' if r['truncated'] else ''}; "
+          f"labels: {', '.join(r['labels']) or 'none'}; "
           f"scores: {r['scores']}")
     print("\nwrote:")
     for v in r["written"].values():

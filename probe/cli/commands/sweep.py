@@ -10,13 +10,15 @@ HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray
 
 def configure(p) -> None:
     """Options of ``probe sweep``."""
-    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec (see studies/*/spec.toml and probe.experiments.sweep_spec)")
+    p.add_argument("spec", metavar="SPEC.toml",
+                   help="sweep spec (see studies/*/spec.toml and probe.experiments.sweep_spec)")
     p.add_argument("--address", default=None,
                    help="an existing Ray cluster to attach to ('auto' inside a job that ran `ray start`); "
                         "default: start a local Ray instance")
     p.add_argument("--workers", type=positive_int, default=None,
                    help="local Ray CPUs = trials at once, one torch thread each (default: every core)")
-    p.add_argument("--out", default=None, metavar="DIR", type=writable_dir, help="runs directory (default: the spec's `out`)")
+    p.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
+                   help="runs directory (default: the spec's `out`)")
     p.add_argument("--device", default="auto", type=device, metavar="{auto,cpu,cuda}",
                    help="torch device of every trial: auto is cuda when CUDA is present, else cpu")
     p.add_argument("--vectorize", action="store_true",

@@ -5,10 +5,17 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from probe.cli.commands._common import (
+    add_data_options,
+    add_run_options,
+    int_at_least,
+    positive_int,
+    print_table,
+    seed,
+    seed_list,
+)
 from probe.config import defaults as config
 from probe.data import datasets
-from probe.cli.commands._common import (add_data_options, add_run_options, int_at_least, positive_int, print_table, seed,
-                                    seed_list)
 
 NAME = "train"
 HELP = "train HIQL, HIQL+CARL, HGCBC, HGCBC+CARL or HIQL+<ablation> on one dataset (resumable)"
@@ -24,14 +31,15 @@ def configure(p) -> None:
     p.add_argument("--seeds", type=seed_list, default=None,
                    help="several seeds (comma-separated or ranges, 0-7) instead of --seed, trained one after another")
     p.add_argument("--vectorize", action="store_true",
-                   help="with --seeds: train the seeds as one batched model (probe.training.seed_stack); each seed still "
-                        "writes its own run directory")
+                   help="with --seeds: train the seeds as one batched model (probe.training.seed_stack); "
+                        "each seed still writes its own run directory")
     p.add_argument("--compile", action="store_true", help="run the training loss through torch.compile (opt-in)")
     p.add_argument("--rep-dim", type=positive_int, default=None,
                    help="width of φ (default: 10 for hiql/hgcbc, 100 with CARL or an ablation); a non-default "
                         "width trains into <agent>-rep<N>/ (e.g. hiql --rep-dim 100, the paper's matched control)")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,
-                   help=f"cpu: {config.AGENT_CPU_BUDGET['steps']} steps at batch {config.AGENT_CPU_BUDGET['batch_size']}; "
+                   help=f"cpu: {config.AGENT_CPU_BUDGET['steps']} steps at batch "
+                        f"{config.AGENT_CPU_BUDGET['batch_size']}; "
                         "paper: 1M steps at batch 1024")
     add_run_options(p)
 
@@ -39,9 +47,9 @@ def configure(p) -> None:
 def run(args) -> int:
     """Train one agent and seed (or --seeds); print the final losses."""
     from probe.core.errors import ProbeError
+    from probe.training.loop import train_agent, train_agent_seeds
     from probe.training.run_config import agent_arm, build_run_config, resolve_run_dataset
     from probe.training.runs import final_losses, run_dir
-    from probe.training.loop import train_agent, train_agent_seeds
 
     seeds = list(dict.fromkeys(args.seeds)) if args.seeds else [args.seed]
     if args.vectorize and not args.seeds:

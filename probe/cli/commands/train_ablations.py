@@ -6,13 +6,21 @@ import argparse
 import os
 
 from models import TRAINED_METHODS
+from probe.cli.commands._common import (
+    add_data_options,
+    add_run_options,
+    int_at_least,
+    parse_list,
+    positive_float,
+    positive_int,
+    print_table,
+    seed_list,
+)
 from probe.config import defaults as config
-from probe.data import datasets
-from probe.cli.commands._common import (add_data_options, add_run_options, int_at_least, parse_list, positive_float,
-                                    positive_int, print_table, seed_list)
 from probe.core.errors import ProbeError
-from probe.envs.ids import check_xy_family
+from probe.data import datasets
 from probe.data.segments import SegmentIndex
+from probe.envs.ids import check_xy_family
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -70,8 +78,8 @@ def resolve_methods(text: str) -> list[str]:
 
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
-    from probe.training.run_config import build_run_config, resolve_run_dataset
     from probe.training.launch import train_methods
+    from probe.training.run_config import build_run_config, resolve_run_dataset
 
     methods = list(dict.fromkeys(resolve_methods(args.methods)))  # carl,carl is one run
     seeds = list(dict.fromkeys(args.seeds))  # checked by seed_list; a repeated seed is one run

@@ -26,8 +26,8 @@ import time
 
 import numpy as np
 
-from probe.core.errors import ProbeError
 from probe.core import io as pio
+from probe.core.errors import ProbeError
 from probe.envs.maze import maze_cells
 
 GENERATOR = "probe.data.generate.humanoid (predictive-sampling MPC expert)"

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from probe.data import datasets
-from probe.core.errors import ProbeError
-from probe.envs.maze import maze_cells
 from probe.core import io as pio
+from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.envs.maze import maze_cells
 
 DEFAULT_EPISODES = 1000  # OGBench: 1000 train episodes (+ 10% validation)
 DEFAULT_EPISODE_STEPS = 1001  # OGBench: max_episode_steps=1001
@@ -44,7 +44,8 @@ def rollout_episode(env, cells: tuple[list, list], noise_std: float = NOISE_STD)
     goal_ij = vertex_cells[np.random.randint(len(vertex_cells))]
     ob, _ = env.reset(options=dict(task_info=dict(init_ij=init_ij, goal_ij=goal_ij)))
     u = env.unwrapped
-    rec = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel", "goal_xy", "oracle_dir", "noise", "success")}
+    rec = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel", "goal_xy", "oracle_dir", "noise",
+                           "success")}
     done = False
     while not done:
         xy = u.get_xy()
@@ -71,7 +72,8 @@ def rollout_episode(env, cells: tuple[list, list], noise_std: float = NOISE_STD)
     return {k: np.asarray(v) for k, v in rec.items()}
 
 
-DATASET_KEYS = {"observations": np.float32, "actions": np.float32, "terminals": bool, "qpos": np.float32, "qvel": np.float32}
+DATASET_KEYS = {"observations": np.float32, "actions": np.float32, "terminals": bool, "qpos": np.float32,
+                "qvel": np.float32}
 
 
 def _stack(episodes: list[dict]) -> dict:
