@@ -1,7 +1,10 @@
-"""File I/O shared by every layer: atomic writes (temp file, then rename), JSON, sha256.
+"""File I/O shared by every layer: atomic writes (temp file, then rename), JSON, sha256, and the one
+safe opener of user files (:func:`open_regular`, :func:`read_bytes_bounded`).
 
 Nothing here knows about datasets or runs; :mod:`probe.data.datasets`, :mod:`probe.training.runs` and
-:mod:`viz` write through these helpers so that a crash never leaves a half-written file.
+:mod:`viz` write through these helpers so that a crash never leaves a half-written file. A file in a run
+directory is read only when it is a regular file (no symlink, FIFO, device or directory) no bigger than its
+:data:`READ_CAPS` entry, and an atomic write refuses a destination that is a symlink or not a regular file.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import hashlib
 import json
 import os
 import secrets
+import stat
 import tempfile
 from pathlib import Path
 
@@ -21,15 +25,106 @@ from probe.core.errors import ProbeError
 # Write failures that are the user's situation (full disk, read-only mount, no permission), not a bug.
 _USER_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EISDIR,
                 errno.ENOENT, errno.EEXIST)
+# The most bytes probe reads from one file of each kind (the one table of read caps): a bigger file is refused
+# before it is read, so that a runaway or hostile file cannot fill memory.
+READ_CAPS = {"json": 64 << 20, "metrics": 1 << 30, "checkpoint": 16 << 30, "array": 32 << 30}
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def _refuse_irregular(path: Path, mode: int) -> None:
+    """ProbeError unless ``mode`` (of an lstat or fstat) is a regular file's."""
+    if stat.S_ISLNK(mode):
+        raise ProbeError(f"{path} is a symlink; probe reads and writes only regular files there (remove it)")
+    if not stat.S_ISREG(mode):
+        kind = next((name for test, name in _KINDS if test(mode)), "not a file")
+        raise ProbeError(f"{path} is {kind}, not a regular file; remove it or use another --out")
+
+
+def check_regular(path: str | Path) -> bool:
+    """Whether ``path`` exists (False when nothing is there, a dangling symlink counting as there): a ProbeError
+    when it is a symlink or not a regular file (a FIFO, a device such as /dev/zero, a directory). Nothing is opened."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise ProbeError(f"cannot read {path}: {exc.strerror or exc}") from None
+    _refuse_irregular(Path(path), st.st_mode)
+    return True
+
+
+def open_regular(path: str | Path, flags: int = os.O_RDONLY, mode: int = 0o644) -> int:
+    """A file descriptor of ``path`` opened with ``flags``, for a regular file only (ProbeError otherwise).
+
+    lstat first (a symlink or a non-regular file is refused), then open with O_NOFOLLOW and O_NONBLOCK (a symlink
+    or FIFO swapped in after the lstat can neither redirect nor block the open), then fstat again.
+    """
+    path = Path(path)
+    check_regular(path)
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, mode)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ProbeError(f"{path} is a symlink; probe reads and writes only regular files there (remove it)") \
+                from None
+        if exc.errno in _USER_ERRNOS or exc.errno == errno.ENXIO:
+            raise ProbeError(f"cannot open {path}: {exc.strerror or exc}") from None
+        raise
+    try:
+        _refuse_irregular(path, os.fstat(fd).st_mode)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def read_bytes_bounded(path: str | Path, max_bytes: int) -> bytes:
+    """The bytes of the regular file ``path`` (:func:`open_regular`): a ProbeError when it holds more than
+    ``max_bytes`` (checked from its size before reading, and again while reading)."""
+    fd = open_regular(path)
+    try:
+        size = os.fstat(fd).st_size
+        data = b"" if size > max_bytes else _read_all(fd, max_bytes)
+    finally:
+        os.close(fd)
+    if max(size, len(data)) > max_bytes:
+        raise ProbeError(f"{path} holds {max(size, len(data))} bytes, more than the {max_bytes} probe reads from "
+                         "such a file; corrupt or not probe's?")
+    return data
+
+
+def _read_all(fd: int, max_bytes: int) -> bytes:
+    """Up to ``max_bytes + 1`` bytes from ``fd``, in chunks (a file that grows while read is still bounded)."""
+    chunks, total = [], 0
+    while total <= max_bytes:
+        chunk = os.read(fd, min(1 << 24, max_bytes + 1 - total))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        total += len(chunk)
+    return b"".join(chunks)
+
+
+def read_text_bounded(path: str | Path, max_bytes: int = READ_CAPS["json"]) -> str:
+    """The UTF-8 text of the regular file ``path`` (:func:`read_bytes_bounded`); ProbeError when it is not text."""
+    data = read_bytes_bounded(path, max_bytes)
+    try:
+        return data.decode()
+    except UnicodeDecodeError as exc:
+        raise ProbeError(f"{path} is not UTF-8 text (binary data at byte {exc.start}); corrupt or not probe's? "
+                         "Remove it") from None
 
 
 def atomic_write(path: str | Path, write) -> None:
     """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it into place.
 
     The temp file is removed on any error (KeyboardInterrupt included), so a failed write
-    leaves ``path`` as it was. A full disk, a read-only or missing place raises ProbeError.
+    leaves ``path`` as it was. A full disk, a read-only or missing place, and a ``path`` that is a symlink
+    or not a regular file (:func:`check_regular`) raise ProbeError.
     """
     path = Path(path)
+    check_regular(path)  # os.replace would put the file in place of a symlink, FIFO or device: refuse it
     # the name is chosen before the file exists, so that an interrupt at any point can remove it
     tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
     try:

@@ -93,13 +93,14 @@ def load_checkpoint(path: Path) -> dict:
     Returns ``{"model", "optimizer", "rng", "step", "config"}``. A corrupt file, a file the
     safe loader refuses (a crafted pickle, or an old checkpoint holding other objects) and a
     checkpoint whose fields are malformed raise ProbeError; the file stays untouched and is
-    never unpickled unsafely.
+    never unpickled unsafely. A symlink, FIFO, device or directory in its place is refused unopened.
     """
     import pickle
 
     path = Path(path)
+    raw = io.BytesIO(pio.read_bytes_bounded(path, pio.READ_CAPS["checkpoint"]))  # a regular file only: never a FIFO
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        ckpt = torch.load(raw, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
         raise ProbeError(f"refused checkpoint {path}: the safe loader rejects it ({first}); probe never runs "
@@ -200,7 +201,7 @@ def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_st
 def read_run(directory: Path) -> tuple[Path, dict]:
     """A run directory's checkpoint path and its loaded checkpoint (checked against the directory's place)."""
     ckpt_path = Path(directory) / "checkpoint.pt"
-    if not ckpt_path.exists():
+    if not pio.check_regular(ckpt_path):
         raise ProbeError(f"no checkpoint in {directory}")
     ckpt = load_checkpoint(ckpt_path)
     check_layout(Path(directory), ckpt["config"])
@@ -247,6 +248,7 @@ def lock_run(directory: Path) -> Path:
     """Take ``<directory>/.lock`` (fcntl.flock, exclusive, not waiting) for this process, then
     remove stale temp files of a killed write. A second process gets a ProbeError naming the
     holder. Taking a lock this process holds is a no-op; the OS releases it when the process dies.
+    A ``.lock`` that is a symlink or not a regular file is refused (:func:`probe.core.io.open_regular`).
     """
     import fcntl
 
@@ -256,7 +258,7 @@ def lock_run(directory: Path) -> Path:
         return directory
     directory.mkdir(parents=True, exist_ok=True)
     lock_path = directory / ".lock"
-    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = pio.open_regular(lock_path, os.O_RDWR | os.O_CREAT)  # never through a symlink: it would truncate its target
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -268,7 +270,8 @@ def lock_run(directory: Path) -> Path:
     os.pwrite(fd, f"pid {os.getpid()} on {os.uname().nodename}\n".encode(), 0)
     _HELD_LOCKS[key] = fd
     for stale in directory.glob(".*.tmp"):  # a write killed between its temp file and the rename
-        stale.unlink(missing_ok=True)
+        if stale.is_symlink() or not stale.is_dir():
+            stale.unlink(missing_ok=True)
     return directory
 
 
@@ -303,8 +306,8 @@ def check_finite_row(row: dict, directory: Path) -> None:
     bad = [k for k in ("train_loss", "val_loss") if isinstance(row.get(k), float) and not math.isfinite(row[k])]
     if bad:
         ckpt = Path(directory) / "checkpoint.pt"
-        kept = f"the last good checkpoint (step {load_checkpoint(ckpt)['step']}) is kept" if ckpt.exists() else \
-            "no checkpoint was written"
+        kept = (f"the last good checkpoint (step {load_checkpoint(ckpt)['step']}) is kept" if pio.check_regular(ckpt)
+                else "no checkpoint was written")
         raise ProbeError(f"training diverged at step {row['step']}: {bad[0]} is {row[bad[0]]} (mean over the logged "
                          f"window); {kept} in {directory}; check the dataset's values or lower lr/--temperature")
 
@@ -332,7 +335,8 @@ def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple
     lock_run(directory)
     ckpt_path = Path(directory) / "checkpoint.pt"
     step = 0
-    if ckpt_path.exists():
+    has_checkpoint = pio.check_regular(ckpt_path)
+    if has_checkpoint:
         ckpt = load_checkpoint(ckpt_path)
         check_layout(Path(directory), ckpt["config"])
         check_identity(cfg, ckpt["config"], directory, identity_keys)
@@ -346,16 +350,20 @@ def resume_run(directory: Path, cfg: dict, model, opt, rng, identity_keys: tuple
         step = int(ckpt["step"])
         _warn_thread_count(Path(directory))
     metrics = read_metrics(Path(directory) / "metrics.jsonl", step)
-    if not ckpt_path.exists():
+    if not has_checkpoint:
         pio.write_json_atomic(Path(directory) / "config.json", jsonable_config(cfg))
     return step, metrics
 
 
 def _warn_thread_count(directory: Path) -> None:
-    """Print a warning when the run's config.json records another torch thread count than now."""
+    """Print a warning when the run's config.json records another torch thread count than now (ProbeError when
+    config.json is a symlink, not a regular file, or not text; a torn one warns nothing: it is rewritten)."""
+    path = directory / "config.json"
+    if not pio.check_regular(path):
+        return
     try:
-        saved = json.loads((directory / "config.json").read_text()).get("torch_threads")
-    except (OSError, ValueError, AttributeError):
+        saved = json.loads(pio.read_text_bounded(path)).get("torch_threads")
+    except (ValueError, AttributeError):
         return
     if saved is not None and saved != torch.get_num_threads():
         print(f"warning: {directory} was trained with {saved} torch threads, resumed with {torch.get_num_threads()}: "
@@ -363,15 +371,25 @@ def _warn_thread_count(directory: Path) -> None:
 
 
 def read_metrics(path: Path, upto_step: int) -> list[dict]:
-    """The rows of a metrics.jsonl up to ``upto_step`` (none if the file is missing; torn lines skipped)."""
-    if not path.exists():
+    """The rows of a metrics.jsonl up to ``upto_step`` (none if the file is missing; torn lines skipped).
+
+    ProbeError for a file that is a symlink, not a regular file, not text, or has a row that is not a JSON
+    object with a non-negative integer ``step``: such a file is not probe's, and is left as it is.
+    """
+    if not pio.check_regular(path):
         return []
     rows = []
-    for line in path.read_text().splitlines():
+    for number, line in enumerate(pio.read_text_bounded(path, pio.READ_CAPS["metrics"]).splitlines(), 1):
         try:
             row = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line from a crashed write; the checkpoint decides what is kept
+        if not isinstance(row, dict):
+            raise ProbeError(f"{path}: line {number} is a JSON {type(row).__name__}, not an object; "
+                             "corrupt or not probe's? Remove it")
+        if not _is_int(row.get("step", 0), 0):
+            raise ProbeError(f"{path}: line {number} has step {row.get('step')!r}, not a non-negative integer; "
+                             "corrupt or not probe's? Remove it")
         if row.get("step", 0) <= upto_step:
             rows.append(row)
     return rows
