@@ -8,8 +8,9 @@ from __future__ import annotations
 import argparse
 import math
 
-MAX_SEED = 2**31 - 1  # seeds reach numpy, torch and the envs (val batches draw with seed + 10,000)
-MAX_COUNT = 10**12  # a step, batch or episode count beyond this is a typo
+from probe.config.limits import LIMITS, MAX_SEED  # noqa: F401  (re-exported for the commands)
+
+MAX_COUNT = LIMITS["count"].high  # a step, batch or episode count beyond this is a typo
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -31,38 +32,70 @@ def _number(text: str, kind):
     return value
 
 
-def int_at_least(minimum: int, maximum: int = MAX_COUNT):
-    """An argparse type: an integer in [minimum, maximum]."""
+def int_at_least(minimum: int, maximum: int = MAX_COUNT, why: str = ""):
+    """An argparse type: an integer in [minimum, maximum] (``why``: the reason for the cap, shown above it)."""
     def parse(text: str) -> int:
         value = _number(text, int)
         if not minimum <= value <= maximum:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{minimum}, {maximum}], got {value}")
+            reason = f" ({why})" if why and value > maximum else ""
+            raise argparse.ArgumentTypeError(f"expected an integer in [{minimum}, {maximum}]{reason}, got {value}")
         return value
 
     parse.__name__ = f"integer >= {minimum}"
     return parse
 
 
-positive_int = int_at_least(1)
+def float_in(minimum: float, maximum: float = math.inf, why: str = ""):
+    """An argparse type: a finite number in [minimum, maximum]; ``minimum`` 0 or the table's smallest
+    positive value (below it: "expected a number > 0" when the number is not positive)."""
+    def parse(text: str) -> float:
+        value = _number(text, float)
+        if minimum > 0 and not value > 0:
+            raise argparse.ArgumentTypeError(f"expected a number > 0, got {value}")
+        if not value >= minimum and minimum == 0:
+            raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+        if not minimum <= value <= maximum:
+            reason = f" ({why})" if why else ""
+            raise argparse.ArgumentTypeError(f"expected a number in [{minimum:g}, {maximum:g}]{reason}, got {value}")
+        return value
+
+    parse.__name__ = f"number >= {minimum}"
+    return parse
+
+
+def capped(quantity: str):
+    """The argparse type of one quantity of :data:`probe.config.limits.LIMITS` (its range and reason)."""
+    limit = LIMITS[quantity]
+    if limit.kind is int:
+        return int_at_least(limit.low, limit.high, limit.why)
+    return float_in(limit.low, limit.high, limit.why)
+
+
+positive_int = capped("count")
 nonneg_int = int_at_least(0)
-seed = int_at_least(0, MAX_SEED)
+seed = capped("seed")
 port = int_at_least(1, 65535)
 
 
 def seed_list(text: str) -> list[int]:
-    """An argparse type: comma-separated seeds or ranges ``a-b`` (both ends included), each in [0, MAX_SEED]."""
+    """An argparse type: comma-separated seeds or ranges ``a-b`` (both ends included), each in [0, MAX_SEED],
+    at most LIMITS["seeds"] of them in all."""
     items = [x.strip() for x in text.split(",") if x.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
     seeds: list[int] = []
+    most = LIMITS["seeds"].high
     for item in items:
         if "-" in item.strip("-"):
             low, high = (seed(x) for x in item.split("-", 1))
-            if high < low or high - low >= 10_000:
-                raise argparse.ArgumentTypeError(f"expected a seed range low-high (at most 10,000 seeds), got {item!r}")
+            if high < low or len(seeds) + high - low >= most:
+                raise argparse.ArgumentTypeError(f"expected a seed range low-high (at most {most:,} seeds in all), "
+                                                 f"got {item!r}")
             seeds.extend(range(low, high + 1))
         else:
             seeds.append(seed(item))
+        if len(seeds) > most:
+            raise argparse.ArgumentTypeError(f"expected at most {most:,} seeds, got more in {text!r}")
     return seeds
 
 
@@ -90,11 +123,15 @@ def nonneg_float(text: str) -> float:
     return value
 
 
+_bin_count = capped("bin")
+
+
 def bin_size(text: str) -> str:
-    """An argparse type for ``--bin``: ``auto`` or a positive integer (kept as text)."""
+    """An argparse type for ``--bin``: ``auto`` or an integer in LIMITS["bin"]'s range (kept as text)."""
     if text.strip() == "auto":
         return "auto"
-    return str(positive_int(text))
+    return str(_bin_count(text))
+
 
 
 def writable_dir(text: str) -> str:

@@ -13,6 +13,7 @@ from probe.cli.option_types import (  # noqa: F401  (the commands import these f
     MAX_SEED,
     OneLineParser,
     bin_size,
+    capped,
     device,
     int_at_least,
     int_list,

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from probe.cli.commands._common import int_list, nonneg_float, nonneg_int, positive_int, print_table, seed, writable_dir
+from probe.cli.commands._common import capped, int_list, nonneg_int, positive_int, print_table, seed, writable_dir
 from probe.core.errors import ProbeError
 
 NAME = "eval"
@@ -20,7 +20,7 @@ def configure(p) -> None:
     p.add_argument("--tasks", default=None, type=int_list,
                    help="comma-separated task ids (default: all of the env's tasks)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the episodes' initial states")
-    p.add_argument("--temperature", type=nonneg_float, default=0.0,
+    p.add_argument("--temperature", type=capped("actor_temperature"), default=0.0,
                    help="std of both actors' Gaussians (0: their means, OGBench's evaluation default)")
     p.add_argument("--record", action="store_true",
                    help="also write eval_trajectories.npz "
@@ -45,7 +45,7 @@ def run(args) -> int:
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ProbeError(f"no run directory {run_dir}")
-    tasks = args.tasks  # int_list, nonneg_float and the other types checked the numbers
+    tasks = args.tasks  # int_list, capped and the other types checked the numbers
     # --video, --video-every and the decoding options are checked by evaluate_run before any episode runs
     result = evaluate_run(run_dir, args.episodes, tasks, args.seed, args.temperature, progress=not args.no_progress,
                           record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,

@@ -8,10 +8,10 @@ from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
     bin_size,
+    capped,
     parse_list,
     port,
     positive_float,
-    positive_int,
     print_table,
     seed,
     writable_dir,
@@ -23,7 +23,7 @@ HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... 
 
 def references_count(text: str) -> int | None:
     """``--references``: a count of at least 1, or ``all`` (None)."""
-    return None if text == "all" else positive_int(text)
+    return None if text == "all" else capped("references")(text)
 
 
 def configure(p) -> None:
@@ -38,7 +38,7 @@ def configure(p) -> None:
     p.add_argument("--methods", default="carl,random",
                    help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...), random "
                         "(φ at initialisation) and oracle (hand-made features of the whole window: a ceiling)")
-    p.add_argument("--top", type=positive_int, default=30, help="neighbours kept across bins")
+    p.add_argument("--top", type=capped("top"), default=30, help="neighbours kept across bins")
     p.add_argument("--bin", default="500", type=bin_size, metavar="N|auto",
                    help="segments per bin (the paper's 500); auto: the largest bin (<= 500, >= k) leaving "
                         "10 x top bins")

@@ -3,7 +3,7 @@ and mp4 (the way ``probe neighbours`` shows its matches); :func:`probe.analysis.
 
 from __future__ import annotations
 
-from probe.cli.commands._common import add_data_options, add_run_options, positive_float, positive_int
+from probe.cli.commands._common import add_data_options, add_run_options, capped, positive_float
 
 NAME = "replay"
 HELP = "replay one segment (index:T) as a centred humanoid: .rrd, .viser/.html and .mp4"
@@ -13,7 +13,7 @@ def configure(p) -> None:
     """Options of replay."""
     add_data_options(p, default_env="humanoidmaze")
     p.add_argument("segment", metavar="index:T", help="the segment starting at dataset index T")
-    p.add_argument("--k", type=positive_int, default=None, help="segment length in steps (default: the env family's k)")
+    p.add_argument("--k", type=capped("k"), default=None, help="segment length in steps (default: the env family's k)")
     p.add_argument("--no-video", action="store_true", help="skip the mp4 render (an earlier run's mp4/png are removed)")
     p.add_argument("--fps", type=positive_float, default=None, help="mp4 frame rate (default: real time, 1/dt)")
     add_run_options(p)

@@ -8,7 +8,7 @@ differences. Study R1's reading of them is its reader's (``studies/r1-rooms/read
 
 from __future__ import annotations
 
-from probe.cli.commands._common import device, int_at_least, parse_list, positive_int, print_table, seed, writable_dir
+from probe.cli.commands._common import capped, device, parse_list, print_table, seed, writable_dir
 from probe.config import defaults as config
 
 NAME = "rooms"
@@ -20,8 +20,9 @@ def configure(p) -> None:
     p.add_argument("--rooms", type=int, default=5, choices=[5, 20],
                    help="5: train in room 0, test in rooms 1-4; 20: train in rooms 0-3, test in 4-19")
     p.add_argument("--agents", default="hiql,hiql+carl", help="comma-separated agents")
-    p.add_argument("--steps", type=positive_int, default=None, help=f"gradient steps (default {config.ROOMS['steps']})")
-    p.add_argument("--batch-size", type=int_at_least(2), default=None,
+    p.add_argument("--steps", type=capped("steps"), default=None,
+                   help=f"gradient steps (default {config.ROOMS['steps']})")
+    p.add_argument("--batch-size", type=capped("batch_size"), default=None,
                    help=f"batch size (default {config.ROOMS['batch_size']})")
     p.add_argument("--seed", type=seed, default=None, help="one seed of data, weights and sampler (default 0)")
     p.add_argument("--seeds", default=None, metavar="LIST",

@@ -8,8 +8,7 @@ from pathlib import Path
 from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
-    int_at_least,
-    positive_int,
+    capped,
     print_table,
     seed,
     seed_list,
@@ -25,8 +24,8 @@ def configure(p) -> None:
     """Options of train."""
     add_data_options(p)
     p.add_argument("--agent", default="hiql", choices=config.AGENTS, help="agent to train")
-    p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
-    p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
+    p.add_argument("--steps", type=capped("steps"), default=None, help="gradient steps (default: the preset's)")
+    p.add_argument("--batch-size", type=capped("batch_size"), default=None, help="batch size (default: the preset's)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the weights and the goal sampler")
     p.add_argument("--seeds", type=seed_list, default=None,
                    help="several seeds (comma-separated or ranges, 0-7) instead of --seed, trained one after another")
@@ -34,7 +33,7 @@ def configure(p) -> None:
                    help="with --seeds: train the seeds as one batched model (probe.training.seed_stack); "
                         "each seed still writes its own run directory")
     p.add_argument("--compile", action="store_true", help="run the training loss through torch.compile (opt-in)")
-    p.add_argument("--rep-dim", type=positive_int, default=None,
+    p.add_argument("--rep-dim", type=capped("rep_dim"), default=None,
                    help="width of φ (default: 10 for hiql/hgcbc, 100 with CARL or an ablation); a non-default "
                         "width trains into <agent>-rep<N>/ (e.g. hiql --rep-dim 100, the paper's matched control)")
     p.add_argument("--preset", default="cpu", choices=config.PRESETS,

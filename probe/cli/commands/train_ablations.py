@@ -9,9 +9,8 @@ from models import TRAINED_METHODS
 from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
-    int_at_least,
+    capped,
     parse_list,
-    positive_float,
     positive_int,
     print_table,
     seed_list,
@@ -43,15 +42,15 @@ def configure(p) -> None:
     """Options of train-ablations."""
     add_data_options(p)
     p.add_argument("--methods", default=",".join(TRAINED_METHODS), help="comma-separated methods to train")
-    p.add_argument("--steps", type=positive_int, default=None, help="gradient steps (default: the preset's)")
-    p.add_argument("--batch-size", type=int_at_least(2), default=None, help="batch size (default: the preset's)")
+    p.add_argument("--steps", type=capped("steps"), default=None, help="gradient steps (default: the preset's)")
+    p.add_argument("--batch-size", type=capped("batch_size"), default=None, help="batch size (default: the preset's)")
     p.add_argument("--seeds", default="0", type=seed_list, help="comma-separated seeds or ranges (0-7)")
     p.add_argument("--vectorize", action="store_true",
                    help="train each method's seeds as one batched model (probe.training.seed_stack); every seed still "
                         "writes its own run directory")
     p.add_argument("--compile", action="store_true", help="run the training loss through torch.compile (opt-in)")
-    p.add_argument("--k", type=positive_int, default=None, help="segment horizon k (default: the env family's)")
-    p.add_argument("--temperature", type=positive_float, default=None,
+    p.add_argument("--k", type=capped("k"), default=None, help="segment horizon k (default: the env family's)")
+    p.add_argument("--temperature", type=capped("temperature"), default=None,
                    help="InfoNCE temperature τ (default: the env family's)")
     p.add_argument("--tau", nargs="?", action=_RenamedTau, help=argparse.SUPPRESS)
     p.add_argument("--surface", action="store_true", help="goal s_{t+k} only, instead of interior goals i ~ U{1..k}")

@@ -11,8 +11,8 @@ from __future__ import annotations
 from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
+    capped,
     parse_list,
-    positive_int,
     print_table,
     seed,
     writable_dir,
@@ -29,18 +29,19 @@ def configure(p) -> None:
                    help="comma-separated methods (default: the four trained methods, any other method found "
                         "in the runs directory, and random)")
     p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
-    p.add_argument("--per-direction", type=positive_int, default=500, help="probe pairs per cardinal direction")
+    p.add_argument("--per-direction", type=capped("per_direction"), default=500,
+                   help="probe pairs per cardinal direction")
     p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
     p.add_argument("--run-seed", type=seed, default=None,
                    help="one training seed of the runs to use (default: every seed found)")
     p.add_argument("--run-seeds", default=None, metavar="LIST",
                    help="training seeds to aggregate over, e.g. 0-2 or 0,3 (default: every seed found)")
-    p.add_argument("--umap-seeds", type=positive_int, default=1,
+    p.add_argument("--umap-seeds", type=capped("seeds"), default=1,
                    help="UMAP/k-means seeds per embedding, from --seed on (the U1 study uses 5)")
     p.add_argument("--reference", default=None, metavar="METHOD",
                    help="the method the paired differences start from (default: carl, else the first trained); "
                         "an arm found in the runs directory works too, e.g. carl-b1024")
-    p.add_argument("--k", type=positive_int, default=None,
+    p.add_argument("--k", type=capped("k"), default=None,
                    help="probe horizon (default: the runs' k, which must agree)")
     p.add_argument("--dest", default=None, metavar="DIR", type=writable_dir,
                    help="output directory (default: <out>/<dataset>/umap)")
