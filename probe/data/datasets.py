@@ -9,14 +9,24 @@ Resolution order for a dataset name:
 Loading always goes through ``ogbench.load_dataset(path, compact_dataset=True,
 add_info=True)``, followed by :func:`validate`.
 
-One validation layer for dataset files: :func:`npz_headers` reads each member's header
-without allocating (a text or ``.npy`` file under an ``.npz`` name, pickled, complex or
-non-numeric members, a header claiming absurd sizes), :func:`check_widths` compares the
+One validation layer for dataset files: :func:`npz_entries` is the one reader of an npz's
+entries. It resolves each key probe reads (``READ_KEYS``) to the zip entry numpy's loader
+would open (``observations`` before ``observations.npy``; both, or a name twice, is refused as
+ambiguous), reads only those members' headers, without allocating, and ignores every other
+member (never read). It refuses anything but a regular file (a FIFO would block), a text or
+``.npy`` file under an ``.npz`` name, a member that is raw bytes rather than an array, pickled,
+complex or non-numeric members, a header claiming absurd sizes, declared data bytes other than
+the member's stored size (a deflated member holds at most ``DEFLATE_MAX_RATIO`` times its
+compressed size), and arrays that do not fit in the available memory. Dtype policy: observations,
+actions, qpos and qvel must be float32 or float64 in the machine's byte order; bool, integer,
+float16 or byte-swapped arrays are refused, not converted (a converted uint8 image or a float16
+state would train silently on something else than the file says). :func:`check_widths` compares the
 widths with the env family's (or the OGBench env's spaces), :func:`check_terminals` reads
-the raw ``terminals`` before OGBench's compact loader rewrites the last one, and
-:func:`validate` checks the loaded values. :func:`resolve_dataset` runs the header and
-width checks on the train and val files and compares their sha256 with the metadata
-before any command touches a run directory.
+the raw ``terminals`` (0 or 1 only) before OGBench's compact loader rewrites the last one, and
+:func:`check_values` the finite values (qpos and qvel included). :func:`read_members` runs all of
+them and returns the raw arrays (``probe data filter`` and ``probe data info`` read through it).
+:func:`resolve_dataset` runs the header and width checks on the train and val files and
+compares their sha256 with the metadata before any command touches a run directory.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ import dataclasses
 import json
 import os
 import re
+import stat
 import zipfile
 from pathlib import Path
 
@@ -51,6 +62,12 @@ FAMILY_WIDTHS = {
 MAX_ROWS = 10**9  # a header claiming more rows is refused before anything is allocated
 MAX_ABS = 1e6  # finite values beyond this are refused (they train to NaN)
 VALUE_KEYS = ("observations", "actions", "qpos", "qvel")
+# The members probe reads: OGBench's loader reads button_states too when it is there. Any other member is ignored.
+READ_KEYS = REQUIRED_KEYS + ("qpos", "qvel", "button_states")
+# Deflate codes a 258-byte match in at least 2 bits, so no deflate stream inflates beyond 1032:1; a member
+# whose size claims more is corrupt or crafted. Other zip compressions (bzip2, lzma) have no such bound.
+DEFLATE_MAX_RATIO = 1032
+MEMORY_FACTOR = 2  # a member in memory twice: the raw array and OGBench's float32 copy or compact arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +99,7 @@ def read_metadata(path: Path) -> dict | None:
     path = Path(path)
     if not path.exists():
         return None
+    check_regular_file(path, "metadata file")
     try:
         meta = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
@@ -152,6 +170,7 @@ def find_dataset(env_or_name: str | None = None, dataset_path: str | Path | None
             raise ProbeError(f"dataset file not found: {path}")
         if path.is_dir():
             raise ProbeError(f"dataset {path} is a directory, not an npz file")
+        check_regular_file(path, "dataset")
         name = safe_name(path.name.removesuffix(".npz"))
         val = val_path_for(path)
         source = (read_metadata(metadata_path(path)) or {}).get("source", "user")
@@ -194,6 +213,10 @@ def resolve_dataset(env_or_name: str | None = None, dataset_path: str | Path | N
             + "; pass --dataset PATH" + (f" or run `probe data generate {name}`" if can_generate(name) else "")
         )
     check_files(ref, family_of(ref, env_or_name))
+    for path in (ref.train_path, ref.val_path):
+        ignored = npz_entries(path)[1] if path is not None else []
+        if ignored:
+            print(f"note: {path}: ignoring members probe does not read (never loaded): {', '.join(ignored)}")
     if ref.source == "sample":
         print(f"note: using probe's MPC humanoid sample ({ref.train_path}), not OGBench's dataset")
     return ref
@@ -236,8 +259,7 @@ def check_files(ref: DatasetRef, family: str) -> None:
     for path in (ref.train_path, ref.val_path):
         if path is not None:
             check_widths(npz_headers(path), widths, family, path)
-            with np.load(path, allow_pickle=False) as raw:
-                check_terminals(raw["terminals"], str(path))
+            check_terminals(_read_checked(path, ("terminals",))["terminals"], str(path))
     check_pair(ref)
 
 
@@ -255,18 +277,24 @@ def check_pair(ref: DatasetRef) -> None:
                              f"(generate them again)")
 
 
-def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    """``{member: (shape, dtype)}`` of an npz from its members' headers only (nothing allocated).
+def check_regular_file(path: Path, what: str = "dataset") -> None:
+    """ProbeError unless ``path`` is a regular file (stat first: opening a FIFO or a device could block)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise ProbeError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(mode):
+        raise ProbeError(f"{path} is a directory, not an npz file" if what == "dataset"
+                         else f"{what} {path} is a directory, not a file")
+    if not stat.S_ISREG(mode):
+        raise ProbeError(f"{what} {path} is not a regular file (a FIFO, socket or device); probe reads files only")
 
-    Refuses a directory, a file that is not a zip (a text file, a ``.npy`` under an ``.npz``
-    name), a corrupt zip, pickled (object), complex or non-numeric members, and a header
-    claiming more than ``MAX_ROWS`` rows.
-    """
+
+def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """``{member: (shape, dtype)}`` of the members probe reads, from :func:`npz_entries` (nothing allocated),
+    with the required keys present and equal row counts."""
     path = Path(path)
-    _check_zip_file(path)
-    headers = _member_headers(path)
-    for key, (shape, dtype) in headers.items():
-        _check_member(path, key, shape, dtype)
+    headers = npz_entries(path)[0]
     missing = [k for k in REQUIRED_KEYS if k not in headers]
     if missing:
         raise ProbeError(f"{path}: missing keys {missing} (an OGBench file has {list(REQUIRED_KEYS)})")
@@ -275,18 +303,104 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
         shape = headers[key][0]
         return shape[0] if shape else "no"
 
-    for key in REQUIRED_KEYS + VALUE_KEYS:
+    for key in READ_KEYS:
         if key in headers and rows(key) != rows("observations"):
             raise ProbeError(f"{path}: {key} has {rows(key)} rows but observations has {rows('observations')}")
     return headers
 
 
+def npz_entries(path: str | Path) -> tuple[dict[str, tuple[tuple[int, ...], np.dtype]], list[str]]:
+    """The one reader of an npz's entries: ``({key: (shape, dtype)} of the members probe reads, [ignored entries])``.
+
+    Each key of ``READ_KEYS`` maps to the entry ``np.load`` opens for it (``key`` itself, else
+    ``key.npy``); only those members' headers are read, and each is checked (:func:`_check_member`,
+    :func:`_check_stored_size`) and their total against the available memory, before anything is
+    allocated. The other entries are listed, never opened.
+    """
+    path = Path(path)
+    _check_zip_file(path)
+    headers, total = {}, 0
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+            chosen = {key: _entry_for(path, infos, key) for key in READ_KEYS}
+            for key, info in chosen.items():
+                if info is not None:
+                    headers[key], nbytes = _member_header(path, z, info, key, path.stat().st_size)
+                    total += nbytes
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError) as exc:
+        raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    available = available_memory()
+    if available is not None and total * MEMORY_FACTOR > available:
+        raise ProbeError(f"{path}: its arrays need {total * MEMORY_FACTOR / 2**30:.3g} GiB to load, "
+                         f"more than the {available / 2**30:.3g} GiB of memory available")
+    used = {info.filename for info in chosen.values() if info is not None}
+    return headers, [i.filename for i in infos if i.filename not in used]
+
+
+def _entry_for(path: Path, infos: list, key: str):
+    """The zip entry ``np.load`` reads for ``key`` (None when absent); ProbeError when two entries could be it."""
+    matches = [i for i in infos if i.filename in (key, key + ".npy")]
+    if len(matches) > 1:
+        raise ProbeError(f"{path}: {len(matches)} entries for {key} ({', '.join(i.filename for i in matches)}): "
+                         "ambiguous npz (a duplicate or shadowing entry)")
+    return matches[0] if matches else None
+
+
+def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, archive_size: int
+                   ) -> tuple[tuple[tuple[int, ...], np.dtype], int]:
+    """``((shape, dtype), data bytes)`` of one member from its header, checked before anything is allocated."""
+    _check_compression(path, info, key, archive_size)
+    with z.open(info) as member:
+        if member.read(6) != b"\x93NUMPY":
+            raise ProbeError(f"{path}: entry {info.filename} is not a .npy array (raw bytes); probe reads arrays")
+        member.seek(0)
+        version = np.lib.format.read_magic(member)
+        shape, _, dtype = (np.lib.format.read_array_header_1_0(member) if version == (1, 0)
+                           else np.lib.format.read_array_header_2_0(member))
+        header_bytes = member.tell()
+    shape, dtype = tuple(shape), np.dtype(dtype)
+    _check_member(path, key, shape, dtype)
+    nbytes = dtype.itemsize
+    for dim in shape:
+        nbytes *= dim  # Python ints: no overflow, however large the header's claim
+    if nbytes != info.file_size - header_bytes:
+        raise ProbeError(f"{path}: {key}'s header declares shape {shape} ({nbytes} bytes of {dtype}) but the member "
+                         f"holds {info.file_size - header_bytes} bytes: corrupt or crafted file")
+    return (shape, dtype), nbytes
+
+
+def _check_compression(path: Path, info: zipfile.ZipInfo, key: str, archive_size: int) -> None:
+    """ProbeError when a member's sizes in the zip cannot be true of a file of ``archive_size`` bytes."""
+    if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+        raise ProbeError(f"{path}: {key} is compressed with zip method {info.compress_type}; probe reads stored "
+                         "or deflated members (np.savez, np.savez_compressed)")
+    bound = info.compress_size if info.compress_type == zipfile.ZIP_STORED else info.compress_size * DEFLATE_MAX_RATIO
+    if info.compress_size > archive_size or info.file_size > bound:
+        raise ProbeError(f"{path}: {key} claims {info.file_size} bytes from {info.compress_size} stored in a "
+                         f"{archive_size}-byte file: corrupt or crafted zip")
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (``MemAvailable``, or free pages), None when unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _check_zip_file(path: Path) -> None:
-    """ProbeError unless ``path`` is an existing file that starts as a zip archive."""
+    """ProbeError unless ``path`` is an existing regular file that starts as a zip archive."""
     if not path.exists():
         raise ProbeError(f"dataset file not found: {path}")
-    if path.is_dir():
-        raise ProbeError(f"{path} is a directory, not an npz file")
+    check_regular_file(path, "dataset")
     with open(path, "rb") as f:
         magic = f.read(6)
     if magic == b"\x93NUMPY":
@@ -295,41 +409,30 @@ def _check_zip_file(path: Path) -> None:
         raise ProbeError(f"{path}: not an npz file (no zip archive)")
 
 
-def _member_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    """``{member: (shape, dtype)}`` read from each ``.npy`` member's header of the zip at ``path``."""
-    headers = {}
-    try:
-        with zipfile.ZipFile(path) as z:
-            for info in z.infolist():
-                if not info.filename.endswith(".npy"):
-                    continue
-                with z.open(info) as member:
-                    version = np.lib.format.read_magic(member)
-                    shape, _, dtype = (np.lib.format.read_array_header_1_0(member) if version == (1, 0)
-                                       else np.lib.format.read_array_header_2_0(member))
-                headers[info.filename.removesuffix(".npy")] = (tuple(shape), np.dtype(dtype))
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
-        raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
-    return headers
-
-
 def _check_member(path: Path, key: str, shape: tuple[int, ...], dtype: np.dtype) -> None:
-    """ProbeError for a pickled member, and for a member probe reads with a non-real dtype or too many rows."""
+    """ProbeError for a member probe reads that is pickled, not real numbers, outside the dtype policy
+    (module docstring), or whose header claims too many rows or a negative size."""
     if dtype.hasobject:
         raise ProbeError(f"{path}: {key} contains pickled (object) data, which probe never loads")
-    if key not in REQUIRED_KEYS + VALUE_KEYS:
-        return
     if dtype.kind == "c":
         raise ProbeError(f"{path}: {key} has complex dtype {dtype}; expected real numbers")
-    if dtype.kind not in "biuf":
+    if dtype.kind not in "biuf" or dtype.subdtype is not None:
         raise ProbeError(f"{path}: {key} has non-numeric dtype {dtype}")
+    if not dtype.isnative:
+        raise ProbeError(f"{path}: {key} has byte-swapped dtype {dtype.str}; probe reads the machine's byte order "
+                         f"(save it with arr.astype(arr.dtype.newbyteorder('=')))")
+    if key in VALUE_KEYS and not (dtype.kind == "f" and dtype.itemsize in (4, 8)):
+        raise ProbeError(f"{path}: {key} has dtype {dtype}; probe reads float32 or float64 {key} "
+                         "(convert them, e.g. arr.astype(np.float32))")
+    if any(dim < 0 for dim in shape):
+        raise ProbeError(f"{path}: {key}'s header claims a negative size {shape}; corrupt file?")
     if shape and shape[0] > MAX_ROWS:
         raise ProbeError(f"{path}: {key}'s header claims {shape[0]} rows (more than {MAX_ROWS}); corrupt file?")
 
 
-def check_widths(headers: dict, widths: dict[str, int], family: str, path: str | Path) -> None:
-    """ProbeError when a member's width (columns) differs from the env family's expected width."""
+def check_widths(headers: dict, widths: dict[str, int], family: str | None, path: str | Path) -> None:
+    """ProbeError when a member's width (columns) differs from the env family's expected width, or when a
+    value member is not 2-D or ``terminals`` not 1-D."""
     for key, width in widths.items():
         if key not in headers:
             continue
@@ -337,18 +440,49 @@ def check_widths(headers: dict, widths: dict[str, int], family: str, path: str |
         found = shape[1] if len(shape) == 2 else None
         if found != width:
             raise ProbeError(f"{path}: {key} has shape {shape}, but {family} expects (steps, {width})")
+    for key in VALUE_KEYS:
+        if key in headers and len(headers[key][0]) != 2:
+            raise ProbeError(f"{path}: {key} must be 2-D (steps, dim), got shape {headers[key][0]}")
+    if "terminals" in headers and len(headers["terminals"][0]) != 1:
+        raise ProbeError(f"{path}: terminals must be 1-D, got shape {headers['terminals'][0]}")
 
 
 def check_terminals(terminals: np.ndarray, where: str) -> None:
-    """The raw ``terminals`` of a file: at least one trajectory end, and one on the last step."""
+    """The raw ``terminals`` of a file: 0 or 1 only, at least one trajectory end, and one on the last step."""
     terminals = np.asarray(terminals)
     if terminals.ndim != 1:
         raise ProbeError(f"{where}: terminals must be 1-D, got shape {terminals.shape}")
+    bad = np.flatnonzero(~((terminals == 0) | (terminals == 1)))
+    if len(bad):
+        raise ProbeError(f"{where}: terminals must be 0 or 1, found {terminals[bad[0]]} at step {bad[0]} "
+                         f"({len(bad)} such steps)")
     if len(terminals) and not np.any(terminals):
         raise ProbeError(f"{where}: every terminal is 0: no trajectory ends "
                          "(expected 1 on each trajectory's last step)")
     if len(terminals) and not terminals[-1]:
         raise ProbeError(f"{where}: the last terminal is 0, expected 1: a cut-off (truncated) file?")
+
+
+def _read_checked(path: Path, keys) -> dict:
+    """The members ``keys`` of an npz whose entries :func:`npz_entries` has checked (np.load reads them lazily,
+    by the same entry names)."""
+    try:
+        with np.load(path, allow_pickle=False) as raw:
+            return {key: raw[key] for key in keys}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+        raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
+
+
+def read_members(path: str | Path, family: str | None = None) -> dict:
+    """The raw arrays of the members probe reads from one npz, after every check training runs: headers
+    (:func:`npz_headers`), widths (with ``family``), raw terminals and finite values. Other members are not read."""
+    path = Path(path)
+    headers = npz_headers(path)
+    check_widths(headers, expected_widths(family, path.name.removesuffix(".npz")) if family else {}, family, path)
+    arrays = _read_checked(path, headers)
+    check_terminals(arrays["terminals"], str(path))
+    check_values(arrays, str(path))
+    return arrays
 
 
 def load_dataset(path: str | Path, family: str | None = None) -> dict:
@@ -361,18 +495,34 @@ def load_dataset(path: str | Path, family: str | None = None) -> dict:
 
     path = Path(path)
     headers = npz_headers(path)
-    if family is not None:
-        check_widths(headers, expected_widths(family, path.name.removesuffix(".npz")), family, path)
+    check_widths(headers, expected_widths(family, path.name.removesuffix(".npz")) if family else {}, family, path)
+    check_terminals(_read_checked(path, ("terminals",))["terminals"], str(path))
     try:
-        with np.load(path, allow_pickle=False) as raw:
-            check_terminals(raw["terminals"], str(path))
         data = ogbench.load_dataset(str(path), compact_dataset=True, add_info=True)
-    except ProbeError:
-        raise
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
     validate(data, str(path))
     return data
+
+
+def check_values(data: dict, where: str) -> None:
+    """ProbeError when observations, actions, qpos or qvel are not 2-D real numbers, finite and within ``MAX_ABS``."""
+    for key in VALUE_KEYS:
+        if key not in data:
+            continue
+        arr = data[key]
+        if arr.ndim != 2:
+            raise ProbeError(f"{where}: {key} must be 2-D (steps, dim), got shape {arr.shape}")
+        if not np.issubdtype(arr.dtype, np.number):
+            raise ProbeError(f"{where}: {key} has non-numeric dtype {arr.dtype}")
+        if np.iscomplexobj(arr):
+            raise ProbeError(f"{where}: {key} has complex dtype {arr.dtype}; expected real numbers")
+        if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
+            bad = int((~np.isfinite(arr)).any(axis=1).sum())
+            raise ProbeError(f"{where}: {key} has non-finite values in {bad} rows")
+        if arr.size and float(np.abs(arr).max()) > MAX_ABS:
+            raise ProbeError(f"{where}: {key} has values up to {float(np.abs(arr).max()):.3g}, beyond "
+                             f"{MAX_ABS:.0e}: corrupt or unscaled data?")
 
 
 def validate(data: dict, where: str = "dataset") -> None:
@@ -382,26 +532,11 @@ def validate(data: dict, where: str = "dataset") -> None:
             raise ProbeError(f"{where}: missing key {key!r}")
     n = len(data["observations"])
     for key in ("observations", "actions", "terminals", "valids", "qpos", "qvel"):
-        if key not in data:
-            continue
-        arr = data[key]
-        if len(arr) != n:
-            raise ProbeError(f"{where}: {key} has {len(arr)} rows but observations has {n}")
-        if key in ("observations", "actions", "qpos", "qvel"):
-            if arr.ndim != 2:
-                raise ProbeError(f"{where}: {key} must be 2-D (steps, dim), got shape {arr.shape}")
-            if not np.issubdtype(arr.dtype, np.number):
-                raise ProbeError(f"{where}: {key} has non-numeric dtype {arr.dtype}")
-            if np.iscomplexobj(arr):
-                raise ProbeError(f"{where}: {key} has complex dtype {arr.dtype}; expected real numbers")
-            if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
-                bad = int((~np.isfinite(arr)).any(axis=1).sum())
-                raise ProbeError(f"{where}: {key} has non-finite values in {bad} rows")
-            if arr.size and float(np.abs(arr).max()) > MAX_ABS:
-                raise ProbeError(f"{where}: {key} has values up to {float(np.abs(arr).max()):.3g}, beyond "
-                                 f"{MAX_ABS:.0e}: corrupt or unscaled data?")
-        elif arr.ndim != 1:
-            raise ProbeError(f"{where}: {key} must be 1-D, got shape {arr.shape}")
+        if key in data and len(data[key]) != n:
+            raise ProbeError(f"{where}: {key} has {len(data[key])} rows but observations has {n}")
+        if key in ("terminals", "valids") and key in data and data[key].ndim != 1:
+            raise ProbeError(f"{where}: {key} must be 1-D, got shape {data[key].shape}")
+    check_values(data, where)
     if n < 2:
         raise ProbeError(f"{where}: has {n} steps; need at least one full trajectory")
     if not data["terminals"][-1]:
@@ -426,16 +561,15 @@ def dataset_bounds(data: dict) -> tuple[np.ndarray, np.ndarray]:
     return trajectory_bounds(1.0 - np.asarray(data["valids"]))
 
 
-def describe(ref: DatasetRef) -> dict:
-    """Facts for ``probe data info``: steps, trajectories, shapes, source, sha256."""
-    from probe.config.defaults import FAMILIES
+def describe(ref: DatasetRef, env_or_name: str | None = None) -> dict:
+    """Facts for ``probe data info``: steps, trajectories, shapes, source, sha256, and the members ignored.
 
-    out = {"name": ref.name, "path": str(ref.train_path), "source": ref.source}
-    family = env_family(ref.name)
-    if family in FAMILIES:
-        check_files(ref, family)
-    else:
-        check_pair(ref)
+    Every check training runs comes first (:func:`check_files` and :func:`read_members` on each
+    file, against :func:`family_of`'s family), so a file training would refuse is refused here too.
+    """
+    family = family_of(ref, env_or_name)
+    check_files(ref, family)
+    out = {"name": ref.name, "path": str(ref.train_path), "source": ref.source, "family": family}
     meta = ref.metadata()
     if meta:
         out["source"] = meta.get("source", ref.source) if ref.source != "sample" else "sample"
@@ -446,15 +580,14 @@ def describe(ref: DatasetRef) -> dict:
         if path is None:
             out[split] = None
             continue
-        shapes = {k: list(shape) for k, (shape, _) in npz_headers(path).items()}
-        load_dataset(path)  # every check of the validating loader
-        with np.load(path, allow_pickle=False) as raw:
-            term = raw["terminals"]
+        headers, ignored = npz_entries(path)
+        term = read_members(path, family)["terminals"]
         out[split] = {
             "path": str(path),
             "steps": int(len(term)),
             "trajectories": int(np.count_nonzero(term)),
-            "shapes": shapes,
+            "shapes": {k: list(shape) for k, (shape, _) in headers.items()},
+            "ignored": ignored,
             "sha256": sha256_file(path),
         }
     return out

@@ -127,10 +127,14 @@ def source_of(env: str | None, dataset: str | Path | None) -> tuple[datasets.Dat
     return ref, (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
 
 
-def read_arrays(path: Path) -> dict:
-    """Every array of an .npz (no pickles)."""
-    with np.load(path, allow_pickle=False) as raw:
-        return {key: raw[key] for key in raw.files}
+def read_arrays(ref: datasets.DatasetRef, env: str | None) -> dict:
+    """The arrays probe reads from the train file, after the checks training runs on the train and -val files
+    (:func:`probe.data.datasets.read_members`): a copy of data that training would refuse is never written.
+    Members probe does not read are not copied."""
+    family = datasets.family_of(ref, env)
+    if ref.val_path is not None:
+        datasets.read_members(ref.val_path, family)
+    return datasets.read_members(ref.train_path, family)
 
 
 def filtered_name(base_name: str, kind: str, percent: int) -> str:
@@ -161,7 +165,7 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
 
     chunk = chunk or config.FAMILIES[family]["k"]
     x_split = x_split_of(base_name) if x_split is None else float(x_split)
-    arrays = read_arrays(ref.train_path)
+    arrays = read_arrays(ref, env)
     xy = np.asarray(arrays.get("qpos", arrays["observations"]))[:, :2]
     keep, counts = kept_rows(arrays["terminals"], xy, kind, percent / 100.0, x_split, chunk, seed)
     return write_filtered(ref, base_name, filtered_name(ref.name, kind, percent), arrays, keep, counts,
@@ -180,7 +184,7 @@ def first_trajectories(env: str | None = None, dataset: str | Path | None = None
     if isinstance(trajectories, bool) or not isinstance(trajectories, int) or trajectories < 1:
         raise ProbeError(f"--trajectories must be a whole number ≥ 1, got {trajectories!r}")
     ref, base_name = source_of(env, dataset)
-    arrays = read_arrays(ref.train_path)
+    arrays = read_arrays(ref, env)
     ends = np.flatnonzero(np.asarray(arrays["terminals"]).astype(bool)) + 1
     if trajectories >= len(ends):
         raise ProbeError(f"{ref.name} has {len(ends)} trajectories; --trajectories must be fewer, got {trajectories}")

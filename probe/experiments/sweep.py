@@ -296,7 +296,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         return dict(summary, done=len(records), failed={}, to_run=[t.label for t in todo],
                     records=[records[t.label] for t in trials if t.label in records])
     if todo:
-        _start_ray(address, workers)
+        reaper = _start_ray(address, workers)
         try:
             task = ray.remote(num_cpus=1, max_retries=0)(_ray_trials)
             pending = {task.remote(g, ref, family_name, sha, device, results): g for g in task_groups(todo, vectorize)}
@@ -306,7 +306,7 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
                       f"on {slots} CPUs ({'Ray cluster at ' + address if address else 'local Ray'})", flush=True)
             summary["ran"] = _collect(pending, records, failed, spec.name, len(trials), slots, progress)
         finally:
-            ray.shutdown()
+            _stop_ray(reaper)
     summary.update(done=len(records), failed=failed,
                    records=[records[t.label] for t in trials if t.label in records])
     pio.write_json_atomic(spec.out / dataset_name / f"sweep-{spec.name}.json", summary)
@@ -316,24 +316,137 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     return summary
 
 
-def _start_ray(address: str | None, workers: int | None) -> None:
-    """Attach to the Ray cluster at ``address``, or start a local instance with ``workers`` CPUs."""
+def _start_ray(address: str | None, workers: int | None):
+    """Attach to the Ray cluster at ``address``, or start a local instance with ``workers`` CPUs; returns
+    the local instance's reaper process (None when attached), which :func:`_stop_ray` ends."""
     import ray
 
     if address:
-        ray.init(address=address, log_to_driver=False)
-        return
+        _attach_ray(address)
+        return None
     # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
     # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
     # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
     # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
     os.environ.setdefault("RAY_worker_niceness", "0")
+    _trials_import_this_probe(os.environ)
     try:
-        ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                 object_store_memory=200 * 1024 * 1024)
+        with _loopback_node():
+            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
+                     object_store_memory=200 * 1024 * 1024)
     except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
         raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
                          "rerun when the machine is less loaded, or attach to a cluster with --address") from None
+    return _start_reaper()
+
+
+def _trials_import_this_probe(environ) -> None:
+    """Put the directory holding this ``probe`` package first on the workers' PYTHONPATH.
+
+    Ray puts the driver's working directory on every worker's sys.path; from a folder that holds
+    a directory named ``probe`` (a clone's parent) that directory imported as a namespace package
+    before the editable install's finder was asked, and every trial failed inside it.
+    """
+    import probe
+
+    root = str(Path(probe.__file__).resolve().parent.parent)
+    paths = [p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if paths[:1] != [root]:
+        environ["PYTHONPATH"] = os.pathsep.join([root] + [p for p in paths if p != root])
+
+
+class _loopback_node:
+    """While a local instance starts, its node address is 127.0.0.1, so that the GCS, the raylet, the
+    workers and the runtime-env agent listen on loopback only.
+
+    Ray binds its gRPC servers to 127.0.0.1 only when the node address is 127.0.0.1, but it turns a
+    given ``_node_ip_address`` of 127.0.0.1 into the machine's external address, unless clusters are
+    off (its switch for Windows and macOS, read by ``get_node_ip_address``). The environment
+    variable reaches Ray's own processes, the module constant this driver (where ray may be imported).
+    """
+
+    def __enter__(self):
+        from ray._private import ray_constants
+
+        self._was = ray_constants.ENABLE_RAY_CLUSTER, os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")
+        ray_constants.ENABLE_RAY_CLUSTER = False
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        return self
+
+    def __exit__(self, *exc) -> None:
+        from ray._private import ray_constants
+
+        ray_constants.ENABLE_RAY_CLUSTER, env = self._was
+        if env is None:
+            os.environ.pop("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", None)
+        else:
+            os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = env
+
+
+# Ray's GCS and raylet die with the driver (prctl), but its dashboard and runtime-env agents,
+# children of the raylet, outlived a SIGKILLed sweep by about two minutes, one still listening.
+# This watcher (its own session, so it outlives the sweep) notes the sweep's descendants every
+# half second and kills those still running once the sweep is gone.
+_REAPER = """
+import os, sys, time
+import psutil
+sweep, me, seen = psutil.Process(int(sys.argv[1])), os.getpid(), {}
+while sweep.is_running() and sweep.status() != psutil.STATUS_ZOMBIE:
+    try:
+        seen.update((p.pid, p) for p in sweep.children(recursive=True) if p.pid != me)
+    except psutil.Error:
+        pass
+    time.sleep(0.5)
+for p in seen.values():
+    try:
+        p.kill()
+    except psutil.Error:
+        pass
+"""
+
+
+def _start_reaper():
+    import subprocess
+    import sys
+
+    return subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def _stop_ray(reaper) -> None:
+    """Shut Ray down, then end the local instance's reaper."""
+    import ray
+
+    ray.shutdown()
+    if reaper is not None:
+        reaper.kill()
+        reaper.wait()
+
+
+ATTACH_TIMEOUT_S = 5.0
+
+
+def _attach_ray(address: str) -> None:
+    """``ray.init(address=...)``, with a one-line ProbeError within seconds for an address that is not
+    ``auto`` or ``host:port``, or that nothing answers at (Ray itself retries for minutes)."""
+    import socket
+
+    import ray
+
+    if address != "auto":
+        host, _, port = address.removeprefix("ray://").rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ProbeError(f"--address must be 'auto' or HOST:PORT of a Ray cluster's head, got {address!r}")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=ATTACH_TIMEOUT_S).close()
+        except OSError as exc:
+            raise ProbeError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); "
+                             "nothing ran") from None
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except Exception as exc:
+        raise ProbeError(f"--address {address}: could not attach to a Ray cluster ({_error_line(exc)}); "
+                         "nothing ran") from None
 
 
 def _collect(pending: dict, records: dict, failed: dict, name: str, n_trials: int, slots: int,

@@ -50,6 +50,9 @@ def configure(p) -> None:
                    help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
     i = sub.add_parser("info", help="steps, trajectories, shapes, source and sha256 of a dataset")
     i.add_argument("name", help="dataset name, env short name, or a path to an .npz")
+    i.add_argument("--env", default=None,
+                   help="env family of a file with a name of its own, checked as training checks it "
+                        "(default: pointmaze, training's default)")
     i.add_argument("--json", action="store_true", help="print JSON instead of text")
 
 
@@ -97,19 +100,16 @@ def _info(args) -> int:
         if ref is None:
             raise ProbeError(f"no dataset {datasets.canonical_name(target)!r} found; "
                              f"run `probe data generate {target}`")
-    info = datasets.describe(ref)
-    if datasets.env_family(ref.name) == "humanoidmaze" or ref.name.startswith("humanoidmaze"):
+    info = datasets.describe(ref, args.env)
+    if info["family"] == "humanoidmaze":
         try:
             from probe.data import behaviours
         except ImportError:
             behaviours = None
         if behaviours is not None:
-            data = datasets.load_dataset(ref.train_path)
-            if "qpos" in data and "qvel" in data:
-                import numpy as np
-
-                info["behaviour"] = behaviours.behaviour_stats(data["qpos"], data["qvel"],
-                                                               np.load(ref.train_path)["terminals"])
+            raw = datasets.read_members(ref.train_path, info["family"])
+            if "qpos" in raw and "qvel" in raw:
+                info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -126,6 +126,8 @@ def _info(args) -> int:
         print(f"{split:<9} {s['path']}")
         print(f"          {s['steps']} steps, {s['trajectories']} trajectories; {shapes}")
         print(f"          sha256 {s['sha256']}")
+        if s["ignored"]:
+            print(f"          ignored (not read): {', '.join(s['ignored'])}")
     for key, value in info.get("behaviour", {}).items():
         print(f"behaviour {key}: {value:.4g}" if isinstance(value, float) else f"behaviour {key}: {value}")
     return 0
