@@ -221,18 +221,29 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
             "cell_m": {lay["name"]: lay["cell"] for lay in scene_layout(groups)}}
 
 
+IDLE_POLL_S = 0.5  # how often a server with no client looks for one (it pushes no frames meanwhile)
+
+
 def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1",
-                port: int = 8080, seconds: float | None = None) -> None:
+                port: int = 8080, seconds: float | None = None, log=print) -> None:
     """Serve the scene (posed on the env's MuJoCo ``model``) live (until Ctrl-C, or ``seconds``),
     looping the replays, with a GUI: a dropdown for the method (or all), one for the view (overlay,
     grid, both) and a slider for the neighbour (0: the top three; r: only neighbour r beside the
-    reference, in the overlay)."""
+    reference, in the overlay). ``log`` gets the address once it is served; a ``port`` that is taken
+    is a ProbeError (viser would quietly move to the next free one)."""
     import time
 
     import viser
 
+    from probe.core.errors import ProbeError
+
+    with contextlib.redirect_stdout(io.StringIO()):  # viser's banner names the URL; ``log`` gets it
+        server = viser.ViserServer(host=host, port=port, verbose=False)
+    if port and server.get_port() != port:
+        server.stop()
+        raise ProbeError(f"--serve {port}: port {port} on {host} is taken by another program; "
+                         "pick a free port (nothing was served)")
     kin = HumanoidKinematics(model)
-    server = viser.ViserServer(host=host, port=port)
     sections, frames = build_scene(server.scene, groups, kin)
     frame_camera(server, groups)
     names = [g["name"] for g in groups]
@@ -269,10 +280,15 @@ def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1"
     refresh()
     start = time.perf_counter()
     t = 0
+    log(f"serving the scene on http://{host}:{server.get_port()} (Ctrl-C stops)")
     try:
         while seconds is None or time.perf_counter() - start < seconds:
+            if not server.get_clients():  # nobody watches: no frames (they cost half a core)
+                time.sleep(IDLE_POLL_S)
+                continue
             set_frame(sections, t)
             t = (t + 1) % frames
             time.sleep(dt)
     finally:
-        server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()

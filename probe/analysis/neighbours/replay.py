@@ -107,12 +107,13 @@ def replay_env(env_name: str = DEFAULT_ENV) -> tuple:
     return model, dt
 
 
-def serve_groups(groups: list[dict], env_name: str, port: int, seconds: float | None = None) -> None:
-    """Serve replay groups live with viser on 127.0.0.1:``port`` (until Ctrl-C, or ``seconds``)."""
+def serve_groups(groups: list[dict], env_name: str, port: int, seconds: float | None = None, log=print) -> None:
+    """Serve replay groups live with viser on 127.0.0.1:``port`` (until Ctrl-C, or ``seconds``); ``log`` gets the
+    address served on. A taken port is a ProbeError."""
     from viz.viser_scene import serve_scene
 
     model, dt = replay_env(env_name)
-    serve_scene(groups, dt, model=model, port=port, seconds=seconds)
+    serve_scene(groups, dt, model=model, port=port, seconds=seconds, log=log)
 
 
 REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_replays may write, per stem

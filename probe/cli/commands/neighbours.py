@@ -66,6 +66,8 @@ def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
     from probe.analysis.neighbours.find import find_neighbours
 
+    if args.serve is not None:
+        _refuse_taken_port(args.serve)
     r = find_neighbours(args.reference, env=args.env, dataset=args.dataset,
                         methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
@@ -98,6 +100,22 @@ def run(args) -> int:
     if args.serve is not None:
         from probe.analysis.neighbours.replay import serve_groups
 
-        print(f"\nserving the scene on http://127.0.0.1:{args.serve} (Ctrl-C stops)")
-        serve_groups(r["groups"], r["env_name"], port=args.serve)
+        print()
+        serve_groups(r["groups"], r["env_name"], port=args.serve, log=print)
     return 0
+
+
+def _refuse_taken_port(port: int, host: str = "127.0.0.1") -> None:
+    """ProbeError before any work when ``port`` cannot be bound on ``host`` (serving checks again: it may be
+    taken meanwhile)."""
+    import socket
+
+    from probe.core.errors import ProbeError
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as viser binds: a closed port's TIME_WAIT is free
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise ProbeError(f"--serve {port}: port {port} on {host} is taken or not allowed ({exc.strerror or exc}); "
+                             "pick a free port (nothing ran)") from None

@@ -1,0 +1,194 @@
+"""Bad input, class: Ray and process hygiene, the sweep's working directory, --serve ports, report escaping and
+malformed trials, misleading messages (issue 30 §3 and §5). Rows as in tests/test_bad_inputs.py: exit 2, one
+stderr line naming the problem, no traceback, the bytes already there unchanged."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from test_bad_inputs import refused
+
+LOOPBACK = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
+
+
+def _wait_for(predicate, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (from /proc's parent links)."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children.get(p, [])
+    return out
+
+
+def _listening(pids: list[int]) -> list[tuple[int, str]]:
+    """(pid, hex local address) of every TCP socket in LISTEN state that one of ``pids`` holds."""
+    owner = {}
+    for pid in pids:
+        try:
+            for fd in Path(f"/proc/{pid}/fd").iterdir():
+                target = os.readlink(fd)
+                if target.startswith("socket:["):
+                    owner[target[8:-1]] = pid
+        except OSError:
+            continue
+    out = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            cols = line.split()
+            if cols[3] == "0A" and cols[9] in owner:  # 0A: LISTEN
+                out.append((owner[cols[9]], cols[1].split(":")[0]))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _name(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:80]
+    except OSError:
+        return "?"
+
+
+def _method_spec(tmp_path: Path, dataset: Path, out: Path, seeds: str = "0-1") -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(f'name = "hygiene"\nkind = "method"\nenv = "pointmaze"\ndataset = "{dataset}"\n'
+                    f'seeds = "{seeds}"\nsteps = 20\nbatch_size = 16\neval_every = 0\nout = "{out}"\n'
+                    'methods = ["carl"]\n')
+    return path
+
+
+# ---------------------------------------------------------------- Ray: loopback, reaping, working directory
+
+@pytest.mark.slow
+def test_local_sweep_listens_on_loopback_trains_from_a_clones_parent_and_dies_whole(tmp_path, tiny_pointmaze):
+    """From a folder holding a directory named ``probe`` (a clone's parent), the first trial finishes; no port of
+    the sweep's process tree listens beyond loopback; after SIGKILL of the sweep none of its processes (Ray's
+    dashboard and runtime-env agents included) outlives it by more than a few seconds."""
+    parent = tmp_path / "parent"
+    (parent / "probe").mkdir(parents=True)
+    out = tmp_path / "runs"
+    spec = _method_spec(tmp_path, tiny_pointmaze, out, seeds="0-3")
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH="")
+    probe = str(Path(sys.executable).parent / "probe")  # the console script: `python -m` would import ./probe
+    proc = subprocess.Popen([probe, "sweep", str(spec), "--workers", "1", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=parent, env=env,
+                            start_new_session=True)
+    first = out / "pointmaze-medium-navigate-v0" / "carl" / "seed0" / "trial.json"
+    seen: set[tuple[int, str]] = set()
+    pids: set[int] = set()
+    try:
+        def progressed():
+            tree = _tree(proc.pid)
+            pids.update(tree)
+            seen.update(_listening(tree))
+            return first.exists() or proc.poll() is not None
+
+        assert _wait_for(progressed, 300), "no trial finished in 300 s"
+        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        assert json.loads(first.read_text())["status"] == "done"
+        tree = _tree(proc.pid)
+        pids.update(tree)
+        seen.update(_listening(tree))
+        names = {_name(p) for p in pids}
+        assert any("RuntimeEnvAgent" in n for n in names) and any("raylet" in n for n in names), names
+        assert seen, "no listening socket found in the sweep's tree"
+        wide = {(_name(p), a) for p, a in seen if a not in LOOPBACK}
+        assert not wide, wide
+        proc.kill()
+        proc.wait()
+        left = [p for p in pids if p != proc.pid]
+        assert _wait_for(lambda: not any(_alive(p) for p in left), 15), [_name(p) for p in left if _alive(p)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for p in pids:
+            if p != proc.pid and _alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
+# ---------------------------------------------------------------- --serve PORT
+
+@pytest.fixture
+def taken_port():
+    """A port on 127.0.0.1 that another socket listens on."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        yield s.getsockname()[1]
+
+
+def test_serve_on_a_taken_port_is_refused_before_any_work(capsys, tmp_path, taken_port):
+    """``probe neighbours --serve PORT`` with PORT taken: exit 2 before embedding (viser used to move to PORT+1
+    while the message named PORT)."""
+    dest = tmp_path / "dest"
+    dest.mkdir()
+    (dest / "keep.txt").write_text("there before")
+    refused(capsys, ["neighbours", "--reference", "backward-walk", "--serve", str(taken_port), "--dest", str(dest),
+                     "--no-progress"], f"port {taken_port} on 127.0.0.1 is taken", dest)
+
+
+def _cheap_scene(monkeypatch, frames: list):
+    """serve_scene's heavy parts (MuJoCo kinematics, the humanoid meshes) replaced; ``frames`` collects each
+    frame pushed."""
+    from viz import viser_scene
+
+    monkeypatch.setattr(viser_scene, "HumanoidKinematics", lambda model: None)
+    monkeypatch.setattr(viser_scene, "build_scene", lambda scene, groups, kin: ([], 5))
+    monkeypatch.setattr(viser_scene, "frame_camera", lambda server, groups: None)
+    monkeypatch.setattr(viser_scene, "set_frame", lambda sections, t: frames.append(t))
+    return viser_scene, [{"name": "carl", "humanoids": [{"info": None}]}]
+
+
+def test_serve_scene_refuses_a_taken_port_and_names_the_real_one(monkeypatch, taken_port):
+    """The race after the CLI's check: serve_scene itself refuses a port viser could not bind; with port 0 the
+    line it logs names the port bound, not 0."""
+    from probe.core.errors import ProbeError
+
+    viser_scene, groups = _cheap_scene(monkeypatch, [])
+    with pytest.raises(ProbeError, match=f"port {taken_port} on 127.0.0.1 is taken"):
+        viser_scene.serve_scene(groups, 0.01, model=None, port=taken_port, seconds=0.1, log=lambda line: None)
+    lines: list[str] = []
+    viser_scene.serve_scene(groups, 0.01, model=None, port=0, seconds=0.1, log=lines.append)
+    assert len(lines) == 1 and ":0 " not in lines[0] and lines[0].startswith("serving the scene on http://127.0.0.1:")
+    int(lines[0].split("127.0.0.1:")[1].split()[0])
+
+
+def test_serve_scene_pushes_no_frames_while_no_client_is_connected(monkeypatch):
+    """With nobody connected the loop only looks for a client every IDLE_POLL_S (it used to pose and send every
+    frame, half a core); one frame per dt once a client is there."""
+    frames: list = []
+    viser_scene, groups = _cheap_scene(monkeypatch, frames)
+    t0 = time.process_time()
+    viser_scene.serve_scene(groups, 0.001, model=None, port=0, seconds=1.5, log=lambda line: None)
+    assert frames == []
+    assert time.process_time() - t0 < 0.5
