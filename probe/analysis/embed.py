@@ -102,16 +102,21 @@ def params_sha256(model) -> str:
 
 
 def _read_key(path: Path) -> dict | None:
+    """A cache's key (None when missing or torn: the cache is recomputed); ProbeError for a symlink, a file that
+    is not regular or not text (:func:`probe.core.io.read_text_bounded`), which a rewrite would replace."""
+    if not pio.check_regular(path):
+        return None
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        return json.loads(pio.read_text_bounded(path))
+    except ValueError:
         return None
 
 
 def cache_fits(emb: np.ndarray, model, data: dict, index: SegmentIndex, device: str = "cpu") -> bool:
     """Whether a cached embedding array can be trusted: float32, (segments, the model's width), finite.
     The width is the model's output on the first segment (one row embedded)."""
-    if emb.dtype != np.float32 or emb.ndim != 2 or emb.shape[0] != len(index) or not np.isfinite(emb).all():
+    if not isinstance(emb, np.ndarray) or emb.dtype != np.float32 or emb.ndim != 2 or emb.shape[0] != len(index) \
+            or not np.isfinite(emb).all():
         return False
     if len(index) == 0:
         return True
@@ -124,14 +129,17 @@ def cached_embed(model, key: dict, cache_dir: Path, data: dict, index: SegmentIn
                  device: str = "cpu", desc: str = "embed") -> tuple[np.ndarray, dict]:
     """Embeddings from ``cache_dir`` when its key equals ``key`` (plus format, k, segment
     count); else embed and write the cache. Returns (embeddings, info) with ``cached`` and
-    ``seconds`` in info."""
+    ``seconds`` in info. A cache file that is a symlink or not a regular file is refused (ProbeError) before
+    anything is embedded or written."""
     cache_dir = Path(cache_dir)
     key = dict(key, format=CACHE_FORMAT, k=int(index.k), segments=int(len(index)))
     npy, key_path = cache_dir / "embeddings.npy", cache_dir / "embeddings.json"
     t0 = time.perf_counter()
-    if npy.exists() and _read_key(key_path) == json.loads(json.dumps(key)):
+    cached, cached_key = pio.check_regular(npy), _read_key(key_path)  # both checked before any work
+    if cached and cached_key == json.loads(json.dumps(key)):
         try:
-            emb = np.load(npy, allow_pickle=False)
+            with pio.open_bounded(npy, pio.READ_CAPS["array"]) as f:
+                emb = np.load(f, allow_pickle=False)
             if cache_fits(emb, model, data, index, device):
                 return emb, {"cached": True, "seconds": round(time.perf_counter() - t0, 3), "path": str(npy)}
         except (OSError, ValueError):
@@ -155,7 +163,8 @@ def run_embeddings(run_dir: Path, data: dict, dataset_sha256: str, *, progress: 
     run_dir = Path(run_dir)
     model, cfg = load_method(run_dir)
     index = SegmentIndex(data, cfg["k"], cfg["stride"])
-    key = {"encoder": cfg["method"], "checkpoint_sha256": pio.sha256_file(run_dir / "checkpoint.pt"),
+    ckpt_sha = hashlib.sha256(pio.read_bytes_bounded(run_dir / "checkpoint.pt", pio.READ_CAPS["checkpoint"]))
+    key = {"encoder": cfg["method"], "checkpoint_sha256": ckpt_sha.hexdigest(),
            "dataset_sha256": dataset_sha256}
     emb, info = cached_embed(model, key, run_dir, data, index, progress=progress, device=device,
                              desc=f"embed {cfg['method']}")

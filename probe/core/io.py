@@ -17,6 +17,7 @@ import secrets
 import stat
 import tempfile
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -79,31 +80,36 @@ def open_regular(path: str | Path, flags: int = os.O_RDONLY, mode: int = 0o644) 
     return fd
 
 
-def read_bytes_bounded(path: str | Path, max_bytes: int) -> bytes:
-    """The bytes of the regular file ``path`` (:func:`open_regular`): a ProbeError when it holds more than
-    ``max_bytes`` (checked from its size before reading, and again while reading)."""
+def open_bounded(path: str | Path, max_bytes: int) -> BinaryIO:
+    """A binary reader of the regular file ``path`` (:func:`open_regular`); ProbeError when its size is over
+    ``max_bytes``. For readers that take a file (``np.load``, ``torch.load``): no copy of its bytes in memory."""
     fd = open_regular(path)
-    try:
-        size = os.fstat(fd).st_size
-        data = b"" if size > max_bytes else _read_all(fd, max_bytes)
-    finally:
+    size = os.fstat(fd).st_size
+    if size > max_bytes:
         os.close(fd)
-    if max(size, len(data)) > max_bytes:
-        raise ProbeError(f"{path} holds {max(size, len(data))} bytes, more than the {max_bytes} probe reads from "
-                         "such a file; corrupt or not probe's?")
-    return data
+        raise _too_big(path, size, max_bytes)
+    return os.fdopen(fd, "rb")
 
 
-def _read_all(fd: int, max_bytes: int) -> bytes:
-    """Up to ``max_bytes + 1`` bytes from ``fd``, in chunks (a file that grows while read is still bounded)."""
+def read_bytes_bounded(path: str | Path, max_bytes: int) -> bytes:
+    """The bytes of the regular file ``path`` (:func:`open_bounded`), at most ``max_bytes`` of them (a file that
+    grows while it is read is refused too)."""
     chunks, total = [], 0
-    while total <= max_bytes:
-        chunk = os.read(fd, min(1 << 24, max_bytes + 1 - total))
-        if not chunk:
-            break
-        chunks.append(chunk)
-        total += len(chunk)
+    with open_bounded(path, max_bytes) as f:
+        while total <= max_bytes:  # in chunks: f.read(max_bytes + 1) would allocate all of the cap at once
+            chunk = f.read(min(1 << 24, max_bytes + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+    if total > max_bytes:
+        raise _too_big(path, total, max_bytes)
     return b"".join(chunks)
+
+
+def _too_big(path: str | Path, size: int, max_bytes: int) -> ProbeError:
+    return ProbeError(f"{path} holds {size} bytes, more than the {max_bytes} probe reads from such a file; "
+                      "corrupt or not probe's?")
 
 
 def read_text_bounded(path: str | Path, max_bytes: int = READ_CAPS["json"]) -> str:

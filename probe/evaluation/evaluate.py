@@ -156,6 +156,10 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
     if decode_candidates < 1:
         raise ProbeError(f"--decode-candidates must be at least 1, got {decode_candidates}")
     run_dir = Path(run_dir)
+    written = ["eval.json"] + (["eval_trajectories.npz", "eval.rrd"] if record else []) + \
+        (["eval_video.mp4"] if video else [])
+    for name in written:  # a symlink or non-regular file there is refused now, not after the episodes
+        pio.check_regular(run_dir / name)
     agent, cfg = load_agent(run_dir)
     if not cfg.get("env_name"):
         raise ProbeError(f"{run_dir} has no OGBench env to evaluate in "

@@ -51,13 +51,23 @@ def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha25
                             overrides=overrides, sha256=sha256, where=f"arm {trial.arm.name!r}")
 
 
+def _read_record(path: Path) -> dict | None:
+    """The JSON object in a trial's ``path`` (trial.json, eval_step<N>.json), or None when it is missing, torn or
+    not an object (the trial redoes that part). ProbeError for a symlink, a FIFO, a device, a directory or a file
+    that is not text (:func:`probe.core.io.read_text_bounded`): nothing then runs that would replace it."""
+    if not pio.check_regular(path):
+        return None
+    try:
+        record = json.loads(pio.read_text_bounded(path))
+    except ValueError:
+        return None
+    return record if isinstance(record, dict) else None
+
+
 def _done_record(directory: Path) -> dict | None:
     """The trial.json of a finished trial in ``directory`` (any key), or None (missing, unreadable, unfinished)."""
-    try:
-        record = json.loads((directory / "trial.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    return record if isinstance(record, dict) and record.get("status") == "done" else None
+    record = _read_record(directory / "trial.json")
+    return record if record is not None and record.get("status") == "done" else None
 
 
 def _finished(directory: Path, key: dict) -> dict | None:
@@ -172,7 +182,7 @@ def _train_to(step: int, arm, kind: str, cfgs: list[dict], dirs: list[Path], tra
 def _evaluation_at(trial: Trial, directory: Path, step: int) -> dict:
     """The trial's ``eval_step<step>.json``, evaluated now unless a matching one exists."""
     path = directory / f"eval_step{step}.json"
-    record = json.loads(path.read_text()) if path.exists() else None
+    record = _read_record(path)
     if record is None or record.get("step") != step or record.get("episodes_per_task", trial.spec.eval_episodes) \
             != trial.spec.eval_episodes:
         record = _evaluate_step(trial, directory, step)
@@ -216,10 +226,10 @@ def code_version() -> dict:
 
 def copy_small_files(directory: Path, dest: Path) -> None:
     """Copy a trial's config, metrics, evaluations and trial.json (not its checkpoint) to ``dest``."""
-    names = [n for n in SMALL_FILES if (directory / n).exists()]
+    names = [n for n in SMALL_FILES if pio.check_regular(directory / n)]
     names += sorted(p.name for p in directory.glob("eval_step*.json"))
     for name in names:
-        pio.write_bytes_atomic(dest / name, (directory / name).read_bytes())
+        pio.write_bytes_atomic(dest / name, pio.read_bytes_bounded(directory / name, pio.READ_CAPS["metrics"]))
 
 
 def _ray_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
