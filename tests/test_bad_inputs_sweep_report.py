@@ -14,7 +14,9 @@ import time
 from pathlib import Path
 
 import pytest
-from test_bad_inputs import refused
+from test_bad_inputs import refused, snapshot
+
+from probe.cli.main import main
 
 LOOPBACK = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
 
@@ -192,3 +194,73 @@ def test_serve_scene_pushes_no_frames_while_no_client_is_connected(monkeypatch):
     viser_scene.serve_scene(groups, 0.001, model=None, port=0, seconds=1.5, log=lambda line: None)
     assert frames == []
     assert time.process_time() - t0 < 0.5
+
+
+# ---------------------------------------------------------------- probe report: names and malformed trials
+
+def _trial(root: Path, arm: str, seed: int, record: dict | list | str | None = None, success=0.5, step=20) -> Path:
+    """A finished trial as the sweep writes it (trial.json and one eval_step file); ``record`` replaces the
+    trial.json (a str is written as is), ``success``/``step`` go into the evaluation."""
+    d = root / arm.replace("/", "_").replace("\n", "_")[:50] / f"seed{seed}"
+    d.mkdir(parents=True)
+    rec = {"status": "done", "arm": arm, "seed": seed, "steps": 20, "batch_size": 16, "train_wall_s": 1.0,
+           "machine": "cpu"} if record is None else record
+    (d / "trial.json").write_text(rec if isinstance(rec, str) else json.dumps(rec))
+    row = {"step": step, "overall_success": success, "tasks": [{"task_id": 1, "success": success}], "wall_s": 0.1}
+    (d / "eval_step20.json").write_text(json.dumps(row))
+    return d
+
+
+def test_report_escapes_arm_and_machine_names(capsys, tmp_path):
+    """Arm and machine names with a newline, HTML and table pipes stay on their row as literal text."""
+    arm = "evil\n<script>alert(1)</script>|x"
+    for seed in (0, 1):
+        _trial(tmp_path / "t", arm, seed, record={"status": "done", "arm": arm, "seed": seed, "steps": 20,
+                                                  "batch_size": 16, "train_wall_s": 1.0,
+                                                  "machine": "box\n# <b>owned</b>"})
+    _trial(tmp_path / "t", "plain", 0)
+    assert main(["report", str(tmp_path / "t"), "--dest", str(tmp_path / "out")]) == 0
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "<script>" not in text and "<b>" not in text and "\n# <b>" not in text
+    rows = [line for line in text.splitlines() if line.startswith("| evil")]
+    assert rows and all(line.count(" | ") == 3 for line in rows[:1]), rows
+    assert "evil\\n" in rows[0] and "\\|x" in rows[0]
+    assert "box\\n" in text
+    assert not [line for line in text.splitlines() if line.startswith("# ") and "owned" in line]
+
+
+MALFORMED = {
+    "trial.json a list": dict(record=[1, 2]),
+    "seed 'abc'": dict(record={"status": "done", "arm": "carl", "seed": "abc"}),
+    "success 'x'": dict(success="x"),
+    "step 1e30": dict(step=1e30),
+    "step 10**30": dict(step=10**30),
+    "deep nesting": dict(record="[" * 100_000 + "]" * 100_000),
+    "success 7": dict(success=7),
+    "success NaN": dict(success=float("nan")),
+    "not JSON": dict(record="{\"arm\": "),
+}
+
+
+@pytest.mark.parametrize("case", list(MALFORMED))
+def test_report_leaves_out_a_malformed_trial_with_one_warning(capsys, tmp_path, case):
+    """One malformed trial beside good ones: exit 0, one warning line naming its file, the report counts it."""
+    for seed in (0, 1):
+        _trial(tmp_path / "t", "carl", seed)
+    bad = _trial(tmp_path / "t", "hiql", 3, **MALFORMED[case])
+    before = snapshot(bad)
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "t"), "--dest", str(tmp_path / "out")]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "Traceback" not in err[0] and str(bad) in err[0] and "warning" in err[0], err
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert len(rep["skipped"]) == 1 and rep["seeds"] == {"carl": [0, 1]}
+    assert "Left out: 1 malformed trial" in (tmp_path / "out" / "report.md").read_text()
+    assert snapshot(bad) == before
+
+
+def test_report_with_only_malformed_trials_is_refused_in_one_line(capsys, tmp_path):
+    """Nothing left to report: exit 2, one line that counts what was left out."""
+    _trial(tmp_path / "t", "carl", 0, success="x")
+    _trial(tmp_path / "t", "carl", 1, record=[1])
+    refused(capsys, ["report", str(tmp_path / "t")], "2 left out as malformed", tmp_path / "t")

@@ -20,10 +20,12 @@ Numbers are in percent (success × 100) for agents, and losses for methods.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 
+from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.stats import verdicts
@@ -31,12 +33,14 @@ from probe.stats.intervals import CONFIDENCE, t_interval
 from probe.stats.paired import paired_difference
 
 
-def find_trials(dirs: list[str | Path]) -> list[dict]:
+def find_trials(dirs: list[str | Path], skipped: list[dict] | None = None) -> list[dict]:
     """Every trial below ``dirs``: ``{"arm", "seed", "dir", "record", "evals": {step: eval json}}``.
 
     A trial is a directory holding ``trial.json`` or ``eval_step*.json``; its arm is the
     record's ``arm`` (else the parent directory's name) and its seed the ``seed<S>`` name.
     The same (arm, seed) found twice (a run directory and its committed copy) counts once.
+    A trial whose files are malformed (:func:`read_trial`) is left out; ``skipped`` (if given)
+    gets ``{"dir", "why"}`` for each.
     """
     found: dict[tuple[str, int], dict] = {}
     for root in map(Path, dirs):
@@ -46,17 +50,71 @@ def find_trials(dirs: list[str | Path]) -> list[dict]:
         for d in sorted(candidates):
             if not (d.name.startswith("seed") and d.name[4:].isdigit()):
                 continue
-            record = _read_json(d / "trial.json") or {}
-            arm = record.get("arm") or d.parent.name
-            seed = int(record.get("seed", d.name[4:]))
-            evals = {}
-            for p in d.glob("eval_step*.json"):
-                row = _read_json(p)
-                if row is not None and isinstance(row.get("step"), int):
-                    evals[row["step"]] = row
-            if evals and (arm, seed) not in found:
-                found[(arm, seed)] = {"arm": arm, "seed": seed, "dir": str(d), "record": record, "evals": evals}
+            try:
+                trial = read_trial(d)
+            except ProbeError as exc:
+                if skipped is not None:
+                    skipped.append({"dir": str(d), "why": str(exc)})
+                continue
+            if trial["evals"] and (trial["arm"], trial["seed"]) not in found:
+                found[(trial["arm"], trial["seed"])] = trial
     return [found[k] for k in sorted(found)]
+
+
+def read_trial(d: Path) -> dict:
+    """One trial directory's record and evaluations; ProbeError naming the file and the field when one is not
+    what :mod:`probe.experiments.sweep` writes (not an object, a seed or step that is not an integer in range,
+    a success outside [0, 1], a loss or time that is not a finite number, nesting too deep to read)."""
+    record = _read_json(d / "trial.json")
+    record = {} if record is None else record
+    where = d / "trial.json"
+    arm = record.get("arm") or d.parent.name
+    if not isinstance(arm, str):
+        raise ProbeError(f"{where}: arm must be a name, got {_short(arm)}")
+    seed = in_range("seed", record.get("seed", int(d.name[4:])), f"{where}: seed")
+    for key in ("steps", "batch_size"):
+        if record.get(key) is not None:
+            in_range("steps", record[key], f"{where}: {key}")
+    _number(record, "train_wall_s", where)
+    if not isinstance(record.get("machine") or "", str):
+        raise ProbeError(f"{where}: machine must be a name, got {_short(record['machine'])}")
+    evals = {}
+    for p in sorted(d.glob("eval_step*.json")):
+        row = _read_json(p)
+        if row is None:
+            continue
+        step = in_range("steps", row.get("step"), f"{p}: step")
+        _number(row, "overall_success", p, high=1.0)
+        for key in ("val_loss", "train_loss", "wall_s"):
+            _number(row, key, p, low=None if key != "wall_s" else 0.0)
+        tasks = row.get("tasks", [])
+        if not isinstance(tasks, list) or not all(isinstance(t, dict) for t in tasks):
+            raise ProbeError(f"{p}: tasks must be a list of objects, got {_short(tasks)}")
+        for t in tasks:
+            if isinstance(t.get("task_id"), bool) or not isinstance(t.get("task_id"), int) or t["task_id"] < 0:
+                raise ProbeError(f"{p}: task_id must be an integer >= 0, got {_short(t.get('task_id'))}")
+            _number(t, "success", p, high=1.0, required=True)
+        evals[step] = row
+    return {"arm": arm, "seed": seed, "dir": str(d), "record": record, "evals": evals}
+
+
+def _number(row: dict, key: str, where: Path, low: float | None = 0.0, high: float | None = None,
+            required: bool = False) -> None:
+    """ProbeError unless ``row[key]`` is absent (and not ``required``), None, or a finite number in [low, high]."""
+    value = row.get(key)
+    if value is None and not required:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and (low is None or value >= low) and (high is None or value <= high)
+    if not ok:
+        bounds = f" in [{low:g}, {high:g}]" if low is not None and high is not None else \
+            (f" >= {low:g}" if low is not None else "")
+        raise ProbeError(f"{where}: {key} must be a finite number{bounds}, got {_short(value)}")
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def machines(trials: list[dict]) -> dict[str, int]:
@@ -69,10 +127,18 @@ def machines(trials: list[dict]) -> dict[str, int]:
 
 
 def _read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text()) if path.exists() else None
-    except (json.JSONDecodeError, UnicodeDecodeError):
+    """The JSON object in ``path``, None when there is no file; ProbeError when it is not a readable object."""
+    if not path.exists():
         return None
+    try:
+        value = json.loads(pio.read_text_bounded(path))
+    except json.JSONDecodeError as exc:
+        raise ProbeError(f"{path} is not JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise ProbeError(f"{path} nests deeper than probe reads") from None
+    if not isinstance(value, dict):
+        raise ProbeError(f"{path} holds a JSON {type(value).__name__}, not an object")
+    return value
 
 
 def value_of(row: dict) -> float | None:
@@ -87,15 +153,23 @@ def mean_ci(values) -> dict:
     return t_interval(values, CONFIDENCE)
 
 
+def _skipped_note(skipped: list[dict]) -> str:
+    if not skipped:
+        return ""
+    return f"; {len(skipped)} left out as malformed, the first: {skipped[0]['why']}"
+
+
 def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None,
-                 planned: dict | None = None) -> dict:
-    """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict.
+                 planned: dict | None = None, skipped: list[dict] | None = None) -> dict:
+    """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict; ``skipped``: the trials
+    :func:`find_trials` left out, counted in the report.
 
     ``planned``: the study's pre-registered ``{"trials": n, "steps": budget}``; a report on
     fewer finished trials, or short of the budget, is marked interim and gives no verdict.
     """
     if not trials:
-        raise ProbeError("no finished trials found (looked for trial.json / eval_step*.json in seed<S> directories)")
+        raise ProbeError("no finished trials found (looked for trial.json / eval_step*.json in seed<S> directories)"
+                         + _skipped_note(skipped or []))
     paper = paper or {}
     arms = sorted({t["arm"] for t in trials})
     steps = sorted({s for t in trials for s in t["evals"]})
@@ -130,7 +204,7 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
                     "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
                     "machines": machines(trials)},
-           "paper": {k: list(v) for k, v in paper.items()}}
+           "paper": {k: list(v) for k, v in paper.items()}, "skipped": list(skipped or [])}
     if compare:
         a, b = compare
         if a not in arms or b not in arms:
@@ -156,41 +230,59 @@ def _fmt(stat: dict) -> str:
     return f"{stat['mean']:.1f} ± {stat['half_width']:.1f} (n={stat['n']})"
 
 
+_MARKDOWN_SPECIAL = str.maketrans({c: "\\" + c for c in "\\`*_[]|#<>&"})
+
+
+def md(text) -> str:
+    """``text`` (an arm, machine or study name from the files) as literal Markdown on one line: control
+    characters (a newline would end the table row) shown as escapes, Markdown and HTML punctuation
+    backslash-escaped, so a name can neither break the document nor inject markup."""
+    text = str(text).translate(_MARKDOWN_SPECIAL)
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
+
+
 def report_markdown(rep: dict, title: str) -> str:
-    """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks."""
+    """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks.
+    Every name that comes from the files (arms, machines, the title) goes through :func:`md`."""
     final = str(rep["final_step"])
-    lines = [f"# {title}", "",
+    arms = [md(a) for a in rep["arms"]]
+    lines = [f"# {md(title)}", "",
              f"Mean ± half-width of the two-sided {int(100 * rep['confidence'])} % Student t interval over seeds, "
              f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI over 8 seeds at 1M steps "
              "× batch 1024.", "", "| arm | ours | seeds | paper |", "|---|---|---|---|"]
     for arm in rep["arms"]:
         paper = rep["paper"].get(arm)
-        lines.append(f"| {arm} | {_fmt(rep['summary'][arm][final])} | {len(rep['seeds'][arm])} | "
+        lines.append(f"| {md(arm)} | {_fmt(rep['summary'][arm][final])} | {len(rep['seeds'][arm])} | "
                      f"{f'{paper[0]:.1f} ± {paper[1]:.1f}' if paper else '-'} |")
     diff = rep.get("difference")
     if diff:
         def ci(c):
             return "-" if c[0] is None else f"[{c[0]:+.1f}, {c[1]:+.1f}]"
 
-        lines += ["", f"## Paired difference {diff['a']} − {diff['b']} (step {diff['step']}, {diff['n']} paired seeds)",
+        lines += ["", f"## Paired difference {md(diff['a'])} − {md(diff['b'])} (step {diff['step']}, "
+                      f"{diff['n']} paired seeds)",
                   "", f"- mean difference: {diff['mean']:+.1f} points" if diff["mean"] is not None else "- no pairs",
                   f"- paired t 95 % CI: {ci(diff['t_ci'])}",
                   f"- seed-level BCa bootstrap 95 % CI: {ci(diff['bootstrap_ci'])}",
                   f"- the paper's effect: {diff['paper_effect']:+.1f} points" if diff["paper_effect"] is not None
                   else "- the paper's effect: not given",
-                  f"- **verdict (paired t interval): {diff['verdict']}**"]
-    lines += ["", f"## Per task (step {final})", "", "| task | " + " | ".join(rep["arms"]) + " |",
+                  f"- **verdict (paired t interval): {md(diff['verdict'])}**"]
+    lines += ["", f"## Per task (step {final})", "", "| task | " + " | ".join(arms) + " |",
               "|---|" + "---|" * len(rep["arms"])]
     names = sorted({n for arm in rep["arms"] for n in rep["tasks"][arm]})
     for name in names:
         lines.append(f"| {name} | " + " | ".join(_fmt(rep["tasks"][arm].get(name, {})) for arm in rep["arms"]) + " |")
     lines += ["", "## Learning curve (mean ± t half-width per evaluation step)", "",
-              "| step | " + " | ".join(rep["arms"]) + " |", "|---|" + "---|" * len(rep["arms"])]
+              "| step | " + " | ".join(arms) + " |", "|---|" + "---|" * len(rep["arms"])]
     for step in rep["steps"]:
         lines.append(f"| {step} | " + " | ".join(_fmt(rep["summary"][arm][str(step)]) for arm in rep["arms"]) + " |")
+    if rep.get("skipped"):
+        lines += ["", f"## Left out: {len(rep['skipped'])} malformed trial{'s' if len(rep['skipped']) != 1 else ''}",
+                  ""] + [f"- {md(s['why'])}" for s in rep["skipped"]]
     wall = rep["wall"]
     if wall["trials"]:
-        ran_on = "; ".join(f"{name}: {n} trial{'s' if n != 1 else ''}" for name, n in wall.get("machines", {}).items())
+        ran_on = "; ".join(f"{md(name)}: {n} trial{'s' if n != 1 else ''}"
+                           for name, n in wall.get("machines", {}).items())
         lines += ["", "## Cost on the machine it ran on", "", f"- machines (trial.json): {ran_on or 'not recorded'}",
                   f"- training: {wall['train_wall_s_mean']:.0f} s per trial on average, "
                   f"{wall['train_wall_s_total'] / 3600:.2f} h summed over {wall['trials']} trials",
@@ -206,10 +298,12 @@ def report_markdown(rep: dict, title: str) -> str:
 
 def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, str] | None = None,
                  paper: dict | None = None, title: str = "probe report", planned: dict | None = None) -> dict:
-    """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``."""
+    """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``;
+    the report's ``skipped`` lists the malformed trials left out."""
     from viz.report_plots import learning_curves
 
-    rep = build_report(find_trials(dirs), compare, paper, planned)
+    skipped: list[dict] = []
+    rep = build_report(find_trials(dirs, skipped), compare, paper, planned, skipped)
     out = Path(out)
     pio.write_json_atomic(out / "report.json", rep)
     pio.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(rep, title)))

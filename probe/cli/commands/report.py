@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from probe.cli.commands._common import writable_dir
 
 NAME = "report"
@@ -35,7 +37,11 @@ def run(args) -> int:
     title = f"{spec.name}" if spec else "probe report"
     planned = {"trials": len(spec.trials()), "steps": spec.steps} if spec else None
     out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title, planned)
+    for s in out["report"]["skipped"]:
+        print(f"probe: warning: a malformed trial left out: {s['why']}", file=sys.stderr)
     print(report_markdown(out["report"], title))
+    if out["report"]["skipped"]:
+        print(f"left out {len(out['report']['skipped'])} malformed trial(s); see the warnings above")
     print("wrote:")
     for path in out["paths"]:
         print(f"  {path}")
