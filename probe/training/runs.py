@@ -95,20 +95,9 @@ def load_checkpoint(path: Path) -> dict:
     checkpoint whose fields are malformed raise ProbeError; the file stays untouched and is
     never unpickled unsafely. A symlink, FIFO, device or directory in its place is refused unopened.
     """
-    import pickle
-
     path = Path(path)
-    raw = io.BytesIO(pio.read_bytes_bounded(path, pio.READ_CAPS["checkpoint"]))  # a regular file only: never a FIFO
-    try:
-        ckpt = torch.load(raw, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
-        raise ProbeError(f"refused checkpoint {path}: the safe loader rejects it ({first}); probe never runs "
-                         f"code from a checkpoint. If an older probe wrote it, remove {path.parent} and train it "
-                         "again") from None
-    except Exception as exc:  # torch raises many types for truncated/corrupt zips
-        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
+    with pio.open_bounded(path, pio.READ_CAPS["checkpoint"]) as f:  # a regular file only: never a FIFO
+        ckpt = _safe_load(f, path)
     if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS or "model" not in ckpt:
         raise ProbeError(f"corrupt checkpoint {path}: not a probe checkpoint (format {CHECKPOINT_FORMAT})")
     if ckpt["format"] >= 2:
@@ -139,6 +128,22 @@ def load_checkpoint(path: Path) -> dict:
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             raise ProbeError(f"corrupt checkpoint {path}: weight {name!r} has non-finite values (NaN or inf)")
     return out
+
+
+def _safe_load(f, path: Path):
+    """``torch.load`` of the open checkpoint ``f`` with the weights-only unpickler; ProbeError when it fails."""
+    import pickle
+
+    try:
+        return torch.load(f, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise ProbeError(f"refused checkpoint {path}: the safe loader rejects it ({first}); probe never runs "
+                         f"code from a checkpoint. If an older probe wrote it, remove {path.parent} and train it "
+                         "again") from None
+    except Exception as exc:  # torch raises many types for truncated/corrupt zips
+        raise ProbeError(f"corrupt checkpoint {path}: {type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''}") from None
 
 
 def _is_int(value, minimum: int) -> bool:
