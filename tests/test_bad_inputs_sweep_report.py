@@ -264,3 +264,56 @@ def test_report_with_only_malformed_trials_is_refused_in_one_line(capsys, tmp_pa
     _trial(tmp_path / "t", "carl", 0, success="x")
     _trial(tmp_path / "t", "carl", 1, record=[1])
     refused(capsys, ["report", str(tmp_path / "t")], "2 left out as malformed", tmp_path / "t")
+
+
+# ---------------------------------------------------------------- paths: empty --out, over-long components
+
+LONG = "a" * 300  # one path component over the 255 bytes every Linux file system allows
+
+
+@pytest.mark.parametrize("argv", [
+    ["report", "{tmp}", "--dest", ""],
+    ["train-ablations", "--out", "", "--steps", "1"],
+    ["umap", "--out", " "],
+    ["data", "generate", "pointmaze", "--out", ""],
+], ids=["report --dest ''", "train-ablations --out ''", "umap --out ' '", "data generate --out ''"])
+def test_empty_output_directory_is_refused(capsys, tmp_path, argv):
+    """An empty --out/--dest used to mean the current directory, silently."""
+    refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], "empty directory name", tmp_path)
+
+
+@pytest.mark.parametrize("argv", [
+    ["data", "info", "{tmp}/{long}.npz"],
+    ["report", "{tmp}/{long}"],
+    ["report", "{tmp}", "--dest", "{tmp}/{long}"],
+    ["train-ablations", "--out", "{tmp}/{long}", "--steps", "1"],
+    ["eval", "{tmp}/{long}"],
+    ["sweep", "{tmp}/{long}.toml"],
+    ["umap", "--out", "{tmp}/{long}"],
+    ["train", "--agent", "hiql", "--dataset", "{tmp}/{long}.npz"],
+], ids=lambda argv: " ".join(argv[:2]))
+def test_path_component_over_255_bytes_is_one_line(capsys, tmp_path, argv):
+    """ENAMETOOLONG from any stat or open of a path the user gave: one line naming the component, not a traceback."""
+    (tmp_path / "keep.txt").write_text("there before")
+    line = refused(capsys, [a.replace("{tmp}", str(tmp_path)).replace("{long}", LONG) for a in argv],
+                   "longer than the file system allows", tmp_path)
+    assert "300 bytes" in line or "304 bytes" in line or "305 bytes" in line, line
+
+
+# ---------------------------------------------------------------- messages that misled
+
+def test_data_info_of_a_dataset_probe_cannot_generate_does_not_suggest_generating_it(capsys, tmp_path, monkeypatch):
+    """``data info antmaze`` (not on disk) suggested `probe data generate antmaze`, which probe cannot do."""
+    monkeypatch.setenv("PROBE_DATA", str(tmp_path))
+    monkeypatch.setenv("HOME", str(tmp_path))
+    line = refused(capsys, ["data", "info", "antmaze"], "probe cannot generate it", tmp_path)
+    assert "data generate" not in line
+    line = refused(capsys, ["data", "info", "pointmaze"], "run `probe data generate pointmaze-medium-navigate-v0`",
+                   tmp_path)
+
+
+def test_replay_with_a_non_integer_index_names_the_segment(capsys, tmp_path):
+    """``replay index:abc`` blamed --reference, an option replay does not have."""
+    line = refused(capsys, ["replay", "index:abc", "--out", str(tmp_path)], "the segment index:T needs an integer T",
+                   tmp_path)
+    assert "--reference" not in line

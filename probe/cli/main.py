@@ -12,6 +12,7 @@ policy to PASSIVE unless ``OMP_WAIT_POLICY`` is already set; the worker processe
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import pkgutil
@@ -39,6 +40,24 @@ def apply_thread_rule(environ=None) -> dict:
             environ[key] = value
             applied[key] = value
     return applied
+
+
+def name_too_long(path) -> str:
+    """The one-line error for a path the file system refuses as too long (any stat, open or mkdir of a path the
+    user named, or made from a name the user gave): its longest component, cut short, and the limits."""
+    parts = str(path or "").split(os.sep)
+    longest = max(parts, key=lambda p: len(os.fsencode(p)), default="")
+    shown = longest if len(longest) <= 40 else f"{longest[:20]}...{longest[-12:]}"
+    return (f"a path is longer than the file system allows: its component {shown!r} has "
+            f"{len(os.fsencode(longest))} bytes (at most 255 per component, 4096 in all); use a shorter name")
+
+
+def _name_too_long(exc: OSError) -> int:
+    """Exit 2 with one line for ENAMETOOLONG; any other OSError goes on as an unexpected failure."""
+    if exc.errno != errno.ENAMETOOLONG:
+        raise exc
+    print(f"probe: error: {name_too_long(exc.filename)}", file=sys.stderr)
+    return 2
 
 
 def _command_modules():
@@ -88,11 +107,15 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (one line, exit 2) or --help (exit 0)
         return int(exc.code or 0)
+    except OSError as exc:  # an option's type (an output directory) stat'ed an over-long path
+        return _name_too_long(exc)
     try:
         return int(args._run(args) or 0)
     except ProbeError as exc:
         print(f"probe: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        return _name_too_long(exc)
     except KeyboardInterrupt:
         print("probe: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130

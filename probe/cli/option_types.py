@@ -139,6 +139,9 @@ def writable_dir(text: str) -> str:
     from probe.core.errors import ProbeError
     from probe.core.io import check_writable_dir
 
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"an empty directory name ({text!r}) would mean the current directory; "
+                                         "give the directory, '.' for this one")
     try:
         check_writable_dir(text, "directory")
     except ProbeError as exc:

@@ -34,15 +34,15 @@ def load_humanoid_dataset(env: str = "humanoidmaze", dataset: str | Path | None 
     return ref, data, pio.sha256_file(ref.train_path)
 
 
-def parse_reference(text: str) -> tuple[str, int | None]:
-    """``index:T`` -> ("index", T); a behaviour name -> (name, None)."""
+def parse_reference(text: str, what: str = "--reference") -> tuple[str, int | None]:
+    """``index:T`` -> ("index", T); a behaviour name -> (name, None). ``what`` names the argument in errors."""
     from probe.analysis.neighbours.labels import LABELS
 
     if text.startswith("index:"):
         try:
             t = int(text.split(":", 1)[1])
         except ValueError:
-            raise ProbeError(f"--reference index:T needs an integer T, got {text!r}") from None
+            raise ProbeError(f"{what} index:T needs an integer T, got {text!r}") from None
         return "index", t
     if text not in LABELS:
         raise ProbeError(f"unknown reference {text!r}: use one of {', '.join(LABELS)} or index:T")
@@ -203,7 +203,7 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     from probe.data.segments import SegmentIndex
     from viz import rerun_humanoid
 
-    kind, t = parse_reference(segment)
+    kind, t = parse_reference(segment, "the segment")
     if kind != "index":
         raise ProbeError(f"replay takes index:T, got {segment!r} (named behaviours: use probe neighbours)")
     ref, data, _ = load_humanoid_dataset(env, dataset)

@@ -98,8 +98,10 @@ def _info(args) -> int:
     else:
         ref = datasets.find_dataset(target)
         if ref is None:
-            raise ProbeError(f"no dataset {datasets.canonical_name(target)!r} found; "
-                             f"run `probe data generate {target}`")
+            name = datasets.canonical_name(target)
+            raise ProbeError(f"no dataset {name!r} found in {datasets.ogbench_dir()} or {datasets.data_dir()}; "
+                             + (f"run `probe data generate {name}`" if datasets.can_generate(name) else
+                                "probe cannot generate it: give the path of its .npz"))
     info = datasets.describe(ref, args.env)
     if info["family"] == "humanoidmaze":
         try:
