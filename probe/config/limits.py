@@ -95,8 +95,7 @@ def seed_span(low: int, high: int, what: str = "seeds") -> range:
 # Config keys whose values are sizes or rates: what the checkpoint loader and a sweep's overrides check.
 CONFIG_QUANTITIES = {"k": "k", "stride": "stride", "subgoal_steps": "k", "rep_dim": "rep_dim",
                      "obs_dim": "obs_dim", "action_dim": "action_dim", "temperature": "temperature", "lr": "lr",
-                     "batch_size": "batch_size", "steps": "steps", "eval_interval": "count",
-                     "checkpoint_interval": "count", "eval_batches": "count"}
+                     "batch_size": "batch_size", "steps": "steps"}
 WIDTH_KEYS = ("phi_hidden", "psi_hidden", "head_hidden", "actor_hidden", "value_hidden")
 
 

@@ -23,7 +23,9 @@ A spec (``studies/<name>/spec.toml``)::
     [paper]                         # the paper's numbers for the report: mean and 95 % CI half-width (%)
     hgcbc = [0.0, 0.0]
 
-Every value is checked here, before any trial runs, with a one-line error naming the key.
+Every value is checked here, before any trial runs, with a one-line error naming the key: sizes, counts,
+seeds and rates (the top keys and every config override) against the one table of caps,
+:data:`probe.config.limits.LIMITS`, that the CLI's options use.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from pathlib import Path
 import tomllib
 
 from probe.config import defaults as config
+from probe.config import limits
+from probe.core import io as pio
 from probe.core.errors import ProbeError
 
 KINDS = ("agent", "method")
@@ -126,37 +130,42 @@ def parse_seeds(value) -> tuple[int, ...]:
             m = re.fullmatch(r"(\d{1,9})(?:-(\d{1,9}))?", part)
             if not m:
                 raise ProbeError(f"seeds: cannot read {part!r} (use e.g. '0-7' or '0,3,5')")
-            lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
-            if hi < lo:
-                raise ProbeError(f"seeds: range {part!r} is empty")
-            seeds.extend(range(lo, hi + 1))
+            seeds.extend(limits.seed_span(int(m.group(1)), int(m.group(2) or m.group(1))))
+            limits.in_range("seeds", len(seeds), "seeds: the number of seeds")
     else:
         raise ProbeError(f"seeds must be a range such as '0-7' or a list of integers, got {value!r}")
     if not seeds:
         raise ProbeError("seeds: the list is empty")
-    if any(s < 0 or s >= 2**31 for s in seeds):
-        raise ProbeError(f"seeds must be in 0..2^31-1, got {min(seeds) if min(seeds) < 0 else max(seeds)}")
+    limits.in_range("seeds", len(seeds), "seeds: the number of seeds")
+    for s in seeds:
+        limits.in_range("seed", s, "seeds")
     if len(set(seeds)) != len(seeds):
         raise ProbeError("seeds: a seed is listed twice")
     return tuple(seeds)
 
 
-def _positive_int(raw: dict, key: str, default: int | None, minimum: int = 1) -> int:
+def _positive_int(raw: dict, key: str, default: int | None, minimum: int = 1, quantity: str = "count") -> int:
     value = raw.get(key, default)
     if value is None:
         raise ProbeError(f"the spec has no {key!r}")
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ProbeError(f"{key} must be an integer ≥ {minimum}, got {value!r}")
-    return value
+    return limits.in_range(quantity, value, key) if value >= 1 else value
+
+
+def _schedule(steps: int, eval_every: int) -> None:
+    """Refuse an evaluation schedule longer than LIMITS["evaluations"] before it is listed."""
+    if eval_every > 0:
+        limits.in_range("evaluations", -(-steps // eval_every),
+                        f"the evaluation schedule (steps {steps} / eval_every {eval_every})")
 
 
 def _tasks(value) -> tuple[int, ...] | None:
     if value is None:
         return None
-    if not (isinstance(value, list) and value and all(isinstance(t, int) and not isinstance(t, bool) and t >= 1
-                                                       for t in value)):
-        raise ProbeError(f"eval_tasks must be a non-empty list of task ids ≥ 1, got {value!r}")
-    return tuple(value)
+    if not (isinstance(value, list) and value):
+        raise ProbeError(f"eval_tasks must be a non-empty list of task ids, got {value!r}")
+    return tuple(limits.in_range("task", t, "eval_tasks: a task id") for t in value)
 
 
 def _overrides(value, where: str) -> dict:
@@ -167,7 +176,8 @@ def _overrides(value, where: str) -> dict:
     fixed = sorted(set(value) & FIXED_KEYS)
     if fixed:
         raise ProbeError(f"{where} may not set {fixed[0]!r}: the sweep sets it (use the spec's own key)")
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+    checked = {k: limits.check_config_value(k, v, f"{where}: {k}") for k, v in value.items()}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in checked.items()}
 
 
 def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
@@ -207,13 +217,18 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     the spec's arms) keeps only those, in the spec's order (a trial's key does not depend on the
     other arms, so the rest of the spec resumes later as if it had run in one go)."""
     path = Path(path)
+    if path.is_dir():
+        raise ProbeError(f"sweep spec {path} is a directory; give the spec file in it "
+                         f"(e.g. {path / 'spec.toml'})")
     if not path.is_file():
         raise ProbeError(f"sweep spec not found: {path}")
-    text = path.read_text()
+    text = pio.read_text_bounded(path)  # a binary file is a one-line error, not a UnicodeDecodeError
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ProbeError(f"{path}: not a valid TOML file ({exc})") from None
+        raise ProbeError(f"{path}: not a valid TOML file ({' '.join(str(exc).split())})") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ProbeError(f"{path}: not a sweep spec (its arrays or tables nest too deeply to read)") from None
     unknown = sorted(set(raw) - TOP_KEYS)
     if unknown:
         raise ProbeError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(TOP_KEYS))})")
@@ -244,13 +259,16 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
         if unknown:
             raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(names)})")
         all_arms = tuple(a for a in all_arms if a.name in arms)
-    steps = _positive_int(raw, "steps", None)
+    steps = _positive_int(raw, "steps", None, quantity="steps")
     eval_every = _positive_int(raw, "eval_every", 0, minimum=0)
+    _schedule(steps, eval_every)
+    batch_size = _positive_int(raw, "batch_size", 256, minimum=2, quantity="batch_size")
+    eval_seed = _positive_int(raw, "eval_seed", 0, minimum=0, quantity="seed")
     return SweepSpec(name=name, kind=kind, env=raw.get("env", None if "dataset" in raw else "pointmaze"),
                      dataset=raw.get("dataset"), seeds=parse_seeds(raw.get("seeds", 0)), steps=steps,
-                     batch_size=_positive_int(raw, "batch_size", 256, minimum=2), eval_every=eval_every,
+                     batch_size=batch_size, eval_every=eval_every,
                      eval_episodes=_positive_int(raw, "eval_episodes", 20),
-                     eval_seed=_positive_int(raw, "eval_seed", 0, minimum=0), eval_tasks=_tasks(raw.get("eval_tasks")),
+                     eval_seed=eval_seed, eval_tasks=_tasks(raw.get("eval_tasks")),
                      preset=preset,
                      out=Path(out if out is not None else raw.get("out", "runs")),
                      results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
