@@ -118,7 +118,7 @@ def load_checkpoint(path: Path) -> dict:
     if not _is_int(out["step"], 0):
         raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")
     out["config"] = upgrade_config(out["config"])
-    _check_config(out["config"], path)
+    _check_config(out["config"], path, out["model"])
     rng = out["rng"]
     if not (isinstance(rng, dict) and isinstance(rng.get("bit_generator"), str) and isinstance(rng.get("state"), dict)):
         raise ProbeError(f"corrupt checkpoint {path}: its sampler RNG state is missing or malformed")
@@ -150,9 +150,12 @@ def _is_int(value, minimum: int) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and value >= minimum
 
 
-def _check_config(cfg: dict, path: Path) -> None:
-    """A checkpoint's config names a known method or agent, with positive integer k, stride and widths."""
+def _check_config(cfg: dict, path: Path, weights: dict | None = None) -> None:
+    """A checkpoint's config names a known method or agent, with positive integer k, stride and widths, every
+    size within :data:`probe.config.limits.LIMITS`, and (``weights``: its state dict) the tensor names and
+    shapes of the model it describes, built on the meta device first so that nothing is allocated."""
     from models import METHODS
+    from probe.config import limits
     from probe.config.defaults import AGENTS
 
     agent, method = cfg.get("agent"), cfg.get("method")
@@ -164,6 +167,34 @@ def _check_config(cfg: dict, path: Path) -> None:
         if not _is_int(cfg.get(key), 1):
             raise ProbeError(f"corrupt checkpoint {path}: config {key} is {cfg.get(key)!r}, "
                              "expected a positive integer")
+    try:
+        for key, value in cfg.items():
+            limits.check_config_value(key, value, f"config {key}")
+    except ProbeError as exc:
+        raise ProbeError(f"corrupt checkpoint {path}: {exc}") from None
+    if weights is not None and cfg.get("actor_inputs", "state") == "state":  # the phi variant's builder is analysis'
+        _check_shapes(cfg, weights, path)
+
+
+def _check_shapes(cfg: dict, weights: dict, path: Path) -> None:
+    """ProbeError unless ``weights`` has the tensor names and shapes of the model ``cfg`` describes."""
+    try:
+        with torch.device("meta"):  # shapes only: a config that claims huge layers allocates nothing
+            model = build_agent_for(cfg) if cfg.get("agent") else build_method(
+                cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window_len(cfg["k"], cfg["stride"]))
+    except KeyError:  # a partial config (older formats, hand-made tests): its sizes are capped, shapes checked at load
+        return
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise ProbeError(f"corrupt checkpoint {path}: its config does not describe a model "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    found = {k: tuple(v.shape) for k, v in weights.items() if isinstance(v, torch.Tensor)}
+    if expected == found:
+        return
+    name = next(iter(sorted(set(expected) ^ set(found))), None) or next(k for k in expected if expected[k] != found[k])
+    raise ProbeError(f"corrupt checkpoint {path}: its weights do not match its config ({cfg.get('dataset')}, "
+                     f"{cfg.get('agent') or cfg.get('method')}): {name} is {found.get(name, 'missing')} in the "
+                     f"weights, {expected.get(name, 'absent')} in the config")
 
 
 def check_layout(directory: Path, cfg: dict) -> None:
