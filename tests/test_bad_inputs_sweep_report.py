@@ -13,8 +13,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
-from test_bad_inputs import refused, snapshot
+from test_bad_inputs import arrays, refused, snapshot
 
 from probe.cli.main import main
 
@@ -317,3 +318,36 @@ def test_replay_with_a_non_integer_index_names_the_segment(capsys, tmp_path):
     line = refused(capsys, ["replay", "index:abc", "--out", str(tmp_path)], "the segment index:T needs an integer T",
                    tmp_path)
     assert "--reference" not in line
+
+
+def test_sweep_spec_that_is_a_directory_is_named_so(capsys, tmp_path):
+    """A directory was reported 'sweep spec not found'."""
+    refused(capsys, ["sweep", str(tmp_path)], "is a directory; give the spec file in it", tmp_path)
+
+
+def _dataset(d: Path, n: int, name: str = "mine", meta: dict | None = None) -> Path:
+    """A pointmaze-shaped train file of ``n`` rows (val file beside it) and, if given, its probe metadata."""
+    d.mkdir(parents=True, exist_ok=True)
+    a = arrays(n) if n else {k: v[:0] for k, v in arrays(2).items()}
+    np.savez(d / f"{name}.npz", **a)
+    np.savez(d / f"{name}-val.npz", **a)
+    if meta is not None:
+        (d / f"{name}.meta.json").write_text(json.dumps(meta))
+    return d / f"{name}.npz"
+
+
+def test_filter_of_a_file_without_trajectories_does_not_ask_for_fewer(capsys, tmp_path):
+    """0 trajectories said '--trajectories must be fewer, got 1'."""
+    data = _dataset(tmp_path / "d", 0)
+    line = refused(capsys, ["data", "filter", "--dataset", str(data), "--trajectories", "1", "--out",
+                            str(tmp_path / "out")], "has 0 trajectories", tmp_path)
+    assert "fewer" not in line
+
+
+@pytest.mark.parametrize("command", [["train-ablations", "--methods", "carl", "--steps", "1", "--batch-size", "8"],
+                                     ["data", "filter", "--trajectories", "1"]], ids=["train-ablations", "filter"])
+def test_base_name_of_another_family_is_refused(capsys, tmp_path, command):
+    """A meta.json base_name naming humanoidmaze beside pointmaze data silently trained the humanoid config."""
+    data = _dataset(tmp_path / "d", 40, meta={"base_name": "humanoidmaze-medium-navigate-v0"})
+    refused(capsys, [*command, "--dataset", str(data), "--out", str(tmp_path / "out")],
+            "base_name 'humanoidmaze-medium-navigate-v0' does not match the data", tmp_path / "d")

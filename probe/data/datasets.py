@@ -222,6 +222,27 @@ def resolve_dataset(env_or_name: str | None = None, dataset_path: str | Path | N
     return ref
 
 
+def base_name_of(ref: DatasetRef) -> str | None:
+    """The metadata's ``base_name`` (a filtered copy trains as its source), canonical, or None when there is none.
+
+    It picks the env and the config, so a ProbeError when it is not a known dataset name or its family's
+    widths are not the data's (a humanoidmaze base_name beside pointmaze data trained the humanoid config).
+    """
+    base = (ref.metadata() or {}).get("base_name")
+    if base is None:
+        return None
+    where = metadata_path(ref.train_path)
+    if not isinstance(base, str):
+        raise ProbeError(f"{where}: base_name must be a dataset name, got {base!r}")
+    name = canonical_name(base)
+    family = env_family(name)
+    try:
+        check_widths(npz_headers(ref.train_path), FAMILY_WIDTHS.get(family, {}), family, ref.train_path)
+    except ProbeError as exc:
+        raise ProbeError(f"{where}: base_name {base!r} does not match the data ({exc})") from None
+    return name
+
+
 def family_of(ref: DatasetRef, env_or_name: str | None) -> str:
     """The env family of a dataset: its name's, or for a file with a name of its own, ``--env``'s."""
     from probe.config.defaults import FAMILIES

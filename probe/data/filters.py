@@ -124,7 +124,7 @@ def source_of(env: str | None, dataset: str | Path | None) -> tuple[datasets.Dat
     """The dataset a copy is made from, and its ``base_name``: the source's own, or, for a copy of a copy,
     the name recorded in its metadata (the env and config it trains with)."""
     ref = resolve_or_generate(env, dataset)
-    return ref, (datasets.read_metadata(datasets.metadata_path(ref.train_path)) or {}).get("base_name", ref.name)
+    return ref, datasets.base_name_of(ref) or ref.name
 
 
 def read_arrays(ref: datasets.DatasetRef, env: str | None) -> dict:
@@ -186,8 +186,12 @@ def first_trajectories(env: str | None = None, dataset: str | Path | None = None
     ref, base_name = source_of(env, dataset)
     arrays = read_arrays(ref, env)
     ends = np.flatnonzero(np.asarray(arrays["terminals"]).astype(bool)) + 1
+    if len(ends) < 2:  # "must be fewer" would ask for fewer than 1
+        raise ProbeError(f"{ref.name} has {len(ends)} trajector{'y' if len(ends) == 1 else 'ies'}: a copy of its "
+                         "first N needs a source of 2 or more")
     if trajectories >= len(ends):
-        raise ProbeError(f"{ref.name} has {len(ends)} trajectories; --trajectories must be fewer, got {trajectories}")
+        raise ProbeError(f"{ref.name} has {len(ends)} trajectories; --trajectories must be fewer (1 to "
+                         f"{len(ends) - 1}), got {trajectories}")
     keep = np.zeros(len(arrays["terminals"]), dtype=bool)
     keep[:ends[trajectories - 1]] = True
     counts = {"trajectories_in_source": int(len(ends)), "rows": int(len(keep)), "removed_rows": int((~keep).sum())}

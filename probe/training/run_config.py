@@ -25,8 +25,7 @@ def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: b
     metadata's ``base_name``), else the file's own name, or ``--env``'s canonical name when a ``--dataset``
     file is named outside every known family."""
     ref = resolve_or_generate(env, dataset, progress=progress)
-    base = (ref.metadata() or {}).get("base_name")  # a filtered copy (probe data filter) trains as its source
-    name = datasets.canonical_name(str(base)) if base is not None else ref.name
+    name = datasets.base_name_of(ref) or ref.name  # a filtered copy (probe data filter) trains as its source
     if datasets.env_family(name) not in config.FAMILIES:
         name = datasets.canonical_name(env or "pointmaze")
     return ref, name
