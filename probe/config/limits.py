@@ -69,7 +69,7 @@ def in_range(quantity: str, value, what: str | None = None):
         why = f" ({limit.why})" if value > limit.high else ""
         low, high = (f"{x:g}" if limit.kind is float else str(x) for x in (limit.low, limit.high))
         raise ProbeError(f"{what} must be {kind} in [{low}, {high}]{why}, got {value!r}")
-    return limit.kind(value)
+    return value  # unconverted: a spec's value stays as written (it is part of a trial's key)
 
 
 def widths(value, what: str) -> tuple[int, ...]:
