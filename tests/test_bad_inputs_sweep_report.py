@@ -351,3 +351,45 @@ def test_base_name_of_another_family_is_refused(capsys, tmp_path, command):
     data = _dataset(tmp_path / "d", 40, meta={"base_name": "humanoidmaze-medium-navigate-v0"})
     refused(capsys, [*command, "--dataset", str(data), "--out", str(tmp_path / "out")],
             "base_name 'humanoidmaze-medium-navigate-v0' does not match the data", tmp_path / "d")
+
+
+# ---------------------------------------------------------------- sweep --address
+
+@pytest.mark.parametrize("address, expect", [
+    ("nohost", "--address must be 'auto' or HOST:PORT"),
+    ("127.0.0.1:notaport", "--address must be 'auto' or HOST:PORT"),
+    ("127.0.0.1:1", "no Ray cluster answers there"),
+    ("192.0.2.1:6379", "no Ray cluster answers there"),  # TEST-NET-1: never routed, so a connect times out
+])
+def test_sweep_address_nothing_answers_at_is_one_line_within_seconds(capsys, tmp_path, tiny_pointmaze, address,
+                                                                     expect):
+    """An invalid or unreachable --address used to retry for 150 s or trace back."""
+    out = tmp_path / "runs"
+    spec = _method_spec(tmp_path, tiny_pointmaze, out, seeds="0")
+    (tmp_path / "keep.txt").write_text("there before")
+    t0 = time.monotonic()
+    refused(capsys, ["sweep", str(spec), "--address", address, "--no-progress"], expect, tmp_path)
+    assert time.monotonic() - t0 < 20
+    assert not out.exists()
+
+
+def test_sweep_address_where_something_else_listens_is_one_line(capsys, tmp_path, tiny_pointmaze):
+    """A port that answers, but not with gRPC (here an HTTP/1 server's 400): Ray retried it for minutes."""
+    import threading
+
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+
+    def answer():
+        with server:
+            conn, _ = server.accept()
+            with conn:
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\n\r\n")
+
+    threading.Thread(target=answer, daemon=True).start()
+    spec = _method_spec(tmp_path, tiny_pointmaze, tmp_path / "runs", seeds="0")
+    t0 = time.monotonic()
+    refused(capsys, ["sweep", str(spec), "--address", f"127.0.0.1:{server.getsockname()[1]}", "--no-progress"],
+            "not a Ray cluster's head", tmp_path)
+    assert time.monotonic() - t0 < 20

@@ -434,13 +434,30 @@ def _stop_ray(reaper) -> None:
 
 
 ATTACH_TIMEOUT_S = 5.0
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])  # + an empty SETTINGS
+
+
+def _speaks_grpc(host: str, port: int) -> bool:
+    """Whether ``host:port`` answers the HTTP/2 preface with a SETTINGS frame, as the head's GCS (gRPC) does;
+    False when it answers otherwise or not within ATTACH_TIMEOUT_S; OSError when nothing listens or the connect
+    times out. Ray itself retries a port that does not speak gRPC for minutes. A cluster with TLS (RAY_USE_TLS)
+    is left to Ray."""
+    import socket
+
+    with socket.create_connection((host, port), timeout=ATTACH_TIMEOUT_S) as s:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return True
+        s.sendall(_HTTP2_PREFACE)
+        try:
+            header = s.recv(9)
+        except TimeoutError:
+            return False
+        return len(header) >= 4 and header[3] == 4
 
 
 def _attach_ray(address: str) -> None:
     """``ray.init(address=...)``, with a one-line ProbeError within seconds for an address that is not
     ``auto`` or ``host:port``, or that nothing answers at (Ray itself retries for minutes)."""
-    import socket
-
     import ray
 
     if address != "auto":
@@ -448,10 +465,13 @@ def _attach_ray(address: str) -> None:
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise ProbeError(f"--address must be 'auto' or HOST:PORT of a Ray cluster's head, got {address!r}")
         try:
-            socket.create_connection((host.strip("[]"), int(port)), timeout=ATTACH_TIMEOUT_S).close()
+            grpc = _speaks_grpc(host.strip("[]"), int(port))
         except OSError as exc:
             raise ProbeError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); "
                              "nothing ran") from None
+        if not grpc:
+            raise ProbeError(f"--address {address}: something listens there, but not a Ray cluster's head "
+                             "(no gRPC); nothing ran") from None
     try:
         ray.init(address=address, log_to_driver=False)
     except Exception as exc:
