@@ -15,20 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_bad_inputs import arrays, refused, snapshot
+from test_bad_inputs import _wait_for, arrays, refused, snapshot
 
 from probe.cli.main import main
 
 LOOPBACK = {"0100007F", "0000000000000000FFFF00000100007F", "00000000000000000000000001000000"}
-
-
-def _wait_for(predicate, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.2)
-    return False
 
 
 def _tree(pid: int) -> list[int]:
@@ -111,6 +102,7 @@ def test_local_sweep_listens_on_loopback_trains_from_a_clones_parent_and_dies_wh
     pids: set[int] = set()
     try:
         def progressed():
+            time.sleep(0.2)  # _wait_for polls every 20 ms; a /proc scan that often would take a core
             tree = _tree(proc.pid)
             pids.update(tree)
             seen.update(_listening(tree))
