@@ -16,6 +16,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import test_bad_inputs
 from test_bad_inputs import TRAIN, TRAIN_A, _cli, _env, refused, snapshot
@@ -282,3 +283,26 @@ def test_open_regular_creates_without_following(tmp_path):
     with pytest.raises(ProbeError, match="is a symlink"):
         pio.open_regular(dangling, os.O_RDWR | os.O_CREAT)
     assert not (tmp_path / "made-through-the-link").exists()
+
+
+def test_recordings_never_write_through_a_symlink(tmp_path):
+    """The .rrd, .mp4 and .png writers go through one atomic path: a symlinked destination is refused with its
+    target unchanged, and a symlink planted at the temp name the writers once used is not written through."""
+    from viz.render import write_mp4
+    from viz.rrd_file import atomic_recording
+
+    target = tmp_path / "precious.txt"
+    target.write_bytes(b"precious, not probe's\n")
+    for name in ("x.rrd", "x.mp4"):
+        (tmp_path / name).symlink_to(target)
+    with pytest.raises(ProbeError, match="x.rrd is a symlink"):
+        with atomic_recording(tmp_path / "x.rrd", "test"):
+            pass
+    rows = [[{"qpos": np.zeros((2, 28)), "label": "a", "color": (255, 0, 0)}]]
+    with pytest.raises(ProbeError, match="x.mp4 is a symlink"):
+        write_mp4(tmp_path / "x.mp4", rows, fps=10, tile=(32, 32))
+    (tmp_path / ".y.rrd.tmp").symlink_to(target)  # the fixed temp name of the writers before
+    with atomic_recording(tmp_path / "y.rrd", "test") as rec:
+        rec.log("p", __import__("rerun").Points3D([[0, 0, 0]]))
+    assert target.read_bytes() == b"precious, not probe's\n" and (tmp_path / "y.rrd").stat().st_size > 0
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith((".tmp", ".tmp.mp4")) and not p.is_symlink()]

@@ -11,13 +11,13 @@ episode, step, and the outcome on the last frame). An episode gives the frames o
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from probe.core.errors import ProbeError
+from probe.core.io import atomic_path
 
 DEFAULT_EVERY = 4
 DEFAULT_SIZE = 200  # pixels, square frames
@@ -41,7 +41,7 @@ class EvalVideo:
             raise ProbeError(f"--video-every must be at least 1, got {every}")
         self.path = Path(path)
         self.episodes, self.every, self.size, self.fps = int(episodes), int(every), int(size), float(fps)
-        self.tmp = self.path.with_name(f".{self.path.name}.tmp.mp4")
+        self._target = None  # the open atomic_path of the mp4, once the first frame is rendered
         self.frames, self.seen = 0, 0
         self.seconds = 0.0  # rendering and encoding time, spent inside the evaluation loop
         self.episode_frames: list[int] = []
@@ -93,8 +93,9 @@ class EvalVideo:
         from viz.render import add_caption
 
         if self._writer is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = imageio.get_writer(str(self.tmp), fps=self.fps, codec="libx264", quality=7,
+            self._target = atomic_path(self.path, ".tmp.mp4")
+            tmp = self._target.__enter__()
+            self._writer = imageio.get_writer(str(tmp), fps=self.fps, codec="libx264", quality=7,
                                               macro_block_size=8, ffmpeg_log_level="error")
         self._writer.append_data(add_caption(frame, caption))
         self.frames += 1
@@ -112,7 +113,8 @@ class EvalVideo:
             raise ProbeError("no evaluation episode was rendered: nothing to write to the video")
         self._writer.close()
         self._writer = None
-        os.replace(self.tmp, self.path)
+        self._target.__exit__(None, None, None)  # the rename onto path
+        self._target = None
         return {"path": str(self.path), "frames": self.frames, "episode_frames": list(self.episode_frames),
                 "size": [self.size, self.size], "every": self.every}
 
@@ -124,4 +126,7 @@ class EvalVideo:
                 self._writer.close()
             finally:
                 self._writer = None
-        self.tmp.unlink(missing_ok=True)
+        if self._target is not None:
+            aborted = RuntimeError("video aborted")
+            self._target.__exit__(RuntimeError, aborted, None)  # removes the temp file, keeps path as it was
+            self._target = None

@@ -21,6 +21,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from probe.core.io import atomic_path
+
 TILE = (320, 240)  # (width, height) of one tile, pixels
 CAMERA = dict(lookat=(0.0, 0.0, 0.6), distance=3.4, azimuth=135.0, elevation=-20.0)
 
@@ -154,22 +156,21 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     from tqdm import tqdm
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.mp4")
     n, shape = 0, None
-    writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=8,
-                                ffmpeg_log_level="error")
-    try:
-        T = max(len(c["qpos"]) for row in rows for c in row)
-        frames = tqdm(grid_frames(rows, tile, title), total=T, desc="mp4", unit="frame", disable=not progress,
-                      leave=False)
-        for i, frame in enumerate(frames):
-            writer.append_data(frame)
-            if png_path is not None and i == (png_frame or 0):
-                imageio.imwrite(str(png_path), frame)
-            n, shape = n + 1, frame.shape
-    finally:
-        writer.close()
-    tmp.replace(path)
+    with atomic_path(path, ".tmp.mp4") as tmp:
+        writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=8,
+                                    ffmpeg_log_level="error")
+        try:
+            T = max(len(c["qpos"]) for row in rows for c in row)
+            frames = tqdm(grid_frames(rows, tile, title), total=T, desc="mp4", unit="frame", disable=not progress,
+                          leave=False)
+            for i, frame in enumerate(frames):
+                writer.append_data(frame)
+                if png_path is not None and i == (png_frame or 0):
+                    with atomic_path(png_path, ".tmp.png") as png_tmp:
+                        imageio.imwrite(str(png_tmp), frame)
+                n, shape = n + 1, frame.shape
+        finally:
+            writer.close()
     return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None,
             "fps": float(fps), "title": title}

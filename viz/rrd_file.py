@@ -5,10 +5,12 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
+from probe.core.io import atomic_path
+
 
 @contextlib.contextmanager
 def atomic_recording(path: str | Path, application_id: str, recording_id: str | None = None):
-    """A rerun ``RecordingStream`` saving to a temp file beside ``path``.
+    """A rerun ``RecordingStream`` saving to a temp file beside ``path`` (:func:`probe.core.io.atomic_path`).
 
     When the block ends, the stream is flushed and the temp file renamed onto ``path``;
     if the block raises, the temp file is removed and an existing ``path`` is untouched.
@@ -16,17 +18,13 @@ def atomic_recording(path: str | Path, application_id: str, recording_id: str | 
     """
     import rerun as rr
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(application_id, recording_id=recording_id)
-    rec.save(str(tmp))
-    try:
-        yield rec
-    except BaseException:
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        rec.save(str(tmp))
+        try:
+            yield rec
+        except BaseException:
+            rec.disconnect()
+            raise
+        rec.flush()
         rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(path)

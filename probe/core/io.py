@@ -9,6 +9,7 @@ directory is read only when it is a regular file (no symlink, FIFO, device or di
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import json
@@ -123,28 +124,37 @@ def read_text_bounded(path: str | Path, max_bytes: int = READ_CAPS["json"]) -> s
                          "Remove it") from None
 
 
-def atomic_write(path: str | Path, write) -> None:
-    """Call ``write(tmp_path)`` on a temp file beside ``path``, then rename it into place.
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp"):
+    """The path of a temp file beside ``path`` (a new file under a random name ending in ``suffix``, so no
+    existing file or symlink is written through) to write; renamed onto ``path`` when the block ends.
 
-    The temp file is removed on any error (KeyboardInterrupt included), so a failed write
-    leaves ``path`` as it was. A full disk, a read-only or missing place, and a ``path`` that is a symlink
-    or not a regular file (:func:`check_regular`) raise ProbeError.
+    The temp file is removed on any error (KeyboardInterrupt included), so a failed write leaves ``path`` as it
+    was. A full disk, a read-only or missing place, and a ``path`` that is a symlink or not a regular file
+    (:func:`check_regular`) raise ProbeError.
     """
     path = Path(path)
     check_regular(path)  # os.replace would put the file in place of a symlink, FIFO or device: refuse it
     # the name is chosen before the file exists, so that an interrupt at any point can remove it
-    tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the usual permissions (umask)
-        write(tmp)
+        yield tmp
         os.replace(tmp, path)
     except BaseException as exc:
-        if os.path.exists(tmp):
+        if os.path.lexists(tmp):
             os.unlink(tmp)
         if isinstance(exc, OSError) and exc.errno in _USER_ERRNOS:
             raise ProbeError(f"cannot write {path}: {exc.strerror or exc} ({path} is kept as it was)") from None
         raise
+
+
+def atomic_write(path: str | Path, write) -> None:
+    """Call ``write(tmp_path)`` (a str) on a temp file beside ``path``, then rename it into place
+    (:func:`atomic_path`: the same refusals, and ``path`` as it was after any failure)."""
+    with atomic_path(path) as tmp:
+        write(str(tmp))
 
 
 def check_writable_dir(path: str | Path, what: str = "--out") -> Path:

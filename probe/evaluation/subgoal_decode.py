@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from probe.core.errors import ProbeError
+from probe.data import datasets
 
 DEFAULT_CANDIDATES = 2000
 DEFAULT_EVERY = 25
@@ -32,7 +33,7 @@ def load_waypoints(dataset_path: str | Path | None, n: int = DEFAULT_CANDIDATES,
                    obs_dim: int | None = None) -> np.ndarray:
     """A seeded sample of ``n`` observations (rows) of a dataset file: the candidate waypoints.
 
-    Reads only the ``observations`` array. Fewer rows than ``n`` gives all of them.
+    Reads the dataset members probe reads, with every check of a training dataset, and keeps the observations.
     Raises :class:`ProbeError` naming the path when the file is missing or has no usable
     observations (or observations of another width than ``obs_dim``).
     """
@@ -41,17 +42,10 @@ def load_waypoints(dataset_path: str | Path | None, n: int = DEFAULT_CANDIDATES,
     if not dataset_path:
         raise ProbeError("the run's config.json has no dataset_path: no observations to decode subgoals with")
     path = Path(dataset_path)
-    if not path.is_file():
+    if not path.exists():
         raise ProbeError(f"dataset for decoding subgoals not found: {path} (the run's config.json dataset_path)")
-    try:
-        with np.load(path) as raw:
-            if "observations" not in raw.files:
-                raise ProbeError(f"{path}: no 'observations' array to decode subgoals with")
-            obs = np.asarray(raw["observations"], dtype=np.float32)
-    except ProbeError:
-        raise
-    except (OSError, ValueError, EOFError) as exc:
-        raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
+    # the run's config names the file: it gets every check a dataset gets before anything is read
+    obs = np.asarray(datasets.read_members(path)["observations"], dtype=np.float32)
     if obs.ndim != 2 or len(obs) == 0 or obs.shape[1] < 2:
         raise ProbeError(f"{path}: observations of shape {obs.shape}, need (N, >= 2) to decode subgoals")
     if obs_dim is not None and obs.shape[1] != obs_dim:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.core import io as pio
 from probe.core.errors import ProbeError
 
 PAPER_BIN = 500  # segments per bin in the paper
@@ -173,7 +174,7 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
     dirs = _runs_under(trained, Path(out), ref, seed) if runs is None else _given_runs(trained, runs)
     found = {}
     for m, d in dirs.items():
-        cfg = json.loads((d / "config.json").read_text()) if (d / "config.json").exists() else {}
+        cfg = json.loads(pio.read_text_bounded(d / "config.json")) if (d / "config.json").exists() else {}
         if cfg.get("dataset_sha256") not in (None, sha):
             raise ProbeError(f"the {m} run in {d} was trained on another file than {ref.train_path} "
                              "(sha256 differs); retrain it or pass the file it was trained on with --dataset")
