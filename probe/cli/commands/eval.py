@@ -13,6 +13,9 @@ NAME = "eval"
 HELP = "evaluate a trained agent on its env's five evaluation tasks (success per task and overall)"
 
 
+RECORD_HELP = ("also write eval_trajectories.npz (every episode's states and proposed subgoal representations) and "
+               "eval.rrd (a rerun recording of the episodes on the maze with their decoded subgoals)")
+
 def configure(p) -> None:
     """Options of eval."""
     p.add_argument("run_dir", metavar="RUN_DIR", type=writable_dir, help="a run directory written by `probe train`")
@@ -22,10 +25,7 @@ def configure(p) -> None:
     p.add_argument("--seed", type=seed, default=0, help="seed of the episodes' initial states")
     p.add_argument("--temperature", type=capped("actor_temperature"), default=0.0,
                    help="std of both actors' Gaussians (0: their means, OGBench's evaluation default)")
-    p.add_argument("--record", action="store_true",
-                   help="also write eval_trajectories.npz "
-                        "(every episode's states and proposed subgoal representations) "
-                        "and eval.rrd (a rerun recording of the episodes on the maze with their decoded subgoals)")
+    p.add_argument("--record", action="store_true", help=RECORD_HELP)
     p.add_argument("--decode-every", type=positive_int, default=None, metavar="N",
                    help="with --record: decode the proposed subgoal every N steps (default 25)")
     p.add_argument("--decode-candidates", type=positive_int, default=None, metavar="M",
