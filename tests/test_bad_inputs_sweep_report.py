@@ -269,10 +269,18 @@ LONG = "a" * 300  # one path component over the 255 bytes every Linux file syste
     ["train-ablations", "--out", "", "--steps", "1"],
     ["umap", "--out", " "],
     ["data", "generate", "pointmaze", "--out", ""],
-], ids=["report --dest ''", "train-ablations --out ''", "umap --out ' '", "data generate --out ''"])
+    ["report", ""],
+], ids=["report --dest ''", "train-ablations --out ''", "umap --out ' '", "data generate --out ''", "report ''"])
 def test_empty_output_directory_is_refused(capsys, tmp_path, argv):
-    """An empty --out/--dest used to mean the current directory, silently."""
-    refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], "empty directory name", tmp_path)
+    """An empty --out/--dest (or report's DIR) used to mean the current directory, silently."""
+    refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], "an empty path", tmp_path)
+
+
+def test_spec_with_an_empty_out_is_refused(capsys, tmp_path):
+    """A spec's ``out = ""`` used to mean the current directory (and a dry run began generating the default)."""
+    spec = tmp_path / "s.toml"
+    spec.write_text('name = "s"\nkind = "method"\nsteps = 10\nout = ""\nmethods = ["carl"]\n')
+    refused(capsys, ["sweep", str(spec), "--dry-run"], "spec out must name a directory", tmp_path)
 
 
 @pytest.mark.parametrize("argv", [

@@ -134,14 +134,22 @@ def bin_size(text: str) -> str:
 
 
 
+EMPTY_PATH = "an empty path ({!r}) would mean the current directory; give the directory, '.' for this one"
+
+
+def named_path(text: str) -> str:
+    """An argparse type for a path that must be named (an empty one would silently mean the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(EMPTY_PATH.format(text))
+    return text
+
+
 def writable_dir(text: str) -> str:
     """An argparse type for output directories: one that is, or can be made, writable."""
     from probe.core.errors import ProbeError
     from probe.core.io import check_writable_dir
 
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"an empty directory name ({text!r}) would mean the current directory; "
-                                         "give the directory, '.' for this one")
+    named_path(text)
     try:
         check_writable_dir(text, "directory")
     except ProbeError as exc:

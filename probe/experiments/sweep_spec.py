@@ -270,10 +270,18 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
                      eval_episodes=_positive_int(raw, "eval_episodes", 20),
                      eval_seed=eval_seed, eval_tasks=_tasks(raw.get("eval_tasks")),
                      preset=preset,
-                     out=Path(out if out is not None else raw.get("out", "runs")),
+                     out=Path(out if out is not None else _named(raw.get("out", "runs"), "out")),
                      results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
                      overrides=_overrides(raw.get("overrides"), "overrides"), compare=compare,
                      paper={k: tuple(float(x) for x in v) for k, v in paper.items()}, text=text)
+
+
+def _named(value, key: str) -> str:
+    """A spec's path value, which must be a non-empty string (an empty one would mean the current directory)."""
+    if not isinstance(value, str) or not value.strip():
+        raise ProbeError(f"spec {key} must name a directory, got {value!r} (an empty path would mean the current "
+                         "directory; '.' for this one)")
+    return value
 
 
 def trial_key(trial: Trial, dataset_sha256: str) -> dict:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 
 from probe.cli.commands._common import writable_dir
+from probe.cli.option_types import named_path
 
 NAME = "report"
 HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-percent CI over seeds, paired differences"
@@ -12,7 +13,7 @@ HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-p
 
 def configure(p) -> None:
     """Options of ``probe report``."""
-    p.add_argument("dirs", nargs="+", metavar="DIR",
+    p.add_argument("dirs", nargs="+", metavar="DIR", type=named_path,
                    help="directories holding trials (run directories or their copies)")
     p.add_argument("--spec", default=None, metavar="SPEC.toml",
                    help="the sweep spec: its compare pair, the paper's numbers and its name as the title")
