@@ -63,7 +63,7 @@ def _files(out: Path) -> dict:
 
 @pytest.mark.slow
 def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointmaze):
-    bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\noverrides = { k = 100000 }\n'
+    bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\noverrides = { k = 10000 }\n'
     # uninterrupted, with one arm whose every trial fails (k longer than every trajectory)
     full = tmp_path / "full"
     spec_full = _spec(tmp_path, tiny_pointmaze, "full", full, bad_arm)

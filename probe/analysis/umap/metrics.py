@@ -141,7 +141,9 @@ def hdbscan_plane(xy: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
     from sklearn.cluster import HDBSCAN
     from sklearn.metrics import adjusted_rand_score
 
-    pred = HDBSCAN(min_cluster_size=HDBSCAN_MIN_CLUSTER_SIZE).fit_predict(np.asarray(xy, dtype=np.float64))
+    # copy=False is sklearn 1.9's default, given explicitly: it silences the FutureWarning of the coming change,
+    # and the metric stays the one every committed result was computed with
+    pred = HDBSCAN(min_cluster_size=HDBSCAN_MIN_CLUSTER_SIZE, copy=False).fit_predict(np.asarray(xy, dtype=np.float64))
     return int(len(set(pred.tolist()) - {-1})), float(adjusted_rand_score(labels, pred))
 
 
