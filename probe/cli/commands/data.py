@@ -7,7 +7,6 @@ from pathlib import Path
 
 from probe.cli.commands._common import int_at_least, positive_int, seed, writable_dir
 from probe.core.errors import ProbeError
-from probe.data import datasets, generate
 
 percent = int_at_least(0, 100)
 NAME = "data"
@@ -58,6 +57,8 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Dispatch to generate, filter or info."""
+    from probe.data import datasets, generate
+
     if args.data_command == "generate":
         name = datasets.canonical_name(args.name)
         out = Path(args.out).expanduser() if args.out else datasets.data_dir()
@@ -92,6 +93,8 @@ def run(args) -> int:
 
 
 def _info(args) -> int:
+    from probe.data import datasets
+
     target = args.name
     if target.endswith(".npz") or Path(target).expanduser().exists():
         ref = datasets.find_dataset(dataset_path=target)

@@ -14,7 +14,6 @@ from probe.cli.commands._common import (
     seed_list,
 )
 from probe.config import defaults as config
-from probe.data import datasets
 
 NAME = "train"
 HELP = "train HIQL, HIQL+CARL, HGCBC, HGCBC+CARL or HIQL+<ablation> on one dataset (resumable)"
@@ -46,6 +45,7 @@ def configure(p) -> None:
 def run(args) -> int:
     """Train one agent and seed (or --seeds); print the final losses."""
     from probe.core.errors import ProbeError
+    from probe.data import datasets
     from probe.training.loop import train_agent, train_agent_seeds
     from probe.training.run_config import agent_arm, build_run_config, resolve_run_dataset
     from probe.training.runs import final_losses, run_dir

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import os
 
-from models import TRAINED_METHODS
 from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
@@ -17,9 +16,6 @@ from probe.cli.commands._common import (
 )
 from probe.config import defaults as config
 from probe.core.errors import ProbeError
-from probe.data import datasets
-from probe.data.segments import SegmentIndex
-from probe.envs.ids import check_xy_family
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -41,7 +37,9 @@ class _RenamedTau(argparse.Action):
 def configure(p) -> None:
     """Options of train-ablations."""
     add_data_options(p)
-    p.add_argument("--methods", default=",".join(TRAINED_METHODS), help="comma-separated methods to train")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated methods to train (default: the four trained methods: carl, "
+                        "single-action-carl, multi-action-idm, single-action-idm)")
     p.add_argument("--steps", type=capped("steps"), default=None, help="gradient steps (default: the preset's)")
     p.add_argument("--batch-size", type=capped("batch_size"), default=None, help="batch size (default: the preset's)")
     p.add_argument("--seeds", default="0", type=seed_list, help="comma-separated seeds or ranges (0-7)")
@@ -66,9 +64,11 @@ def configure(p) -> None:
     add_run_options(p)
 
 
-def resolve_methods(text: str) -> list[str]:
-    """Validate a comma-separated method list against the trained methods."""
-    methods = parse_list(text, "method")
+def resolve_methods(text: str | None) -> list[str]:
+    """Validate a comma-separated method list against the trained methods (None: all of them)."""
+    from models import TRAINED_METHODS  # torch: imported by a run, not by --help
+
+    methods = list(TRAINED_METHODS) if text is None else parse_list(text, "method")
     unknown = [m for m in methods if m not in TRAINED_METHODS]
     if unknown:
         raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(TRAINED_METHODS)}")
@@ -77,6 +77,9 @@ def resolve_methods(text: str) -> list[str]:
 
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
+    from probe.data import datasets
+    from probe.data.segments import SegmentIndex
+    from probe.envs.ids import check_xy_family
     from probe.training.launch import train_methods
     from probe.training.run_config import build_run_config, resolve_run_dataset
 
