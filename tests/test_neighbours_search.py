@@ -68,6 +68,25 @@ def test_auto_bin_keeps_ten_bins_per_neighbour_and_at_least_k():
     assert nb.auto_bin(100, 30, 8) == 8
 
 
+def test_auto_is_the_default_bin_and_equals_the_papers_on_large_data():
+    """The default (``auto``) is the paper's 500 wherever the data holds 10 x top bins of 500, smaller only
+    where 500 would bias the agreement; the CLI and the library share it, and the log line names the rule."""
+    import inspect
+
+    from probe.analysis.neighbours.find import find_neighbours
+    from probe.cli.main import build_parser
+
+    assert nb.DEFAULT_BIN == "auto"
+    assert inspect.signature(find_neighbours).parameters["bin_option"].default == nb.DEFAULT_BIN
+    args = build_parser().parse_args(["neighbours", "--reference", "fall"])
+    assert args.bin == nb.DEFAULT_BIN
+    assert nb.resolve_bin(args.bin, nb.PAPER_BIN * nb.MIN_BINS_PER_TOP * 30, 30, 25) == nb.PAPER_BIN
+    assert nb.resolve_bin(args.bin, 30030, 30, 25) == 100  # the shipped humanoid sample
+    assert "the paper's setting" in nb.bin_rule("auto") and "the default" in nb.bin_rule("auto")
+    assert nb.bin_rule("500") == "--bin 500, the paper's setting"
+    assert nb.bin_rule(100) == "--bin 100; the paper's is 500"
+
+
 def test_centring_moves_the_start_to_the_origin():
     rng = np.random.default_rng(0)
     qpos = rng.normal(size=(9, 28))

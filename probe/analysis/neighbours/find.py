@@ -18,7 +18,7 @@ import numpy as np
 from probe.analysis.neighbours import report as reporting
 from probe.analysis.neighbours import search as searching
 from probe.analysis.neighbours import study as studying
-from probe.analysis.neighbours.search import DEFAULT_REFERENCES, PAPER_BIN
+from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES
 from probe.core.errors import ProbeError
 
 
@@ -153,13 +153,14 @@ def _search_notes(inp: Inputs, ks: dict[str, int], log: Callable[[str], None]) -
     notes = searching.bin_warnings(inp.bins, inp.bin_size, inp.top, inp.k, inp.bin_option == "auto")
     for w in notes:
         log(f"warning: {w}")
-    log(f"bins: {inp.bins} of {inp.bin_size} segments ({len(inp.index)} segments)")
+    log(f"bins: {inp.bins} of {inp.bin_size} segments ({len(inp.index)} segments; "
+        f"{searching.bin_rule(inp.bin_option)})")
     return notes
 
 
 def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Path | None = None,
                     methods: tuple[str, ...] | list[str] = ("carl", "random"), top: int = 30,
-                    bin_option: int | str = PAPER_BIN, references: int | None = DEFAULT_REFERENCES, seed: int = 0,
+                    bin_option: int | str = DEFAULT_BIN, references: int | None = DEFAULT_REFERENCES, seed: int = 0,
                     out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
                     full_windows_only: bool = False, fps: float | None = None,
                     log: Callable[[str], None] | None = None, dest: str | Path | None = None,
@@ -167,7 +168,7 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
-    ``bin_option`` an integer or ``auto``. The trained methods' runs are ``runs``
+    ``bin_option`` an integer or ``auto`` (the default; :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
     (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``.
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)

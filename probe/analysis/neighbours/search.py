@@ -26,6 +26,9 @@ from probe.core.errors import ProbeError
 
 PAPER_BIN = 500  # segments per bin in the paper
 MIN_BINS_PER_TOP = 10  # fewer than this many bins per wanted neighbour: a top-N takes nearly every bin
+# auto, not the paper's 500, by default: on data too small for 10 x top bins of 500 a fixed 500 biases the agreement
+# towards the base rate, and on data large enough auto is 500
+DEFAULT_BIN = "auto"
 
 
 def normalise(emb: np.ndarray, chunk: int = 1 << 18, out: np.ndarray | None = None) -> np.ndarray:
@@ -232,6 +235,15 @@ def resolve_bin(bin_option: int | str, n_segments: int, top: int, k: int) -> int
     """Segments per bin: an integer (at least 1, checked by
     :func:`probe.analysis.neighbours.find.check_options`), or ``auto`` (:func:`auto_bin`)."""
     return auto_bin(n_segments, top, k) if bin_option == "auto" else int(bin_option)
+
+
+def bin_rule(bin_option: int | str) -> str:
+    """How the bin size was chosen, for the log line of the bins: auto's rule or the given size, and the paper's."""
+    if bin_option == "auto":
+        return (f"--bin auto, the default: the largest bin of at most {PAPER_BIN} segments, and at least k, that "
+                f"leaves {MIN_BINS_PER_TOP} x top bins; --bin {PAPER_BIN} is the paper's setting")
+    return f"--bin {bin_option}" + (", the paper's setting" if int(bin_option) == PAPER_BIN else
+                                    f"; the paper's is {PAPER_BIN}")
 
 
 def bin_warnings(bins: int, bin_size: int, top: int, k: int, auto: bool) -> list[str]:

@@ -29,7 +29,7 @@ def references_count(text: str) -> int | None:
 def configure(p) -> None:
     """Options of neighbours."""
     from probe.analysis.neighbours.labels import LABELS
-    from probe.analysis.neighbours.search import DEFAULT_REFERENCES
+    from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES, MIN_BINS_PER_TOP, PAPER_BIN
 
     add_data_options(p, default_env="humanoidmaze")
     p.add_argument("--reference", required=True, metavar="NAME|index:T",
@@ -39,9 +39,11 @@ def configure(p) -> None:
                    help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...), random "
                         "(φ at initialisation) and oracle (hand-made features of the whole window: a ceiling)")
     p.add_argument("--top", type=capped("top"), default=30, help="neighbours kept across bins")
-    p.add_argument("--bin", default="500", type=bin_size, metavar="N|auto",
-                   help="segments per bin (the paper's 500); auto: the largest bin (<= 500, >= k) leaving "
-                        "10 x top bins")
+    p.add_argument("--bin", default=DEFAULT_BIN, type=bin_size, metavar="auto|N",
+                   help=f"segments per bin. auto (the default): the largest bin (<= {PAPER_BIN}, >= k) leaving "
+                        f"{MIN_BINS_PER_TOP} x top bins, which is {PAPER_BIN} on data of at least "
+                        f"{PAPER_BIN} x {MIN_BINS_PER_TOP} x top segments; {PAPER_BIN}: the paper's setting, which "
+                        "on smaller data pulls agreement towards the base rate")
     p.add_argument("--references", type=references_count, default=DEFAULT_REFERENCES, metavar="N|all",
                    help="label agreement over references: one per bin holding a segment of the label (its "
                         "best-fitting one), up to N bins evenly spaced, or all")
