@@ -81,7 +81,7 @@ def test_auto_is_the_default_bin_and_equals_the_papers_on_large_data():
     args = build_parser().parse_args(["neighbours", "--reference", "fall"])
     assert args.bin == nb.DEFAULT_BIN
     assert nb.resolve_bin(args.bin, nb.PAPER_BIN * nb.MIN_BINS_PER_TOP * 30, 30, 25) == nb.PAPER_BIN
-    assert nb.resolve_bin(args.bin, 30030, 30, 25) == 100  # the shipped humanoid sample
+    assert nb.resolve_bin(args.bin, 30000, 30, 25) == 100  # the shipped humanoid sample
     assert "the paper's setting" in nb.bin_rule("auto") and "the default" in nb.bin_rule("auto")
     assert nb.bin_rule("500") == "--bin 500, the paper's setting"
     assert nb.bin_rule(100) == "--bin 100; the paper's is 500"
