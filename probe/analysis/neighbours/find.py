@@ -168,7 +168,8 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
-    ``bin_option`` an integer or ``auto`` (the default; :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
+    ``bin_option`` an integer or ``auto`` (the default,
+    :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
     (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``.
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
