@@ -8,6 +8,7 @@ their parent.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -22,13 +23,26 @@ def loss_kind(method: str, cfg: dict) -> str:
     return "InfoNCE" if method.endswith("carl") else f"MSE ({cfg.get('idm_reduction', 'mean')})"
 
 
+def loss_legend(kinds: list[str], batch_size: int) -> str:
+    """What the loss columns hold for the loss kinds in the table (:func:`loss_kind`), and only those."""
+    parts = []
+    if "InfoNCE" in kinds:
+        parts.append(f"InfoNCE in nats for the CARL variants (chance: ln(batch) = ln {batch_size} = "
+                     f"{math.log(batch_size):.2f})")
+    if any(k.startswith("MSE") for k in kinds):
+        parts.append("the mean squared error of the predicted actions for the IDMs")
+    return "; ".join(parts) + ("; the two kinds do not compare" if len(parts) > 1 else "")
+
+
 def train_methods(methods: list[str], seeds: list[int], base: dict, train_data: dict, val_data: dict | None,
                   out: str | Path, dataset_name: str, arm: str = "{}", jobs: int = 1, vectorize: bool = False,
                   device: str = "cpu", compile: bool = False, progress: bool = True) -> list[dict]:
     """Train every (method, seed) into ``<out>/<dataset>/<arm.format(method)>/seed<S>``; one summary row each.
 
     ``base`` is the run config shared by every run (its seed is replaced); rows hold the
-    method's directory name, seed, loss kind, final losses and this call's wall seconds.
+    method's directory name, seed, loss kind, final losses (with ``wall_s``, the run's training seconds over all
+    its sessions) and ``this_run_s``, this call's seconds for the run's unit (data, model set-up, validation and
+    checkpoints included; with ``vectorize``, all the method's seeds together).
     """
     from probe.training.runs import final_losses, run_dir
 
@@ -47,7 +61,7 @@ def train_methods(methods: list[str], seeds: list[int], base: dict, train_data: 
                        for i, ((m, ss), d) in enumerate(zip(units, unit_dirs))]
             unit_times = [f.result() for f in futures]
     by_run = {(m, s): (d, t) for (m, ss), ds, t in zip(units, unit_dirs, unit_times) for s, d in zip(ss, ds)}
-    return [{"method": arm.format(m), "seed": s, "loss": loss_kind(m, base), **final_losses(by_run[(m, s)][0]),
+    return [{"method": arm.format(m), "seed": s, "loss_kind": loss_kind(m, base), **final_losses(by_run[(m, s)][0]),
              "this_run_s": by_run[(m, s)][1], "directory": by_run[(m, s)][0]} for m, s in tasks]
 
 

@@ -214,11 +214,28 @@ def probe_warnings(result: dict) -> list[str]:
     return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
 
 
+COLUMNS_LEGEND = ("knn_accuracy: leave-one-out 10-NN direction vote in φ (cosine); far_agreement: the same vote "
+                  "among starts at least one maze cell away; silhouette_embedding / silhouette_umap: silhouette "
+                  "of the directions in φ (cosine) / in the UMAP plane; kmeans_ari, kmeans_nmi: k-means (4 "
+                  "clusters) on φ/‖φ‖ against the direction (ARI: study U1's primary); hdbscan_clusters, "
+                  "hdbscan_ari: HDBSCAN's clusters in the plane (noise excluded) and their ARI; knn_purity_umap: "
+                  "share of the 15 nearest in the plane with the same direction; trustworthiness: of the plane "
+                  "against φ; far_map: mean average precision of the same direction among far starts; "
+                  "position_r2: ridge R² of the start (x, y) from φ on held-out cells (high: φ encodes position); "
+                  "chance: 0.25 for the votes, 0 for ARI and silhouette; the rules in metrics.json")
+
+
+def seed_span(first: int, count: int) -> str:
+    """``seed 0`` for one seed, ``seeds 0-4`` for several: the header's words for a run of seeds."""
+    return f"seed {first}" if count == 1 else f"seeds {first}-{first + count - 1}"
+
+
 def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
-    """One row per method and probe: method, probe, step and the metrics."""
+    """One row per method and probe: method, probe, step and every metric of the drawn cell."""
     probes_done = list(result["probes"])
+    keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
     return [{"method": method, "probe": name, "step": cfg.get("step"),
-             **{key: result["panels"][(name, method)]["metrics"][key] for key in probe_metrics.METRICS}}
+             **{key: result["panels"][(name, method)]["metrics"].get(key) for key in keys}}
             for method, (_model, cfg) in models.items() for name in probes_done]
 
 
@@ -395,9 +412,20 @@ def summary_rows(summary: dict, paired: dict, reference: str | None) -> list[dic
         for method, entry in per_method.items():
             diff = paired.get(probe, {}).get(method, {}).get(primary)
             rows.append({"method": method, "probe": probe, "seeds": entry[primary]["n_seeds"],
-                         **{key: umap_seeds.mean_sd_text(entry[key]) for key in keys},
+                         **{key: _mean_sd(key, entry[key]) for key in keys},
                          f"{reference}-minus ({primary})": umap_seeds.diff_text(diff) if diff else "-"})
     return rows
+
+
+def _mean_sd(key: str, entry: dict) -> str:
+    """A summary cell: counts (HDBSCAN's clusters) with one decimal, a whole count alone as an integer."""
+    from probe.analysis.umap import seeds as umap_seeds
+
+    if key != "hdbscan_clusters":
+        return umap_seeds.mean_sd_text(entry)
+    if entry.get("sd") is None and entry.get("mean") is not None and float(entry["mean"]).is_integer():
+        return str(int(entry["mean"]))
+    return umap_seeds.mean_sd_text(entry, digits=1)
 
 
 def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str | Path = "runs",
@@ -444,7 +472,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     models = {m: models[m] for m in method_order}
     k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e
                    for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
-    log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP seeds {seed}..{seed + umap_seeds - 1}")
+    log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP and k-means {seed_span(seed, umap_seeds)}")
     result = seeded_study(ref, per_seed, probe_names(probe), per_direction, seed, k, umap_seeds, device, progress)
     for w in probe_warnings(result):
         log(f"warning: {w}")

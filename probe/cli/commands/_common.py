@@ -27,6 +27,10 @@ from probe.cli.option_types import (  # noqa: F401  (the commands import these f
     writable_dir,
 )
 
+RUN_SECONDS_LEGEND = ("wall_s: the run's training time over all its sessions (its training steps); this_run_s: this "
+                      "command's time for it, with loading, model set-up, validation and checkpoints (so larger "
+                      "than wall_s on a first run, smaller on a resumed one; with --vectorize, all seeds together)")
+
 
 def add_data_options(p: argparse.ArgumentParser, default_env: str = "pointmaze") -> None:
     """``--env`` and ``--dataset``."""
@@ -54,8 +58,12 @@ def parse_list(text: str, what: str) -> list[str]:
     return items
 
 
-def print_table(rows: list[dict], columns: list[str]) -> None:
-    """A plain fixed-width table on stdout."""
+def print_table(rows: list[dict], columns: list[str], legend: str) -> None:
+    """A plain fixed-width table on stdout, then its one-line ``legend`` (what each column holds, in its units).
+
+    Floats print with 4 decimals, None as ``-``; ``legend`` is required so that no table leaves its figures
+    unexplained.
+    """
     fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else ("-" if v is None else str(v))  # noqa: E731
     cells = [[fmt(r.get(c)) for c in columns] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) if cells else len(c) for i, c in enumerate(columns)]
@@ -63,3 +71,4 @@ def print_table(rows: list[dict], columns: list[str]) -> None:
     print("  ".join("-" * w for w in widths))
     for row in cells:
         print("  ".join(v.ljust(w) for v, w in zip(row, widths)))
+    print(f"columns: {legend}")

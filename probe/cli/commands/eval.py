@@ -67,5 +67,8 @@ def run(args) -> int:
     rows = [dict(r, agent=result["agent"], step=result["step"]) for r in result["tasks"]]
     rows.append({"agent": result["agent"], "step": result["step"], "task_id": "all", "task_name": "overall",
                  "episodes": result["episodes_per_task"] * len(result["tasks"]), "success": result["overall_success"]})
-    print_table(rows, ["agent", "step", "task_id", "task_name", "episodes", "success", "mean_length"])
+    print_table(rows, ["agent", "step", "task_id", "task_name", "episodes", "success", "mean_length"],
+                legend="step: the checkpoint's training step; episodes: episodes run on the task; success: the "
+                       "share of them that reached the goal (overall: the mean over tasks); mean_length: their "
+                       "mean steps, successes and timeouts together")
     return 0

@@ -19,6 +19,13 @@ from probe.cli.commands._common import (
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
+AGREEMENT_LEGEND = ("agreement: share of the --reference segment's top neighbours (leaked ones excluded) that carry "
+                    "the label; mean, ci_low, ci_high: that share averaged over `references` references (one per "
+                    "bin holding the label), with its 95 % bootstrap interval clustered by trajectory; excluded: "
+                    "neighbours left out over all references (window overlapping the reference's, or its "
+                    "trajectory); base_rate: share of all segments carrying the label, what random picks give")
+DIFFERENCE_LEGEND = ("difference: mean agreement of the first method minus the second over the same references, "
+                     "ci_low, ci_high its 95 % interval; references, trajectories: what it was computed over")
 
 
 def references_count(text: str) -> int | None:
@@ -80,13 +87,13 @@ def run(args) -> int:
         print(f"  {v['path']}")
     print()
     if r["table"]:
-        print_table(r["table"], list(r["table"][0].keys()))
+        print_table(r["table"], list(r["table"][0].keys()), legend=AGREEMENT_LEGEND)
         rows = [dict(label=lab, comparison=f"{c['a']} - {c['b']}", difference=c["difference"], ci_low=c["ci95"][0],
                      ci_high=c["ci95"][1], references=c["references"], trajectories=c["trajectories"])
                 for lab, cs in r["comparisons"].items() for c in cs]
         if rows:
             print("\npaired differences of agreement (leaked neighbours excluded; 95 % bootstrap over trajectories):")
-            print_table(rows, list(rows[0].keys()))
+            print_table(rows, list(rows[0].keys()), legend=DIFFERENCE_LEGEND)
         for lab, gaps in r["report"]["oracle_gap"].items():
             for m, g in gaps.items():
                 print(f"{m}: share of the random -> oracle gap closed on {lab}: "

@@ -40,6 +40,7 @@ def run(args) -> int:
     """Run every seed and arm; print the written paths and the table."""
     from probe.analysis.rooms.study import run_rooms
     from probe.core.errors import ProbeError
+    from probe.envs.rooms import SOLVED_AT
     from probe.experiments.sweep_spec import parse_seeds
 
     if args.seed is not None and args.seeds:
@@ -52,5 +53,12 @@ def run(args) -> int:
         print(f"  {path}")
     print(f"\nheld-out rooms, mean [95 % t interval] over {len(seeds)} seed(s):")
     rows = out["rows"]
-    print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
+    print_table(rows, list(dict.fromkeys(k for r in rows for k in r)),
+                legend="seeds: seeds behind the interval; train_success / held_out_success: share of episodes "
+                       "solved in the training / held-out rooms; held_out_solved: held-out rooms where at "
+                       f"least {SOLVED_AT:.0%} of the tasks succeed; "
+                       "oracle_subgoal_success: held-out success with the hand-computed subgoal fed through φ (the "
+                       "low-level actor alone); invariance_cos: cosine of φ between the same local pair placed in "
+                       "two rooms, chance_cos the same with unrelated pairs; floor rows: policies without "
+                       "learning; A - B rows: the paired difference over seeds")
     return 0

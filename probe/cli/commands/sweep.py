@@ -49,7 +49,10 @@ def run(args) -> int:
     print(f"\nsweep {spec.name}: {summary['done']}/{summary['trials']} trials done "
           f"({summary['skipped']} already finished, {summary['ran']} run now, {len(summary['failed'])} failed)")
     if rows:
-        print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
+        print_table(rows, list(dict.fromkeys(k for r in rows for k in r)),
+                    legend="step: the trial's training steps; overall_success (agents): the share of evaluation "
+                           "episodes reaching the goal at the final step; train_loss, val_loss: the losses there; "
+                           "train_wall_s: the trial's training time over all its sessions")
     for label, error in summary["failed"].items():
         print(f"failed: {label}: {error}")
     print(f"next: probe report {spec.out / summary['dataset']}")

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from probe.cli.commands._common import (
+    RUN_SECONDS_LEGEND,
     add_data_options,
     add_run_options,
     capped,
@@ -59,9 +60,9 @@ def run(args) -> int:
     cfg = build_run_config("agent", args.agent, ref, name, seed=seeds[0], preset=args.preset, overrides=overrides)
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
+    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     directories = [run_dir(Path(args.out), ref.name, arm, s) for s in seeds]
     progress = not args.no_progress
     rows = []
@@ -82,5 +83,8 @@ def run(args) -> int:
     for directory in directories:
         print(f"  {directory}/{{config.json, checkpoint.pt, metrics.jsonl}}")
     print(f"next: probe eval {directories[0]}\n")
-    print_table(table, ["agent", "seed", "step", "train_loss", "val_loss", "wall_s", "this_run_s"])
+    print_table(table, ["agent", "seed", "step", "train_loss", "val_loss", "wall_s", "this_run_s"],
+                legend="step: the run's last logged step; train_loss, val_loss: the agent's loss there (value + "
+                       "both actors; with CARL or an ablation (1 - λ) x that + λ x the φ objective); "
+                       f"{RUN_SECONDS_LEGEND}")
     return 0

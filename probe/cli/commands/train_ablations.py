@@ -6,6 +6,7 @@ import argparse
 import os
 
 from probe.cli.commands._common import (
+    RUN_SECONDS_LEGEND,
     add_data_options,
     add_run_options,
     capped,
@@ -80,7 +81,7 @@ def run(args) -> int:
     from probe.data import datasets
     from probe.data.segments import SegmentIndex
     from probe.envs.ids import check_xy_family
-    from probe.training.launch import train_methods
+    from probe.training.launch import loss_legend, train_methods
     from probe.training.run_config import build_run_config, resolve_run_dataset
 
     methods = list(dict.fromkeys(resolve_methods(args.methods)))  # carl,carl is one run
@@ -88,6 +89,7 @@ def run(args) -> int:
     ref, family_name = resolve_run_dataset(args.env, args.dataset, progress=not args.no_progress)
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
+    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     if val_data is None:
         print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
     options = (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k),
@@ -102,7 +104,6 @@ def run(args) -> int:
     if args.drop_xy:  # set only when asked, so runs made before the key existed still resume
         check_xy_family(datasets.env_family(family_name))
         base["drop_xy"], arm = True, "{}-drop-xy"
-    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
     SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
     rows = train_methods(methods, seeds, base, train_data, val_data, args.out, ref.name, arm=arm, jobs=args.jobs,
                          vectorize=args.vectorize, device=args.device, compile=args.compile,
@@ -111,8 +112,9 @@ def run(args) -> int:
     for row in rows:
         print(f"  {row.pop('directory')}/{{config.json, checkpoint.pt, metrics.jsonl}}")
     print()
-    print_table(rows, ["method", "seed", "loss", "step", "train_loss", "val_loss", "wall_s", "this_run_s"])
-    print(f"loss: InfoNCE (nats; chance ln(batch) = ln {base['batch_size']}) for the CARL variants, action regression "
-          f"(MSE) for the IDMs: the two columns do not compare across kinds. dataset {ref.name} ({ref.source}), "
-          f"{len(train_data['observations'])} steps")
+    kinds = list(dict.fromkeys(r["loss_kind"] for r in rows))
+    print_table(rows, ["method", "seed", "loss_kind", "step", "train_loss", "val_loss", "wall_s", "this_run_s"],
+                legend=f"loss_kind: the method's training loss; step: its last logged step; train_loss, val_loss: "
+                       f"the loss there, {loss_legend(kinds, base['batch_size'])}; {RUN_SECONDS_LEGEND}")
+    print(f"dataset {ref.name} ({ref.source}), {len(train_data['observations'])} steps")
     return 0

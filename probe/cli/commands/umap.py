@@ -51,7 +51,7 @@ def configure(p) -> None:
 def run(args) -> int:
     """Run the UMAP study; print the written paths and the metrics table."""
     from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
-    from probe.analysis.umap.study import run_umap
+    from probe.analysis.umap.study import COLUMNS_LEGEND, run_umap
     from probe.experiments.sweep_spec import parse_seeds
 
     out = run_umap(env=args.env, dataset=args.dataset, out=args.out,
@@ -65,8 +65,12 @@ def run(args) -> int:
         print(f"  {path}")
     print()
     print("the drawn cell (each method's lowest training seed, the first UMAP seed):")
-    print_table(out["rows"], ["method", "probe", "step", *METRICS, *SEPARATION_METRICS])
+    print_table(out["rows"], ["method", "probe", "step", *METRICS, *SEPARATION_METRICS],
+                legend=f"step: the run's training step; {COLUMNS_LEGEND}")
     print("\nmean ± sd over training seeds (UMAP seeds averaged within each):")
     rows = out["summary_rows"]
-    print_table(rows, list(rows[0]) if rows else [])
+    paired = list(rows[0])[-1] if rows else "the last column"  # summary_rows puts the paired difference last
+    print_table(rows, list(rows[0]) if rows else [],
+                legend=f"seeds: training seeds; each metric as in the table above, mean ± sd over them; {paired}: "
+                       "the reference minus the row's method, paired over training seeds, mean [95 % t interval]")
     return 0
