@@ -16,7 +16,7 @@ from viz.rerun_humanoid import (
     label_offsets,
     neighbour_color,
 )
-from viz.viser_scene import initial_camera, scene_layout
+from viz.viser_scene import scene_layout
 
 
 def _humanoids(n=31, steps=101):
@@ -65,17 +65,18 @@ def test_replays_are_centred_on_their_paths_and_stay_in_their_squares():
         assert np.abs(xy).max() <= cell / 2 - BODY_REACH + 1e-9
 
 
-def test_viser_overlay_is_in_front_of_its_grid_and_the_camera_sees_all():
+def test_viser_overlays_are_one_row_in_front_of_the_grids():
+    """The overlays sit side by side, apart, in one row in front of (-y) every grid, each on a floor
+    holding its root paths; the initial camera's framing is checked in test_initial_views.py."""
+    from viz.viser_scene import OVERLAY_PAD
+
     groups = [dict(name="carl", humanoids=_humanoids()), dict(name="random", humanoids=_humanoids(31, 60))]
     lays = scene_layout(groups)
-    for lay in lays:
-        assert lay["overlay"][1] < lay["grid"][:, 1].min() - lay["cell"]
-        assert lay["grid"][:, 0].min() <= lay["overlay"][0] <= lay["grid"][:, 0].max()
-    cam = initial_camera(groups)
-    pos, look = np.array(cam["position"]), np.array(cam["look_at"])
-    assert pos[1] < look[1] and pos[2] > 0  # in front of the scene and above it
-    # every section is within the vertical field of view (75 degrees) of the camera
-    pts = np.concatenate([np.vstack([lay["overlay"][None], lay["grid"]]) for lay in lays])
-    view = (look - pos) / np.linalg.norm(look - pos)
-    angles = np.degrees(np.arccos(((pts - pos) @ view) / np.linalg.norm(pts - pos, axis=1)))
-    assert angles.max() < 75 / 2 * 1.6  # inside the horizontal half-angle of a 1.6-wide window
+    front = min(float(lay["grid"][:, 1].min()) - lay["cell"] for lay in lays)
+    for lay, group in zip(lays, groups):
+        lo, hi = lay["floor"]
+        assert hi[1] < front
+        roots = np.concatenate([h["qpos"][:, :2] for h in group["humanoids"][:4]]) + lay["overlay"][:2]
+        assert (roots >= lo + OVERLAY_PAD - 1e-9).all() and (roots <= hi - OVERLAY_PAD + 1e-9).all()
+    assert lays[0]["floor"][1][0] < lays[1]["floor"][0][0]
+    assert lays[0]["floor"][1][1] == lays[1]["floor"][1][1]  # one row: both back edges on the front line

@@ -133,7 +133,8 @@ def test_rrd_blueprint_opens_on_the_overlay_with_the_grid_a_tab_away(tmp_path, q
     assert tabs[0]["active_tab"] == tabs[0]["contents"][0]
     assert overlay["kind"] == "horizontal" and "overlay" in overlay["name"]
     assert [bp[v]["origin"] for v in overlay["contents"]] == ["/carl/overlay", "/random/overlay"]
-    assert [g["kind"] for g in grids] == ["view", "view"] and all(g["name"].startswith("grid") for g in grids)
+    assert [g["kind"] for g in grids] == ["view", "view"]
+    assert [g["name"].split(":")[0] for g in grids] == ["CARL", "random"] and all(": grid" in g["name"] for g in grids)
     assert [g["origin"] for g in grids] == ["/carl/grid", "/random/grid"]
     assert "reference + top 1" in bp[overlay["contents"][0]]["name"]
     assert any(v["kind"] == "view" and v["origin"] == "/summary" for v in bp.values())

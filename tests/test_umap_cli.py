@@ -191,8 +191,8 @@ def test_unknown_method_exits_2_before_anything_is_written(tiny_pointmaze, tiny_
 
 def test_png_and_recording_explain_themselves(umap_out):
     """The recording holds a legend (a labelled point per direction, in the annotation context's
-    colours), a text panel with the abbreviations and every metric, and panels named with the
-    primary metric; points are drawn y-up like the PNG; metrics.json lists saturated metrics and
+    colours), a text panel with the abbreviations and every metric (the primary starred), and panels
+    named method first, then probe; points are drawn y-up like the PNG; metrics.json lists saturated metrics and
     the dataset's size."""
     from support.recordings import read_blueprint, record_batches
 
@@ -208,7 +208,8 @@ def test_png_and_recording_explain_themselves(umap_out):
              if e == "/about" and "TextDocument:text" in n]
     assert texts and "sil emb" in texts[0] and "primary" in texts[0] and "kNN" in texts[0]
     names = [v["name"] for v in read_blueprint(dest / "umap.rrd").values() if v["kind"] == "view"]
-    assert any(n.startswith("carl · dataset · ARI*") and "HDB ARI" in n for n in names), names
+    assert "carl · dataset" in names and not any("ARI" in n for n in names), names  # the metrics: in the text
+    assert "ARI\\*" in texts[0]
     assert "legend: direction of motion" in names
     # y is negated in the recording (rerun draws +y down), so the picture matches the PNG
     ys = [b.column("Points2D:positions").to_pylist()[0] for e, n, b in record_batches(dest / "umap.rrd")

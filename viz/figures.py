@@ -11,12 +11,18 @@ SHORT = {"kmeans_ari": "ARI", "hdbscan_ari": "HDB ARI", "silhouette_embedding": 
 PANEL_METRICS = (("kmeans_ari", "hdbscan_ari"), ("silhouette_embedding", "silhouette_umap"))  # two title lines
 
 
+def fixed(value: float, digits: int = 2) -> str:
+    """``value`` to ``digits`` decimals, a negative that rounds to zero printed as ``0.00``, not ``-0.00``."""
+    text = f"{value:.{digits}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text
+
+
 def metric_text(key: str, value, primary: str | None = None, saturated: float | None = None) -> str:
     """``sil emb* 0.41`` / ``kNN 1.00 (sat)``: a metric's short name, ``*`` when it is the
     primary one, its value, and ``(sat)`` at or above the ``saturated`` threshold."""
     missing = value is None or (isinstance(value, float) and np.isnan(value))
     sat = not missing and saturated is not None and value >= saturated
-    return (f"{SHORT.get(key, key)}{'*' if key == primary else ''} {'-' if missing else f'{value:.2f}'}"
+    return (f"{SHORT.get(key, key)}{'*' if key == primary else ''} {'-' if missing else fixed(value)}"
             + (" (sat)" if sat else ""))
 
 

@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 
 from probe.core.errors import ProbeError
+from viz.figures import fixed
 from viz.rrd_file import atomic_recording
 
 REFERENCE_COLOR = (115, 115, 115)  # grey; MuJoCo lighting brightens it
@@ -101,7 +102,7 @@ def grid_label(info: dict | None) -> str:
     viser GUI's note; a grid cell draws :func:`cell_label_lines`). The dataset index and the
     rest are in the entity's hover data."""
     info = info or {}
-    head = f"#{info['rank']} {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"
+    head = f"#{info['rank']} {fixed(info['similarity'])}" if info.get("role") == "neighbour" else "reference"
     labels = ",".join(info.get("labels") or []) or "-"
     tail = f" TRUNCATED {info['states']}/{info['of']}" if info.get("truncated") else ""
     return f"{head} {labels}{tail}"
@@ -115,7 +116,7 @@ def cell_label_lines(info: dict | None) -> list[str]:
     default camera, so neighbouring cells' labels do not overlap (rerun, crowded with
     multi-line labels, shows only their first lines)."""
     info = info or {}
-    lines = [f"#{info['rank']} sim {info['similarity']:.2f}" if info.get("role") == "neighbour" else "reference"]
+    lines = [f"#{info['rank']} sim {fixed(info['similarity'])}" if info.get("role") == "neighbour" else "reference"]
     lines += list(info.get("labels") or []) or ["no label"]
     if info.get("truncated"):
         lines.append(f"trunc. {info['states']}/{info['of']}")
@@ -161,6 +162,37 @@ def grid_eye(centres: np.ndarray, cell: float, band: float = 0.0, aspect: float 
             "look_target": tuple(mid)}
 
 
+OVERLAY_ELEVATION_DEG = 12.0  # the overlay camera's angle above the horizon: side-on, as the paper's figure
+OVERLAY_MARGIN = 1.08  # the overlay's box fills 1 / margin of its view's limiting side
+OVERLAY_VIEW_ASPECT = 1.0  # width / height of one method's overlay view (two side by side in a 1400 x 900 window)
+RERUN_FOV_Y = np.radians(55.0)  # rerun's default vertical field of view of a 3-D view
+
+
+def fit_eye(lo, hi, fov_y: float, aspect: float, inside=(), pad: float = 0.0,
+            elevation_deg: float = OVERLAY_ELEVATION_DEG, margin: float = OVERLAY_MARGIN) -> tuple:
+    """(position, target) of a camera looking side-on (from -y, raised by ``elevation_deg``) at the
+    centre of the box ``lo``..``hi``, at the nearest distance where the view spans ``margin`` times the
+    box at the target and every point of ``inside`` (the humanoids' geoms, each ``pad`` around, and
+    their titles) is in the perspective view, of vertical field of view ``fov_y`` (radians) and
+    width / height ``aspect``; z up. (The box's corners need not be in view: at a deep box's near
+    corners, where no body is, they would push the camera far back.)"""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    mid = (lo + hi) / 2
+    e = np.radians(elevation_deg)
+    back = np.array([0.0, -np.cos(e), np.sin(e)])  # from the target towards the eye
+    right, up = np.array([1.0, 0.0, 0.0]), np.array([0.0, np.sin(e), np.cos(e)])
+    tan_y = np.tan(fov_y / 2)
+
+    def across(rel: np.ndarray, grow: float) -> np.ndarray:  # the depth at which each point's offset fills the view
+        return np.maximum((np.abs(rel @ right) + grow) / (tan_y * aspect), (np.abs(rel @ up) + grow) / tan_y)
+
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - mid
+    rel = np.asarray(inside, np.float64).reshape(-1, 3) - mid
+    # a point is in view when its offset across fits its depth, D - rel.back
+    distance = max(margin * float(across(corners, 0.0).max()), float((across(rel, pad) + rel @ back).max(initial=0)))
+    return mid + distance * back, mid
+
+
 class HumanoidKinematics:
     """Geom poses of the humanoid (every geom on a non-world body) of an env's MuJoCo ``model``
     (``env.unwrapped.model``) for qpos sequences."""
@@ -177,7 +209,15 @@ class HumanoidKinematics:
         self.is_capsule = types == capsule
         self.radius = m.geom_size[self.geoms, 0].astype(np.float64)
         self.half_length = np.where(self.is_capsule, m.geom_size[self.geoms, 1], 0.0)
+        self.reach = self.radius + self.half_length  # how far a geom's surface gets from its centre
         self.names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or f"geom{g}" for g in self.geoms]
+
+    def bounds(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) corners of the box holding every geom of humanoids posed at ``pos`` (..., G, 3),
+        each geom grown by its reach (radius plus half length)."""
+        reach = self.reach[:, None]
+        p = np.asarray(pos, np.float64).reshape(-1, len(self.geoms), 3)
+        return (p - reach).min(axis=(0, 1)), (p + reach).max(axis=(0, 1))
 
     def poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(T, G, 3) world positions and (T, G, 4) wxyz quaternions of the humanoid geoms."""
@@ -286,29 +326,36 @@ def _floor(rec, path: str, centre, half_x: float, half_y: float | None = None) -
                              colors=[[60, 66, 80, 255]], fill_mode=rr.components.FillMode.Solid), static=True)
 
 
-def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: int = 0):
+def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: int = 0,
+                     overlay_boxes: dict | None = None):
     """The blueprint of a replay recording: per group an overlay view (the reference and its top
     three), and, for groups of more than one humanoid, a grid view; the overlays share the
     first tab (open), each grid has a tab of its own, the summary text below; the frame timeline plays in real time
     (1 / dt frames per second), looping. ``active_tab`` picks the tab that opens (0: the
-    overlays; 1: the first method's grid)."""
+    overlays; 1: the first method's grid). Every view's name starts with the method's title.
+    ``overlay_boxes[name]`` (:func:`overlay_boxes`: the box the overlay's humanoids fill over the
+    replay, and their geoms) frames that overlay's camera side-on (:func:`fit_eye`); without it the
+    camera is rerun's own."""
     import rerun.blueprint as rrb
 
     overlays, grids = [], []
     for group in groups:
         g, hs = group["name"], group["humanoids"]
         title = group.get("title", g)
+        box, eye = (overlay_boxes or {}).get(g), {}
+        if box is not None:
+            position, target = fit_eye(box["lo"], box["hi"], RERUN_FOV_Y, OVERLAY_VIEW_ASPECT, box["points"],
+                                       box["pad"])
+            eye = dict(eye_controls=rrb.archetypes.EyeControls3D(position=tuple(position), look_target=tuple(target),
+                                                                  eye_up=(0, 0, 1)))
         if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
-            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title))
+            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title, **eye))
             continue
         overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
                                           name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
-                                               "(grey; blue, yellow, red)",
-                                          eye_controls=rrb.archetypes.EyeControls3D(
-                                              position=(4.5, -4.5, 3.0), look_target=(0.0, 0.0, 0.7),
-                                              eye_up=(0, 0, 1))))
+                                               "(grey; blue, yellow, red)", **eye))
         cell, centres = grid_cells(hs)
-        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"grid: {title}, all {len(hs) - 1} neighbours",
+        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: grid, all {len(hs) - 1} neighbours",
                                        eye_controls=rrb.archetypes.EyeControls3D(
                                            **grid_eye(centres, cell, label_band(hs)), eye_up=(0, 0, 1))))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
@@ -322,13 +369,25 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 
+def overlay_boxes(groups: list[dict], kin: HumanoidKinematics) -> dict:
+    """Per group name, ``{"lo", "hi", "points", "pad"}``: the box every geom of its overlay's humanoids
+    (each at its own start, as logged) stays in over the whole replay (:meth:`HumanoidKinematics.bounds`),
+    those geoms' centres at every frame, (n, 3), and the farthest a geom reaches from its centre."""
+    boxes = {}
+    for group in groups:
+        pos = np.concatenate([kin.poses(h["qpos"])[0].reshape(-1, 3) for h in group["humanoids"][:OVERLAY_HUMANOIDS]])
+        lo, hi = kin.bounds(pos)
+        boxes[group["name"]] = dict(lo=lo, hi=hi, points=pos, pad=float(kin.reach.max()))
+    return boxes
+
+
 def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
                 progress: bool = False, active_tab: int = 0) -> dict:
     import rerun as rr
     from tqdm import tqdm
 
     # the blueprint first: a viewer opens on the layout at once, while the data streams in
-    rec.send_blueprint(replay_blueprint(groups, bool(summary), dt, active_tab))
+    rec.send_blueprint(replay_blueprint(groups, bool(summary), dt, active_tab, overlay_boxes(groups, kin)))
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     if summary:
         rec.log("/summary", rr.TextDocument(summary, media_type=rr.MediaType.MARKDOWN), static=True)

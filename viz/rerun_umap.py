@@ -28,30 +28,62 @@ def entity_path(probe: str, method: str) -> str:
     return f"umap/{rr.escape_entity_path_part(probe)}/{rr.escape_entity_path_part(method)}"
 
 
-def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title: str = "", caption: str = "") -> str:
-    """The recording's text panel: title, caption (abbreviations) and a metrics table."""
-    from viz.figures import SHORT
+def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title: str = "", caption: str = "",
+                     primary: str | None = None) -> str:
+    """The recording's text panel: title, caption (abbreviations) and a metrics table, a row per
+    panel (the panels' names hold only method and probe), ``primary``'s column starred."""
+    from viz.figures import SHORT, fixed
 
     keys = list(SHORT)
     lines = ([f"# {title}"] if title else []) + ([caption, ""] if caption else [])
-    lines += ["| probe | method | " + " | ".join(SHORT[k] for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+    lines += ["| method | probe | " + " | ".join(SHORT[k] + ("\\*" if k == primary else "") for k in keys) + " |",
+              "|---|---|" + "---|" * len(keys)]
     for probe in probes:
         for method in methods:
             m = (panels.get((probe, method)) or {}).get("metrics") or {}
-            cells = " | ".join("-" if m.get(k) is None else f"{m[k]:.2f}" for k in keys)
-            lines.append(f"| {probe} | {method} | {cells} |")
+            cells = " | ".join("-" if m.get(k) is None else fixed(m[k]) for k in keys)
+            lines.append(f"| {method} | {probe} | {cells} |")
     return "\n".join(lines)
+
+
+def panel_name(method: str, probe: str) -> str:
+    """A UMAP view's name: the method first and whole, then the probe (a viewer cuts a long name at
+    its end; the metrics are in the text panel)."""
+    return f"{method} · {probe}"
+
+
+LEGEND_STEP = 1.0  # between two legend rows, in the legend view's units
+LEGEND_SWATCH = 0.3  # a swatch's radius
+LEGEND_TEXT_X = 1.4  # where a legend row's name is centred, right of its swatch (rerun centres a label on its point)
+
+
+def log_legend(rec, directions: tuple[str, ...]):
+    """Log the legend, a column of class-coloured swatches with each direction's name to its right,
+    clear of the swatch; returns the view showing it, bounded to the column (rerun's auto-fit would
+    zoom in on one swatch)."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    n = len(directions)
+    rows = -LEGEND_STEP * np.arange(n)
+    rec.log("legend", rr.Points2D(np.stack([np.zeros(n), rows], 1), radii=LEGEND_SWATCH, class_ids=np.arange(n)),
+            static=True)
+    rec.log("legend/names", rr.Points2D(np.stack([np.full(n, LEGEND_TEXT_X), rows], 1), radii=0.01,
+                                        colors=[(40, 40, 40)] * n, labels=list(directions), show_labels=True),
+            static=True)
+    bounds = rrb.VisualBounds2D(x_range=[-1.0, LEGEND_TEXT_X + 1.0], y_range=[-LEGEND_STEP * n + 0.3, 0.7])
+    return rrb.Spatial2DView(origin="legend", name="legend: direction of motion", visual_bounds=bounds)
 
 
 def write_umap_recording(path: str | Path, panels: dict, methods: list[str], probes: list[str],
                          directions: tuple[str, ...], colors: tuple[tuple[int, int, int], ...],
                          figure_png: str | Path | None = None, application_id: str = "probe_umap",
                          title: str = "", caption: str = "", primary: str | None = None) -> Path:
-    """Save an .rrd with a 2-D view per (probe, method) panel (named with its metrics), a legend
-    and a text panel (``title``, ``caption``, metrics table); no viewer is started.
+    """Save an .rrd with a 2-D view per (probe, method) panel (named ``method · probe``,
+    :func:`panel_name`), a legend and a text panel (``title``, ``caption``, metrics table); no
+    viewer is started.
 
-    ``primary``: the metric each view's name leads with, starred (the caller's study primary), beside
-    ``hdbscan_ari``.
+    ``primary``: the metric starred in the table (the caller's study primary).
 
     ``panels[(probe, method)]`` holds ``xy`` (n, 2), ``labels`` (n,), ``segment`` (n,)
     dataset index of each start, ``start_xy`` (n, 2) and optionally ``metrics``.
@@ -59,16 +91,12 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from viz.figures import metric_text
-
     path = Path(path)
     with atomic_recording(path, application_id) as rec:
         classes = [rr.AnnotationInfo(id=i, label=d, color=colors[i]) for i, d in enumerate(directions)]
         rec.log("/", rr.AnnotationContext(classes), static=True)
-        rec.log("legend", rr.Points2D([[2.0 * i, 0.0] for i in range(len(directions))], radii=0.3,
-                                      class_ids=np.arange(len(directions)), labels=list(directions), show_labels=True),
-                static=True)
-        rec.log("about", rr.TextDocument(metrics_markdown(panels, methods, probes, title, caption),
+        legend = log_legend(rec, directions)
+        rec.log("about", rr.TextDocument(metrics_markdown(panels, methods, probes, title, caption, primary),
                                          media_type=rr.MediaType.MARKDOWN), static=True)
         grid_rows = []
         for probe in probes:
@@ -89,18 +117,11 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
                 rec.log(ent, rr.Points2D(xy, class_ids=labels, radii=0.004 * span), rr.AnyValues(**extras), static=True)
                 if metrics:
                     rec.log(f"{ent}/metrics", rr.AnyValues(**{k: [v] for k, v in metrics.items()}), static=True)
-                shown = panel.get("metrics") or {}
-                named = "  ".join(metric_text(k, shown[k], primary) for k in dict.fromkeys((primary, "hdbscan_ari"))
-                                  if k in shown)
-                views.append(rrb.Spatial2DView(origin=ent, name=f"{method} · {probe} · {named}" if named
-                                               else f"{method} · {probe}"))
+                views.append(rrb.Spatial2DView(origin=ent, name=panel_name(method, probe)))
             if views:
                 grid_rows.append(rrb.Horizontal(*views))
-        # fixed bounds: left to the viewer's auto-fit, the four points zoom in until only one shows
-        legend_bounds = rrb.VisualBounds2D(x_range=[-1.0, 2.0 * len(directions)], y_range=[-1.5, 1.5])
-        side = rrb.Vertical(rrb.Spatial2DView(origin="legend", name="legend: direction of motion",
-                                              visual_bounds=legend_bounds),
-                            rrb.TextDocumentView(origin="about", name="metrics and abbreviations"), row_shares=[1, 3])
+        side = rrb.Vertical(legend, rrb.TextDocumentView(origin="about", name="metrics and abbreviations"),
+                            row_shares=[1, 2])
         contents = [rrb.Horizontal(rrb.Vertical(*grid_rows), side, column_shares=[4, 1], name="UMAP panels")] \
             if grid_rows else []
         if figure_png is not None and Path(figure_png).exists():

@@ -2,14 +2,14 @@
 
 A viser server runs on 127.0.0.1 with a free port and no browser; its scene serializer
 records the scene: static meshes once, then per frame the poses of every geom, with an
-``insert_sleep(dt)`` between frames. Each group (method) is a column along +x; in it, in
-front, the paper's overlay (the reference and its top three neighbours sharing the start,
-grey, blue, yellow, red) and behind it the grid: every humanoid in its own cell
-(:func:`viz.rerun_humanoid.grid_cells`), each with a floor grid and a text label (rank,
-similarity, labels, truncation). The initial camera (:func:`initial_camera`) frames all of
-it. Per section there is one batched mesh per humanoid geom whose instances are the
-section's humanoids, coloured per instance. viser quaternions are
-wxyz, like MuJoCo's.
+``insert_sleep(dt)`` between frames. Each group (method) has the paper's overlay (the
+reference and its top three neighbours sharing the start, grey, blue, yellow, red), the
+overlays side by side in one front row, and a grid behind: every humanoid in its own cell
+(:func:`viz.rerun_humanoid.grid_cells`), the grids columns along +x, each cell with a floor
+grid and a text label (rank, similarity, labels, truncation). The initial camera
+(:func:`initial_camera`) frames the overlays side-on; the grids are one scroll out. Per
+section there is one batched mesh per humanoid geom whose instances are the section's
+humanoids, coloured per instance. viser quaternions are wxyz, like MuJoCo's.
 
 A recorded scene carries no GUI (viser leaves GUI messages out of ``.viser`` files and
 embedded pages); :func:`serve_scene` serves the same scene live, with a dropdown for the
@@ -25,6 +25,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import io
+from html import escape as html_escape
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,7 @@ from viz.rerun_humanoid import (
     HumanoidKinematics,
     cell_bounds,
     cell_label_lines,
+    fit_eye,
     grid_cells,
     grid_label,
     grid_shift,
@@ -67,9 +69,13 @@ def capsule_mesh(radius: float, half_length: float, n_lon: int = 12, n_lat: int 
     return verts, np.array(faces, np.uint32)
 
 
-def scene_html(scene_bytes: bytes, dark_mode: bool = False) -> str:
+VIEW_HINT = "drag to orbit, scroll to zoom, grids behind"  # the page has no GUI to say so
+
+
+def scene_html(scene_bytes: bytes, dark_mode: bool = False, hint: str = VIEW_HINT) -> str:
     """A standalone HTML page playing a serialized scene (what viser's ``as_html`` builds,
-    from bytes already serialized: the serializer can only serialize once)."""
+    from bytes already serialized: the serializer can only serialize once), with ``hint`` in a
+    corner of the page."""
     import viser
 
     client = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -78,21 +84,45 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False) -> str:
     inject = (f'<script>window.__VISER_EMBED_DATA__="{b64}";'
               f"window.__VISER_EMBED_CONFIG__={{darkMode:{'true' if dark_mode else 'false'}}};</script>")
     head_end = html.index("</head>")
-    return html[:head_end] + inject + html[head_end:]
+    html = html[:head_end] + inject + html[head_end:]
+    if not hint:
+        return html
+    body_end = html.rindex("</body>")
+    note = ('<div id="probe-hint" style="position:fixed;top:10px;right:12px;z-index:1000;pointer-events:none;'
+            'font:14px sans-serif;color:#333;background:rgba(255,255,255,0.85);padding:4px 8px;border-radius:4px">'
+            f"{html_escape(hint)}</div>")
+    return html[:body_end] + note + html[body_end:]
+
+
+OVERLAY_PAD = 0.6  # m of floor around an overlay's root paths: an upright body's reach
+OVERLAY_GAP = 0.6  # m of floor between two methods' overlays
+
+
+def overlay_footprint(humanoids: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (x, y) corners of the floor an overlay's humanoids (sharing their start, at the
+    origin) walk on: their root paths' box, grown by ``OVERLAY_PAD``."""
+    xy = np.concatenate([np.asarray(h["qpos"])[:, :2] for h in humanoids[:OVERLAY_HUMANOIDS]])
+    return xy.min(axis=0) - OVERLAY_PAD, xy.max(axis=0) + OVERLAY_PAD
 
 
 def scene_layout(groups: list[dict]) -> list[dict]:
-    """Where each group's sections sit: per group ``{"name", "cell", "overlay": (3,) centre,
-    "grid": (n, 3) cell centres}``; columns along +x, the overlay in front of (-y) the middle
-    of its grid, nearest the initial camera (:func:`frame_camera`)."""
+    """Where each group's sections sit: per group ``{"name", "cell", "overlay": (3,) shared start,
+    "floor": (lo, hi) (x, y) of the overlay's floor, "grid": (n, 3) cell centres}``; the grids are
+    columns along +x, the overlays one row in front of (-y) them, side by side about the grids'
+    middle, nearest the initial camera (:func:`frame_camera`)."""
     out, x0 = [], 0.0
     for group in groups:
         cell, centres = grid_cells(group["humanoids"])
         centres = centres + [x0, 0.0, 0.0]
-        front = float(centres[:, 1].min()) - cell - GROUP_GAP
-        overlay = np.array([(centres[:, 0].min() + centres[:, 0].max()) / 2, front, 0.0])
-        out.append(dict(name=group["name"], cell=cell, overlay=overlay, grid=centres))
+        out.append(dict(name=group["name"], cell=cell, grid=centres))
         x0 = float(centres[:, 0].max()) + cell + GROUP_GAP
+    front = min(float(lay["grid"][:, 1].min()) - lay["cell"] for lay in out) - GROUP_GAP
+    feet = [overlay_footprint(group["humanoids"]) for group in groups]
+    x = x0 / 2 - (sum(float(hi[0] - lo[0]) for lo, hi in feet) + OVERLAY_GAP * (len(feet) - 1)) / 2
+    for lay, (lo, hi) in zip(out, feet):
+        at = np.array([x - lo[0], front - hi[1], 0.0])  # the footprint's back edge on the front line
+        lay.update(overlay=at, floor=(at[:2] + lo, at[:2] + hi))
+        x += float(hi[0] - lo[0]) + OVERLAY_GAP
     return out
 
 
@@ -125,10 +155,13 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
         for view, members, centres, offsets in parts:
             nodes = []
             lo, hi = cell_bounds(cell, band if view == "grid" else 0.0)
+            if view == "overlay":  # the overlay's floor: its footprint, relative to the shared start
+                lo, hi = lay["floor"][0] - lay["overlay"][:2], lay["floor"][1] - lay["overlay"][:2]
             for i, (h, c) in enumerate(zip(members, centres)):
                 if view == "grid" or i == 0:
-                    nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=cell, height=float(hi[1] - lo[1]),
-                                                position=tuple(c + [0.0, (lo[1] + hi[1]) / 2, 0.0]), cell_size=0.5,
+                    nodes.append(scene.add_grid(f"/{g}/{view}/floor{i:02d}", width=float(hi[0] - lo[0]),
+                                                height=float(hi[1] - lo[1]),
+                                                position=tuple(c + np.r_[(lo + hi) / 2, 0.0]), cell_size=0.5,
                                                 section_size=cell,
                                                 plane_color=(225, 228, 235), plane_opacity=1.0,
                                                 cell_color=(190, 194, 204),
@@ -139,45 +172,53 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
                         nodes.append(scene.add_label(f"/{g}/{view}/label{i:02d}_{j}", line, position=tuple(c + at),
                                                      font_size_mode="scene", font_scene_height=0.6 * LABEL_LINE * cell,
                                                      anchor="center-center"))
-            nodes.append(scene.add_label(
-                f"/{g}/{view}/title", f"{title}: " + (f"reference + top {len(members) - 1} (paper figure)"
-                                                      if view == "overlay" else f"all {len(hs) - 1} neighbours"),
-                position=tuple(centres[0] + [-cell / 2, float(hi[1]) + 0.4, 0.05])))
             pos, quat = _poses(kin, members, frames, offsets)
+            text = f"{title}: " + (f"reference + top {len(members) - 1} (paper figure)" if view == "overlay"
+                                   else f"all {len(hs) - 1} neighbours")
+            where = dict(anchor="bottom-center", position=tuple(title_at(kin.bounds(pos)))) if view == "overlay" \
+                else dict(position=tuple(centres[0] + [-cell / 2, float(hi[1]) + 0.4, 0.05]))
+            nodes.append(scene.add_label(f"/{g}/{view}/title", text, **where))
             colors = np.array([h["color"][:3] for h in members], np.uint8)
             handles = [scene.add_batched_meshes_simple(
                 f"/{g}/{view}/geom{j:02d}_{kin.names[j]}", verts, faces, batched_wxyzs=quat[0, :, j],
                 batched_positions=pos[0, :, j], batched_colors=colors, lod="off", cast_shadow=False,
                 receive_shadow=False) for j, (verts, faces) in enumerate(meshes)]
             sections.append(dict(group=g, view=view, handles=handles, nodes=nodes, pos=pos, quat=quat,
-                                 offsets=np.asarray(offsets, np.float64)))
+                                 offsets=np.asarray(offsets, np.float64), box=kin.bounds(pos),
+                                 points=pos.reshape(-1, 3), pad=float(kin.reach.max())))
     return sections, frames
 
 
-CAMERA_TILT_DEG = 40.0  # the initial camera's angle from straight down
-VIEW_ASPECT = 1.6  # width / height of the browser window the initial camera is fitted to
+VIEW_ASPECT = 1400 / 900  # width / height of the browser window the initial camera is fitted to
+VIEW_FOV_DEG = 45.0  # the initial camera's vertical field of view: narrower than viser's 75, so near bodies loom less
+TITLE_RISE = 0.1  # m from the top of an overlay's humanoids to its title's baseline
+TITLE_ROOM = 0.3  # m above that baseline the initial camera keeps in view: the title's text
 
 
-def initial_camera(groups: list[dict], fov_y: float = np.radians(75.0)) -> dict:
-    """``{"position", "look_at"}`` of a camera in front of (-y) and above the scene, tilted by
-    ``CAMERA_TILT_DEG``, at the distance where every overlay and grid fits a ``VIEW_ASPECT``
-    window with viser's vertical field of view ``fov_y``; the overlays are the nearest row."""
-    lays = scene_layout(groups)
-    pts = np.concatenate([np.vstack([lay["overlay"][None], lay["grid"]]) for lay in lays])
-    cell = max(lay["cell"] for lay in lays)
-    lo, hi = pts.min(axis=0) - cell / 2, pts.max(axis=0) + cell / 2
-    mid = (lo + hi) / 2
-    mid[2] = 0.0
-    tilt, tan_y = np.radians(CAMERA_TILT_DEG), np.tan(fov_y / 2)
-    width, depth = float(hi[0] - lo[0]), float(hi[1] - lo[1]) * np.cos(tilt)  # depth as the tilted camera sees it
-    distance = 1.05 * max(width / (2 * tan_y * VIEW_ASPECT), depth / (2 * tan_y))
-    return {"position": tuple(mid + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])), "look_at": tuple(mid)}
+def title_at(box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Where an overlay's title sits (bottom-centre anchored): above the middle of its humanoids' box."""
+    lo, hi = box
+    return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + TITLE_RISE])
 
 
-def frame_camera(server, groups: list[dict]) -> None:
+def initial_camera(overlays: list[dict], fov_y: float = np.radians(75.0), aspect: float = VIEW_ASPECT) -> dict:
+    """``{"position", "look_at"}`` of a side-on camera in front of (-y) the row of overlays, looking at
+    the centre of the box holding every overlay's humanoids (``overlays``: per overlay ``{"box": (lo,
+    hi) over the whole replay, "points": its geoms' centres, "pad": their reach}``), at the distance
+    where that box fills an ``aspect`` window with viser's vertical field of view ``fov_y`` and the
+    geoms and the titles above them are in view (:func:`viz.rerun_humanoid.fit_eye`)."""
+    lo, hi = np.min([o["box"][0] for o in overlays], axis=0), np.max([o["box"][1] for o in overlays], axis=0)
+    inside = [o["points"] for o in overlays] + [[title_at(o["box"]) + [0.0, 0.0, TITLE_ROOM]] for o in overlays]
+    position, target = fit_eye(lo, hi, fov_y, aspect, np.concatenate(inside), max(o["pad"] for o in overlays))
+    return {"position": tuple(position), "look_at": tuple(target)}
+
+
+def frame_camera(server, sections: list[dict]) -> None:
     """Set the initial camera (recorded in ``.viser`` files, and "Reset View") to
-    :func:`initial_camera`: the whole scene, overlays in front."""
-    cam = initial_camera(groups, server.initial_camera.fov)
+    :func:`initial_camera` on the overlays of ``sections`` (:func:`build_scene`); the grids are
+    behind them, one scroll out."""
+    server.initial_camera.fov = np.radians(VIEW_FOV_DEG)
+    cam = initial_camera([sec for sec in sections if sec["view"] == "overlay"], server.initial_camera.fov)
     server.initial_camera.up = (0.0, 0.0, 1.0)
     server.initial_camera.look_at = cam["look_at"]
     server.initial_camera.position = cam["position"]
@@ -205,7 +246,7 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
     try:
         ser = server.get_scene_serializer()
         sections, frames = build_scene(server.scene, groups, kin)
-        frame_camera(server, groups)
+        frame_camera(server, sections)
         for t in tqdm(range(1, frames), desc="viser", unit="frame", disable=not progress, leave=False):
             ser.insert_sleep(dt)
             set_frame(sections, t)
@@ -245,7 +286,7 @@ def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1"
                          "pick a free port (nothing was served)")
     kin = HumanoidKinematics(model)
     sections, frames = build_scene(server.scene, groups, kin)
-    frame_camera(server, groups)
+    frame_camera(server, sections)
     names = [g["name"] for g in groups]
     method = server.gui.add_dropdown("method", ["all", *names], initial_value="all")
     view = server.gui.add_dropdown("view", ["overlay", "grid", "both"], initial_value="overlay")
