@@ -58,11 +58,11 @@ def parse_list(text: str, what: str) -> list[str]:
     return items
 
 
-def print_table(rows: list[dict], columns: list[str], legend: str) -> None:
+def print_table(rows: list[dict], columns: list[str], legend: str | None = None) -> None:
     """A plain fixed-width table on stdout, then its one-line ``legend`` (what each column holds, in its units).
 
-    Floats print with 4 decimals, None as ``-``; ``legend`` is required so that no table leaves its figures
-    unexplained.
+    Floats print with 4 decimals, None as ``-``. Every command's table passes a legend (tests/test_cli_tables.py);
+    None (no legend line) is for the studies' readers, whose tables their own text explains.
     """
     fmt = lambda v: f"{v:.4f}" if isinstance(v, float) else ("-" if v is None else str(v))  # noqa: E731
     cells = [[fmt(r.get(c)) for c in columns] for r in rows]
@@ -71,4 +71,5 @@ def print_table(rows: list[dict], columns: list[str], legend: str) -> None:
     print("  ".join("-" * w for w in widths))
     for row in cells:
         print("  ".join(v.ljust(w) for v, w in zip(row, widths)))
-    print(f"columns: {legend}")
+    if legend is not None:
+        print(f"columns: {legend}")
