@@ -54,3 +54,19 @@ def test_train_ablations_table_for_carl_alone(tiny_pointmaze, tmp_path, capsys):
     assert "IDM" not in out  # only CARL was trained
     row = out.splitlines()[out.splitlines().index(header) + 2].split()
     assert row[:3] == ["carl", "0", "InfoNCE"] and np.isfinite(float(row[4]))
+
+
+def test_every_command_table_passes_a_legend():
+    """Each print_table call in probe/cli/commands/ gives ``legend=`` (the studies' readers may leave it out)."""
+    import ast
+    from pathlib import Path
+
+    import probe.cli.commands as commands
+
+    calls = []
+    for path in sorted(Path(commands.__path__[0]).glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "print_table":
+                calls.append((path.name, node.lineno, any(k.arg == "legend" for k in node.keywords)))
+    assert len(calls) >= 9
+    assert [c for c in calls if not c[2]] == []
