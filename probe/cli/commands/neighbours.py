@@ -22,7 +22,7 @@ HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... 
 AGREEMENT_LEGEND = ("agreement: share of the --reference segment's top neighbours (leaked ones excluded) that carry "
                     "the label; mean, ci_low, ci_high: that share averaged over `references` references (one per "
                     "bin holding the label), with its 95 % bootstrap interval clustered by trajectory; excluded: "
-                    "neighbours left out over all references (window overlapping the reference's, or its "
+                    "neighbours left out over all references (window overlapping the reference's, or from its "
                     "trajectory); base_rate: share of all segments carrying the label, what random picks give")
 DIFFERENCE_LEGEND = ("difference: mean agreement of the first method minus the second over the same references, "
                      "ci_low, ci_high its 95 % interval; references, trajectories: what it was computed over")
