@@ -96,6 +96,8 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False, hint: str = VIEW_HIN
 
 OVERLAY_PAD = 0.6  # m of floor around an overlay's root paths: an upright body's reach
 OVERLAY_GAP = 0.6  # m of floor between two methods' overlays
+OVERLAY_SETBACK = 15.0  # m of floor between the overlays and the grids: far enough that the grids' labels stay small
+# and above the overlays' titles in the initial view
 
 
 def overlay_footprint(humanoids: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +118,7 @@ def scene_layout(groups: list[dict]) -> list[dict]:
         centres = centres + [x0, 0.0, 0.0]
         out.append(dict(name=group["name"], cell=cell, grid=centres))
         x0 = float(centres[:, 0].max()) + cell + GROUP_GAP
-    front = min(float(lay["grid"][:, 1].min()) - lay["cell"] for lay in out) - GROUP_GAP
+    front = min(float(lay["grid"][:, 1].min()) - lay["cell"] for lay in out) - OVERLAY_SETBACK
     feet = [overlay_footprint(group["humanoids"]) for group in groups]
     x = x0 / 2 - (sum(float(hi[0] - lo[0]) for lo, hi in feet) + OVERLAY_GAP * (len(feet) - 1)) / 2
     for lay, (lo, hi) in zip(out, feet):
@@ -190,6 +192,7 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
 
 
 VIEW_ASPECT = 1400 / 900  # width / height of the browser window the initial camera is fitted to
+VIEW_ELEVATION_DEG = 25.0  # the initial camera's angle above the horizon: the grids behind show above the overlays
 VIEW_FOV_DEG = 45.0  # the initial camera's vertical field of view: narrower than viser's 75, so near bodies loom less
 TITLE_RISE = 0.1  # m from the top of an overlay's humanoids to its title's baseline
 TITLE_ROOM = 0.3  # m above that baseline the initial camera keeps in view: the title's text
@@ -209,7 +212,8 @@ def initial_camera(overlays: list[dict], fov_y: float = np.radians(75.0), aspect
     geoms and the titles above them are in view (:func:`viz.rerun_humanoid.fit_eye`)."""
     lo, hi = np.min([o["box"][0] for o in overlays], axis=0), np.max([o["box"][1] for o in overlays], axis=0)
     inside = [o["points"] for o in overlays] + [[title_at(o["box"]) + [0.0, 0.0, TITLE_ROOM]] for o in overlays]
-    position, target = fit_eye(lo, hi, fov_y, aspect, np.concatenate(inside), max(o["pad"] for o in overlays))
+    position, target = fit_eye(lo, hi, fov_y, aspect, np.concatenate(inside), max(o["pad"] for o in overlays),
+                               elevation_deg=VIEW_ELEVATION_DEG)
     return {"position": tuple(position), "look_at": tuple(target)}
 
 
