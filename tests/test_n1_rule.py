@@ -3,22 +3,10 @@ every branch of the pre-registered rule, and δ at its boundary."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
+from support import STUDIES, study_module
 
-RULE = Path(__file__).resolve().parents[1] / "studies" / "n1-neighbours" / "rule.py"
-
-
-def _rule():
-    spec = importlib.util.spec_from_file_location("n1_rule", RULE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-rule = _rule()
+rule = study_module("n1-neighbours", "rule")
 
 
 @pytest.mark.parametrize("low,high,seeds,want", [
@@ -48,10 +36,8 @@ def test_committed_n1_json_reproduces_from_the_committed_searches():
     neighbours.json of each search gives the committed n1.json, number for number."""
     import json
 
-    here = RULE.parent
-    spec = importlib.util.spec_from_file_location("n1_run_neighbours", here / "run_neighbours.py")
-    driver = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(driver)
+    here = STUDIES / "n1-neighbours"
+    driver = study_module("n1-neighbours", "run_neighbours")
     n1 = json.loads((here / "n1.json").read_text())
 
     def reports(folder: str, key: str) -> dict:

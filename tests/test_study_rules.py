@@ -4,25 +4,12 @@ committed reading and its reader's output together."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from support import STUDIES, study_module
 
 from probe.analysis.umap import seeds as umap_seeds
-
-STUDIES = Path(__file__).resolve().parents[1] / "studies"
-
-
-def study_module(study: str, name: str):
-    """``studies/<study>/<name>.py`` as a module, loaded from its path."""
-    path = STUDIES / study / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"test_{study.replace('-', '_')}_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 U1 = study_module("u1-umap-seeds", "rule")
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 from probe.config import defaults as config
 from probe.core import io as pio
 from probe.training.runs import build_agent_for
@@ -21,3 +24,15 @@ def tiny_method_config(dataset_path, steps: int, seed: int) -> dict:
                phi_hidden=(32, 32), psi_hidden=(32,), head_hidden=(32,), rep_dim=8, eval_batches=2,
                dataset="tiny", dataset_sha256=pio.sha256_file(dataset_path))
     return cfg
+
+
+STUDIES = Path(__file__).resolve().parents[2] / "studies"
+
+
+def study_module(study: str, name: str):
+    """``studies/<study>/<name>.py`` as a module, loaded from its path (the study folders are not packages)."""
+    path = STUDIES / study / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"test_{study.replace('-', '_').strip('.')}_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
