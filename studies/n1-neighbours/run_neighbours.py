@@ -20,9 +20,10 @@ tables.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
+import runpy
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -35,12 +36,10 @@ SIZES = (10, 20)
 HERE = Path(__file__).resolve().parent
 
 
-def study_module(name: str):
-    """A module of this folder (rule.py, read.py) by its path: the folder is not a package."""
-    spec = importlib.util.spec_from_file_location(f"n1_{name}", HERE / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def load_rule() -> SimpleNamespace:
+    """This study's ``rule.py``, run from its path (the study folders are not packages): its names as attributes,
+    as the studies' readers load theirs."""
+    return SimpleNamespace(**runpy.run_path(str(HERE / "rule.py")))
 
 
 def val_best(budget_run: Path) -> tuple[int, float]:
@@ -195,7 +194,7 @@ def summarise(reports: dict, methods: list[str] = METHODS) -> dict:
     diffs = {f"{a}-{b}": ns.pooled_over_seeds([x - y for x, y in zip(arr[a], arr[b])], clusters) for a, b in pairs}
     out["differences"] = diffs
     head = diffs["carl-random"]
-    out["verdict"] = study_module("rule").verdict(head["pooled"]["low"], head["pooled"]["high"], head["per_seed"])
+    out["verdict"] = load_rule().verdict(head["pooled"]["low"], head["pooled"]["high"], head["per_seed"])
     ceiling = diffs["oracle-random"]["pooled"]
     has_ceiling = ceiling["low"] is not None and ceiling["low"] > 0
     out["gap_fraction"] = {m: (clustered.gap_fraction(mean[m], mean["random"], mean["oracle"], clusters) if has_ceiling
