@@ -21,9 +21,10 @@ def paper_effect(paper: dict, a: str, b: str) -> float | None:
     return paper[a][0] - paper[b][0] if a in paper and b in paper else None
 
 
-def verdict(t_ci, effect: float | None, a: str, b: str) -> str:
-    """The reading of the paired t interval ``t_ci`` of A − B against 0 and ``effect``."""
-    return verdicts.read(t_ci, effect, a, b)
+def verdict(t_ci, effect: float | None, a: str, b: str, budget: str | None = None) -> str:
+    """The reading of the paired t interval ``t_ci`` of A − B against 0 and ``effect``, at ``budget``
+    (:func:`probe.stats.verdicts.budget_label`'s words, from the report)."""
+    return verdicts.read(t_ci, effect, a, b, budget)
 
 
 def _ci(c) -> str:
@@ -36,11 +37,14 @@ def reading(report: dict, name: str) -> str:
     d = report["difference"]
     paper = {k: tuple(v) for k, v in report["paper"].items()}
     effect = paper_effect(paper, d["a"], d["b"])
+    b = report.get("budget") or {}
     lines = [f"{name}: {d['a']} - {d['b']} at step {d['step']}, {d['n']} paired seeds",
              f"per seed {', '.join(f'{x:+.1f}' for x in d['differences'])}; mean {d['mean']:+.1f} points",
              f"paired t 95 % CI {_ci(d['t_ci'])} (decides); seed-level BCa bootstrap 95 % CI {_ci(d['bootstrap_ci'])}",
              "the paper's effect: " + ("not given" if effect is None else f"{effect:+.1f} points"),
-             f"verdict: {verdict(d['t_ci'], effect, d['a'], d['b'])}"]
+             *([f"budget per trial: {b['steps']:,} steps x {b['batch_size']:,} here, {b['paper_steps']:,} x "
+                f"{b['paper_batch_size']:,} in the paper"] if b.get("batch_size") else []),
+             f"verdict: {verdict(d['t_ci'], effect, d['a'], d['b'], (report.get('budget') or {}).get('label'))}"]
     if d["verdict"].startswith("interim"):
         lines.append(f"not final: {d['verdict']}")
     return "\n".join(lines) + "\n"

@@ -60,3 +60,25 @@ def test_verdict_words():
     assert verdicts.covers([-1, 1], 1.0) and not verdicts.covers([-1, 1], 1.5) and not verdicts.covers(None, 0)
     assert [verdicts.reference_reading(c) for c in ([0.01, 0.2], [-0.3, -0.1], [-0.1, 0.1], None, [0.0, 0.0])] == [
         "reference better", "other better", "not shown", "too few seeds", "not shown"]
+
+
+@pytest.mark.parametrize("steps, batch, words", [
+    (5000, 256, "at 0.5 % of the paper's steps (5,000 x 256 against 1,000,000 x 1,024; 0.12 % of its samples)"),
+    (17000, 256, "at 1.7 % of the paper's steps (17,000 x 256 against 1,000,000 x 1,024; 0.43 % of its samples)"),
+    (1_000_000, 1024,
+     "at 100 % of the paper's steps (1,000,000 x 1,024 against 1,000,000 x 1,024; 100 % of its samples)"),
+])
+def test_budget_label_names_the_ratio_of_steps_and_of_samples(steps, batch, words):
+    from probe.stats import verdicts
+
+    assert verdicts.budget_label(steps, batch, 1_000_000, 1024) == words
+
+
+def test_every_reading_carries_the_budget_it_was_reached_at():
+    from probe.stats import verdicts
+
+    budget = verdicts.budget_label(5000, 256, 1_000_000, 1024)
+    for ci in [(1.0, 2.0), (-2.0, -1.0), (-1.0, 20.0), (-1.0, 5.0), (3.0, 3.0), None]:
+        text = verdicts.read(ci, 18.9, "a", "b", budget)
+        assert text.endswith(", " + budget), text
+    assert verdicts.read((-1.0, 5.0), 18.9, "a", "b") == verdicts.NOT_THE_PAPERS_SIZE

@@ -142,4 +142,6 @@ def test_s_readers_reproduce_the_committed_readings(study):
     report = json.loads((STUDIES / study / "report.json").read_text())
     assert TWO_ARM.reading(report, study) == (STUDIES / study / "reading.txt").read_text()
     d = report["difference"]
-    assert TWO_ARM.verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"]) == d["verdict"]
+    assert TWO_ARM.verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"], report["budget"]["label"]) == d["verdict"]
+    assert d["verdict"].endswith("at 0.5 % of the paper's steps (5,000 x 256 against 1,000,000 x 1,024; "
+                                 "0.12 % of its samples)")

@@ -25,6 +25,8 @@ SHARED = dict(
     # so it implies "sum"; "mean" makes the term window·action_dim times smaller under λ_aux.
     idm_reduction="mean",
 )
+# The paper's training budget per run (states), which every study verdict names its own against.
+PAPER_BUDGET = dict(steps=SHARED["steps"], batch_size=SHARED["batch_size"])
 COMMON = dict(
     SHARED,
     phi_hidden=(512, 512, 512),  # φ(s, g) MLP dimensions

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.config.defaults import PAPER_BUDGET
 from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
@@ -204,7 +205,9 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
                     "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
                     "machines": machines(trials)},
-           "paper": {k: list(v) for k, v in paper.items()}, "skipped": list(skipped or [])}
+           "paper": {k: list(v) for k, v in paper.items()}, "skipped": list(skipped or []),
+           "budget": budget(trials, final_step)}
+    label = out["budget"]["label"]
     if compare:
         a, b = compare
         if a not in arms or b not in arms:
@@ -216,9 +219,21 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
         diff.update(a=a, b=b, step=final_step, paper_effect=effect,
                     verdict=(f"interim: {finished} of {planned['trials']} pre-registered trials finished; no verdict "
                              f"until all have (the interval so far: {verdicts.read(diff['t_ci'], effect, a, b)})")
-                    if interim else verdicts.read(diff["t_ci"], effect, a, b),
+                    if interim else verdicts.read(diff["t_ci"], effect, a, b, label),
                     curve={str(s): paired_difference(values(a, s), values(b, s)) for s in steps})
         out["difference"] = diff
+    return out
+
+
+def budget(trials: list[dict], final_step: int) -> dict:
+    """The study's budget per trial (``final_step`` steps at the trials' batch size) beside the paper's
+    (:data:`probe.config.defaults.PAPER_BUDGET`), with :func:`probe.stats.verdicts.budget_label`'s words;
+    ``label`` is None when the trials do not record one batch size."""
+    sizes = {t["record"].get("batch_size") for t in trials} - {None}
+    out = {"steps": int(final_step), "batch_size": sizes.pop() if len(sizes) == 1 else None,
+           "paper_steps": PAPER_BUDGET["steps"], "paper_batch_size": PAPER_BUDGET["batch_size"]}
+    out["label"] = None if out["batch_size"] is None else verdicts.budget_label(
+        out["steps"], out["batch_size"], out["paper_steps"], out["paper_batch_size"])
     return out
 
 
@@ -241,6 +256,16 @@ def md(text) -> str:
     return "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in text)
 
 
+def _budget_lines(b: dict | None) -> list[str]:
+    if not b or b.get("batch_size") is None:
+        return []
+    ours, theirs = b["steps"] * b["batch_size"], b["paper_steps"] * b["paper_batch_size"]
+    return ["| budget per trial | steps | batch | samples |", "|---|---|---|---|",
+            f"| this study | {b['steps']:,} | {b['batch_size']:,} | {ours:,} |",
+            f"| the paper | {b['paper_steps']:,} | {b['paper_batch_size']:,} | {theirs:,} |", "",
+            f"Every verdict below is reached {b['label']}.", ""]
+
+
 def report_markdown(rep: dict, title: str) -> str:
     """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks.
     Every name that comes from the files (arms, machines, the title) goes through :func:`md`."""
@@ -249,7 +274,8 @@ def report_markdown(rep: dict, title: str) -> str:
     lines = [f"# {md(title)}", "",
              f"Mean ± half-width of the two-sided {int(100 * rep['confidence'])} % Student t interval over seeds, "
              f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI over 8 seeds at 1M steps "
-             "× batch 1024.", "", "| arm | ours | seeds | paper |", "|---|---|---|---|"]
+             "× batch 1024.", ""] + _budget_lines(rep.get("budget"))
+    lines += ["| arm | ours | seeds | paper |", "|---|---|---|---|"]
     for arm in rep["arms"]:
         paper = rep["paper"].get(arm)
         lines.append(f"| {md(arm)} | {_fmt(rep['summary'][arm][final])} | {len(rep['seeds'][arm])} | "

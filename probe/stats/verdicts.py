@@ -7,7 +7,9 @@
   ``A better/worse than B (interval excludes 0)``; ``uninformative`` when it covers both 0 and the
   paper's effect; ``no effect of the paper's size`` when it covers 0 and excludes it; ``degenerate``
   for a zero-width interval; ``no interval`` under two paired seeds;
-- :func:`reference_reading`: the per-pair words of ``probe umap`` (reference − method).
+- :func:`reference_reading`: the per-pair words of ``probe umap`` (reference − method);
+- :func:`budget_label`: the budget a verdict was reached at against the paper's, which every study verdict
+  carries (a 5,000-step difference is not read as a statement about a 1M-step one).
 """
 
 from __future__ import annotations
@@ -42,8 +44,33 @@ def covers(ci, value: float) -> bool:
     return bounds is not None and bounds[0] <= value <= bounds[1]
 
 
-def read(ci, paper_effect: float | None, a: str, b: str) -> str:
-    """The reading of the interval ``ci`` of A − B against 0 and ``paper_effect`` (module docstring)."""
+def _percent(ratio: float) -> str:
+    """A ratio as a percentage with two significant digits (0.005 -> '0.5', 0.0017 -> '0.17', 0.5 -> '50')."""
+    text = f"{100 * ratio:.2g}"
+    return f"{float(text):,.0f}" if "e" in text else text
+
+
+def budget_label(steps: int, batch_size: int, paper_steps: int, paper_batch_size: int) -> str:
+    """Where a verdict stands against the paper's budget: ``"at 0.5 % of the paper's steps (5,000 x 256
+    against 1,000,000 x 1,024; 0.12 % of its samples)"``."""
+    steps_ratio = steps / paper_steps
+    samples_ratio = steps * batch_size / (paper_steps * paper_batch_size)
+    return (f"at {_percent(steps_ratio)} % of the paper's steps ({steps:,} x {batch_size:,} against "
+            f"{paper_steps:,} x {paper_batch_size:,}; {_percent(samples_ratio)} % of its samples)")
+
+
+def with_budget(label: str, budget: str | None) -> str:
+    """``label`` followed by the budget it was reached at (unchanged when ``budget`` is None)."""
+    return label if budget is None else f"{label}, {budget}"
+
+
+def read(ci, paper_effect: float | None, a: str, b: str, budget: str | None = None) -> str:
+    """The reading of the interval ``ci`` of A − B against 0 and ``paper_effect`` (module docstring),
+    followed by ``budget`` (:func:`budget_label`) when given."""
+    return with_budget(_read(ci, paper_effect, a, b), budget)
+
+
+def _read(ci, paper_effect: float | None, a: str, b: str) -> str:
     bounds = _bounds(ci)
     if bounds is None:
         return NO_INTERVAL

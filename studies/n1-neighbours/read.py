@@ -14,7 +14,22 @@ import json
 import sys
 from pathlib import Path
 
+from probe.config.defaults import PAPER_BUDGET
+from probe.stats import verdicts
+
 N1_JSON = Path(__file__).resolve().parent / "n1.json"
+BATCH_SIZE = 256  # N1's pre-registered batch (studies/n1-neighbours.md); n1.json records the steps only
+
+
+def budget(r: dict) -> str | None:
+    """The setting's budget against the paper's: its (validation-best) step at N1's batch, or the largest of
+    its steps over seeds and methods with their range; None when n1.json records no step."""
+    steps = sorted({int(s) for s in r.get("steps", {}).values()}
+                   | {int(s) for by in r.get("steps_by_method", {}).values() for s in by.values()})
+    if not steps:
+        return None
+    label = verdicts.budget_label(steps[-1], BATCH_SIZE, PAPER_BUDGET["steps"], PAPER_BUDGET["batch_size"])
+    return label if len(steps) == 1 else f"{label} at most (steps {steps[0]:,}-{steps[-1]:,} over seeds, methods)"
 
 
 def setting_lines(setting: str, r: dict) -> list[str]:
@@ -35,7 +50,7 @@ def setting_lines(setting: str, r: dict) -> list[str]:
             line += f"   gap closed {interval_text(g, signed=False) if 'estimate' in g else g.get('note', '-')}"
         lines.append(line)
     if "verdict" in r:
-        lines.append(f"  verdict: {r['verdict']}")
+        lines.append(f"  verdict: {verdicts.with_budget(r['verdict'], budget(r))}")
     return lines
 
 

@@ -14,7 +14,13 @@ from contextlib import redirect_stdout
 from pathlib import Path
 from types import SimpleNamespace
 
+from probe.config.defaults import PAPER_BUDGET, ROOMS
+from probe.stats import verdicts as verdicts_words
+
 HERE = Path(__file__).resolve().parent
+# The paper gives no separate budget for its rooms: its table's (states) is the one set against R1's.
+BUDGET = verdicts_words.budget_label(ROOMS["steps"], ROOMS["batch_size"], PAPER_BUDGET["steps"],
+                                     PAPER_BUDGET["batch_size"]) + " (the paper's table; none given for its rooms)"
 
 
 def load_rule() -> SimpleNamespace:
@@ -36,7 +42,8 @@ def reading(summary: dict) -> str:
     table = io.StringIO()
     with redirect_stdout(table):
         print_table(rows, list(dict.fromkeys(k for r in rows for k in r)))
-    lines = [f"R1 verdict {pair}: {text}" for pair, text in verdicts(summary).items()]
+    lines = [f"R1 verdict {pair}: {verdicts_words.with_budget(text, BUDGET)}"
+             for pair, text in verdicts(summary).items()]
     return table.getvalue() + "\n" + "\n".join(lines) + "\n"
 
 

@@ -15,12 +15,25 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+from probe.config.defaults import PAPER_BUDGET
+from probe.stats import verdicts
+
 HERE = Path(__file__).resolve().parent
 
 
 def load_rule() -> SimpleNamespace:
     """This study's ``rule.py``, run from its path (the study folders are not packages): its names as attributes."""
     return SimpleNamespace(**runpy.run_path(str(HERE / "rule.py")))
+
+
+def budget_of(metrics: dict, reference: str) -> str | None:
+    """The reference run's budget against the paper's (:func:`probe.stats.verdicts.budget_label`), from the
+    step and batch size metrics.json records for it (None when it records neither)."""
+    run = metrics.get("methods", {}).get(reference, {})
+    step, batch = run.get("step"), run.get("config", {}).get("batch_size")
+    if step is None or batch is None:
+        return None
+    return verdicts.budget_label(int(step), int(batch), PAPER_BUDGET["steps"], PAPER_BUDGET["batch_size"])
 
 
 def _label(reference: str) -> str:
@@ -49,7 +62,7 @@ def reading(metrics: dict, reference: str = "carl") -> str:
         who = _label(reference)
         lines.append(f"{who} beats: {v['reference_better_than']} | ablation beats CARL: {v['better_than_reference']} "
                      f"| {who} hdbscan above every ablation: {v['hdbscan_ari_above_every_ablation']} "
-                     f"| verdict: {v['verdict'].upper()}")
+                     f"| verdict: {verdicts.with_budget(v['verdict'].upper(), budget_of(metrics, reference))}")
     return "\n".join(lines) + "\n"
 
 
