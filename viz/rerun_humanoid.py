@@ -57,6 +57,37 @@ def neighbour_color(rank: int) -> tuple[int, int, int]:
     return int(r * 255), int(g * 255), int(b * 255)
 
 
+# rerun 0.41 draws a 3-D label as its point's colour on a translucent dark box: (52, 55, 62) over the
+# grid's floor in the default (dark) theme, measured on a headless screenshot (viz.rerun_shot)
+LABEL_BACKGROUND = (52, 55, 62)
+LABEL_CONTRAST = 4.5  # WCAG 2's minimum contrast ratio for normal text (level AA)
+
+
+def relative_luminance(rgb) -> float:
+    """WCAG 2 relative luminance of an sRGB colour (0-255 channels): 0 black .. 1 white."""
+    c = np.asarray(rgb, np.float64)[:3] / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return float(lin @ [0.2126, 0.7152, 0.0722])
+
+
+def contrast_ratio(a, b) -> float:
+    """WCAG 2 contrast ratio of two colours, 1 (same) .. 21 (black on white)."""
+    la, lb = sorted((relative_luminance(a), relative_luminance(b)), reverse=True)
+    return (la + 0.05) / (lb + 0.05)
+
+
+def label_color(rgb, background=LABEL_BACKGROUND, ratio: float = LABEL_CONTRAST) -> tuple[int, int, int]:
+    """The colour a humanoid's label is drawn in: its own colour mixed towards white, by the least
+    share (in 1 % steps) that gives at least ``ratio`` contrast against the label ``background``,
+    so the label keeps its humanoid's hue and stays readable (the humanoid keeps its own colour)."""
+    c = np.asarray(rgb, np.float64)[:3]
+    for t in np.linspace(0.0, 1.0, 101):
+        out = tuple(int(round(v)) for v in c + t * (255.0 - c))
+        if contrast_ratio(out, background) >= ratio:
+            return out
+    return (255, 255, 255)
+
+
 def grid_shift(qpos: np.ndarray) -> np.ndarray:
     """(3,) shift that centres a replay in its grid cell: minus the middle of its root's (x, y)
     bounding box over the window (z 0). A walker is then drawn about the middle of its path,
@@ -85,6 +116,7 @@ def grid_cells(humanoids: list[dict]) -> tuple[float, np.ndarray]:
 
 # width / height of a grid view (a 1400 x 900 window less the collapsed time panel and the summary)
 GRID_VIEW_ASPECT = 2.0
+GRID_MARGIN = 1.02  # the grid fills 1 / margin of its view: cells as wide as the labels allow
 
 
 def grid_columns(n: int, pitch: float) -> int:
@@ -123,7 +155,11 @@ def cell_label_lines(info: dict | None) -> list[str]:
     return lines
 
 
-LABEL_LINE = 0.2  # of a cell width: one label line (rerun draws ~17 px labels; cells are ~120 px at the default camera)
+LABEL_LINE = 0.22  # of a cell width: one label line (~20 px at rerun's label size; cells ~110 px at the grid camera)
+# the size rerun 0.41 draws a label at (measured on a headless 1400 x 900 screenshot, rounded up): a box
+# ``char`` px per character plus ``pad``, ``height`` px tall, centred on its point; and the grid view's size
+LABEL_TEXT_PX = dict(char=7.0, pad=12.0, height=20.0)
+GRID_VIEW_PX = (1400, 700)  # a 1400 x 900 window less the menu, tab bar, summary and collapsed time panel
 
 
 def label_band(humanoids: list[dict]) -> float:
@@ -156,7 +192,7 @@ def grid_eye(centres: np.ndarray, cell: float, band: float = 0.0, aspect: float 
     mid[2] = 0.0
     width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
     tan_y = np.tan(np.radians(fov_y_deg) / 2)
-    distance = 1.08 * max(height / (2 * tan_y), width / (2 * tan_y * aspect))
+    distance = GRID_MARGIN * max(height / (2 * tan_y), width / (2 * tan_y * aspect))
     tilt = np.radians(12.0)  # from vertical: a little perspective to read the bodies' height
     return {"position": tuple(mid + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])),
             "look_target": tuple(mid)}
@@ -423,7 +459,7 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
             # one label per line, centred in the cell (rerun centres a label on its point)
             lines = cell_label_lines(h.get("info"))
             rec.log(f"{ent}/label", rr.Points3D(label_offsets(len(lines), cell), radii=0.02,
-                                                colors=[h["color"]] * len(lines), labels=lines,
+                                                colors=[label_color(h["color"])] * len(lines), labels=lines,
                                                 show_labels=True), static=True)
             shifted = np.array(h["qpos"], np.float64)
             shifted[:, :2] += grid_shift(shifted)[:2]

@@ -180,10 +180,11 @@ def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref
 
 def caption(method: str, info: dict) -> str:
     """Caption of one replay: method and reference index, or rank, index and similarity; its
-    labels; and ``truncated: n of k + 1 states`` when its window runs past its trajectory's end."""
+    labels (``no label`` for none); and ``truncated: n of k + 1 states`` when its window runs past its
+    trajectory's end."""
     head = (f"{method} reference {info['dataset_index']}" if info.get("role") == "reference" else
             f"#{info['rank']} idx {info['dataset_index']} sim {info['similarity']:.3f}")
-    lines = [head] + ([",".join(info["labels"])] if info.get("labels") else [])
+    lines = [head, ",".join(info.get("labels") or []) or "no label"]  # as the rerun grid's cells say it
     if info.get("truncated"):
         lines.append(f"truncated: {info['states']} of {info['of']} states")
     return "\n".join(lines)
