@@ -16,18 +16,15 @@ uninterrupted one.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import multiprocessing as mp
-import os
 import pathlib
-import queue as queue_mod
 import time
 
 import numpy as np
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data.generate.episodes import episode_path, episode_plan, episode_seed, open_work, run_pool
 from probe.envs.maze import maze_cells
 
 GENERATOR = "probe.data.generate.humanoid (predictive-sampling MPC expert)"
@@ -79,11 +76,6 @@ def subgoal_direction(env) -> np.ndarray:
         subgoal_xy = u.cur_goal_xy
     d = np.asarray(subgoal_xy) - xy
     return d / (np.linalg.norm(d) + 1e-6)
-
-
-def episode_seed(seed: int, split: str, index: int) -> np.random.SeedSequence:
-    """The seed sequence of one episode: a pure function of (seed, split, index)."""
-    return np.random.SeedSequence([seed, 0 if split == "train" else 1, index])
 
 
 # --- one episode -------------------------------------------------------------------------
@@ -163,40 +155,7 @@ OGBENCH_KEYS = ("observations", "actions", "terminals", "qpos", "qvel")
 # --- the job -----------------------------------------------------------------------------
 
 
-def episode_plan(train_episodes: int, val_episodes: int) -> list[tuple[str, int]]:
-    """Order in which episodes are run: validation episodes interleaved among the training
-    ones, so a partial run has both splits."""
-    order = []
-    every = max(1, math.ceil(train_episodes / max(1, val_episodes)))
-    v = 0
-    for i in range(train_episodes):
-        order.append(("train", i))
-        if (i + 1) % every == 0 and v < val_episodes:
-            order.append(("val", v))
-            v += 1
-    order.extend(("val", j) for j in range(v, val_episodes))
-    return order
-
-
-def episode_path(work: pathlib.Path, split: str, index: int) -> pathlib.Path:
-    """File of one finished episode in the work dir."""
-    return work / f"{split}_{index:05d}.npz"
-
-
-def _worker(job: dict, tasks: list, q) -> None:
-    """Worker process: run the given episodes, write each atomically, report steps on ``q``."""
-    parent = os.getppid()
-
-    def on_steps(n):
-        # An orphaned worker (parent killed) stops instead of racing a resumed run.
-        if os.getppid() != parent:
-            os._exit(3)
-        q.put(("steps", n))
-
-    _run_tasks(job, tasks, on_steps, lambda: q.put(("episode", 1)))
-
-
-def _run_tasks(job: dict, tasks: list, on_steps, on_episode) -> None:
+def _run_tasks(job: dict, tasks: list, on_steps) -> None:
     """Run ``tasks`` [(split, index)] of ``job`` in this process, skipping finished episodes."""
     from probe.data.generate.humanoid_mpc import MPCPlanner, PlannerConfig
 
@@ -213,7 +172,6 @@ def _run_tasks(job: dict, tasks: list, on_steps, on_episode) -> None:
                          progress=on_steps)
         ep["wall_time_s"] = np.float64(time.time() - t0)
         pio.write_npz_atomic(path, ep)
-        on_episode()
     env.close()
 
 
@@ -283,71 +241,19 @@ def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int |
 
     out_dir = pathlib.Path(out_dir)
     work = out_dir / f"{name}.work"
-    work.mkdir(parents=True, exist_ok=True)
     params = _job_params(name, seed, train_episodes, val_episodes, episode_steps, pcfg, ecfg)
-    params_path = work / "params.json"
-    if params_path.exists():
-        old = json.loads(params_path.read_text())
-        if old != params:
-            diff = sorted(k for k in set(old) | set(params) if old.get(k) != params.get(k))
-            raise ProbeError(f"{work} holds a run with different parameters ({', '.join(diff)}); "
-                             "use another --out or delete it")
-    else:
-        pio.write_json_atomic(params_path, params)
+    open_work(work, params)
     job = dict(params, work=str(work))
 
     t_start = time.time()
     if not partial_ok:
-        _run_all(job, workers, progress)
+        run_pool(job, episode_plan(train_episodes, val_episodes), _run_tasks, workers=workers, progress=progress,
+                 unit="tr")
     return assemble(name, out_dir, work, params, wall_time_s=time.time() - t_start, partial_ok=partial_ok)
 
 
 def _done(work: pathlib.Path, plan: list) -> list:
     return [t for t in plan if episode_path(work, *t).exists()]
-
-
-def _run_all(job: dict, workers: int, progress: bool) -> None:
-    work = pathlib.Path(job["work"])
-    plan = episode_plan(job["train_episodes"], job["val_episodes"])
-    todo = [t for t in plan if not episode_path(work, *t).exists()]
-    T = job["episode_steps"]
-    total = len(plan) * T
-    done = (len(plan) - len(todo)) * T
-    if not todo:
-        return
-    workers = min(workers, len(todo))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=done, unit="tr", desc=f"{job['name']} ({workers} worker{'s' * (workers > 1)})",
-                   dynamic_ncols=True, smoothing=0.05)
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(job, todo[w::workers], q), daemon=True) for w in range(workers)]
-    # Each worker plans single-threaded: the parallelism is across worker processes.
-    for p in procs:
-        p.start()
-    try:
-        while any(p.is_alive() for p in procs) or not q.empty():
-            try:
-                kind, n = q.get(timeout=1.0)
-            except queue_mod.Empty:
-                continue
-            if kind == "steps" and bar is not None:
-                bar.update(n)
-    except KeyboardInterrupt:
-        for p in procs:
-            p.terminate()
-        raise
-    finally:
-        for p in procs:
-            p.join(timeout=5)
-        if bar is not None:
-            bar.close()
-    failed = [p.exitcode for p in procs if p.exitcode]
-    if failed:
-        raise RuntimeError(f"humanoid generation worker failed (exit codes {failed}); rerun to resume")
 
 
 def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict, *, wall_time_s: float,
