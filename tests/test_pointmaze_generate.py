@@ -11,11 +11,9 @@ from probe.envs.maze import maze_cells
 
 
 def test_actions_are_clipped_oracle_directions_plus_noise_and_goals_renew():
-    np.random.seed(3)
     env = pointmaze.make_env("pointmaze-medium-navigate-v0", 1001)
-    env.reset(seed=3)
     cells = maze_cells(env.unwrapped.maze_map)
-    ep = pointmaze.rollout_episode(env, cells)
+    ep = pointmaze.rollout_episode(env, cells, np.random.SeedSequence([3, 0, 0]))
     assert len(ep["actions"]) == 1001 and ep["terminals"][-1] and not ep["terminals"][:-1].any()
     # oracle directions are unit vectors; actions are their noisy, clipped versions
     np.testing.assert_allclose(np.linalg.norm(ep["oracle_dir"], axis=1), 1.0, atol=1e-5)
@@ -43,6 +41,8 @@ def test_generate_writes_train_val_and_metadata(tiny_pointmaze):
     val = datasets.val_path_for(tiny_pointmaze)
     meta = json.loads(datasets.metadata_path(tiny_pointmaze).read_text())
     assert meta["seed"] == 0 and meta["params"]["noise_std"] == 0.5 and meta["source"] == "generated"
+    assert meta["generator_version"] == 2 and "SeedSequence([seed, s, i])" in meta["seeding"]
+    assert not (tiny_pointmaze.parent / f"{tiny_pointmaze.name.removesuffix('.npz')}.work").exists()
     assert meta["sha256"][tiny_pointmaze.name] == pio.sha256_file(tiny_pointmaze)
     assert meta["sha256"][val.name] == pio.sha256_file(val)
     train = datasets.load_dataset(tiny_pointmaze)

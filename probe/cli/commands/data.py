@@ -23,7 +23,9 @@ def configure(p) -> None:
     g.add_argument("--transitions", type=positive_int, default=None, help="train transitions (humanoid generator)")
     g.add_argument("--episode-steps", type=positive_int, default=None,
                    help="steps per episode (default: the generator's)")
-    g.add_argument("--workers", type=positive_int, default=None, help="worker processes (humanoid generator)")
+    g.add_argument("--workers", type=positive_int, default=None,
+                   help="worker processes; the bytes do not depend on it (pointmaze default: the CPU cores, "
+                        "humanoid default 1)")
     g.add_argument("--seed", type=seed, default=0, help="random seed")
     g.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
                    help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
