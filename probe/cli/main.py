@@ -92,10 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _command_modules():
-        p = sub.add_parser(module.NAME, help=module.HELP.replace("%", "%%"), description=module.HELP,
-                           formatter_class=HelpFormatter)
-        module.configure(p)
-        p.set_defaults(_run=module.run)
+        for command in (module, *getattr(module, "ALSO", ())):  # a module may define more than one command
+            p = sub.add_parser(command.NAME, help=command.HELP.replace("%", "%%"), description=command.HELP,
+                               formatter_class=HelpFormatter)
+            command.configure(p)
+            p.set_defaults(_run=command.run)
     return parser
 
 

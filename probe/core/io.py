@@ -30,7 +30,7 @@ _USER_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPE
 # The most bytes probe reads from one file of each kind (the one table of read caps): a bigger file is refused
 # before it is read, so that a runaway or hostile file cannot fill memory. It sits here, not beside the value caps
 # of probe.config.limits, because core is below config and every layer reads through these helpers.
-READ_CAPS = {"json": 64 << 20, "metrics": 1 << 30, "checkpoint": 16 << 30, "array": 32 << 30}
+READ_CAPS = {"json": 64 << 20, "metrics": 1 << 30, "checkpoint": 16 << 30, "array": 32 << 30, "recording": 4 << 30}
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 

@@ -3,7 +3,7 @@ and mp4 (the way ``probe neighbours`` shows its matches); :func:`probe.analysis.
 
 from __future__ import annotations
 
-from probe.cli.commands._common import add_data_options, add_run_options, capped, positive_float
+from probe.cli.commands._common import add_data_options, add_run_options, capped, port, positive_float
 
 NAME = "replay"
 HELP = "replay one segment (index:T) as a centred humanoid: .rrd, .viser/.html and .mp4"
@@ -38,3 +38,31 @@ def run(args) -> int:
         print(f"  {v['path']}")
     print("timings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["timings_s"].items()))
     return 0
+
+
+class View:
+    """``probe view FILE``: serve a recording (.rrd, .html, .viser) on 127.0.0.1 with
+    ``Access-Control-Allow-Origin: *`` and print the URL to open (:func:`viz.serve.serve_recording`)."""
+
+    NAME = "view"
+    HELP = ("serve a recording (.rrd with rerun's web viewer, viser's .html or .viser) on 127.0.0.1 and print "
+            "the URL to open; Ctrl-C stops")
+
+    @staticmethod
+    def configure(p) -> None:
+        """Options of view."""
+        p.add_argument("file", help="a .rrd, .html or .viser file probe wrote")
+        p.add_argument("--port", type=port, default=8000, help="port of the file server on 127.0.0.1")
+        p.add_argument("--viewer-port", type=port, default=9090,
+                       help="port of rerun's web viewer on 127.0.0.1 (for an .rrd)")
+
+    @staticmethod
+    def run(args) -> int:
+        """Serve until Ctrl-C."""
+        from viz.serve import serve_recording
+
+        serve_recording(args.file, port=args.port, viewer_port=args.viewer_port)
+        return 0
+
+
+ALSO = (View,)  # further commands this module defines (probe.cli.main registers them beside replay)

@@ -1,0 +1,186 @@
+"""``probe view FILE``: serve one recording probe wrote on 127.0.0.1, for a browser on this machine
+or through an SSH tunnel.
+
+The file is served with ``Access-Control-Allow-Origin: *`` (rerun's web viewer fetches it from
+another port). For an ``.rrd``, rerun-sdk's own web viewer is served too, from the ``rerun``
+binary (``rerun --serve-web``: its assets ship inside the binary, so nothing is fetched from the
+network), and the URL printed opens it on the file (``?url=``). An ``.html`` (viser's
+self-contained page) opens as it is; a ``.viser`` is served for viser's client (``?playbackPath=``).
+Everything binds 127.0.0.1 only. It serves until Ctrl-C (or ``seconds``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import http.server
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.parse
+from pathlib import Path
+
+from probe.core.errors import ProbeError
+from probe.core.io import READ_CAPS, check_regular, open_bounded
+
+HOST = "127.0.0.1"
+RRD_MAGIC = b"RRF2"  # the first bytes of every .rrd rerun-sdk 0.41 writes
+KINDS = {".rrd": "application/octet-stream", ".html": "text/html; charset=utf-8",
+         ".viser": "application/octet-stream"}
+
+
+def check_recording(path: str | Path) -> Path:
+    """``path`` as a servable recording: an existing regular ``.rrd`` (starting with rerun's magic
+    bytes), ``.html`` or ``.viser`` file; anything else is a ProbeError in one line."""
+    path = Path(path)
+    if not path.exists():
+        raise ProbeError(f"{path}: no such file")
+    if path.suffix not in KINDS:
+        raise ProbeError(f"{path}: not a recording probe writes (.rrd, .html or .viser)")
+    check_regular(path)
+    with open_bounded(path, READ_CAPS["recording"]) as f:
+        if path.suffix == ".rrd" and f.read(len(RRD_MAGIC)) != RRD_MAGIC:
+            raise ProbeError(f"{path}: not a rerun recording (no {RRD_MAGIC.decode()} header)")
+    return path
+
+
+class _OneFile(http.server.BaseHTTPRequestHandler):
+    """GET/HEAD of the one file at ``/<its name>`` (404 for any other path), with CORS for every origin."""
+
+    path_served: Path
+
+    def _send(self, body: bool) -> None:
+        name = urllib.parse.unquote(urllib.parse.urlsplit(self.path).path).lstrip("/")
+        if name != self.path_served.name:
+            self.send_error(404)
+            return
+        with open_bounded(self.path_served, READ_CAPS["recording"]) as f:
+            size = os.fstat(f.fileno()).st_size
+            self.send_response(200)
+            self.send_header("Content-Type", KINDS[self.path_served.suffix])
+            self.send_header("Content-Length", str(size))
+            self.send_header("Access-Control-Allow-Origin", "*")
+            self.end_headers()
+            if body:
+                shutil.copyfileobj(f, self.wfile, 1 << 20)
+
+    def do_GET(self):  # noqa: N802 (http.server's name)
+        """Send the file."""
+        self._send(True)
+
+    def do_HEAD(self):  # noqa: N802
+        """Send the file's headers."""
+        self._send(False)
+
+    def do_OPTIONS(self):  # noqa: N802
+        """Answer a CORS preflight."""
+        self.send_response(204)
+        self.send_header("Access-Control-Allow-Origin", "*")
+        self.send_header("Access-Control-Allow-Methods", "GET, HEAD, OPTIONS")
+        self.send_header("Access-Control-Allow-Headers", "*")
+        self.end_headers()
+
+    def log_message(self, *args):  # quiet: the command prints the URL, not every request
+        pass
+
+
+def file_server(path: str | Path, port: int = 0) -> http.server.ThreadingHTTPServer:
+    """An HTTP server on 127.0.0.1:``port`` (0: a free one) serving the recording ``path`` at
+    ``/<name>`` with ``Access-Control-Allow-Origin: *``; not started (call ``serve_forever``). A
+    taken port is a ProbeError."""
+    path = check_recording(path).resolve()
+    handler = type("OneFile", (_OneFile,), {"path_served": path})
+    try:
+        return http.server.ThreadingHTTPServer((HOST, port), handler)
+    except OSError as exc:
+        raise ProbeError(f"cannot serve on {HOST}:{port}: {exc.strerror}") from None
+
+
+def viewer_url(path: Path, port: int, viewer_port: int | None) -> str:
+    """The URL to open: rerun's web viewer on the served .rrd, else the served file itself."""
+    file_url = f"http://{HOST}:{port}/{urllib.parse.quote(path.name)}"
+    if path.suffix == ".rrd" and viewer_port:
+        return f"http://{HOST}:{viewer_port}/?url={urllib.parse.quote(file_url, safe='')}"
+    return file_url
+
+
+@contextlib.contextmanager
+def rerun_web_viewer(viewer_port: int, grpc_port: int):
+    """rerun's web viewer served by the ``rerun`` binary beside this Python on 127.0.0.1 (no browser opened)."""
+    exe = rerun_binary()
+    cmd = [exe, "--serve-web", "--bind", HOST, "--web-viewer-port", str(viewer_port), "--port", str(grpc_port)]
+    try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    except OSError as exc:
+        raise ProbeError(f"cannot start rerun's web viewer ({exe}): {exc.strerror}") from None
+    try:
+        time.sleep(1.0)
+        if proc.poll() is not None:
+            err = proc.stderr.read().decode(errors="replace").strip().splitlines()
+            raise ProbeError(f"rerun --serve-web exited {proc.returncode}: {err[-1] if err else ''}")
+        yield proc
+    finally:
+        stop(proc)
+
+
+def serve_recording(path: str | Path, port: int = 8000, viewer_port: int | None = 9090,
+                    seconds: float | None = None, log=print) -> dict:
+    """Serve the recording ``path`` on 127.0.0.1:``port`` (with CORS) and, for an .rrd with a
+    ``viewer_port``, rerun's web viewer on 127.0.0.1:``viewer_port``; ``log`` gets the URL to open
+    and the tunnel to use. Serves until Ctrl-C, or ``seconds``; returns ``{"url", "file_url"}``."""
+    path = check_recording(path)
+    server = file_server(path, port)
+    port = server.server_address[1]
+    viewer = viewer_port if path.suffix == ".rrd" else None
+    url, file_url = viewer_url(path, port, viewer), viewer_url(path, port, None)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        with rerun_web_viewer(viewer, free_port()) if viewer else contextlib.nullcontext():
+            ports = f"-L {port}:{HOST}:{port}" + (f" -L {viewer}:{HOST}:{viewer}" if viewer else "")
+            log(f"serving {path} on {file_url} (Access-Control-Allow-Origin: *)")
+            log(f"open {url}")
+            log(f"from another machine: ssh -N {ports} user@host, then open the same URL; Ctrl-C stops")
+            _wait(seconds)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)
+    return {"url": url, "file_url": file_url}
+
+
+def _wait(seconds: float | None) -> None:
+    end = None if seconds is None else time.monotonic() + seconds
+    while end is None or time.monotonic() < end:
+        time.sleep(0.2 if end is None else max(0.0, min(0.2, end - time.monotonic())))
+
+
+def rerun_binary() -> str:
+    """The ``rerun`` executable of the installed rerun-sdk (``rerun_cli/rerun``), started directly: the
+    console script beside Python runs it as a child, which would outlive a signal sent to the script."""
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / "rerun"
+    return str(exe if exe.exists() else Path(sys.executable).with_name("rerun"))
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 now."""
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        return int(s.getsockname()[1])
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """End a viewer process this module started: SIGTERM, then SIGKILL after 10 s."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
