@@ -124,7 +124,7 @@ def test_idm_reduction_sum_is_mean_times_window_entries():
     """idm_reduction="sum": the squared L2 norm per sample, averaged over the batch = mean × window·action_dim."""
     k, act = 5, 2
     cfg = dict(config.config_for("pointmaze"), k=k, phi_hidden=(8,), head_hidden=(8,), rep_dim=4)
-    assert cfg["idm_reduction"] == "mean"  # today's default
+    assert cfg["idm_reduction"] == "sum"  # the paper's squared norm, the default since 2026-12-18
     g = torch.Generator().manual_seed(0)
     batch = {"s": torch.randn(7, 2, generator=g), "g": torch.randn(7, 2, generator=g),
              "a": torch.randn(7, k * act, generator=g)}

@@ -20,10 +20,13 @@ SHARED = dict(
     layer_norm=True,  # OGBench's MLP: LayerNorm after each hidden activation
     interior=True,  # goal offset i ~ U{1..k} (paper App. A "Goal Sampling"); False: i = k ("surface")
     # Reduction of the IDM regression loss over the window × action entries of one sample:
-    # "mean" (today's default; F.mse_loss) or "sum" (the squared L2 norm ‖ξ(φ(s, g)) − a_k‖²
-    # per sample, averaged over the batch). The paper's Q3 ablation writes the squared norm,
-    # so it implies "sum"; "mean" makes the term window·action_dim times smaller under λ_aux.
-    idm_reduction="mean",
+    # "sum" (the default: the squared L2 norm ‖ξ(φ(s, g)) − a_k‖² per sample, averaged over the
+    # batch, as the paper's Q3 ablation writes it) or "mean" (F.mse_loss; the default before
+    # 2026-12-18, and what a saved config without the key means). Under (1 − λ)L_agent + λL_aux,
+    # "mean" makes the IDM term window·action_dim times smaller (50× on pointmaze, 525× on
+    # humanoidmaze); trained alone, the two differ by a constant factor that Adam's update
+    # divides out up to its ε (bench/RESULTS.md, "IDM reduction").
+    idm_reduction="sum",
 )
 # The paper's training budget per run (states), which every study verdict names its own against.
 PAPER_BUDGET = dict(steps=SHARED["steps"], batch_size=SHARED["batch_size"])
