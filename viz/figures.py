@@ -55,7 +55,7 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     rows, cols = len(probes), len(methods)
     # The layout in inches, so that a long caption or a short row of panels never squeezes the panels.
     width = max(3.2 * cols, 8.0)
-    wrapped = textwrap.fill(caption, width=int(17 * width)) if caption else ""
+    wrapped = "\n".join(textwrap.fill(part, width=int(17 * width)) for part in caption.split("\n")) if caption else ""
     caption_h = 0.13 * (wrapped.count("\n") + 1) + 0.05 if wrapped else 0.0
     title = textwrap.fill(suptitle, width=int(14 * width)) if suptitle else ""
     legend_h, title_h = 0.55, (0.1 + 0.2 * (title.count("\n") + 1) if title else 0.1)

@@ -31,12 +31,11 @@ from probe.data import datasets
 from probe.envs.maze import Maze
 
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
-EMBED_BATCH = 4096  # probe pairs per forward pass
 CONFIG_KEYS = ("k", "temperature", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
 SATURATED = 0.99  # a metric at or above this leaves no room to separate methods
 ABBREVIATIONS = ("ARI: k-means (4 clusters) on φ/‖φ‖ scored against the direction by adjusted Rand index, "
                  "study U1's primary metric (*); HDB ARI: HDBSCAN clusters in the UMAP plane, the same score; "
-                 "sil emb: silhouette of the directions in embedding space (cosine), the budget study's primary; "
+                 "sil emb: silhouette of the directions in embedding space (cosine); "
                  "umap: silhouette in the 2-D UMAP plane; chance: ARI and silhouette 0. "
                  "Not drawn, in metrics.json: kNN (leave-one-out 10-NN direction vote) and far (the same vote among "
                  f"starts at least one maze cell away), which saturate; (sat) >= {SATURATED}, at ceiling")
@@ -109,18 +108,24 @@ def dataset_steps(ref: datasets.DatasetRef) -> int:
 
 def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None = None,
                 run_seed: int | None = None, seed: int = 0, env: str = "pointmaze",
-                dataset: str | Path | None = None) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
-    """Trained methods (and the random encoder) to embed with, as ``{method: (model, cfg)}``;
-    the run directory of each trained one; warnings for missing runs and foreign datasets.
+                dataset: str | Path | None = None, encoders: list | None = None
+                ) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
+    """Trained methods (and the random encoder) to embed with, as ``{method: encoder}``
+    (:class:`probe.analysis.encoders.base.Encoder`, which unpacks as ``(encoder, cfg)``), then the
+    external ``encoders`` (``--encoder``, loaded by the caller); the run directory of each trained
+    one; warnings for missing runs and foreign datasets.
 
     Encoder runs (train-ablations) and agent runs (probe train, embedding with the agent's
-    subgoal representation φ) both load through :func:`probe.training.runs.load_method`. The random
-    encoder copies the architecture of the first encoder run (:func:`probe.analysis.embed.random_config`);
+    subgoal representation φ) both load through :func:`probe.training.runs.load_method`
+    (:class:`probe.analysis.encoders.run_dir.RunEncoder`). The random encoder copies the
+    architecture of the first encoder run (:func:`probe.analysis.embed.random_config`);
     ``env``/``dataset`` only word the training hints.
     """
     from probe.analysis.embed import random_config
+    from probe.analysis.encoders.random_init import RandomEncoder
+    from probe.analysis.encoders.run_dir import RunEncoder
     from probe.config import defaults as config
-    from probe.training.runs import find_runs, load_method, random_encoder
+    from probe.training.runs import find_runs
 
     root = Path(out) / ref.name
     runs = find_runs(Path(out), ref.name)
@@ -130,7 +135,7 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
                          f"`{train_command(','.join(TRAINED_METHODS), None, out, env, dataset)}`")
     methods = list(methods) if methods else default_methods(runs)
     chosen = select_runs(runs, [m for m in methods if m != "random"], run_seed)
-    models = {m: load_method(chosen[m]) for m in methods if m != "random" and m in chosen}
+    models = {m: RunEncoder(chosen[m], m) for m in methods if m != "random" and m in chosen}
     if not models:
         seed_note = f" with seed {run_seed}" if run_seed is not None else ""
         named = ", ".join(m for m in methods if m != "random") or "any trained method"
@@ -146,9 +151,12 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     if "random" in methods:
         family = datasets.env_family(ref.name)
         family_cfg = config.config_for(family) if family in config.FAMILIES else {}
-        models["random"] = random_encoder(random_config(family_cfg, ref_cfg), ref_cfg["obs_dim"],
-                                          ref_cfg["action_dim"], seed)
+        models["random"] = RandomEncoder(random_config(family_cfg, ref_cfg), ref_cfg["obs_dim"],
+                                         ref_cfg["action_dim"], seed)
     ordered = {m: models[m] for m in methods if m in models}
+    for enc in encoders or []:
+        enc.check_width(ref_cfg["obs_dim"], ref.name)
+        ordered[enc.name] = enc
     return ordered, chosen, warnings
 
 
@@ -186,21 +194,22 @@ def build_probe_sets(ref: datasets.DatasetRef, k: int, per_direction: int, seed:
 
 def study(ref: datasets.DatasetRef, models: dict[str, tuple], which: list[str], per_direction: int, seed: int,
           k: int, device: str = "cpu", progress: bool = False) -> dict:
-    """Probe sets, embeddings, UMAPs and metrics for loaded ``models`` ({method: (model, cfg)}).
+    """Probe sets, embeddings, UMAPs and metrics for loaded ``models`` ({method: encoder}, :func:`load_models`).
 
     Returns ``{"probes": {name: ProbeSet}, "panels": {(probe, method): {...}}, "maze": Maze}``;
     each panel has ``emb``, ``xy`` (UMAP), ``labels``, ``segment``, ``start_xy``, ``metrics``.
     """
     from tqdm import tqdm
 
-    from probe.analysis.embed import embed_pairs
+    from probe.analysis.encoders.inputs import umap_pairs
 
     sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    pairs = umap_pairs(sets)
     panels = {}
     jobs = [(p, m) for p in which for m in models]
     for probe_name, method in tqdm(jobs, desc="umap", unit="panel", disable=not progress):
         probe = sets[probe_name]
-        emb = embed_pairs(models[method][0], probe.s, probe.g, EMBED_BATCH, device=device)
+        emb = models[method].embed_pairs(pairs[probe_name], device)
         xy = probe_metrics.fit_umap(emb, seed)
         metrics = probe_metrics.cluster_metrics(emb, probe.labels, probe.start_xy, maze.unit, xy,
                                                 cells=maze.cell_id(probe.start_xy), seed=seed)
@@ -213,6 +222,21 @@ def probe_warnings(result: dict) -> list[str]:
     """The probe sets' own warnings (short directions), prefixed by the probe's name."""
     return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
 
+# what the printed numbers measure, so that a reader does not take the picture for the metric
+READING = ("What the numbers measure: ARI and sil emb score φ itself against the four directions, before any UMAP; "
+           "the picture is one 2-D UMAP projection of φ (its own score: umap), so a tidy picture need not mean a high "
+           "ARI, nor a mixed one a low ARI")
+
+
+def seeds_note(run_seeds: int, umap_seeds: int) -> str:
+    """How many seeds the printed numbers stand for: ``1 training seed, 1 UMAP seed: no spread`` for one of each,
+    else ``mean ± sd over N training seed(s) x M UMAP seed(s)``."""
+    if run_seeds == 1 and umap_seeds == 1:
+        return "1 training seed, 1 UMAP seed: no spread"
+    runs, umaps = (f"{n} {what} seed{'s' if n != 1 else ''}" for n, what in ((run_seeds, "training"),
+                                                                              (umap_seeds, "UMAP")))
+    return f"mean ± sd over {runs} x {umaps}"
+
 
 COLUMNS_LEGEND = ("knn_accuracy: leave-one-out 10-NN direction vote in φ (cosine); far_agreement: the same vote "
                   "among starts at least one maze cell away; silhouette_embedding / silhouette_umap: silhouette "
@@ -222,7 +246,8 @@ COLUMNS_LEGEND = ("knn_accuracy: leave-one-out 10-NN direction vote in φ (cosin
                   "share of the 15 nearest in the plane with the same direction; trustworthiness: of the plane "
                   "against φ; far_map: mean average precision of the same direction among far starts; "
                   "position_r2: ridge R² of the start (x, y) from φ on held-out cells (high: φ encodes position); "
-                  "chance: 0.25 for the votes, 0 for ARI and silhouette; the rules in metrics.json")
+                  "chance: 0.25 for the votes, 0 for ARI and silhouette; the rules in metrics.json. "
+                  + READING)
 
 
 def seed_span(first: int, count: int) -> str:
@@ -251,11 +276,13 @@ def report(ref: datasets.DatasetRef, out: str | Path, models: dict[str, tuple], 
         "methods": {},
         "warnings": warnings,
     }
-    for method, (_model, cfg) in models.items():
+    for method, (enc, cfg) in models.items():
         record["methods"][method] = {
             "run_dir": str(chosen[method]) if method in chosen else None, "step": cfg.get("step"),
             "config": {key: cfg.get(key) for key in CONFIG_KEYS},
             "probes": {name: result["panels"][(name, method)]["metrics"] for name in result["probes"]}}
+        if enc.external:
+            record["methods"][method]["encoder"] = dict(enc.provenance, out_dim=enc.out_dim)
     record["saturated"] = {"threshold": SATURATED, "metrics": saturated_metrics(result["panels"])}
     return record
 
@@ -273,9 +300,11 @@ def saturated_metrics(panels: dict) -> dict[str, list[str]]:
 
 def figure_title(ref: datasets.DatasetRef, models: dict[str, tuple], k: int, steps_in_data: int) -> str:
     """The PNG's title: dataset (source, size), k, and each trained method's batch size and steps."""
-    trained = {m: cfg for m, (_x, cfg) in models.items() if m != "random"}
+    trained = {m: cfg for m, (enc, cfg) in models.items() if m != "random" and not enc.external}
     batches = sorted({cfg.get("batch_size") for cfg in trained.values()} - {None})
     per = ", ".join(f"{m} {cfg.get('step')}" for m, cfg in trained.items())
+    external = [f"{m} ({enc.provenance['kind']})" for m, (enc, _c) in models.items() if enc.external]
+    per += f" · encoders: {', '.join(external)}" if external else ""
     return (f"{ref.name} ({ref.source}, {steps_in_data:,} steps) · k={k} · batch "
             f"{'/'.join(str(b) for b in batches) or '-'} · training steps: {per}")
 
@@ -293,12 +322,12 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
     saturated = saturated_metrics(result["panels"])
     sat_note = "; ".join(f"{p}: {', '.join(v)} saturated for every method, random included"
                          for p, v in saturated.items() if v)
-    caption = ABBREVIATIONS + (f". {sat_note}" if sat_note else "")
+    caption = READING + ".\n" + ABBREVIATIONS + (f". {sat_note}" if sat_note else "")
     if result.get("cells"):
         run_seeds = sorted({s for by_seed in result["cells"].values() for s in by_seed})
         u_seeds = sorted({u for by_seed in result["cells"].values() for c in by_seed.values() for u in c})
         caption += (f". Drawn: each method's lowest training seed, UMAP seed {u_seeds[0]}; metrics.json holds every "
-                    f"cell and mean ± sd over {len(run_seeds)} training x {len(u_seeds)} UMAP seeds")
+                    f"cell and {seeds_note(len(run_seeds), len(u_seeds))}")
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
                 suptitle=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY, saturated=SATURATED)
     write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
@@ -313,10 +342,11 @@ def found_seeds(runs: dict[str, list[Path]], methods: list[str] | None) -> list[
 
 
 def load_seeded_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None,
-                       run_seeds: list[int] | None, env: str = "pointmaze", dataset: str | Path | None = None
-                       ) -> tuple[dict[int, tuple[dict, dict]], list[str]]:
+                       run_seeds: list[int] | None, env: str = "pointmaze", dataset: str | Path | None = None,
+                       encoders: list | None = None) -> tuple[dict[int, tuple[dict, dict]], list[str]]:
     """:func:`load_models` for every training seed: ``{seed: (models, chosen)}`` and the warnings
-    (once each). ``run_seeds`` None: every seed found; the random encoder of seed S is seeded by S."""
+    (once each). ``run_seeds`` None: every seed found; the random encoder of seed S is seeded by S;
+    the external ``encoders`` are the same in every seed."""
     from probe.training.runs import find_runs
 
     runs = find_runs(Path(out), ref.name)
@@ -324,7 +354,7 @@ def load_seeded_models(ref: datasets.DatasetRef, out: str | Path, methods: list[
     seeds = list(run_seeds) if run_seeds else found_seeds(runs, methods) or [0]
     per_seed, warnings = {}, []
     for s in seeds:
-        models, chosen, warn = load_models(ref, out, methods, s, s, env, dataset)
+        models, chosen, warn = load_models(ref, out, methods, s, s, env, dataset, encoders)
         per_seed[s] = (models, chosen)
         warnings += [w for w in warn if w not in warnings]
     return per_seed, warnings
@@ -352,17 +382,17 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
     """
     from tqdm import tqdm
 
-    from probe.analysis.embed import embed_pairs
+    from probe.analysis.encoders.inputs import umap_pairs
 
     sets, maze = build_probe_sets(ref, k, per_direction, seed, which)
+    pairs = umap_pairs(sets)
     u_seeds = list(range(seed, seed + umap_seeds))
     cells: dict = {}
     panels: dict = {}
     jobs = [(s, p, m) for s, (models, _c) in per_seed.items() for p in which for m in models]
     for run_seed, probe_name, method in tqdm(jobs, desc="umap", unit="embedding", disable=not progress):
         probe = sets[probe_name]
-        model = per_seed[run_seed][0][method][0]
-        emb = embed_pairs(model, probe.s, probe.g, EMBED_BATCH, device=device)
+        emb = per_seed[run_seed][0][method].embed_pairs(pairs[probe_name], device)
         fixed = probe_metrics.embedding_metrics(emb, probe.labels, probe.start_xy, maze.unit,
                                                 cells=maze.cell_id(probe.start_xy))
         by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
@@ -432,13 +462,16 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
              methods: list[str] | None = None, probe: str = "both", per_direction: int = 500, seed: int = 0,
              run_seed: int | None = None, k: int | None = None, dest: str | Path | None = None,
              device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None,
-             run_seeds: list[int] | None = None, umap_seeds: int = 1, reference: str | None = None) -> dict:
+             run_seeds: list[int] | None = None, umap_seeds: int = 1, reference: str | None = None,
+             encoders: list[str] | None = None) -> dict:
     """Build probes, embed, fit UMAPs, compute metrics; write umap.png, umap.rrd, metrics.json.
 
     ``methods`` None: the four trained methods, any other found (an arm such as
     ``carl-b1024``), and random; ``run_seeds`` (or the single ``run_seed``) None: every training
     seed found; ``umap_seeds``: UMAP/k-means seeds per embedding (``seed`` onwards); ``reference``:
-    the method the paired differences start from (default carl); ``k`` None: the runs' k.
+    the method the paired differences start from (default carl); ``k`` None: the runs' k;
+    ``encoders``: ``--encoder NAME=PATH`` specs (:func:`probe.analysis.encoders.load.load_encoders`), methods
+    like the others in the figure, the recording, metrics.json and the paired intervals.
     ``log`` receives each warning as it arises. Returns ``{"metrics": <metrics.json record>,
     "paths": {"png", "rrd", "metrics"}, "rows": <one row per method and probe, the displayed
     cell>, "summary_rows": <mean ± sd rows>, "result": <the study>}``.
@@ -456,8 +489,9 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
         raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
                          f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
     log(f"dataset {ref.name} ({ref.source}): {dataset_steps(ref)} steps from {ref.train_path}")
+    externals = external_encoders(ref, out, methods, encoders, device)
     per_seed, warnings = load_seeded_models(ref, out, methods, [run_seed] if run_seed is not None else run_seeds,
-                                            env, dataset)
+                                            env, dataset, externals)
     for w in warnings:
         log(f"warning: {w}")
     method_order = list(dict.fromkeys(m for models, _c in per_seed.values() for m in models))
@@ -485,7 +519,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
                        "reference": reference, **seed_rules()}
     for m, entry in record["methods"].items():
         entry["runs"] = {str(s): {"run_dir": str(per_seed[s][1][m]) if m in per_seed[s][1] else None,
-                                  "step": per_seed[s][0][m][1].get("step")}
+                                  "step": per_seed[s][0][m].config.get("step")}
                          for s in sorted(per_seed) if m in per_seed[s][0]}
         entry["cells"] = {p: {str(s): {str(u): v for u, v in by_u.items()}
                               for s, by_u in result["cells"][(p, m)].items()} for p in result["probes"]}
@@ -495,6 +529,21 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
             "rows": table_rows(models, result),
             "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
+
+
+def external_encoders(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None,
+                      specs: list[str] | None, device: str = "cpu") -> list:
+    """The ``--encoder`` encoders (:func:`probe.analysis.encoders.load.load_encoders`), their names checked against
+    every method name (known, found under ``out``, or listed), before anything is embedded or written."""
+    if not specs:
+        return []
+    from models import METHODS
+    from probe.analysis.encoders.load import load_encoders
+    from probe.config import defaults as config
+    from probe.training.runs import find_runs
+
+    taken = list(METHODS) + list(config.AGENTS) + list(find_runs(Path(out), ref.name)) + list(methods or [])
+    return load_encoders(specs, taken, device)
 
 
 def seed_rules() -> dict:
