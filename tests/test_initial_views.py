@@ -209,3 +209,27 @@ def test_negative_zero_prints_as_zero(value, text):
     assert fixed(value) == text
     assert metric_text("hdbscan_ari", value) == f"HDB ARI {text}"
     assert "-0.00" not in panel_title("carl", "dataset", dict(kmeans_ari=value, hdbscan_ari=value))
+
+
+def test_umap_footer_names_one_primary_and_what_the_numbers_measure():
+    """One seed of each reads "no spread" (not "mean ± sd over 1 ... seeds"); several keep mean ± sd;
+    the abbreviations name one primary metric; the line on what the numbers measure is in the figure's
+    caption and in the printed legend."""
+    from probe.analysis.umap.study import ABBREVIATIONS, COLUMNS_LEGEND, READING, seeds_note
+
+    assert seeds_note(1, 1) == "1 training seed, 1 UMAP seed: no spread"
+    assert seeds_note(3, 5) == "mean ± sd over 3 training seeds x 5 UMAP seeds"
+    assert seeds_note(1, 5) == "mean ± sd over 1 training seed x 5 UMAP seeds"
+    assert ABBREVIATIONS.count("primary") == 1 and "U1's primary" in ABBREVIATIONS
+    assert READING in COLUMNS_LEGEND and "before any UMAP" in READING
+
+
+def test_screenshot_tool_brings_a_named_view_forward():
+    """viz.rerun_shot.select_tab makes the tab holding the named view the active tab of its Tabs container."""
+    from viz.rerun_shot import select_tab
+
+    bp = {"/container/t": {"ContainerBlueprint": {"container_kind": "Tabs", "active_tab": "container/o",
+                                                  "contents": ["container/o", "view/g"]}},
+          "/view/g": {"ViewBlueprint": {"display_name": "carl: grid, all 30 neighbours"}}}
+    assert select_tab(bp, "carl: grid") and bp["/container/t"]["ContainerBlueprint"]["active_tab"] == "view/g"
+    assert not select_tab(bp, "random: grid")
