@@ -81,6 +81,7 @@ class Inputs:
     traj_starts: np.ndarray
     base: dict  # share of all segments carrying each label
     timings: dict = field(default_factory=dict)
+    encoders: list = field(default_factory=list)  # the external encoders (--encoder), loaded and checked
 
     @property
     def n_steps(self) -> int:
@@ -102,10 +103,11 @@ def _reference_row(kind: str, t_ref: int | None, index, seg) -> tuple[int, list[
 def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: list[str], top: int,
                  bin_option: int | str, references: int | None, seed: int, out: str | Path,
                  runs: dict[str, str | Path] | None, full_windows_only: bool, dest: str | Path | None,
-                 log: Callable[[str], None]) -> Inputs:
+                 log: Callable[[str], None], encoders: list[str] | None = None, device: str = "cpu") -> Inputs:
     """Check every input of :func:`find_neighbours` that can be refused, before anything is
     written: the options (:func:`check_options`), the dataset (humanoid qpos), the trained runs
-    (:func:`probe.analysis.neighbours.search.method_runs`) and the reference (a labelled
+    (:func:`probe.analysis.neighbours.search.method_runs`), the external ``encoders`` (``--encoder``
+    specs: names, files, input widths; :func:`external_encoders`) and the reference (a labelled
     segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
     the reference."""
     from probe.analysis.neighbours import labels as labelling
@@ -123,6 +125,7 @@ def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: 
     n_steps = len(data["observations"])
     log(f"dataset {ref.name} ({ref.source}): {n_steps} steps from {ref.train_path}")
     found = searching.method_runs(methods, out, ref, sha, seed, runs)
+    externals = external_encoders(encoders, methods, out, ref, data, device)
     trained = [m for m in methods if m in found]
     k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
     index = SegmentIndex(data, k, 1)  # segment starts and goals do not depend on the action stride
@@ -142,7 +145,24 @@ def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: 
                   sha=sha, family_cfg=family_cfg, dataset_line=f"{ref.name} ({ref.source}), {n_steps} steps, "
                   f"{ref.train_path}", runs=found, k=k, index=index, seg=seg, ref_row=ref_row, t_ref=t_ref, loc=loc,
                   target_labels=target_labels, bin_size=bin_size, bins=searching.n_bins(len(index), bin_size),
-                  traj_starts=datasets.dataset_bounds(data)[0], base=seg.base_rates(), timings=timings)
+                  traj_starts=datasets.dataset_bounds(data)[0], base=seg.base_rates(), timings=timings,
+                  encoders=externals)
+
+
+def external_encoders(specs: list[str] | None, methods: list[str], out: Path, ref, data: dict,
+                      device: str = "cpu") -> list:
+    """The ``--encoder`` encoders (:func:`probe.analysis.encoders.load.load_encoders`): names other than every
+    method's (known, listed, or a run under ``out``), input width the dataset's observations'."""
+    if not specs:
+        return []
+    from probe.analysis.encoders.load import load_encoders
+    from probe.training.runs import find_runs
+
+    taken = list(searching.known_methods()) + list(methods) + list(find_runs(out, ref.name))
+    encoders = load_encoders(specs, taken, device)
+    for enc in encoders:
+        enc.check_width(int(data["observations"].shape[1]), ref.name)
+    return encoders
 
 
 def _search_notes(inp: Inputs, ks: dict[str, int], log: Callable[[str], None]) -> list[str]:
@@ -164,13 +184,14 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                     out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
                     full_windows_only: bool = False, fps: float | None = None,
                     log: Callable[[str], None] | None = None, dest: str | Path | None = None,
-                    runs: dict[str, str | Path] | None = None) -> dict:
+                    runs: dict[str, str | Path] | None = None, encoders: list[str] | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
     ``bin_option`` an integer or ``auto`` (the default,
     :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
-    (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``.
+    (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``;
+    ``encoders``: ``--encoder NAME=PATH`` specs, searched like the methods (at the labels' k).
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
     with leaked neighbours excluded (:data:`probe.analysis.neighbours.search.LEAK_RULE`), 95 %
@@ -188,15 +209,17 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     differences>, "summary": <markdown>, "written": <output name -> facts with path>, "json":
     <path of neighbours.json>, "groups": <the replay groups>, "env_name": <the env replaying them>}``.
     """
+    from probe.analysis.encoders.inputs import segments_for
     from probe.analysis.neighbours.replay import humanoid_env_for, neighbour_groups
 
     log = log or (lambda _line: None)
     t_start = time.perf_counter()
     inp = check_inputs(reference, env, dataset, list(methods), top, bin_option, references, seed, out, runs,
-                       full_windows_only, dest, log)
+                       full_windows_only, dest, log, encoders, device)
     timings = inp.timings
-    per_method, emb_t = searching.method_embeddings(inp.methods, inp.out, inp.ref, inp.data, inp.sha, inp.family_cfg,
-                                                    seed, progress, device, inp.runs)
+    encs = searching.method_encoders(inp.methods, inp.out, inp.ref, inp.data, inp.family_cfg, seed, inp.runs,
+                                     inp.encoders)
+    per_method, emb_t = searching.embed_all(encs, segments_for(inp.data, inp.index, inp.sha), progress, device)
     timings.update(emb_t)
     ks = {m: v[1]["k"] for m, v in per_method.items()}
     bin_notes = _search_notes(inp, ks, log)

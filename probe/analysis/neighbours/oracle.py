@@ -15,8 +15,11 @@ Each feature is then z-scored over all segments, so no unit dominates the cosine
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
+from probe.analysis.encoders.base import Encoder
 from probe.analysis.neighbours.labels import wrap_angle
 from probe.data import behaviours
 
@@ -62,3 +65,28 @@ def oracle_embeddings(data: dict, index) -> np.ndarray:
     :class:`probe.data.segments.SegmentIndex` (window t .. min(t + k, trajectory end))."""
     starts = index.starts
     return zscore(window_features(data["qpos"], starts, index.goal_indices(starts, index.k))).astype(np.float32)
+
+
+class OracleEncoder(Encoder):
+    """The oracle as an encoder: it sees the whole window in qpos, so it embeds segments only."""
+
+    kind = "oracle"
+
+    def __init__(self):
+        super().__init__("oracle", None, FEATURES, {"kind": "oracle", "path": None, "sha256": None}, {"step": 0})
+
+    def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
+        """Never: the oracle is a function of a segment's window, not of (s, g)."""
+        raise NotImplementedError("the oracle embeds segments (their qpos windows) only")
+
+    def embed_segments(self, segments, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, object]:
+        """:func:`oracle_embeddings` of every segment at the inputs' k."""
+        from probe.data.segments import SegmentIndex
+
+        t0 = time.perf_counter()
+        k = segments.index.k
+        index = SegmentIndex(segments.data, k, 1)
+        seconds = round(time.perf_counter() - t0, 3)
+        return (oracle_embeddings(segments.data, index),
+                dict(method="oracle", k=int(k), step=0, cached=False, seconds=seconds, features=FEATURES,
+                     rule=__doc__.split("\n\n")[1].replace("\n", " ")), index)

@@ -185,50 +185,72 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
     return found
 
 
-def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, family_cfg: dict, seed: int,
-                      progress: bool = True, device: str = "cpu", runs: dict | None = None) -> tuple[dict, dict]:
-    """``{method: (embeddings, info, SegmentIndex)}`` in ``methods`` order, and seconds per method.
+def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: dict, seed: int,
+                    runs: dict[str, tuple[Path, dict]], encoders: list | None = None) -> list:
+    """The encoders of ``methods`` (:mod:`probe.analysis.encoders`), in order, then the external ``encoders``.
 
-    Trained methods use their run (its own k, cached; ``runs`` from :func:`method_runs`, the
-    ``seed<S>`` runs under ``out`` when None); random is φ at its seeded initialisation with
-    the first trained run's architecture and k (:func:`probe.analysis.embed.random_config`; the
-    family's defaults when no method is trained), without (x, y) when that run was trained
-    with ``drop_xy`` (cached apart, in ``random-drop-xy``); ``oracle`` is
-    :func:`probe.analysis.neighbours.oracle.oracle_embeddings` over the same k.
+    Trained methods are their runs (``runs`` from :func:`method_runs`: their own k, cached); random is φ
+    at its seeded initialisation with the first trained run's architecture
+    (:func:`probe.analysis.embed.random_config`; the family's defaults when no method is trained),
+    without (x, y) when that run was trained with ``drop_xy`` (cached apart, in ``random-drop-xy``);
+    ``oracle`` is :class:`probe.analysis.neighbours.oracle.OracleEncoder`.
     """
     from models import input_mask
     from probe.analysis import embed
-    from probe.analysis.neighbours import oracle
+    from probe.analysis.encoders.random_init import RandomEncoder
+    from probe.analysis.encoders.run_dir import RunEncoder
+    from probe.analysis.neighbours.oracle import OracleEncoder
+
+    trained = [m for m in methods if m in runs]
+    first_cfg = runs[trained[0]][1] if trained else None
+    out_list = []
+    for m in methods:
+        if m in runs:
+            out_list.append(RunEncoder(runs[m][0], m))
+        elif m == "random":
+            cfg = embed.random_config(family_cfg, first_cfg)
+            masked = bool(first_cfg) and input_mask.wanted(first_cfg)
+            if masked:
+                cfg["drop_xy"] = True
+            cache = out / ref.name / ("random-drop-xy" if masked else "random") / f"seed{seed}"
+            enc = RandomEncoder(cfg, int(data["observations"].shape[1]), int(data["actions"].shape[1]), seed, cache)
+            enc.drop_xy = masked
+            out_list.append(enc)
+        elif m == "oracle":
+            out_list.append(OracleEncoder())
+    return out_list + list(encoders or [])
+
+
+def embed_all(encoders: list, segments, progress: bool = True, device: str = "cpu") -> tuple[dict, dict]:
+    """``{name: (embeddings, info, SegmentIndex)}`` of every encoder over ``segments``
+    (:class:`probe.analysis.encoders.inputs.Segments`; a run embeds at its own k), in the encoders' order, and
+    seconds per encoder. The external encoders embed first, so that one refused leaves no cache written."""
+    result, timings = {}, {}
+    for enc in sorted(encoders, key=lambda e: not e.external):
+        t0 = time.perf_counter()
+        result[enc.name] = enc.embed_segments(segments, progress=progress, device=device)
+        info = result[enc.name][1]
+        if getattr(enc, "drop_xy", None) is not None:
+            info["drop_xy"] = enc.drop_xy
+        timings[f"embed_{enc.name}_s"] = info["seconds"] if enc.kind != "oracle" else round(
+            time.perf_counter() - t0, 3)
+    return {e.name: result[e.name] for e in encoders}, {f"embed_{e.name}_s": timings[f"embed_{e.name}_s"]
+                                                          for e in encoders}
+
+
+def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, family_cfg: dict, seed: int,
+                      progress: bool = True, device: str = "cpu", runs: dict | None = None) -> tuple[dict, dict]:
+    """``{method: (embeddings, info, SegmentIndex)}`` in ``methods`` order, and seconds per method (for
+    notebooks): :func:`method_encoders` (``runs`` from :func:`method_runs`, the ``seed<S>`` runs under ``out``
+    when None), embedded by :func:`embed_all` at the first trained run's k (the family's without one)."""
+    from probe.analysis.encoders.inputs import segments_for
     from probe.data.segments import SegmentIndex
 
     runs = method_runs(methods, out, ref, sha, seed) if runs is None else runs
-    result, timings = {}, {}
     trained = [m for m in methods if m in runs]
-    for m in trained:
-        result[m] = embed.run_embeddings(runs[m][0], data, sha, progress=progress, device=device)
-        timings[f"embed_{m}_s"] = result[m][1]["seconds"]
-    first_cfg = runs[trained[0]][1] if trained else None
-    k = result[trained[0]][1]["k"] if trained else family_cfg["k"]
-    if "random" in methods:
-        cfg = embed.random_config(family_cfg, first_cfg)
-        masked = bool(first_cfg) and input_mask.wanted(first_cfg)
-        if masked:
-            cfg["drop_xy"] = True
-        cache = out / ref.name / ("random-drop-xy" if masked else "random") / f"seed{seed}"
-        result["random"] = embed.random_embeddings(cache, cfg, data, k, sha, seed=seed, progress=progress,
-                                                   device=device)
-        result["random"][1]["drop_xy"] = masked
-        timings["embed_random_s"] = result["random"][1]["seconds"]
-    if "oracle" in methods:
-        t0 = time.perf_counter()
-        index = SegmentIndex(data, k, 1)
-        seconds = round(time.perf_counter() - t0, 3)
-        result["oracle"] = (oracle.oracle_embeddings(data, index),
-                            dict(method="oracle", k=int(k), step=0, cached=False, seconds=seconds,
-                                 features=oracle.FEATURES, rule=oracle.__doc__.split("\n\n")[1].replace("\n", " ")),
-                            index)
-        timings["embed_oracle_s"] = round(time.perf_counter() - t0, 3)
-    return {m: result[m] for m in methods}, timings
+    k = int(runs[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
+    encoders = method_encoders(methods, Path(out), ref, data, family_cfg, seed, runs)
+    return embed_all(encoders, segments_for(data, SegmentIndex(data, k, 1), sha), progress, device)
 
 
 def resolve_bin(bin_option: int | str, n_segments: int, top: int, k: int) -> int:

@@ -1,0 +1,183 @@
+"""The inputs an analysis embeds, and the inputs files ``probe inputs`` writes for the embeddings route.
+
+:class:`Pairs` is one part of an analysis' inputs (one probe set of ``probe umap``) and
+:class:`Segments` every segment (s_t, s_{t+k}) of a dataset (``probe neighbours``); each knows the
+sha256 of the inputs file that holds the same rows (:meth:`digest`), which an embeddings file
+must name (:mod:`probe.analysis.encoders.embeddings_file`).
+
+An inputs file is an npz of stored (uncompressed) members with fixed zip timestamps, written in
+row chunks (:func:`write_inputs`), so that the same inputs always give the same bytes and so the
+same sha256: the analysis recomputes it by writing the file again into a temporary directory.
+Members: ``s`` and ``g`` (float32 [N, obs_dim]) and per-row facts (``probe umap``: ``probe``,
+``label``, ``segment``, ``start_xy``; ``probe neighbours``: ``segment``, ``dataset_index``), plus
+name lists (``probe_names``, ``label_names``).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from probe.core import io as pio
+
+CHUNK_ROWS = 1 << 16  # rows gathered and written at a time (a 2M-step humanoid file never sits in memory twice)
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # every member's timestamp: the bytes depend on the inputs only
+
+
+@dataclass
+class Pairs:
+    """Rows ``offset .. offset + len(s)`` of an analysis' inputs (``total`` rows in all), and the sha256 of their
+    inputs file on demand (``digest``)."""
+
+    s: np.ndarray
+    g: np.ndarray
+    offset: int
+    total: int
+    digest: Callable[[], str]
+
+    def __len__(self) -> int:
+        return len(self.s)
+
+
+@dataclass
+class Segments:
+    """Every segment of ``index`` over ``data`` (its ``observations``), the dataset's sha256 (the caches' key) and
+    the sha256 of the inputs file of the same rows on demand (``digest``)."""
+
+    data: dict
+    index: object  # probe.data.segments.SegmentIndex
+    dataset_sha256: str
+    digest: Callable[[], str]
+    goals: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.goals = np.asarray(self.index.goal_indices(self.index.starts, self.index.k), np.int64)
+
+    @property
+    def observations(self) -> np.ndarray:
+        """The dataset's observations (steps, obs_dim)."""
+        return self.data["observations"]
+
+    def __len__(self) -> int:
+        return len(self.index.starts)
+
+
+def once(compute: Callable[[], str]) -> Callable[[], str]:
+    """``compute`` called at most once (a digest is costly: it writes the inputs file again)."""
+    memo: list[str] = []
+
+    def digest() -> str:
+        if not memo:
+            memo.append(compute())
+        return memo[0]
+
+    return digest
+
+
+def _header(shape: tuple[int, ...], dtype) -> bytes:
+    """The .npy header of an array of ``shape`` and ``dtype`` (format 1.0, C order)."""
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                                               "fortran_order": False, "shape": tuple(shape)})
+    return buf.getvalue()
+
+
+def _write_npz(path: Path, members: dict[str, tuple[tuple[int, ...], np.dtype, Callable]]) -> None:
+    """Stored npz members ``{name: (shape, dtype, chunks)}``, ``chunks()`` yielding the rows in order."""
+    with open(path, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
+        for name, (shape, dtype, chunks) in members.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_TIME)
+            info.compress_type = zipfile.ZIP_STORED
+            info.external_attr = 0o644 << 16
+            with z.open(info, "w", force_zip64=True) as m:
+                m.write(_header(shape, dtype))
+                for chunk in chunks():
+                    m.write(np.ascontiguousarray(chunk, dtype=dtype).tobytes())
+
+
+def whole(array) -> tuple[tuple[int, ...], np.dtype, Callable]:
+    """A member of :func:`write_inputs` held in memory (small: labels, indices, names)."""
+    array = np.asarray(array)
+    return array.shape, array.dtype, lambda: iter([array])
+
+
+def gathered(source: np.ndarray, rows: np.ndarray) -> tuple[tuple[int, ...], np.dtype, Callable]:
+    """A member ``source[rows]`` as float32, gathered :data:`CHUNK_ROWS` rows at a time."""
+    shape = (len(rows),) + tuple(source.shape[1:])
+
+    def chunks():
+        for a in range(0, len(rows), CHUNK_ROWS):
+            yield np.asarray(source[rows[a:a + CHUNK_ROWS]], np.float32)
+
+    return shape, np.dtype(np.float32), chunks
+
+
+def write_inputs(path: str | Path, members: dict) -> str:
+    """Write an inputs file atomically (:func:`probe.core.io.atomic_path`); returns its sha256."""
+    path = Path(path)
+    with pio.atomic_path(path) as tmp:
+        _write_npz(Path(tmp), members)
+        sha = pio.sha256_file(tmp)
+    return sha
+
+
+def members_sha256(members: dict) -> str:
+    """The sha256 the inputs file of ``members`` has, written into a temporary directory and removed."""
+    with tempfile.TemporaryDirectory(prefix="probe-inputs-") as d:
+        tmp = Path(d) / "inputs.npz"
+        _write_npz(tmp, members)
+        return pio.sha256_file(tmp)
+
+
+def umap_members(sets: dict) -> dict:
+    """The inputs file of ``probe umap``'s probe sets (``{name: ProbeSet}``, in the order they are embedded)."""
+    from probe.analysis.umap.probe_sets import DIRECTIONS
+
+    parts = list(sets.values())
+    obs_dim = parts[0].s.shape[1] if parts else 0
+
+    def cat(key: str, dtype, width: int | None = None) -> np.ndarray:
+        empty = np.zeros((0, width) if width is not None else (0,), dtype)
+        return np.concatenate([np.asarray(getattr(p, key), dtype) for p in parts]) if parts else empty
+
+    s, g = cat("s", np.float32, obs_dim), cat("g", np.float32, obs_dim)
+    probe = np.concatenate([np.full(len(p), i, np.int64) for i, p in enumerate(parts)]) if parts else np.zeros(0)
+    return {"s": whole(s), "g": whole(g), "probe": whole(probe.astype(np.int64)),
+            "probe_names": whole(np.array(list(sets), dtype="U16")),
+            "label": whole(cat("labels", np.int64)), "label_names": whole(np.array(DIRECTIONS, dtype="U8")),
+            "segment": whole(cat("start_index", np.int64)),
+            "start_xy": whole(s[:, :2].astype(np.float32))}
+
+
+def umap_pairs(sets: dict) -> dict[str, Pairs]:
+    """``{probe: Pairs}`` of the probe sets, with the digest of their inputs file (:func:`umap_members`)."""
+    digest = once(lambda: members_sha256(umap_members(sets)))
+    total = sum(len(p) for p in sets.values())
+    out, offset = {}, 0
+    for name, p in sets.items():
+        out[name] = Pairs(p.s, p.g, offset, total, digest)
+        offset += len(p)
+    return out
+
+
+def segment_members(data: dict, index) -> dict:
+    """The inputs file of ``probe neighbours``: every segment's (s_t, s_{t+k}), its row and dataset index."""
+    starts = np.asarray(index.starts, np.int64)
+    goals = np.asarray(index.goal_indices(index.starts, index.k), np.int64)
+    obs = data["observations"]
+    return {"s": gathered(obs, starts), "g": gathered(obs, goals),
+            "segment": whole(np.arange(len(starts), dtype=np.int64)), "dataset_index": whole(starts),
+            "k": whole(np.array(int(index.k), np.int64))}
+
+
+def segments_for(data: dict, index, dataset_sha256: str) -> Segments:
+    """:class:`Segments` of ``index`` with the digest of their inputs file (:func:`segment_members`)."""
+    return Segments(data, index, dataset_sha256, once(lambda: members_sha256(segment_members(data, index))))
+
