@@ -167,3 +167,20 @@ def device(text: str) -> str:
         return resolve_device(text)
     except ProbeError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def encoder_spec(text: str) -> str:
+    """An argparse type for ``--encoder``: ``NAME=PATH`` (the name's rules and the file are checked by the library,
+    :func:`probe.analysis.encoders.load.parse_spec`)."""
+    name, sep, path = text.partition("=")
+    if not sep or not name or not path.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, e.g. mine=phi.onnx, got {text!r}")
+    return text
+
+
+def add_encoder_option(p: argparse.ArgumentParser) -> None:
+    """``--encoder NAME=PATH``, repeatable: an external encoder (ONNX, torch.export .pt2 or embeddings npz)."""
+    p.add_argument("--encoder", action="append", default=None, metavar="NAME=PATH", type=encoder_spec,
+                   help="an encoder of your own, probed like a method under NAME: an ONNX model or torch.export "
+                        ".pt2 program of phi(s, g) (inputs s, g: float32 [N, obs_dim]; output [N, d]), or an npz "
+                        "of embeddings of `probe inputs` (embeddings, inputs_sha256); repeatable")

@@ -16,6 +16,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
+from probe.cli.option_types import add_encoder_option
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -45,6 +46,7 @@ def configure(p) -> None:
     p.add_argument("--methods", default="carl,random",
                    help="comma-separated methods: trained runs under --out (carl, single-action-carl, ...), random "
                         "(φ at initialisation) and oracle (hand-made features of the whole window: a ceiling)")
+    add_encoder_option(p)
     p.add_argument("--top", type=capped("top"), default=30, help="neighbours kept across bins")
     p.add_argument("--bin", default=DEFAULT_BIN, type=bin_size, metavar="auto|N",
                    help=f"segments per bin. auto (the default): the largest bin (<= {PAPER_BIN}, >= k) leaving "
@@ -81,7 +83,8 @@ def run(args) -> int:
                         methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
                         progress=not args.no_progress, video=not args.no_video,
-                        full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest)
+                        full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest,
+                        encoders=args.encoder)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")

@@ -17,6 +17,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
+from probe.cli.option_types import add_encoder_option
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -28,6 +29,7 @@ def configure(p) -> None:
     p.add_argument("--methods", default=None,
                    help="comma-separated methods (default: the four trained methods, any other method found "
                         "in the runs directory, and random)")
+    add_encoder_option(p)
     p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
     p.add_argument("--per-direction", type=capped("per_direction"), default=500,
                    help="probe pairs per cardinal direction")
@@ -59,7 +61,7 @@ def run(args) -> int:
                    per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed, k=args.k,
                    dest=args.dest, device=args.device, progress=not args.no_progress, log=print,
                    run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None,
-                   umap_seeds=args.umap_seeds, reference=args.reference)
+                   umap_seeds=args.umap_seeds, reference=args.reference, encoders=args.encoder)
     print("\nwrote:")
     for path in out["paths"].values():
         print(f"  {path}")
