@@ -223,9 +223,9 @@ def probe_warnings(result: dict) -> list[str]:
     return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
 
 # what the printed numbers measure, so that a reader does not take the picture for the metric
-READING = ("What the numbers measure: ARI and sil emb score φ itself against the four directions, before any UMAP; "
-           "the picture is one 2-D UMAP projection of φ (its own score: umap), so a tidy picture need not mean a high "
-           "ARI, nor a mixed one a low ARI")
+READING = ("What the numbers measure: ARI (kmeans_ari) and sil emb (silhouette_embedding) score φ itself against "
+           "the four directions, before any UMAP; the picture is one 2-D UMAP projection of φ (its own score: umap, "
+           "silhouette_umap), so a tidy picture need not mean a high ARI, nor a mixed one a low ARI")
 
 
 def seeds_note(run_seeds: int, umap_seeds: int) -> str:
@@ -327,7 +327,7 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
         run_seeds = sorted({s for by_seed in result["cells"].values() for s in by_seed})
         u_seeds = sorted({u for by_seed in result["cells"].values() for c in by_seed.values() for u in c})
         caption += (f". Drawn: each method's lowest training seed, UMAP seed {u_seeds[0]}; metrics.json holds every "
-                    f"cell and {seeds_note(len(run_seeds), len(u_seeds))}")
+                    f"cell; {seeds_note(len(run_seeds), len(u_seeds))}")
     umap_figure(result["panels"], methods, which, png, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS,
                 suptitle=title, caption=caption, primary=umap_seeds.STUDY_PRIMARY, saturated=SATURATED)
     write_umap_recording(rrd, result["panels"], methods, which, probe_sets.DIRECTIONS, probe_sets.DIRECTION_COLORS, png,
