@@ -25,8 +25,21 @@ HDBSCAN_MIN_CLUSTER_SIZE = 25  # sklearn's HDBSCAN in the UMAP plane, other para
 PLANE_K = 15  # neighbours for kNN purity in the plane and for trustworthiness
 RIDGE_ALPHA = 1.0  # position-leakage ridge probe
 LEAKAGE_FOLDS = 5  # GroupKFold over maze cells: the probe is scored on cells it never saw
+# Study U2's metrics (studies/u2-umap-symmetric/preregistration.md), fixed 2026-12-18 before any trained encoder was
+# scored with them. "disjoint": a linear direction probe scored on held-out maze cells (the position-leakage probe's
+# folds), as minus its log loss so that higher is more disjoint in every space; spectral clustering is reported only.
+DISJOINT_C = 1.0  # multinomial LogisticRegression on StandardScaler features, both fitted on the training folds only
+DISJOINT_MAX_ITER = 5000
+DIRECTION_LABELS = (0, 1, 2, 3)  # log_loss's labels: a fold missing a direction still scores all four
+SPECTRAL_NEIGHBOURS = 15  # SpectralClustering(KMEANS_CLUSTERS, affinity nearest_neighbors, assign_labels cluster_qr)
+SYMMETRIC_METRICS = ("disjoint_neg_logloss_embedding", "disjoint_bacc_embedding", "disjoint_neg_logloss_umap",
+                     "disjoint_bacc_umap", "spectral_ari_embedding", "spectral_ari_umap")
 SEPARATION_METRICS = ("kmeans_ari", "kmeans_nmi", "hdbscan_clusters", "hdbscan_ari", "knn_purity_umap",
-                      "trustworthiness", "far_map", "position_r2")
+                      "trustworthiness", "far_map", "position_r2") + SYMMETRIC_METRICS
+SYMMETRIC_LEGEND = ("disjoint_neg_logloss_embedding / _umap: minus the pooled held-out log loss of a linear direction "
+                    "probe from φ / the plane on held-out maze cells (higher: more disjoint; chance −ln 4 = −1.386); "
+                    "disjoint_bacc_*: its balanced accuracy (chance 0.25); spectral_ari_embedding / _umap: spectral "
+                    "clustering (4 clusters, 15-NN graph) of φ/‖φ‖ / the plane against the direction (ARI)")
 
 
 def rules() -> dict:
@@ -55,12 +68,34 @@ def rules() -> dict:
             "position_r2": f"R² of a ridge probe (alpha {RIDGE_ALPHA}) from φ to the start (x, y), "
                            f"{LEAKAGE_FOLDS}-fold GroupKFold over maze cells (held-out cells); high = φ encodes "
                            "global position",
+            "disjoint_neg_logloss_embedding": _DISJOINT_RULE.format(space="φ (embedding space)"),
+            "disjoint_bacc_embedding": "balanced accuracy of the same probe's pooled held-out predictions (argmax), "
+                                       "φ; reported, not deciding",
+            "disjoint_neg_logloss_umap": _DISJOINT_RULE.format(space="the 2-D UMAP plane's coordinates (per UMAP "
+                                                                     "seed)"),
+            "disjoint_bacc_umap": "the same balanced accuracy, UMAP plane; reported, not deciding",
+            "spectral_ari_embedding": _SPECTRAL_RULE.format(space="φ/‖φ‖"),
+            "spectral_ari_umap": _SPECTRAL_RULE.format(space="the UMAP plane's coordinates"),
+            "higher_is_better": "every metric but position_r2; disjoint_neg_logloss_* is minus a loss for this",
             "chance": {"knn_accuracy": 0.25, "far_agreement": 0.25, "silhouette": 0.0, "kmeans_ari": 0.0,
-                       "hdbscan_ari": 0.0, "far_map": "the share of the query's direction among far candidates"},
+                       "hdbscan_ari": 0.0, "far_map": "the share of the query's direction among far candidates",
+                       "disjoint_neg_logloss": round(-float(np.log(len(DIRECTION_LABELS))), 4),
+                       "disjoint_bacc": 0.25, "spectral_ari": 0.0},
             "primary": PRIMARY_METRIC,
         },
         "umap": dict(UMAP_PARAMS, random_state="--seed"),
     }
+
+
+_DISJOINT_RULE = (f"minus the log loss (sklearn log_loss, labels {list(DIRECTION_LABELS)}) of a linear direction "
+                  f"probe from {{space}}: Pipeline(StandardScaler, LogisticRegression(C={DISJOINT_C}, max_iter="
+                  f"{DISJOINT_MAX_ITER}), multinomial, lbfgs) fitted per fold of GroupKFold({LEAKAGE_FOLDS}) over the "
+                  "maze cells of position_r2 (no shuffling: sklearn's deterministic size-balanced folds), the held-out "
+                  "rows of every fold pooled; higher is more disjoint; no training fold with fewer than 2 directions")
+_SPECTRAL_RULE = (f"sklearn SpectralClustering(n_clusters={KMEANS_CLUSTERS}, affinity nearest_neighbors, n_neighbors "
+                  f"{SPECTRAL_NEIGHBOURS}, assign_labels cluster_qr, random_state <the UMAP seed>) on {{space}}, "
+                  "adjusted Rand index against direction (sklearn's warning for a kNN graph in several pieces, "
+                  "as well-separated directions give, is silenced); reported, not deciding")
 
 
 def _unit_rows(x: np.ndarray) -> np.ndarray:
@@ -186,60 +221,130 @@ def far_map(emb: np.ndarray, labels: np.ndarray, allowed: np.ndarray) -> float:
     return float(np.mean(aps)) if aps else float("nan")
 
 
-def position_leakage(emb: np.ndarray, start_xy: np.ndarray, cells: np.ndarray) -> float:
-    """R² of a ridge probe from φ to the start (x, y) on held-out maze cells (GroupKFold over ``cells``)."""
-    from sklearn.linear_model import Ridge
-    from sklearn.model_selection import GroupKFold, cross_val_score
+def held_out_cell_folds(cells: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (train, test) row indices of ``GroupKFold(min(LEAKAGE_FOLDS, cells))`` over ``cells``: every test row's
+    cell is absent from its training rows. sklearn's unshuffled GroupKFold is deterministic (groups by size,
+    largest first, each to the lightest fold). Empty under 2 cells."""
+    from sklearn.model_selection import GroupKFold
 
     cells = np.asarray(cells)
     folds = min(LEAKAGE_FOLDS, len(np.unique(cells)))
     if folds < 2:
+        return []
+    return list(GroupKFold(folds).split(np.zeros((len(cells), 1)), groups=cells))
+
+
+def position_leakage(emb: np.ndarray, start_xy: np.ndarray, cells: np.ndarray) -> float:
+    """R² of a ridge probe from φ to the start (x, y) on held-out maze cells (:func:`held_out_cell_folds`)."""
+    from sklearn.linear_model import Ridge
+    from sklearn.model_selection import cross_val_score
+
+    folds = held_out_cell_folds(cells)
+    if not folds:
         return float("nan")
     scores = cross_val_score(Ridge(alpha=RIDGE_ALPHA), np.asarray(emb, dtype=np.float64),
-                             np.asarray(start_xy, dtype=np.float64), groups=cells, cv=GroupKFold(folds), scoring="r2")
+                             np.asarray(start_xy, dtype=np.float64), cv=folds, scoring="r2")
     return float(np.mean(scores))
+
+
+def disjoint_probe(x: np.ndarray, labels: np.ndarray, cells: np.ndarray) -> tuple[float, float]:
+    """(minus the pooled held-out log loss, pooled held-out balanced accuracy) of a linear direction probe from ``x``
+    (φ or the plane) on held-out maze cells: per fold of :func:`held_out_cell_folds`, StandardScaler then multinomial
+    LogisticRegression fitted on the training rows and applied to the test rows; the test rows of all folds pooled.
+    (nan, nan) under 2 cells or when a training fold holds fewer than 2 directions."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.metrics import balanced_accuracy_score, log_loss
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    x, labels = np.asarray(x, dtype=np.float64), np.asarray(labels)
+    folds = held_out_cell_folds(cells)
+    if not folds or any(len(np.unique(labels[train])) < 2 for train, _test in folds):
+        return float("nan"), float("nan")
+    proba = np.zeros((len(labels), len(DIRECTION_LABELS)))
+    for train, test in folds:
+        probe = make_pipeline(StandardScaler(), LogisticRegression(C=DISJOINT_C, max_iter=DISJOINT_MAX_ITER))
+        probe.fit(x[train], labels[train])
+        # a direction missing from the training rows gets probability 0 (log_loss clips it)
+        columns = np.searchsorted(DIRECTION_LABELS, probe.classes_)
+        proba[np.ix_(test, columns)] = probe.predict_proba(x[test])
+    loss = log_loss(labels, proba, labels=list(DIRECTION_LABELS))
+    return -float(loss), float(balanced_accuracy_score(labels, np.asarray(DIRECTION_LABELS)[proba.argmax(axis=1)]))
+
+
+def spectral_agreement(x: np.ndarray, labels: np.ndarray, seed: int) -> float:
+    """ARI against ``labels`` of sklearn's SpectralClustering (:data:`KMEANS_CLUSTERS` clusters, the
+    :data:`SPECTRAL_NEIGHBOURS`-nearest-neighbour graph, cluster_qr, ``random_state=seed``) of the rows of ``x``
+    (the caller passes φ/‖φ‖ or the plane); nan with too few rows for the graph."""
+    import warnings
+
+    from sklearn.cluster import SpectralClustering
+    from sklearn.metrics import adjusted_rand_score
+
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) <= SPECTRAL_NEIGHBOURS:
+        return float("nan")
+    with warnings.catch_warnings():
+        # well-separated directions leave the kNN graph in pieces: the expected case here, not a fault (rules())
+        warnings.filterwarnings("ignore", message="Graph is not fully connected")
+        pred = SpectralClustering(n_clusters=KMEANS_CLUSTERS, affinity="nearest_neighbors",
+                                  n_neighbors=SPECTRAL_NEIGHBOURS, assign_labels="cluster_qr",
+                                  random_state=seed).fit_predict(x)
+    return float(adjusted_rand_score(labels, pred))
 
 
 def embedding_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
                       cells: np.ndarray | None = None) -> dict:
     """The metrics of one embedding that no seed changes: kNN accuracy, far-neighbour agreement,
-    cosine silhouette, far-pair mAP and position leakage (``cells``: the leakage probe's groups,
-    default a grid of ``maze_unit`` squares)."""
+    cosine silhouette, far-pair mAP, position leakage and the held-out-cell direction probe in φ
+    (``cells``: the groups of both probes, default a grid of ``maze_unit`` squares)."""
     labels = np.asarray(labels)
     far = far_mask(start_xy, FAR_MIN_CELLS * maze_unit)
     if cells is None:
         cells = np.floor(np.asarray(start_xy) / maze_unit).astype(np.int64) @ np.array([1, 100_003])
+    disjoint, bacc = disjoint_probe(emb, labels, cells)
     return {
         "knn_accuracy": knn_vote_accuracy(emb, labels, KNN_K),
         "far_agreement": knn_vote_accuracy(emb, labels, KNN_K, far),
         "silhouette_embedding": silhouette(emb, labels, "cosine"),
         "far_map": far_map(emb, labels, far),
         "position_r2": position_leakage(emb, start_xy, cells),
+        "disjoint_neg_logloss_embedding": disjoint,
+        "disjoint_bacc_embedding": bacc,
     }
 
 
-def seeded_metrics(emb: np.ndarray, labels: np.ndarray, umap_xy: np.ndarray | None = None, seed: int = 0) -> dict:
-    """The metrics that depend on a seed: k-means ARI/NMI (``random_state=seed``) and, given the
-    UMAP plane fitted with that seed, its silhouette, HDBSCAN, kNN purity and trustworthiness."""
+def seeded_metrics(emb: np.ndarray, labels: np.ndarray, umap_xy: np.ndarray | None = None, seed: int = 0,
+                   cells: np.ndarray | None = None) -> dict:
+    """The metrics that depend on a seed: k-means ARI/NMI and spectral ARI on φ/‖φ‖ (``random_state=seed``)
+    and, given the UMAP plane fitted with that seed, its silhouette, HDBSCAN, kNN purity, trustworthiness,
+    spectral ARI and, given ``cells`` too (:func:`embedding_metrics`'), the held-out-cell direction probe."""
     labels = np.asarray(labels)
     ari, nmi = kmeans_agreement(emb, labels, seed)
     out = {"kmeans_ari": ari, "kmeans_nmi": nmi,
-           "silhouette_umap": silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None}
+           "silhouette_umap": silhouette(umap_xy, labels, "euclidean") if umap_xy is not None else None,
+           "spectral_ari_embedding": spectral_agreement(_unit_rows(emb), labels, seed),
+           "disjoint_neg_logloss_umap": None, "disjoint_bacc_umap": None}
     if umap_xy is not None:
         out["hdbscan_clusters"], out["hdbscan_ari"] = hdbscan_plane(umap_xy, labels)
         out["knn_purity_umap"] = knn_purity(umap_xy, labels)
         out["trustworthiness"] = plane_trustworthiness(emb, umap_xy)
+        out["spectral_ari_umap"] = spectral_agreement(umap_xy, labels, seed)
+        if cells is not None:
+            out["disjoint_neg_logloss_umap"], out["disjoint_bacc_umap"] = disjoint_probe(umap_xy, labels, cells)
     else:
-        out.update(hdbscan_clusters=None, hdbscan_ari=None, knn_purity_umap=None, trustworthiness=None)
+        out.update(hdbscan_clusters=None, hdbscan_ari=None, knn_purity_umap=None, trustworthiness=None,
+                   spectral_ari_umap=None)
     return out
 
 
 def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, maze_unit: float,
                     umap_xy: np.ndarray | None = None, cells: np.ndarray | None = None, seed: int = 0) -> dict:
     """Every metric of :func:`rules` for one embedding of one probe set:
-    :func:`embedding_metrics` and :func:`seeded_metrics` (the plane's metrics only given ``umap_xy``)."""
+    :func:`embedding_metrics` and :func:`seeded_metrics` (the plane's metrics only given ``umap_xy``, its
+    direction probe only given ``cells``)."""
     out = embedding_metrics(emb, labels, start_xy, maze_unit, cells)
-    out.update(seeded_metrics(emb, labels, umap_xy, seed))
+    out.update(seeded_metrics(emb, labels, umap_xy, seed, cells))
     return {key: out[key] for key in METRICS + SEPARATION_METRICS}
 
 

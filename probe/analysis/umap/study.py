@@ -246,8 +246,8 @@ COLUMNS_LEGEND = ("knn_accuracy: leave-one-out 10-NN direction vote in φ (cosin
                   "share of the 15 nearest in the plane with the same direction; trustworthiness: of the plane "
                   "against φ; far_map: mean average precision of the same direction among far starts; "
                   "position_r2: ridge R² of the start (x, y) from φ on held-out cells (high: φ encodes position); "
-                  "chance: 0.25 for the votes, 0 for ARI and silhouette; the rules in metrics.json. "
-                  + READING)
+                  "chance: 0.25 for the votes, 0 for ARI and silhouette; " + probe_metrics.SYMMETRIC_LEGEND
+                  + "; the rules in metrics.json. " + READING)
 
 
 def seed_span(first: int, count: int) -> str:
@@ -398,7 +398,8 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
         by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
         for u in u_seeds:
             xy = probe_metrics.fit_umap(emb, u)
-            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.labels, xy, u))
+            metrics = dict(fixed, **probe_metrics.seeded_metrics(emb, probe.labels, xy, u,
+                                                                 cells=maze.cell_id(probe.start_xy)))
             by_umap[u] = {key: metrics[key] for key in probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS}
             if (probe_name, method) not in panels:  # the first cell drawn: lowest training seed, first UMAP seed
                 panels[(probe_name, method)] = {"emb": emb, "xy": xy, "labels": probe.labels,
