@@ -183,19 +183,20 @@ def cell_bounds(cell: float, band: float) -> tuple[np.ndarray, np.ndarray]:
 
 def grid_eye(centres: np.ndarray, cell: float, band: float = 0.0, aspect: float = GRID_VIEW_ASPECT,
              fov_y_deg: float = 55.0) -> dict:
-    """A camera above a grid (nearly top-down, so far rows are not shrunk) at the distance where
-    the whole grid (label bands included) fits a view of width/height ``aspect`` with rerun's
-    vertical field of view: ``{"position", "look_target"}``, z up."""
+    """A camera above a grid (nearly top-down, tilted ``GRID_TILT_DEG`` towards -y, so far rows are
+    little shrunk) at the nearest distance where the whole grid's floor (label bands included), seen
+    in perspective, fits a view of width/height ``aspect`` with rerun's vertical field of view, its
+    near row too (:func:`fit_eye`): ``{"position", "look_target"}``, z up."""
     lo, hi = centres.min(axis=0) - cell / 2, centres.max(axis=0) + cell / 2
     hi[1] += band * cell
-    mid = (lo + hi) / 2
-    mid[2] = 0.0
-    width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
-    tan_y = np.tan(np.radians(fov_y_deg) / 2)
-    distance = GRID_MARGIN * max(height / (2 * tan_y), width / (2 * tan_y * aspect))
-    tilt = np.radians(12.0)  # from vertical: a little perspective to read the bodies' height
-    return {"position": tuple(mid + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])),
-            "look_target": tuple(mid)}
+    lo[2] = hi[2] = 0.0
+    corners = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+    position, target = fit_eye(lo, hi, np.radians(fov_y_deg), aspect, corners, (GRID_MARGIN - 1) * cell,
+                               elevation_deg=90.0 - GRID_TILT_DEG, margin=GRID_MARGIN)
+    return {"position": tuple(position), "look_target": tuple(target)}
+
+
+GRID_TILT_DEG = 6.0  # the grid camera's angle from vertical: a little perspective to read the bodies' height
 
 
 OVERLAY_ELEVATION_DEG = 12.0  # the overlay camera's angle above the horizon: side-on, as the paper's figure
