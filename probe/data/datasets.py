@@ -330,13 +330,15 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
     return headers
 
 
-def npz_entries(path: str | Path) -> tuple[dict[str, tuple[tuple[int, ...], np.dtype]], list[str]]:
+def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: tuple[str, ...] = ()
+                ) -> tuple[dict[str, tuple[tuple[int, ...], np.dtype]], list[str]]:
     """The one reader of an npz's entries: ``({key: (shape, dtype)} of the members probe reads, [ignored entries])``.
 
     Each key of ``READ_KEYS`` maps to the entry ``np.load`` opens for it (``key`` itself, else
     ``key.npy``); only those members' headers are read, and each is checked (:func:`_check_member`,
     :func:`_check_stored_size`) and their total against the available memory, before anything is
-    allocated. The other entries are listed, never opened.
+    allocated. The other entries are listed, never opened. ``keys``: the members to read (another file kind's,
+    e.g. an embeddings file's); ``text_keys``: those of them that may be short unicode strings (a sha256).
     """
     path = Path(path)
     _check_zip_file(path)
@@ -344,10 +346,10 @@ def npz_entries(path: str | Path) -> tuple[dict[str, tuple[tuple[int, ...], np.d
     try:
         with zipfile.ZipFile(path) as z:
             infos = z.infolist()
-            chosen = {key: _entry_for(path, infos, key) for key in READ_KEYS}
+            chosen = {key: _entry_for(path, infos, key) for key in keys}
             for key, info in chosen.items():
                 if info is not None:
-                    headers[key], nbytes = _member_header(path, z, info, key, path.stat().st_size)
+                    headers[key], nbytes = _member_header(path, z, info, key, path.stat().st_size, key in text_keys)
                     total += nbytes
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError) as exc:
         raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
@@ -369,8 +371,8 @@ def _entry_for(path: Path, infos: list, key: str):
     return matches[0] if matches else None
 
 
-def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, archive_size: int
-                   ) -> tuple[tuple[tuple[int, ...], np.dtype], int]:
+def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: str, archive_size: int,
+                   text: bool = False) -> tuple[tuple[tuple[int, ...], np.dtype], int]:
     """``((shape, dtype), data bytes)`` of one member from its header, checked before anything is allocated."""
     _check_compression(path, info, key, archive_size)
     with z.open(info) as member:
@@ -382,7 +384,8 @@ def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: s
                            else np.lib.format.read_array_header_2_0(member))
         header_bytes = member.tell()
     shape, dtype = tuple(shape), np.dtype(dtype)
-    _check_member(path, key, shape, dtype)
+    if not (text and dtype.kind == "U" and dtype.itemsize <= 4 * 256 and int(np.prod(shape)) <= 1):
+        _check_member(path, key, shape, dtype)
     nbytes = dtype.itemsize
     for dim in shape:
         nbytes *= dim  # Python ints: no overflow, however large the header's claim
@@ -492,6 +495,14 @@ def _read_checked(path: Path, keys) -> dict:
             return {key: raw[key] for key in keys}
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
+
+
+def read_arrays(path: str | Path, keys: tuple[str, ...], text_keys: tuple[str, ...] = ()) -> dict:
+    """The members ``keys`` (those present) of an npz that is not a dataset, through the same checks as a
+    dataset's (:func:`npz_entries`); ``text_keys`` may be one short unicode string each."""
+    path = Path(path)
+    headers, _ignored = npz_entries(path, keys, text_keys)
+    return _read_checked(path, tuple(headers))
 
 
 def read_members(path: str | Path, family: str | None = None) -> dict:

@@ -248,3 +248,31 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     return {"report": report, "table": study["table"], "comparisons": study["comparisons"], "summary": summary,
             "written": written, "json": reporting.write_report(inp.out_dir, report), "groups": groups,
             "env_name": humanoid_env_for(inp.ref.name)}
+
+
+def write_inputs(dest: str | Path, env: str = "humanoidmaze", dataset: str | Path | None = None,
+                 out: str | Path = "runs", methods: tuple[str, ...] | list[str] = ("carl", "random"), seed: int = 0,
+                 k: int | None = None) -> dict:
+    """``probe inputs neighbours``: every segment (s_t, s_{t+k}) :func:`find_neighbours` embeds for an external
+    encoder, with its row (``segment``) and ``dataset_index``, into the inputs file ``dest``, written in chunks
+    (:func:`probe.analysis.encoders.inputs.segment_members`). ``k`` None: the k :func:`check_inputs` takes (the
+    first trained method's run of ``seed`` under ``out``, else the family's). Returns the file's facts."""
+    from probe.analysis.encoders.inputs import segment_members
+    from probe.analysis.encoders.inputs import write_inputs as write_file
+    from probe.analysis.neighbours.replay import load_humanoid_dataset
+    from probe.config import defaults as config
+    from probe.config.limits import in_range
+    from probe.data import datasets
+    from probe.data.segments import SegmentIndex
+
+    ref, data, sha = load_humanoid_dataset(env, dataset)
+    if k is None:
+        family = datasets.env_family(ref.name)
+        family_cfg = config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+        found = searching.method_runs(list(methods), Path(out), ref, sha, seed)
+        trained = [m for m in methods if m in found]
+        k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
+    index = SegmentIndex(data, in_range("k", k, "--k"), 1)
+    dataset_sha = write_file(dest, segment_members(data, index))
+    return {"path": str(dest), "sha256": dataset_sha, "rows": {"segments": len(index)},
+            "obs_dim": int(data["observations"].shape[1]), "k": int(k), "dataset": ref.name}

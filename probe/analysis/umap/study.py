@@ -505,8 +505,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
             if m in per_seed[s][1]:
                 chosen.setdefault(m, per_seed[s][1][m])
     models = {m: models[m] for m in method_order}
-    k = resolve_k({(m if m == "random" else f"{m}/seed{s}"): e
-                   for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
+    k = seeded_k(per_seed, k)
     log(f"training seeds {', '.join(map(str, sorted(per_seed)))}; UMAP and k-means {seed_span(seed, umap_seeds)}")
     result = seeded_study(ref, per_seed, probe_names(probe), per_direction, seed, k, umap_seeds, device, progress)
     for w in probe_warnings(result):
@@ -530,6 +529,39 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
             "rows": table_rows(models, result),
             "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
+
+
+def seeded_k(per_seed: dict[int, tuple[dict, dict]], k: int | None = None) -> int:
+    """The probe horizon of :func:`load_seeded_models`' runs (:func:`resolve_k` over every seed's)."""
+    return resolve_k({(m if m == "random" else f"{m}/seed{s}"): e
+                      for s, (ms, _c) in per_seed.items() for m, e in ms.items()}, k)
+
+
+def write_inputs(dest: str | Path, env: str = "pointmaze", dataset: str | Path | None = None,
+                 out: str | Path = "runs", methods: list[str] | None = None, probe: str = "both",
+                 per_direction: int = 500, seed: int = 0, k: int | None = None,
+                 run_seeds: list[int] | None = None) -> dict:
+    """``probe inputs umap``: the (s, g) pairs :func:`run_umap` embeds with the same options, into the inputs file
+    ``dest`` (:func:`probe.analysis.encoders.inputs.umap_members`: ``s``, ``g``, ``probe``, ``label``, ``segment``,
+    ``start_xy``). ``k`` None: the runs' k, as :func:`run_umap` resolves it. Returns the file's facts (path,
+    sha256, rows per probe, obs_dim, k)."""
+    from probe.analysis.encoders.inputs import umap_members
+    from probe.analysis.encoders.inputs import write_inputs as write_file
+
+    if per_direction < 2:
+        raise ProbeError(f"--per-direction must be at least 2, got {per_direction}")
+    ref = datasets.resolve_dataset(env, dataset)
+    if datasets.env_family(ref.name) not in MAZE_FAMILIES:
+        raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
+                         f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
+    if k is None:
+        k = seeded_k(load_seeded_models(ref, out, methods, run_seeds, env, dataset)[0])
+    k = resolve_k({}, k)
+    sets, _maze = build_probe_sets(ref, k, per_direction, seed, probe_names(probe))
+    members = umap_members(sets)
+    sha = write_file(dest, members)
+    return {"path": str(dest), "sha256": sha, "rows": {name: len(p) for name, p in sets.items()},
+            "obs_dim": int(members["s"][0][1]), "k": k, "dataset": ref.name}
 
 
 def external_encoders(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | None,

@@ -1,0 +1,236 @@
+"""Source 4: a ``torch.export`` program (``.pt2``), loaded with ``torch.export.load``; never a pickled module.
+
+``torch.export.load`` is not safe on an untrusted file by itself: it unpickles weights and
+constants saved with ``use_pickle`` (``weights_only=False``), custom and opaque objects
+(``pickle.loads``), and the sample inputs (``weights_only=True`` with a fallback to
+``weights_only=False``); it loads AOTInductor shared libraries; and it parses every symbolic
+shape with ``sympy.sympify``, which evaluates a string. So the archive is checked first
+(:func:`check_archive`), by its layout and contents, before torch reads it:
+
+- one root folder holding only the members ``torch.export.save`` writes for one program:
+  ``archive_format`` (``pt2``), ``archive_version``, ``byteorder``, ``.data/*``, ``models/model.json``,
+  ``data/weights/weight_<i>`` and ``data/constants/tensor_<i>`` (raw tensor bytes), their two
+  configs and ``data/sample_inputs/model.pt``; anything else (AOTInductor or ExecuTorch payloads,
+  extra files, legacy pickled weights, custom or opaque objects, another program) is refused;
+- no weight or constant with ``use_pickle``;
+- the sample inputs load with ``torch.load(weights_only=True)`` (the safe unpickler: tensors and
+  containers only), here, before torch's own fallback could run;
+- in ``model.json`` every node target is an operator (``torch.ops.<ns>.<op>[.<overload>]``, or one of
+  a few arithmetic ``_operator``/``math`` functions) and every symbolic expression is made of
+  symbol names, numbers, operators and sympy's own functions only (:func:`safe_expression`).
+
+Then ``torch.export.load`` runs with ``TORCH_FORCE_WEIGHTS_ONLY_LOAD=1`` (no unsafe unpickling
+even on a path missed here), and the loaded graph's call targets are checked again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from probe.analysis.encoders.base import Encoder, file_provenance
+from probe.core.errors import ProbeError
+
+FIXED_MEMBERS = {"archive_format", "archive_version", "byteorder", ".data/version", ".data/serialization_id",
+                 "models/model.json", "data/weights/model_weights_config.json",
+                 "data/constants/model_constants_config.json", "data/sample_inputs/model.pt"}
+RAW_MEMBERS = re.compile(r"^data/(weights/weight_|constants/tensor_)\d+$")
+OP_TARGET = re.compile(r"^torch\.ops(\.(?!_)[A-Za-z0-9_]+){2,3}$")
+OPERATOR_TARGETS = {f"_operator.{n}" for n in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow", "neg",
+                                                "pos", "abs", "getitem", "eq", "ne", "lt", "le", "gt", "ge",
+                                                "and_", "or_", "not_", "invert")} | \
+                   {f"math.{n}" for n in ("sqrt", "floor", "ceil", "trunc", "exp", "log")}
+EXPRESSION_WORDS = {"Symbol", "Integer", "Rational", "Float", "Add", "Mul", "Pow", "Max", "Min", "Abs", "Mod",
+                    "FloorDiv", "CeilToInt", "FloorToInt", "PythonMod", "ModularIndexing", "Where", "CleanDiv",
+                    "IntTrueDiv", "FloatTrueDiv", "TruncToInt", "Eq", "Ne", "Lt", "Le", "Gt", "Ge", "And", "Or",
+                    "Not", "True", "False", "positive", "integer", "nonnegative", "real", "finite", "oo"}
+EXPRESSION_TOKEN = re.compile(r"\s*(?:(?P<word>[A-Za-z_][A-Za-z0-9_]*)|'(?P<quoted>[a-z]{1,4}\d+)'|"
+                              r"(?P<number>\d+(?:\.\d+)?(?:e[-+]?\d+)?)|(?P<op>\*\*|//|[-+*/%(),=<>!]=?))")
+SYMBOL_NAME = re.compile(r"^[a-z]{1,4}\d+$")
+
+
+def safe_expression(text: str) -> bool:
+    """Whether a symbolic-shape string holds only symbol names, numbers, operators and :data:`EXPRESSION_WORDS`
+    (what ``sympy.sympify`` can then evaluate without reaching any other Python)."""
+    pos = 0
+    while pos < len(text):
+        m = EXPRESSION_TOKEN.match(text, pos)
+        if not m or m.end() == pos:
+            return text[pos:].strip() == ""
+        word = m.group("word")
+        if word is not None and word not in EXPRESSION_WORDS and not SYMBOL_NAME.match(word):
+            return False
+        pos = m.end()
+    return True
+
+
+def _walk(obj, refuse) -> None:
+    """Call ``refuse(key, value)`` for every ``target`` and ``expr_str`` string in a json tree."""
+    stack = [obj]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, dict):
+            for key, value in x.items():
+                if key in ("target", "expr_str") and isinstance(value, str):
+                    refuse(key, value)
+                elif isinstance(value, (dict, list)):
+                    stack.append(value)
+        elif isinstance(x, list):
+            stack.extend(v for v in x if isinstance(v, (dict, list)))
+
+
+def _check_program(path: Path, text: bytes) -> None:
+    """ProbeError for a node target that is not an operator or an expression that is not a plain shape."""
+    try:
+        program = json.loads(text)
+    except ValueError:
+        raise ProbeError(f"{path}: its models/model.json is not JSON: not a torch.export program") from None
+
+    def refuse(key: str, value: str) -> None:
+        if key == "target" and not (OP_TARGET.match(value) or value in OPERATOR_TARGETS):
+            raise ProbeError(f"{path}: the program calls {value[:80]!r}, which is not a torch operator; probe "
+                             "loads torch.export programs of operators only (nothing of a user's Python runs)")
+        if key == "expr_str" and not safe_expression(value):
+            raise ProbeError(f"{path}: the program holds a symbolic shape {value[:80]!r} that is not an "
+                             "expression of sizes (refused: sympy would evaluate it as Python)")
+
+    _walk(program, refuse)
+
+
+def _check_payloads(path: Path, z: zipfile.ZipFile, root: str) -> None:
+    """No weight or constant with ``use_pickle`` (or an object constant); sample inputs the safe unpickler takes."""
+    import pickle
+
+    import torch
+
+    for member in ("data/weights/model_weights_config.json", "data/constants/model_constants_config.json"):
+        try:
+            config = json.loads(z.read(root + member)).get("config", {})
+        except (ValueError, AttributeError):
+            raise ProbeError(f"{path}: its {member} is not a JSON payload config: not a torch.export program") \
+                from None
+        for fqn, meta in (config.items() if isinstance(config, dict) else []):
+            if not isinstance(meta, dict) or meta.get("use_pickle") is not False or \
+                    not RAW_MEMBERS.match("data/" + member.split("/")[1] + "/" + str(meta.get("path_name"))):
+                raise ProbeError(f"{path}: {fqn!r} in {member} is stored as a pickle or an object, which probe "
+                                 "never loads (save plain tensors with torch.export.save)")
+    try:
+        torch.load(io.BytesIO(z.read(root + "data/sample_inputs/model.pt")), weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise ProbeError(f"{path}: its sample inputs are not plain tensors (the safe unpickler refuses them: "
+                         f"{first}); probe never runs a pickle") from None
+
+
+def check_archive(path: Path, handle) -> None:
+    """The checks of the module docstring on an open ``.pt2`` file; ProbeError naming the first problem."""
+    try:
+        with zipfile.ZipFile(handle) as z:
+            names = z.namelist()
+            roots = {n.split("/", 1)[0] for n in names}
+            if len(roots) != 1 or any("/" not in n for n in names):
+                raise ProbeError(f"{path}: not a torch.export archive (its members are not in one root folder)")
+            root = next(iter(roots)) + "/"
+            inner = [n[len(root):] for n in names]
+            extra = [n for n in inner if n not in FIXED_MEMBERS and not RAW_MEMBERS.match(n) and not n.endswith("/")]
+            if extra:
+                raise ProbeError(f"{path}: the archive holds {extra[0]!r}, which is not part of a plain torch.export "
+                                 "program (AOTInductor code, extra files, pickled objects or another model are "
+                                 "refused)")
+            missing = sorted(FIXED_MEMBERS - {".data/serialization_id", "byteorder"} - set(inner))
+            if missing:
+                raise ProbeError(f"{path}: not a torch.export program (no {missing[0]})")
+            if z.read(root + "archive_format").strip() != b"pt2":
+                raise ProbeError(f"{path}: not a torch.export program (archive_format is not pt2)")
+            _check_program(path, z.read(root + "models/model.json"))
+            _check_payloads(path, z, root)
+    except (zipfile.BadZipFile, OSError, KeyError, EOFError) as exc:
+        raise ProbeError(f"{path}: not a readable .pt2 archive ({type(exc).__name__})") from None
+
+
+@contextlib.contextmanager
+def _weights_only():
+    """``TORCH_FORCE_WEIGHTS_ONLY_LOAD=1`` for the block: every torch.load in it uses the safe unpickler."""
+    old = os.environ.get("TORCH_FORCE_WEIGHTS_ONLY_LOAD")
+    os.environ["TORCH_FORCE_WEIGHTS_ONLY_LOAD"] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("TORCH_FORCE_WEIGHTS_ONLY_LOAD", None)
+        else:
+            os.environ["TORCH_FORCE_WEIGHTS_ONLY_LOAD"] = old
+
+
+def _check_graph(path: Path, program) -> None:
+    """Every call in the loaded graph is an operator (OpOverload, packet, higher-order op) or an allowed function."""
+    import torch
+
+    allowed = (torch._ops.OpOverload, torch._ops.OpOverloadPacket, torch._ops.HigherOrderOperator)
+    for node in program.graph.nodes:
+        if node.op == "call_function" and not isinstance(node.target, allowed):
+            name = f"{getattr(node.target, '__module__', '')}.{getattr(node.target, '__name__', node.target)}"
+            if name not in OPERATOR_TARGETS:
+                raise ProbeError(f"{path}: the program calls {name!r}, which is not a torch operator")
+        elif node.op in ("call_module", "call_method"):
+            raise ProbeError(f"{path}: the program has a {node.op} node; probe loads graphs of operators only")
+
+
+class Pt2Encoder(Encoder):
+    """A ``torch.export`` program of φ(s, g): two inputs (s, g), one [N, d] output."""
+
+    kind = "pt2"
+
+    def __init__(self, name: str, path: str | Path, payload: bytes, sha256: str, device: str = "cpu"):
+        import torch
+
+        path = Path(path)
+        check_archive(path, io.BytesIO(payload))
+        try:
+            with _weights_only():
+                program = torch.export.load(io.BytesIO(payload))
+        except Exception as exc:  # torch raises many types for a malformed program
+            first = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+            raise ProbeError(f"{path}: torch.export.load refuses it ({type(exc).__name__}: {first})") from None
+        _check_graph(path, program)
+        specs = [s for s in program.graph_signature.input_specs if s.kind.name == "USER_INPUT"]
+        if len(specs) != 2:
+            raise ProbeError(f"{path}: the program takes {len(specs)} inputs; probe feeds two, s and g")
+        widths = set()
+        for node in program.graph.nodes:
+            if node.op == "placeholder" and node.name in {s.arg.name for s in specs}:
+                shape = getattr(node.meta.get("val"), "shape", None)
+                if shape is not None and len(shape) != 2:
+                    raise ProbeError(f"{path}: the program's input {node.name} has rank {len(shape)}; probe feeds "
+                                     "[N, obs_dim]")
+                if shape is not None and isinstance(shape[1], int):
+                    widths.add(int(shape[1]))
+        if len(widths) > 1:
+            raise ProbeError(f"{path}: the program's inputs have different widths {sorted(widths)}")
+        super().__init__(name, next(iter(widths), None), None, file_provenance("pt2", path, sha256))
+        self.module = program.module()
+
+    def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
+        """One batch through the program, on the CPU."""
+        import torch
+
+        try:
+            with torch.no_grad():
+                out = self.module(torch.from_numpy(np.ascontiguousarray(s, np.float32)),
+                                  torch.from_numpy(np.ascontiguousarray(g, np.float32)))
+        except Exception as exc:  # a guard on the input shapes, or the program's own failure
+            first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+            raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs of width {s.shape[1]}: "
+                             f"{first}") from None
+        if isinstance(out, (tuple, list)):
+            out = out[0] if len(out) else None
+        if not isinstance(out, torch.Tensor):
+            raise ProbeError(f"{self.describe()} returned {type(out).__name__}, not a tensor [N, d]")
+        return out.detach().float().cpu().numpy()
