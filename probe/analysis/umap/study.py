@@ -390,9 +390,14 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
     cells: dict = {}
     panels: dict = {}
     jobs = [(s, p, m) for s, (models, _c) in per_seed.items() for p in which for m in models]
+    # external encoders embed first (the same in every seed): a bad one is refused before any UMAP is fitted
+    external = {(p, m): enc.embed_pairs(pairs[p], device) for models, _c in per_seed.values()
+                for m, enc in models.items() if enc.external for p in which}
     for run_seed, probe_name, method in tqdm(jobs, desc="umap", unit="embedding", disable=not progress):
         probe = sets[probe_name]
-        emb = per_seed[run_seed][0][method].embed_pairs(pairs[probe_name], device)
+        emb = external.get((probe_name, method))
+        if emb is None:
+            emb = per_seed[run_seed][0][method].embed_pairs(pairs[probe_name], device)
         fixed = probe_metrics.embedding_metrics(emb, probe.labels, probe.start_xy, maze.unit,
                                                 cells=maze.cell_id(probe.start_xy))
         by_umap = cells.setdefault((probe_name, method), {}).setdefault(run_seed, {})
