@@ -134,15 +134,22 @@ def test_foreign_encoder_through_umap_and_neighbours(tiny_pointmaze, tiny_runs, 
                                                      tmp_path):
     """A φ written here in plain torch, exported to ONNX, is a method of probe umap and probe neighbours."""
     phi2 = export_onnx(ForeignPhi(2), 2, tmp_path / "foreign2.onnx")
-    m = umap_metrics(tiny_pointmaze, tiny_runs, tmp_path / "umap", "--encoder", f"mine={phi2}")
+    m = umap_metrics(tiny_pointmaze, tiny_runs, tmp_path / "umap", "--encoder", f"mine={phi2}", "--projector",
+                     str(tmp_path / "projector"))
+    meta = (tmp_path / "projector" / "metadata.tsv").read_text().splitlines()
+    assert meta[0].split("\t") == ["row", "probe", "direction", "segment"] and len(meta) == 1 + 8 * PER_DIRECTION
+    mine = np.loadtxt(tmp_path / "projector" / "tensor-mine.tsv", dtype=np.float32, delimiter="\t")
+    assert mine.shape == (8 * PER_DIRECTION, 16) and (tmp_path / "projector" / "tensor-carl.tsv").exists()
     assert m["methods"]["mine"]["encoder"]["out_dim"] == 16
     assert all(-1 <= m["methods"]["mine"]["probes"][p]["silhouette_embedding"] <= 1 for p in ("dataset", "fixed"))
     assert "mine" in m["paired"]["fixed"]
     phi69 = export_onnx(ForeignPhi(69), 69, tmp_path / "foreign69.onnx")
     run_cli(["neighbours", "--dataset", str(humanoid_file), "--out", str(humanoid_runs), "--reference", "fall",
              "--methods", "carl,random", "--top", "5", "--references", "3", "--no-video", "--no-progress",
-             "--dest", str(tmp_path / "nb"), "--encoder", f"mine={phi69}"])
+             "--dest", str(tmp_path / "nb"), "--encoder", f"mine={phi69}", "--projector", str(tmp_path / "proj")])
     report = json.loads((tmp_path / "nb" / "neighbours.json").read_text())
+    assert {p.name for p in (tmp_path / "proj").iterdir()} >= {"tensor-mine.tsv", "tensor-carl.tsv", "metadata.tsv"}
+    assert report["outputs"]["projector"] == str(tmp_path / "proj")
     assert len(report["methods"]["mine"]["neighbours"]) == 5
     assert report["methods"]["mine"]["run"]["encoder"]["kind"] == "onnx"
     assert {c["a"] + "-" + c["b"] for c in report["comparisons"]["fall"]} >= {"mine-random", "carl-mine"}

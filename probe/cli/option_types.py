@@ -184,3 +184,10 @@ def add_encoder_option(p: argparse.ArgumentParser) -> None:
                    help="an encoder of your own, probed like a method under NAME: an ONNX model or torch.export "
                         ".pt2 program of phi(s, g) (inputs s, g: float32 [N, obs_dim]; output [N, d]), or an npz "
                         "of embeddings of `probe inputs` (embeddings, inputs_sha256); repeatable")
+
+
+def add_projector_option(p: argparse.ArgumentParser) -> None:
+    """``--projector DIR``: the embeddings and per-row metadata in TensorBoard projector format."""
+    p.add_argument("--projector", default=None, metavar="DIR", type=writable_dir,
+                   help="also write the embeddings and per-row metadata in TensorBoard projector format into DIR "
+                        "(tensorboard --logdir DIR, then its Projector tab)")

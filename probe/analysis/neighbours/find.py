@@ -184,14 +184,16 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                     out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
                     full_windows_only: bool = False, fps: float | None = None,
                     log: Callable[[str], None] | None = None, dest: str | Path | None = None,
-                    runs: dict[str, str | Path] | None = None, encoders: list[str] | None = None) -> dict:
+                    runs: dict[str, str | Path] | None = None, encoders: list[str] | None = None,
+                    projector: str | Path | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
     ``bin_option`` an integer or ``auto`` (the default,
     :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
     (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``;
-    ``encoders``: ``--encoder NAME=PATH`` specs, searched like the methods (at the labels' k).
+    ``encoders``: ``--encoder NAME=PATH`` specs, searched like the methods (at the labels' k); ``projector``: a
+    directory for every method's embeddings in TensorBoard projector format (:func:`write_projector`).
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
     with leaked neighbours excluded (:data:`probe.analysis.neighbours.search.LEAK_RULE`), 95 %
@@ -243,11 +245,27 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
                                          inp.base, inp.dataset_line, study["comparisons"], study["oracle_gap"])
     written = reporting.write_outputs(inp.out_dir, inp, groups, video_rows if video else None, study["results"],
                                       summary, timings, fps, progress)
+    if projector is not None:
+        written["projector"] = {"path": str(write_projector(projector, inp, per_method, seed)["dir"])}
     timings["total_s"] = round(time.perf_counter() - t_start, 2)
     report = reporting.neighbours_report(inp, study, summary, bin_notes, written, timings)
     return {"report": report, "table": study["table"], "comparisons": study["comparisons"], "summary": summary,
             "written": written, "json": reporting.write_report(inp.out_dir, report), "groups": groups,
             "env_name": humanoid_env_for(inp.ref.name)}
+
+
+def write_projector(dest: str | Path, inp: Inputs, per_method: dict, seed: int = 0) -> dict:
+    """Every method's segment embeddings with each segment's row, dataset index, trajectory and behaviour labels
+    (one 0/1 column per label), in TensorBoard projector format (:func:`probe.analysis.projector.write_projector`;
+    a seeded subsample of 100,000 rows on larger data)."""
+    from probe.analysis import projector
+    from probe.analysis.neighbours.labels import LABELS
+
+    starts = np.asarray(inp.index.starts, np.int64)
+    metadata = {"segment": np.arange(len(starts)), "dataset_index": starts,
+                "trajectory": np.searchsorted(inp.traj_starts, starts, side="right") - 1,
+                **{lab: inp.seg.labels[:, j].astype(np.int8) for j, lab in enumerate(LABELS)}}
+    return projector.write_projector(dest, {m: v[0] for m, v in per_method.items()}, metadata, seed=seed)
 
 
 def write_inputs(dest: str | Path, env: str = "humanoidmaze", dataset: str | Path | None = None,

@@ -469,7 +469,7 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
              run_seed: int | None = None, k: int | None = None, dest: str | Path | None = None,
              device: str = "cpu", progress: bool = False, log: Callable[[str], None] | None = None,
              run_seeds: list[int] | None = None, umap_seeds: int = 1, reference: str | None = None,
-             encoders: list[str] | None = None) -> dict:
+             encoders: list[str] | None = None, projector: str | Path | None = None) -> dict:
     """Build probes, embed, fit UMAPs, compute metrics; write umap.png, umap.rrd, metrics.json.
 
     ``methods`` None: the four trained methods, any other found (an arm such as
@@ -477,7 +477,8 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     seed found; ``umap_seeds``: UMAP/k-means seeds per embedding (``seed`` onwards); ``reference``:
     the method the paired differences start from (default carl); ``k`` None: the runs' k;
     ``encoders``: ``--encoder NAME=PATH`` specs (:func:`probe.analysis.encoders.load.load_encoders`), methods
-    like the others in the figure, the recording, metrics.json and the paired intervals.
+    like the others in the figure, the recording, metrics.json and the paired intervals; ``projector``: a
+    directory for the drawn cell's embeddings in TensorBoard projector format (:func:`write_projector`).
     ``log`` receives each warning as it arises. Returns ``{"metrics": <metrics.json record>,
     "paths": {"png", "rrd", "metrics"}, "rows": <one row per method and probe, the displayed
     cell>, "summary_rows": <mean ± sd rows>, "result": <the study>}``.
@@ -531,9 +532,28 @@ def run_umap(env: str = "pointmaze", dataset: str | Path | None = None, out: str
     record["summary"], record["paired"] = stats["summary"], stats["paired"]
     record["wall_s"] = round(time.perf_counter() - start, 2)
     pio.write_json_atomic(dest / "metrics.json", record)
-    return {"metrics": record, "paths": {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"},
+    paths = {"png": png, "rrd": rrd, "metrics": dest / "metrics.json"}
+    if projector is not None:
+        paths["projector"] = write_projector(projector, models, result, seed)["dir"]
+    return {"metrics": record, "paths": paths,
             "rows": table_rows(models, result),
             "summary_rows": summary_rows(stats["summary"], stats["paired"], reference), "result": result}
+
+
+def write_projector(dest: str | Path, models: dict, result: dict, seed: int = 0) -> dict:
+    """The drawn cell's embeddings of every method (both probe sets, in the inputs file's row order) with their
+    probe, direction and segment, in TensorBoard projector format (:func:`probe.analysis.projector.write_projector`)."""
+    import numpy as np
+
+    from probe.analysis import projector
+
+    which = list(result["probes"])
+    tensors = {m: np.concatenate([result["panels"][(p, m)]["emb"] for p in which]) for m in models}
+    sets = result["probes"]
+    metadata = {"probe": [p for p in which for _ in range(len(sets[p]))],
+                "direction": [probe_sets.DIRECTIONS[int(d)] for p in which for d in sets[p].labels],
+                "segment": [int(i) for p in which for i in sets[p].start_index]}
+    return projector.write_projector(dest, tensors, metadata, seed=seed)
 
 
 def seeded_k(per_seed: dict[int, tuple[dict, dict]], k: int | None = None) -> int:

@@ -16,7 +16,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
-from probe.cli.option_types import add_encoder_option
+from probe.cli.option_types import add_encoder_option, add_projector_option
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -70,6 +70,7 @@ def configure(p) -> None:
     p.add_argument("--serve", type=port, default=None, metavar="PORT",
                    help="after writing, serve the scene live with viser on 127.0.0.1:PORT, with a GUI to pick the "
                         "method, the view and the neighbour (Ctrl-C stops)")
+    add_projector_option(p)
     add_run_options(p)
 
 
@@ -84,7 +85,7 @@ def run(args) -> int:
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
                         progress=not args.no_progress, video=not args.no_video,
                         full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest,
-                        encoders=args.encoder)
+                        encoders=args.encoder, projector=args.projector)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")
