@@ -223,9 +223,9 @@ def probe_warnings(result: dict) -> list[str]:
     return [f"{p.name} probe: {w}" for p in result["probes"].values() for w in p.info.get("warnings", [])]
 
 # what the printed numbers measure, so that a reader does not take the picture for the metric
-READING = ("What the numbers measure: ARI (kmeans_ari) and sil emb (silhouette_embedding) score φ itself against "
-           "the four directions, before any UMAP; the picture is one 2-D UMAP projection of φ (its own score: umap, "
-           "silhouette_umap), so a tidy picture need not mean a high ARI, nor a mixed one a low ARI")
+READING = ("What the numbers measure: ARI (kmeans_ari) and sil emb (silhouette_embedding) score φ itself, before any "
+           "UMAP; the picture is one 2-D UMAP projection of φ (scored by umap, silhouette_umap): a tidy picture need "
+           "not mean a high ARI")
 
 
 def seeds_note(run_seeds: int, umap_seeds: int) -> str:
