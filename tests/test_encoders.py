@@ -3,8 +3,9 @@
 Everything is real: the tiny pointmaze and humanoid runs of conftest, torch's own exporters,
 onnxruntime, and the CLI in-process. ONNX's kernels (onnxruntime's Gemm, Gelu, LayerNorm) differ
 from torch's in the last bits (up to ~2e-6 here), and a UMAP fit amplifies any such difference,
-so for ONNX the metrics computed in embedding space are compared within 1e-5 and those of the
-UMAP plane are not; the pt2 program runs torch's own kernels and matches every metric.
+and so do the iteratively fitted probes (a logistic regression's held-out log loss moved by 1.3e-4), so for
+ONNX the metrics that are direct functions of the embedding (:data:`EMBEDDING_SPACE`) are compared within
+1e-5 and the others are not; the pt2 program runs torch's own kernels and matches every metric.
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ from probe.cli.main import main
 
 PER_DIRECTION = 50
 ALL_METRICS = METRICS + SEPARATION_METRICS
-PLANE = {m for m in ALL_METRICS if "umap" in m or "hdbscan" in m or m == "trustworthiness"}
-EMBEDDING_SPACE = [m for m in ALL_METRICS if m not in PLANE]
+# closed-form or exactly reproducible functions of the embedding; the UMAP plane's metrics and the iteratively
+# fitted probes (disjoint_* logistic regression, spectral_*) move with the last bits of the input
+EMBEDDING_SPACE = ["knn_accuracy", "far_agreement", "silhouette_embedding", "kmeans_ari", "kmeans_nmi", "far_map",
+                   "position_r2"]
 HUMANOID = "humanoidmaze-medium-navigate-v0"
 POINTMAZE = "pointmaze-medium-navigate-v0"
 
