@@ -76,7 +76,9 @@ def rules() -> dict:
             "disjoint_bacc_umap": "the same balanced accuracy, UMAP plane; reported, not deciding",
             "spectral_ari_embedding": _SPECTRAL_RULE.format(space="φ/‖φ‖"),
             "spectral_ari_umap": _SPECTRAL_RULE.format(space="the UMAP plane's coordinates"),
-            "higher_is_better": "every metric but position_r2; disjoint_neg_logloss_* is minus a loss for this",
+            "higher_is_better": "disjoint_neg_logloss_* (minus a loss, so that it reads as the silhouettes, ARIs, "
+                                "votes and purity do); not position_r2 (high: φ encodes position) nor "
+                                "hdbscan_clusters (a count)",
             "chance": {"knn_accuracy": 0.25, "far_agreement": 0.25, "silhouette": 0.0, "kmeans_ari": 0.0,
                        "hdbscan_ari": 0.0, "far_map": "the share of the query's direction among far candidates",
                        "disjoint_neg_logloss": round(-float(np.log(len(DIRECTION_LABELS))), 4),
@@ -91,7 +93,8 @@ _DISJOINT_RULE = (f"minus the log loss (sklearn log_loss, labels {list(DIRECTION
                   f"probe from {{space}}: Pipeline(StandardScaler, LogisticRegression(C={DISJOINT_C}, max_iter="
                   f"{DISJOINT_MAX_ITER}), multinomial, lbfgs) fitted per fold of GroupKFold({LEAKAGE_FOLDS}) over the "
                   "maze cells of position_r2 (no shuffling: sklearn's deterministic size-balanced folds), the held-out "
-                  "rows of every fold pooled; higher is more disjoint; no training fold with fewer than 2 directions")
+                  "rows of every fold pooled; higher is more disjoint; nan when a training fold holds fewer than 2 "
+                  "directions")
 _SPECTRAL_RULE = (f"sklearn SpectralClustering(n_clusters={KMEANS_CLUSTERS}, affinity nearest_neighbors, n_neighbors "
                   f"{SPECTRAL_NEIGHBOURS}, assign_labels cluster_qr, random_state <the UMAP seed>) on {{space}}, "
                   "adjusted Rand index against direction (sklearn's warning for a kNN graph in several pieces, "
