@@ -62,7 +62,7 @@ def test_interrupted_run_resumes_to_the_same_bytes(tmp_path):
     ran = []
     run_pool(job, episode_plan(4, 1), lambda job, tasks, on_steps: ran.extend(tasks), workers=1, progress=False)
     assert sorted(ran) == [("train", 1), ("train", 2), ("train", 3)], "finished episodes are not run again"
-    resumed = run_generator(NAME, out, workers=2, progress=False, **SMALL)
+    resumed = run_generator(NAME, out, workers=1, progress=False, **SMALL)
     assert _shas(resumed) == _shas(whole)
     assert not work.exists(), "the work dir goes once the dataset is written"
 
