@@ -210,3 +210,25 @@ def test_kind_is_decided_by_content_not_suffix(tmp_path):
     pt2 = tmp_path / "phi.pt2"
     torch.export.save(program, pt2)
     assert detect(Path("x.onnx"), pt2.read_bytes()) == "pt2"
+
+
+def test_an_external_encoder_is_probed_without_any_trained_run(tiny_pointmaze, tmp_path):
+    """A user with only their own φ (no probe runs): `probe inputs umap` and `probe umap --encoder` take the env
+    family's k, beside the random encoder; the embeddings route gives the ONNX route's embedding-space metrics."""
+    empty = tmp_path / "no-runs"
+    empty.mkdir()
+    onnx = export_onnx(ForeignPhi(2), 2, tmp_path / "foreign.onnx")
+    common = ["--dataset", str(tiny_pointmaze), "--probe", "fixed", "--per-direction", "20"]
+    run_cli(["inputs", "umap", *common, "--runs", str(empty), "--out", str(tmp_path / "inputs.npz")])
+    emb = embed_inputs(onnx, tmp_path / "inputs.npz", tmp_path / "embeddings.npz")
+    metrics = {}
+    for name, path in [("viaonnx", onnx), ("viafile", emb)]:
+        run_cli(["umap", *common, "--out", str(empty), "--encoder", f"{name}={path}", "--dest", str(tmp_path / name),
+                 "--no-progress"])
+        metrics[name] = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert set(metrics[name]["summary"]["fixed"]) == {"random", name}
+        assert int(metrics[name]["k"]) == 25  # pointmaze's default k: there is no run to take it from
+    for key in EMBEDDING_SPACE:
+        a = metrics["viaonnx"]["summary"]["fixed"]["viaonnx"][key]["mean"]
+        b = metrics["viafile"]["summary"]["fixed"]["viafile"][key]["mean"]
+        assert a == pytest.approx(b, abs=1e-5), key

@@ -130,6 +130,8 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     root = Path(out) / ref.name
     runs = find_runs(Path(out), ref.name)
     check_methods(methods, runs)
+    if not runs and encoders:
+        return external_only(ref, root, methods, seed, encoders)
     if not runs:
         raise ProbeError(f"no trained runs for {ref.name} under {root}; train them first with "
                          f"`{train_command(','.join(TRAINED_METHODS), None, out, env, dataset)}`")
@@ -160,13 +162,43 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     return ordered, chosen, warnings
 
 
+def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | None, seed: int,
+                  encoders: list) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
+    """:func:`load_models` without any trained run: the ``--encoder`` encoders beside the random encoder of the env
+    family's default config (its k is the probe horizon unless ``--k`` is given); a method that needs a trained run
+    is a ProbeError."""
+    from probe.analysis.encoders.random_init import RandomEncoder
+    from probe.config import defaults as config
+
+    methods = list(methods) if methods else ["random"]
+    trained = [m for m in methods if m != "random"]
+    if trained:
+        raise ProbeError(f"no trained runs for {ref.name} under {root}, so {', '.join(trained)} cannot be probed; "
+                         f"list only random in --methods to probe the --encoder encoders alone")
+    family = datasets.env_family(ref.name)
+    family_cfg = config.config_for(family) if family in config.FAMILIES else {}
+    headers = datasets.npz_headers(ref.train_path)
+    obs_dim, action_dim = int(headers["observations"][0][1]), int(headers["actions"][0][1])
+    for enc in encoders:
+        enc.check_width(obs_dim, ref.name)
+    models = {"random": RandomEncoder(dict(family_cfg), obs_dim, action_dim, seed)} if "random" in methods else {}
+    models.update({enc.name: enc for enc in encoders})
+    note = (f"no trained runs for {ref.name} under {root}: probing the --encoder encoders"
+            + (" and random" if "random" in models else "") + f" with the {family} defaults (k {family_cfg.get('k')})")
+    return models, {}, [note]
+
+
 def resolve_k(models: dict[str, tuple], k: int | None = None) -> int:
-    """The probe horizon: ``k`` when given, else the k the trained runs agree on."""
+    """The probe horizon: ``k`` when given, else the k the trained runs agree on (without any trained run, the random
+    encoder's: the env family's default, :func:`external_only`)."""
     if k is not None:
         if k < 1:
             raise ProbeError(f"--k must be at least 1, got {k}")
         return k
     ks = {m: cfg["k"] for m, (_x, cfg) in models.items() if m != "random" and cfg.get("k") is not None}
+    random_k = [cfg.get("k") for m, (_x, cfg) in models.items() if m == "random"]
+    if not ks and random_k and random_k[0] is not None:
+        return int(random_k[0])
     if not ks:
         raise ProbeError("the runs record no k; pass --k")
     if len(set(ks.values())) > 1:
@@ -572,6 +604,8 @@ def write_inputs(dest: str | Path, env: str = "pointmaze", dataset: str | Path |
     sha256, rows per probe, obs_dim, k)."""
     from probe.analysis.encoders.inputs import umap_members
     from probe.analysis.encoders.inputs import write_inputs as write_file
+    from probe.config import defaults as config
+    from probe.training.runs import find_runs
 
     if per_direction < 2:
         raise ProbeError(f"--per-direction must be at least 2, got {per_direction}")
@@ -579,6 +613,8 @@ def write_inputs(dest: str | Path, env: str = "pointmaze", dataset: str | Path |
     if datasets.env_family(ref.name) not in MAZE_FAMILIES:
         raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
                          f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
+    if k is None and not find_runs(Path(out), ref.name):
+        k = int(config.config_for(datasets.env_family(ref.name))["k"])  # the k external_only probes with
     if k is None:
         k = seeded_k(load_seeded_models(ref, out, methods, run_seeds, env, dataset)[0])
     k = resolve_k({}, k)
