@@ -19,7 +19,10 @@ frozen_probe() { (cd "$frozen" && PYTHONPATH="$frozen" MUJOCO_GL=egl PROBE_DATA=
   "import sys; from probe.cli import main; sys.argv = ['probe'] + sys.argv[1:]; sys.exit(main())" "$@"); }
 if [ ! -f "$data/pointmaze-medium-navigate-v0.npz" ]; then
   mkdir -p "$data"
-  frozen_probe data generate pointmaze --out "$data" --no-progress
+  # Generator version 1 (the frozen code's) routes its norm through OpenBLAS's ddot, whose kernel depends on the
+  # CPU (studies/README.md, "Machines and datasets"); the Haswell kernel remakes S2's file on any x86-64 CPU
+  # OpenBLAS can run it on (SkylakeX would remake S1's Intel file instead).
+  OPENBLAS_CORETYPE=Haswell frozen_probe data generate pointmaze --out "$data" --no-progress
 fi
 have=$(sha256sum "$data/pointmaze-medium-navigate-v0.npz" | cut -d' ' -f1)
 if [ "$have" != "$want" ]; then
