@@ -10,6 +10,7 @@ import pytest
 from probe.data.datasets import SAMPLES_DIR
 
 MOST = 1.5  # the framed extent may be at most this many times the humanoids' box
+TALL = 0.6  # the viser overlays' humanoids fill at least this share of the view's height (issue 28: "most of it")
 
 
 def _groups(names=("carl", "single-action-idm"), n=6, steps=101):
@@ -52,6 +53,18 @@ def _framing(position, target, lo, hi, points, fov_y: float, aspect: float) -> t
     return float(ratio), screen
 
 
+def _height_fraction(position, target, lo, hi, fov_y: float) -> float:
+    """The share of the view's height the humanoids' box's height (``hi[2] - lo[2]``, a vertical
+    segment through the target) spans in the perspective view from ``position``."""
+    position, target = np.asarray(position, np.float64), np.asarray(target, np.float64)
+    ahead = (target - position) / np.linalg.norm(target - position)
+    right = np.cross(ahead, [0.0, 0.0, 1.0])
+    up = np.cross(right / np.linalg.norm(right), ahead)
+    ends = target + np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]) * (hi[2] - lo[2]) / 2 - position
+    y = (ends @ up) / ((ends @ ahead) * np.tan(fov_y / 2))
+    return float(y[1] - y[0]) / 2
+
+
 def _camera(header: dict) -> tuple[np.ndarray, np.ndarray]:
     msgs = {m["type"]: m for _, m in header["messages"] if m.get("initial")}
     return (np.array(msgs["SetCameraPositionMessage"]["position"]), np.array(msgs["SetCameraLookAtMessage"]["look_at"]),
@@ -62,7 +75,8 @@ def test_viser_page_opens_on_the_overlays_framed_tight(tmp_path):
     """The .viser file's initial camera looks at the centre of the box every overlay's humanoids
     stay in over the replay (read back: every geom at every frame), from in front, nearly level;
     the whole box is in a 1400 x 900 view, which spans at most 1.5 x the box on its tighter side;
-    each overlay's title is above its humanoids, in view; the page carries the hint."""
+    the humanoids' height spans at least TALL of the view's height; each overlay's title is above its
+    humanoids, in view; the page carries the hint."""
     from support.recordings import node_property, read_viser
 
     from probe.analysis.neighbours.replay import replay_env
@@ -87,6 +101,7 @@ def test_viser_page_opens_on_the_overlays_framed_tight(tmp_path):
     ratio, screen = _framing(position, look, lo, hi, np.concatenate(points), fov, 1400 / 900)
     assert 1.0 <= ratio <= MOST, ratio
     assert np.abs(screen).max() <= 1.0
+    assert _height_fraction(position, look, lo, hi, fov) >= TALL, _height_fraction(position, look, lo, hi, fov)
     # the two overlays are side by side, apart, and both in front of every grid
     assert boxes[0][1][0] < boxes[1][0][0]
     grid_y = min(float(np.stack(node_property(header, f"/{g['name']}/grid/geom00_torso"))[:, :, 1].min())

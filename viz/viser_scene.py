@@ -94,24 +94,32 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False, hint: str = VIEW_HIN
     return html[:body_end] + note + html[body_end:]
 
 
-OVERLAY_PAD = 0.6  # m of floor around an overlay's root paths: an upright body's reach
-OVERLAY_GAP = 0.6  # m of floor between two methods' overlays
-OVERLAY_SETBACK = 15.0  # m of floor between the overlays and the grids: far enough that the grids' labels stay small
-# and above the overlays' titles in the initial view
+OVERLAY_PAD = 0.3  # m of floor around an overlay's root paths (the floor also holds the bodies' reach)
+OVERLAY_GAP = 0.25  # m of floor between two methods' overlays (their bodies' reach, not their pads): the two
+# side by side are much wider than a 1400 x 900 view, so every metre between them shrinks the humanoids
+OVERLAY_SETBACK = 40.0  # m of floor between the overlays and the grids: far enough that the grids (and their labels,
+# sized in metres) lie above the narrow initial view, not over the overlays' titles; one scroll out shows them
 
 
-def overlay_footprint(humanoids: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+def overlay_footprint(humanoids: list[dict], reach: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (x, y) corners of the floor an overlay's humanoids (sharing their start, at the
-    origin) walk on: their root paths' box, grown by ``OVERLAY_PAD``."""
+    origin) walk on: their root paths' box, grown by ``OVERLAY_PAD``, and, where given, ``reach``
+    (the (lo, hi) (x, y) of the box their geoms stay in)."""
     xy = np.concatenate([np.asarray(h["qpos"])[:, :2] for h in humanoids[:OVERLAY_HUMANOIDS]])
-    return xy.min(axis=0) - OVERLAY_PAD, xy.max(axis=0) + OVERLAY_PAD
+    lo, hi = xy.min(axis=0) - OVERLAY_PAD, xy.max(axis=0) + OVERLAY_PAD
+    if reach is None:
+        return lo, hi
+    return np.minimum(lo, reach[0][:2]), np.maximum(hi, reach[1][:2])
 
 
-def scene_layout(groups: list[dict]) -> list[dict]:
+def scene_layout(groups: list[dict], reaches: list | None = None) -> list[dict]:
     """Where each group's sections sit: per group ``{"name", "cell", "overlay": (3,) shared start,
     "floor": (lo, hi) (x, y) of the overlay's floor, "grid": (n, 3) cell centres}``; the grids are
-    columns along +x, the overlays one row in front of (-y) them, side by side about the grids'
-    middle, nearest the initial camera (:func:`frame_camera`)."""
+    columns along +x, the overlays one row in front of (-y) them, side by side ``OVERLAY_GAP`` apart
+    about the grids' middle, nearest the initial camera (:func:`frame_camera`). ``reaches``: per group,
+    the (lo, hi) box its overlay's geoms stay in, relative to the shared start (:func:`overlay_reach`);
+    each floor holds it."""
     out, x0 = [], 0.0
     for group in groups:
         cell, centres = grid_cells(group["humanoids"])
@@ -119,12 +127,22 @@ def scene_layout(groups: list[dict]) -> list[dict]:
         out.append(dict(name=group["name"], cell=cell, grid=centres))
         x0 = float(centres[:, 0].max()) + cell + GROUP_GAP
     front = min(float(lay["grid"][:, 1].min()) - lay["cell"] for lay in out) - OVERLAY_SETBACK
-    feet = [overlay_footprint(group["humanoids"]) for group in groups]
+    feet = [overlay_footprint(group["humanoids"], r) for group, r in zip(groups, reaches or [None] * len(groups))]
     x = x0 / 2 - (sum(float(hi[0] - lo[0]) for lo, hi in feet) + OVERLAY_GAP * (len(feet) - 1)) / 2
     for lay, (lo, hi) in zip(out, feet):
         at = np.array([x - lo[0], front - hi[1], 0.0])  # the footprint's back edge on the front line
         lay.update(overlay=at, floor=(at[:2] + lo, at[:2] + hi))
         x += float(hi[0] - lo[0]) + OVERLAY_GAP
+    return out
+
+
+def overlay_reach(kin: HumanoidKinematics, groups: list[dict], frames: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per group, the (lo, hi) box its overlay's geoms (each grown by its reach) stay in over the
+    replay, relative to the shared start."""
+    out = []
+    for group in groups:
+        over = group["humanoids"][:OVERLAY_HUMANOIDS]
+        out.append(kin.bounds(_poses(kin, over, frames, np.zeros((len(over), 3)))[0]))
     return out
 
 
@@ -145,7 +163,7 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
     meshes = [capsule_mesh(float(r), float(h)) for r, h in zip(kin.radius, kin.half_length)]
     frames = max(len(h["qpos"]) for g in groups for h in g["humanoids"])
     sections = []
-    for group, lay in zip(groups, scene_layout(groups)):
+    for group, lay in zip(groups, scene_layout(groups, overlay_reach(kin, groups, frames))):
         g, hs, cell = group["name"], group["humanoids"], lay["cell"]
         title = group.get("title", g)
         over = hs[:OVERLAY_HUMANOIDS]
@@ -187,13 +205,16 @@ def build_scene(scene, groups: list[dict], kin: HumanoidKinematics) -> tuple[lis
                 receive_shadow=False) for j, (verts, faces) in enumerate(meshes)]
             sections.append(dict(group=g, view=view, handles=handles, nodes=nodes, pos=pos, quat=quat,
                                  offsets=np.asarray(offsets, np.float64), box=kin.bounds(pos),
-                                 points=pos.reshape(-1, 3), pad=float(kin.reach.max())))
+                                 reach=kin.reach))
     return sections, frames
 
 
 VIEW_ASPECT = 1400 / 900  # width / height of the browser window the initial camera is fitted to
-VIEW_ELEVATION_DEG = 25.0  # the initial camera's angle above the horizon: the grids behind show above the overlays
-VIEW_FOV_DEG = 45.0  # the initial camera's vertical field of view: narrower than viser's 75, so near bodies loom less
+VIEW_ELEVATION_DEG = 14.0  # the initial camera's angle above the horizon: low, so the overlays' depth adds little
+# height to their box, but above half the fov, so the far grids lie above the view
+VIEW_FOV_DEG = 20.0  # the initial camera's vertical field of view: narrow, so the overlays' near bodies loom little
+# and the camera can come close enough that the humanoids fill most of the view's height
+VIEW_MARGIN = 1.02  # the overlays' joint box fills 1 / margin of the view's limiting side (its width)
 TITLE_RISE = 0.1  # m from the top of an overlay's humanoids to its title's baseline
 TITLE_ROOM = 0.3  # m above that baseline the initial camera keeps in view: the title's text
 
@@ -204,16 +225,27 @@ def title_at(box: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + TITLE_RISE])
 
 
-def initial_camera(overlays: list[dict], fov_y: float = np.radians(75.0), aspect: float = VIEW_ASPECT) -> dict:
+def surface_points(pos: np.ndarray, reach: np.ndarray, elevation_deg: float) -> np.ndarray:
+    """(N, 3) points where the geoms at ``pos`` (..., G, 3), each ``reach`` (G,) around its centre,
+    reach furthest across a side-on view raised by ``elevation_deg``: left, right, up and down of
+    every centre (each geom's own reach, not the largest: a hand is not a torso)."""
+    e = np.radians(elevation_deg)
+    across = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, np.sin(e), np.cos(e)], [0.0, -np.sin(e), -np.cos(e)]])
+    return (np.asarray(pos)[..., None, :] + np.asarray(reach)[:, None, None] * across).reshape(-1, 3)
+
+
+def initial_camera(overlays: list[dict], fov_y: float = np.radians(VIEW_FOV_DEG), aspect: float = VIEW_ASPECT) -> dict:
     """``{"position", "look_at"}`` of a side-on camera in front of (-y) the row of overlays, looking at
     the centre of the box holding every overlay's humanoids (``overlays``: per overlay ``{"box": (lo,
-    hi) over the whole replay, "points": its geoms' centres, "pad": their reach}``), at the distance
-    where that box fills an ``aspect`` window with viser's vertical field of view ``fov_y`` and the
-    geoms and the titles above them are in view (:func:`viz.rerun_humanoid.fit_eye`)."""
+    hi) over the whole replay, "pos": its geoms' centres (..., G, 3), "reach": each geom's reach}``), at
+    the distance where that box fills ``1 / VIEW_MARGIN`` of an ``aspect`` window of vertical field of
+    view ``fov_y`` and the geoms' surfaces and the titles above them are in view
+    (:func:`viz.rerun_humanoid.fit_eye`)."""
     lo, hi = np.min([o["box"][0] for o in overlays], axis=0), np.max([o["box"][1] for o in overlays], axis=0)
-    inside = [o["points"] for o in overlays] + [[title_at(o["box"]) + [0.0, 0.0, TITLE_ROOM]] for o in overlays]
-    position, target = fit_eye(lo, hi, fov_y, aspect, np.concatenate(inside), max(o["pad"] for o in overlays),
-                               elevation_deg=VIEW_ELEVATION_DEG)
+    inside = [surface_points(o["pos"], o["reach"], VIEW_ELEVATION_DEG) for o in overlays]
+    inside += [[title_at(o["box"]) + [0.0, 0.0, TITLE_ROOM]] for o in overlays]
+    position, target = fit_eye(lo, hi, fov_y, aspect, np.concatenate(inside), 0.0,
+                               elevation_deg=VIEW_ELEVATION_DEG, margin=VIEW_MARGIN)
     return {"position": tuple(position), "look_at": tuple(target)}
 
 
