@@ -135,7 +135,10 @@ def test_decoder_recovers_a_known_waypoint(hiql_run):
     assert w.shape == (300, 2)
     np.testing.assert_array_equal(w, load_waypoints(cfg["dataset_path"], 300, seed=1))  # seeded: same sample
     states = w[[5, 50, 120, 7]]
-    targets = np.array([17, 250, 3])
+    # targets far from every other waypoint: two waypoints a few cm apart may embed alike under a 4-step φ, and which
+    # one wins would then be decided by float noise (thread counts), not by the decoder
+    gap = np.linalg.norm(w[:, None] - w[None], axis=-1) + np.diag(np.full(len(w), np.inf))
+    targets = np.argsort(-gap.min(axis=1), kind="stable")[:3]
     with torch.no_grad():
         z = agent.encoder(torch.as_tensor(states[:3]), torch.as_tensor(w[targets])).numpy()
     dec = decode_subgoals(agent.encoder, states, z, w, every=1)
