@@ -26,6 +26,19 @@ def humanoid_episodes(n: int, steps: int, seed: int) -> dict:
     env = gymnasium.make("humanoidmaze-medium-v0", max_episode_steps=steps)
     rng = np.random.default_rng(seed)
     out = {k: [] for k in ("observations", "actions", "terminals", "qpos", "qvel")}
+    # OGBench's humanoid reset draws from the global np.random too: seed it here (and put it back after), so the
+    # tiny file is the same whichever test makes it first
+    global_state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        _roll(env, n, steps, seed, rng, out)
+    finally:
+        np.random.set_state(global_state)
+    env.close()
+    return {k: np.asarray(v, dtype=bool if k == "terminals" else np.float32) for k, v in out.items()}
+
+
+def _roll(env, n: int, steps: int, seed: int, rng: np.random.Generator, out: dict) -> None:
     for e in range(n):
         env.reset(seed=seed * 100 + e)
         u = env.unwrapped
@@ -43,8 +56,6 @@ def humanoid_episodes(n: int, steps: int, seed: int) -> dict:
             out["qpos"].append(info["prev_qpos"])
             out["qvel"].append(info["prev_qvel"])
             ob = nob
-    env.close()
-    return {k: np.asarray(v, dtype=bool if k == "terminals" else np.float32) for k, v in out.items()}
 
 
 def tiny_humanoid_file(tmp_path_factory) -> Path:
