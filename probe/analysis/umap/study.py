@@ -124,7 +124,6 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     from probe.analysis.embed import random_config
     from probe.analysis.encoders.random_init import RandomEncoder
     from probe.analysis.encoders.run_dir import RunEncoder
-    from probe.config import defaults as config
     from probe.training.runs import find_runs
 
     root = Path(out) / ref.name
@@ -151,9 +150,7 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     warnings += [f"{m} was trained on another {ref.name} file (sha256 {str(cfg.get('dataset_sha256'))[:12]}...)"
                  for m, (_x, cfg) in models.items() if cfg.get("dataset_sha256") not in (None, sha)]
     if "random" in methods:
-        family = datasets.env_family(ref.name)
-        family_cfg = config.config_for(family) if family in config.FAMILIES else {}
-        models["random"] = RandomEncoder(random_config(family_cfg, ref_cfg), ref_cfg["obs_dim"],
+        models["random"] = RandomEncoder(random_config(family_config(ref), ref_cfg), ref_cfg["obs_dim"],
                                          ref_cfg["action_dim"], seed)
     ordered = {m: models[m] for m in methods if m in models}
     for enc in encoders or []:
@@ -162,13 +159,20 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     return ordered, chosen, warnings
 
 
+def family_config(ref: datasets.DatasetRef) -> dict:
+    """The default training config of the dataset's env family ({} for a family probe has no defaults for)."""
+    from probe.config import defaults as config
+
+    family = datasets.env_family(ref.name)
+    return config.config_for(family) if family in config.FAMILIES else {}
+
+
 def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | None, seed: int,
                   encoders: list) -> tuple[dict[str, tuple], dict[str, Path], list[str]]:
     """:func:`load_models` without any trained run: the ``--encoder`` encoders beside the random encoder of the env
     family's default config (its k is the probe horizon unless ``--k`` is given); a method that needs a trained run
     is a ProbeError."""
     from probe.analysis.encoders.random_init import RandomEncoder
-    from probe.config import defaults as config
 
     methods = list(methods) if methods else ["random"]
     trained = [m for m in methods if m != "random"]
@@ -176,7 +180,7 @@ def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | Non
         raise ProbeError(f"no trained runs for {ref.name} under {root}, so {', '.join(trained)} cannot be probed; "
                          f"list only random in --methods to probe the --encoder encoders alone")
     family = datasets.env_family(ref.name)
-    family_cfg = config.config_for(family) if family in config.FAMILIES else {}
+    family_cfg = family_config(ref)
     headers = datasets.npz_headers(ref.train_path)
     obs_dim, action_dim = int(headers["observations"][0][1]), int(headers["actions"][0][1])
     for enc in encoders:
