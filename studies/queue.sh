@@ -4,8 +4,9 @@
 # Run from the main checkout, in the background:  nohup bash studies/queue.sh > runs/studies/queue.log 2>&1 &
 # Commit studies/<id>/trials as trials finish (the sweeps copy each finished trial's small files there).
 #   1. S2-ext: S2's 16 trials plus seeds 8-15 (frozen code 3e45456, S2's dataset sha 958d126f; refuses any other)
-#   2. U2: 4 encoders x 3 seeds at 17,000 x 256, then probe umap over 5 UMAP seeds and the U2 reading
-#   3. S3: the imbalanced dataset (filtered from the version-2 default dataset), HIQL vs HIQL+CARL, 8 seeds
+#   2. S3: the imbalanced dataset (filtered from the version-2 default dataset), HIQL vs HIQL+CARL, 8 seeds
+#   3. U2: 4 encoders x 3 seeds at 17,000 x 256, then probe umap over 5 UMAP seeds and the U2 reading
+#      (its runs live in runs/u2, not in git: start it early in a session, so that it finishes there)
 #   4. S1b: HGCBC rep_dim 100 vs HGCBC+CARL, 16 seeds
 # Studies 2-4 run from code frozen at 7b71861 (the last commit before any of their trials ran; a worktree beside
 # the checkout, made here if absent), so that later commits to main cannot reach a running study. The trial
@@ -20,7 +21,7 @@ probe() { nice -n 10 .venv/bin/python -m probe "$@"; }
 report() { probe report "studies/$1/trials" --spec "studies/$1/spec.toml" --dest "studies/$1" > "studies/$1/report-stdout.txt"; }
 mkdir -p runs/studies
 (unset PYTHONPATH; bash studies/s2ext-hiql100-carl/run.sh) && report s2ext-hiql100-carl
-nice -n 10 bash studies/u2-umap-symmetric/run.sh
 [ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || probe data filter pointmaze --imbalance 75
 probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75
+nice -n 10 bash studies/u2-umap-symmetric/run.sh
 probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 && report s1b-hgcbc100-carl
