@@ -52,6 +52,7 @@ def test_tiny_generation_is_ogbench_format(tiny):
     assert m["sha256"][val.name] == pio.sha256_file(val)
     assert m["wall_time_s"] >= 0 and m["partial"] is False
     assert m["behaviour_stats"]["transitions"] == STEPS
+    assert m["generator_version"] == m["params"]["generator_version"] == 2 and "GLIBC_TUNABLES" in m["libm"]
 
 
 def test_recorded_actions_reproduce_next_qpos(tiny):

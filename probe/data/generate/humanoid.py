@@ -11,6 +11,12 @@ Generation is resumable: every finished episode is written atomically to
 ``<out_dir>/<name>.work/``; rerunning the same command skips finished episodes. Each
 episode is a pure function of (seed, split, index), so a resumed run equals an
 uninterrupted one.
+
+Generator version 2 makes the bytes independent of the x86-64 CPU: the norms are Python float
+arithmetic (:mod:`probe.data.generate.exact`; version 1 used ``np.linalg.norm``, BLAS ``ddot``), and
+the episodes run in worker processes with glibc's baseline libm
+(:data:`probe.data.generate.episodes.BASELINE_LIBM`), where version 1 used the CPU's libm variant
+(FMA + AVX2 on both machines the project has used). The shipped sample is version 1.
 """
 
 from __future__ import annotations
@@ -24,13 +30,18 @@ import numpy as np
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
-from probe.data.generate.episodes import episode_path, episode_plan, episode_seed, open_work, run_pool
+from probe.data.generate.episodes import LIBM, episode_path, episode_plan, episode_seed, open_work, run_pool
+from probe.data.generate.exact import unit_direction
 from probe.envs.maze import maze_cells
 
 GENERATOR = "probe.data.generate.humanoid (predictive-sampling MPC expert)"
+# 1 (the shipped sample; its meta has no generator_version): np.linalg.norm and the CPU's libm variant.
+# 2: norms in Python floats, glibc's baseline libm in every worker (bytes independent of the x86-64 CPU).
+GENERATOR_VERSION = 2
 NOTE = "probe MPC sample, not OGBench's dataset"
 # OGBench's humanoidmaze episodes have 2001 steps; probe's default is 1001 (more episode
-# starts, hence get-ups, per transition), so that the plain command remakes the shipped sample.
+# starts, hence get-ups, per transition): the plain command runs the shipped sample's protocol and
+# parameters (its bytes are version 1's, see GENERATOR_VERSION).
 DEFAULT_EPISODE_STEPS = 1001
 DEFAULT_TRANSITIONS = 30_000
 VAL_FRACTION = 0.1
@@ -74,8 +85,7 @@ def subgoal_direction(env) -> np.ndarray:
     subgoal_xy, _ = u.get_oracle_subgoal(xy, u.cur_goal_xy)
     if u.xy_to_ij(xy) == u.xy_to_ij(u.cur_goal_xy):
         subgoal_xy = u.cur_goal_xy
-    d = np.asarray(subgoal_xy) - xy
-    return d / (np.linalg.norm(d) + 1e-6)
+    return unit_direction(xy, subgoal_xy)
 
 
 # --- one episode -------------------------------------------------------------------------
@@ -178,6 +188,7 @@ def _run_tasks(job: dict, tasks: list, on_steps) -> None:
 def _job_params(name, seed, train_episodes, val_episodes, episode_steps, planner, expert) -> dict:
     return dict(
         name=name,
+        generator_version=GENERATOR_VERSION,
         env_id=env_id_for(name),
         seed=int(seed),
         train_episodes=int(train_episodes),
@@ -283,6 +294,8 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
         counts[split] = dict(episodes=len(eps), transitions=int(len(arrays["terminals"])))
     meta = dict(
         generator=GENERATOR,
+        generator_version=params.get("generator_version", 1),
+        libm=LIBM,
         note=NOTE,
         source="generated",
         name=name,

@@ -20,6 +20,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from probe.data.generate.exact import norm2
+
 FULL_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 # Sensor layout of the planning model: (name, type, body). Each is 3 numbers.
@@ -105,8 +107,9 @@ def trajectory_cost(sens: np.ndarray, ctrl: np.ndarray, cmd_vel: np.ndarray, fac
     feet_v = 0.5 * (g("lfoot_vel")[..., :2] + g("rfoot_vel")[..., :2])
     feet = np.sum((feet_v - comv[..., :2]) ** 2, axis=-1)
     heading = g("torso_x")[..., :2] + g("pelvis_x")[..., :2]
-    heading = heading / (np.linalg.norm(heading, axis=-1, keepdims=True) + 1e-6)
-    speed = np.linalg.norm(cmd_vel)
+    # sqrt of a sum of squares, as np.linalg.norm(axis=-1) computes it (elementwise ufuncs: exact on every CPU)
+    heading = heading / (np.sqrt(np.sum(heading * heading, axis=-1, keepdims=True)) + 1e-6)
+    speed = norm2(cmd_vel[0], cmd_vel[1])  # np.linalg.norm of a 1-D vector is BLAS ddot, whose rounding is the CPU's
     direction = cmd_vel / speed if speed > 1e-6 else np.zeros(2)
     face = (np.sum(heading * direction, axis=-1) - facing) ** 2 if speed > 1e-6 else 0.0
     per_step = (cfg.w_height * height + cfg.w_upright * upright + cfg.w_balance * balance

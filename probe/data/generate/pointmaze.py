@@ -15,8 +15,10 @@ kernel of AVX-512 CPUs fuses the multiply-add, Haswell's does not), and its lega
 Here the norm is Python float arithmetic (correctly rounded on every IEEE machine) and the
 noise comes from a ``np.random.Generator`` (ziggurat: no libm call on the returned values but in
 its rare tail). Each episode is seeded on its own (:func:`probe.data.generate.episodes.episode_seed`),
-so ``--workers`` does not change the bytes either. studies/README.md, "Machines and datasets",
-holds the evidence.
+so ``--workers`` does not change the bytes either, and every episode runs in a worker process
+with glibc's baseline libm (:data:`probe.data.generate.episodes.BASELINE_LIBM`; it changed no
+byte of the default dataset, whose physics calls no libm function that matters). studies/README.md,
+"Machines and datasets", holds the evidence.
 """
 
 from __future__ import annotations
@@ -31,14 +33,23 @@ import numpy as np
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
-from probe.data.generate.episodes import default_workers, episode_path, episode_plan, episode_seed, open_work, run_pool
+from probe.data.generate.episodes import (
+    LIBM,
+    default_workers,
+    episode_path,
+    episode_plan,
+    episode_seed,
+    open_work,
+    run_pool,
+)
+from probe.data.generate.exact import unit_direction
 from probe.envs.maze import maze_cells
 
 DEFAULT_EPISODES = 1000  # OGBench: 1000 train episodes (+ 10% validation)
 DEFAULT_EPISODE_STEPS = 1001  # OGBench: max_episode_steps=1001
 NOISE_STD = 0.5  # OGBench README: pointmaze navigate uses action noise 0.5
 # A spawned worker imports the env stack (~2 s) before its first step (~0.2 ms each): the default
-# --workers gives each worker at least this many steps, so small generations stay in one process.
+# --workers gives each worker at least this many steps, so small generations run in one worker.
 MIN_STEPS_PER_WORKER = 20_000
 GENERATOR_VERSION = 2  # 1: one global np.random stream, np.linalg.norm (bytes depended on the CPU)
 SEEDING = ("episode i of split s (0 train, 1 val): np.random.SeedSequence([seed, s, i]).spawn(3) -> "
@@ -51,15 +62,6 @@ def make_env(name: str, episode_steps: int):
     from probe.envs import ids as envs
 
     return envs.make_env(datasets.env_name_for(name), terminate_at_goal=False, max_episode_steps=episode_steps)
-
-
-def unit_direction(frm, to) -> np.ndarray:
-    """``(to - frm) / (|to - frm| + 1e-6)`` as OGBench, in Python floats: ``dx*dx + dy*dy`` and
-    ``math.sqrt`` round the same on every IEEE machine, where ``np.linalg.norm``'s BLAS kernel
-    does not."""
-    dx, dy = float(to[0]) - float(frm[0]), float(to[1]) - float(frm[1])
-    n = math.sqrt(dx * dx + dy * dy) + 1e-6
-    return np.array([dx / n, dy / n])
 
 
 def rollout_episode(env, cells: tuple[list, list], ss: np.random.SeedSequence, noise_std: float = NOISE_STD) -> dict:
@@ -179,6 +181,7 @@ def generate(name: str, out_dir: Path, *, seed: int = 0, episodes: int | None = 
         "generator": "probe.data.generate.pointmaze (OGBench generate_locomaze.py protocol, navigate, noisy oracle)",
         "generator_version": GENERATOR_VERSION,
         "seeding": SEEDING,
+        "libm": LIBM,
         "source": "generated",
         "params": {"env": datasets.env_name_for(name), "episodes": episodes, "val_episodes": val_episodes,
                    "episode_steps": episode_steps, "noise_std": NOISE_STD, "terminate_at_goal": False},
