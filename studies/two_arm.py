@@ -31,6 +31,14 @@ def _ci(c) -> str:
     return "-" if c[0] is None else f"[{c[0]:+.1f}, {c[1]:+.1f}]"
 
 
+def _power_line(p: dict | None) -> list[str]:
+    if not p or p.get("power") is None:
+        return []
+    need = f"80 % needs {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % out of reach"
+    return [f"power at the paper's effect with this study's SD of paired differences ({p['sd']:.1f}, post hoc): "
+            f"{p['power']:.2f} at {p['n']} seeds; {need}"]
+
+
 def reading(report: dict, name: str) -> str:
     """Study ``name``'s reading of its report: the paired difference at the budget, its intervals, the paper's
     effect and the rule's verdict."""
@@ -44,6 +52,7 @@ def reading(report: dict, name: str) -> str:
              "the paper's effect: " + ("not given" if effect is None else f"{effect:+.1f} points"),
              *([f"budget per trial: {b['steps']:,} steps x {b['batch_size']:,} here, {b['paper_steps']:,} x "
                 f"{b['paper_batch_size']:,} in the paper"] if b.get("batch_size") else []),
+             *_power_line(d.get("power")),
              f"verdict: {verdict(d['t_ci'], effect, d['a'], d['b'], (report.get('budget') or {}).get('label'))}"]
     if d["verdict"].startswith("interim"):
         lines.append(f"not final: {d['verdict']}")

@@ -19,6 +19,7 @@ from probe.core.errors import ProbeError
 from probe.experiments import report
 from probe.experiments.sweep_spec import load_spec, parse_seeds
 from probe.stats import verdicts
+from probe.stats.power import paired_t_power
 from probe.training.runs import load_checkpoint
 
 DATASET = "pointmaze-medium-navigate-v0"
@@ -155,6 +156,11 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     assert f"{dm:+.1f} points" in md and "30.0 ± 5.0" in md
     assert rep["wall"]["machines"] == {"not recorded": 2, "Test CPU, 2 cores": 6}
     assert "machines (trial.json): not recorded: 2 trials; Test CPU, 2 cores: 6 trials" in md
+    # the design's power at the paper's effect, with the study's own SD of paired differences
+    power = diff["power"]
+    assert power["sd"] == pytest.approx(dsd) and power["n"] == 4 and power["effect"] == 30.0
+    assert power["power"] == pytest.approx(paired_t_power(30.0, dsd, 4))
+    assert f"({dsd:.1f} points) as the truth (post hoc): {power['power']:.2f} at 4 seeds" in md
     # fewer finished trials than pre-registered: interim, no verdict
     interim = report.build_report(report.find_trials([tmp_path]), ("carl", "base"), None, {"trials": 16, "steps": 200})
     assert interim["difference"]["verdict"].startswith("interim: 8 of 16")

@@ -32,6 +32,7 @@ from probe.core.errors import ProbeError
 from probe.stats import verdicts
 from probe.stats.intervals import CONFIDENCE, t_interval
 from probe.stats.paired import paired_difference
+from probe.stats.power import design_power
 
 
 def find_trials(dirs: list[str | Path], skipped: list[dict] | None = None) -> list[dict]:
@@ -216,7 +217,7 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
         effect = paper[a][0] - paper[b][0] if a in paper and b in paper else None
         finished = sum(1 for t in trials if t["record"].get("status") == "done")
         interim = planned is not None and (finished < planned["trials"] or final_step < planned["steps"])
-        diff.update(a=a, b=b, step=final_step, paper_effect=effect,
+        diff.update(a=a, b=b, step=final_step, paper_effect=effect, power=design_power(diff["differences"], effect),
                     verdict=(f"interim: {finished} of {planned['trials']} pre-registered trials finished; no verdict "
                              f"until all have (the interval so far: {verdicts.read(diff['t_ci'], effect, a, b)})")
                     if interim else verdicts.read(diff["t_ci"], effect, a, b, label),
@@ -266,6 +267,14 @@ def _budget_lines(b: dict | None) -> list[str]:
             f"Every verdict below is reached {b['label']}.", ""]
 
 
+def _power_lines(p: dict | None) -> list[str]:
+    if not p or p.get("power") is None:
+        return []
+    need = f"80 % would need {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % is out of reach"
+    return [f"- power of the paired t test at the paper's effect, taking this study's SD of paired differences "
+            f"({p['sd']:.1f} points) as the truth (post hoc): {p['power']:.2f} at {p['n']} seeds; {need}"]
+
+
 def report_markdown(rep: dict, title: str) -> str:
     """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks.
     Every name that comes from the files (arms, machines, the title) goes through :func:`md`."""
@@ -292,6 +301,7 @@ def report_markdown(rep: dict, title: str) -> str:
                   f"- seed-level BCa bootstrap 95 % CI: {ci(diff['bootstrap_ci'])}",
                   f"- the paper's effect: {diff['paper_effect']:+.1f} points" if diff["paper_effect"] is not None
                   else "- the paper's effect: not given",
+                  *_power_lines(diff.get("power")),
                   f"- **verdict (paired t interval): {md(diff['verdict'])}**"]
     lines += ["", f"## Per task (step {final})", "", "| task | " + " | ".join(arms) + " |",
               "|---|" + "---|" * len(rep["arms"])]

@@ -1,0 +1,64 @@
+"""Power of the two-sided paired t test, from the noncentral t distribution (``scipy.stats.nct``).
+
+The studies' rule reads a paired t interval of A − B over n seeds; the test it inverts rejects
+``effect = 0`` at level ``alpha`` with probability :func:`paired_t_power` when the true mean
+difference is ``effect`` and the differences' standard deviation is ``sd``.
+"""
+
+from __future__ import annotations
+
+import math
+
+ALPHA = 0.05
+TARGET = 0.8
+
+
+def paired_t_power(effect: float, sd: float, n: int, alpha: float = ALPHA) -> float | None:
+    """P(|T| > t_crit) for T noncentral t with n − 1 degrees of freedom and noncentrality
+    ``effect / (sd / sqrt(n))``; None under two seeds or for a zero ``sd``."""
+    from scipy import stats
+
+    if n < 2 or not sd > 0:
+        return None
+    df, nc = n - 1, effect * math.sqrt(n) / sd
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
+
+
+def seeds_for_power(effect: float, sd: float, target: float = TARGET, alpha: float = ALPHA, n_min: int = 2,
+                    n_max: int = 100_000) -> int | None:
+    """The smallest n >= ``n_min`` whose :func:`paired_t_power` reaches ``target`` (None: not within ``n_max``,
+    or no effect to detect)."""
+    if not sd > 0 or effect == 0:
+        return None
+    lo = hi = max(2, n_min)
+    # double up to the first n with enough power (far past it the noncentral t's tail is not finite), then bisect
+    while paired_t_power(effect, sd, hi, alpha) < target:
+        if hi >= n_max:
+            return None
+        lo, hi = hi + 1, min(2 * hi, n_max)
+    while lo < hi:  # the power grows with n
+        mid = (lo + hi) // 2
+        if paired_t_power(effect, sd, mid, alpha) >= target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def design_power(differences: list[float], effect: float | None, alpha: float = ALPHA) -> dict:
+    """The power of a study's design at ``effect`` (the paper's), taking the sample SD of its own paired
+    ``differences`` as the truth (a post-hoc figure: it moves with the SD's own noise), and the seeds
+    that 80 % power at that SD would need."""
+    n = len(differences)
+    sd = float(_sd(differences)) if n >= 2 else None
+    if effect is None or sd is None or sd == 0:
+        return {"n": n, "sd": sd, "effect": effect, "power": None, "seeds_for_80": None, "alpha": alpha}
+    return {"n": n, "sd": sd, "effect": effect, "power": paired_t_power(effect, sd, n, alpha),
+            "seeds_for_80": seeds_for_power(effect, sd, TARGET, alpha), "alpha": alpha}
+
+
+def _sd(values) -> float:
+    import numpy as np
+
+    return float(np.std(np.asarray(values, dtype=float), ddof=1))
