@@ -18,7 +18,9 @@ frozen="${STUDY_CODE_2:-$main/../study_code_7b71861}"
 [ -d "$frozen" ] || git -C "$main" worktree add --detach "$frozen" 7b71861
 export PYTHONPATH="$frozen"
 probe() { nice -n 10 .venv/bin/python -m probe "$@"; }
-report() { probe report "studies/$1/trials" --spec "studies/$1/spec.toml" --dest "studies/$1" > "studies/$1/report-stdout.txt"; }
+# Reports are read with main's code (the latest reader: it adds, e.g., the design's power), not the frozen one.
+report() { (unset PYTHONPATH; probe report "studies/$1/trials" --spec "studies/$1/spec.toml" --dest "studies/$1" \
+  > "studies/$1/report-stdout.txt"); }
 mkdir -p runs/studies
 (unset PYTHONPATH; bash studies/s2ext-hiql100-carl/run.sh) && report s2ext-hiql100-carl
 [ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || probe data filter pointmaze --imbalance 75
