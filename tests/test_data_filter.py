@@ -49,7 +49,8 @@ def test_imbalance_removes_exactly_the_left_downward_chunks():
     assert data_filter.candidate_chunks(xy, terminals, bounds, "coverage", 0.0).tolist() == [0, 1, 2, 4, 5, 6]
     keep, counts = data_filter.kept_rows(terminals, xy, "imbalance", 1.0, 0.0, 2, seed=0)
     assert keep.tolist() == [False] * 4 + [True] * 4 + [False] * 4 + [True] * 2
-    assert counts == {"chunks": 7, "candidate_chunks": 4, "removed_chunks": 4, "removed_rows": 8, "rows": 14}
+    assert counts == {"chunks": 7, "candidate_chunks": 4, "removed_chunks": 4, "removed_rows": 8,
+                      "lone_rows_removed": 0, "rows": 14}
     keep, counts = data_filter.kept_rows(terminals, xy, "imbalance", 0.5, 0.0, 2, seed=0)
     assert counts["removed_chunks"] == 2 and (~keep).sum() == 4
     again, _ = data_filter.kept_rows(terminals, xy, "imbalance", 0.5, 0.0, 2, seed=0)
@@ -65,6 +66,45 @@ def test_coverage_keeps_the_stated_share_of_the_left_half():
     keep0, counts0 = data_filter.kept_rows(terminals, xy, "coverage", 0.0, 0.0, 2, seed=3)
     # 0 % coverage: only the right half's chunk (rows 6-7) is left
     assert keep0.tolist() == [False] * 6 + [True] * 2 + [False] * 6
+
+
+def test_a_row_left_alone_between_gaps_goes_too():
+    """A 5-step trajectory in chunks of 2 ends in a 1-step chunk: with the chunk before it removed, that
+    step would be a one-state trajectory, which no sampler can draw a transition from."""
+    xy = np.array([[-1, 5], [-1, 4.5], [-1, 4], [-1, 2], [-1, 1], [-1, 3], [-1, 2], [-1, 1.5]], dtype=np.float32)
+    terminals = np.zeros(8, dtype=bool)
+    terminals[[4, 7]] = True
+    # chunks [0,2) [2,4) [4,5) | [5,7) [7,8): all move down on the left except the tail chunks (own displacement 0)
+    keep = np.ones(8, dtype=bool)
+    keep[2:4] = False
+    assert data_filter.lone_rows(keep, terminals).tolist() == [False] * 4 + [True] + [False] * 3
+    keep, counts = data_filter.kept_rows(terminals, xy, "imbalance", 1.0, 0.0, 2, seed=0)
+    # every downward chunk goes ([0,2) [2,4) [5,7)), and so do the 1-step tails [4,5) and [7,8) they leave alone
+    assert keep.tolist() == [False] * 8
+    assert counts["removed_rows"] == 6 and counts["lone_rows_removed"] == 2
+    keep = np.ones(8, dtype=bool)
+    keep[[1]] = False  # row 0 alone at a trajectory's start, rows 2-4 a trajectory of three
+    assert data_filter.lone_rows(keep, terminals).tolist() == [True] + [False] * 7
+    assert not data_filter.lone_rows(np.ones(8, dtype=bool), terminals).any()
+
+
+def test_the_imbalance_file_of_1001_like_episodes_trains(tiny_pointmaze, tmp_path):
+    """300-step episodes in chunks of 23 end in 1-step chunks, as OGBench's 1001-step ones do in chunks of 25:
+    the filtered file has no one-state trajectory, and HIQL's sampler takes it."""
+    from probe.data.goal_sampling import HGCSampler, dataset_bounds
+    from probe.training.run_config import build_run_config, resolve_run_dataset
+
+    result = data_filter.filter_dataset(dataset=tiny_pointmaze, kind="imbalance", percent=100, seed=0, chunk=23,
+                                        out=tmp_path)
+    path = tmp_path / "pointmaze-medium-navigate-v0-imbalance100.npz"
+    data = datasets.load_dataset(path)
+    starts, ends = dataset_bounds(data)
+    assert (ends - starts + 1).min() >= 2
+    counts = result["meta"]["counts"]
+    assert counts["lone_rows_removed"] == 3  # before the fix, three one-state trajectories (training refused them)
+    assert counts["rows_kept"] == counts["rows"] - counts["removed_rows"] - counts["lone_rows_removed"]
+    ref, name = resolve_run_dataset(None, str(path), progress=False)
+    HGCSampler(data, build_run_config("agent", "hiql", ref, name, seed=0))
 
 
 def test_apply_mask_ends_a_trajectory_at_every_gap():

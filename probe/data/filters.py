@@ -16,7 +16,9 @@ its displacement (first position to the position after its last step) lies withi
 i.e. −y is its dominant axis. Exactly ``round(fraction × n)`` of the n candidate chunks are
 dropped, chosen at random from ``seed``. What is left of a trajectory becomes one trajectory
 per run of consecutive kept chunks (``terminals`` = 1 on each run's last step), so no
-transition crosses a removed gap. Only the train file is filtered: its ``-val`` file is
+transition crosses a removed gap. A run of one row holds no transition (training refuses a
+one-state trajectory), so it goes too: a 1001-step episode's last chunk is one step long, and
+it is left alone whenever the chunk before it is removed. Only the train file is filtered: its ``-val`` file is
 copied unchanged, so validation losses still measure the original distribution.
 
 A third copy, for data-size curves, is not the paper's: **trajectories** ``n`` keeps the
@@ -91,8 +93,22 @@ def kept_rows(terminals: np.ndarray, xy: np.ndarray, kind: str, fraction: float,
     keep = np.ones(len(terminals), dtype=bool)
     for start, end in bounds[removed]:
         keep[start:end] = False
+    removed_rows = int((~keep).sum())
+    lone = lone_rows(keep, terminals)
+    keep &= ~lone
     return keep, {"chunks": int(len(bounds)), "candidate_chunks": int(len(candidates)),
-                  "removed_chunks": int(n_remove), "removed_rows": int((~keep).sum()), "rows": int(len(terminals))}
+                  "removed_chunks": int(n_remove), "removed_rows": removed_rows, "lone_rows_removed": int(lone.sum()),
+                  "rows": int(len(terminals))}
+
+
+def lone_rows(keep: np.ndarray, terminals: np.ndarray) -> np.ndarray:
+    """The kept rows that would be a trajectory on their own (one state, no transition): each starts a
+    trajectory (the row before is gone or ended one) and ends it (it is a terminal or the next row is gone)."""
+    keep = np.asarray(keep, dtype=bool)
+    terminals = np.asarray(terminals).astype(bool)
+    starts = keep & (~np.insert(keep[:-1], 0, False) | np.insert(terminals[:-1], 0, True))
+    ends = keep & (terminals | ~np.append(keep[1:], False))
+    return starts & ends
 
 
 def apply_mask(arrays: dict, keep: np.ndarray) -> dict:

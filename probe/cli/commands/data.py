@@ -85,7 +85,8 @@ def run(args) -> int:
                                     chunk=args.chunk, out=args.out)
             c = result["meta"]["counts"]
             line = (f"{result['name']}: {c['removed_chunks']} of {c['candidate_chunks']} candidate chunks removed "
-                    f"({c['removed_rows']} of {c['rows']} steps), {c['trajectories']} trajectories left")
+                    f"({c['removed_rows']} of {c['rows']} steps, and {c['lone_rows_removed']} steps left alone "
+                    f"between gaps), {c['trajectories']} trajectories left")
         print(line)
         print("wrote:")
         for path in result["paths"]:
