@@ -8,14 +8,14 @@
 #   3. U2: 4 encoders x 3 seeds at 17,000 x 256, then probe umap over 5 UMAP seeds and the U2 reading
 #      (its runs live in runs/u2, not in git: start it early in a session, so that it finishes there)
 #   4. S1b: HGCBC rep_dim 100 vs HGCBC+CARL, 16 seeds
-# Studies 2-4 run from code frozen at 7b71861 (the last commit before any of their trials ran; a worktree beside
-# the checkout, made here if absent), so that later commits to main cannot reach a running study. The trial
-# records name that commit (trial.json's "code").
+# Studies 2-4 run from code frozen at 9c49de1 (the filter fix of S3's amendment, studies/s3-imbalance75/AMENDMENT.md;
+# no trial of theirs had trained before it; a worktree beside the checkout, made here if absent), so that later
+# commits to main cannot reach a running study. The trial records name that commit (trial.json's "code").
 set -euo pipefail
 main="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$main"
-frozen="${STUDY_CODE_2:-$main/../study_code_7b71861}"
-[ -d "$frozen" ] || git -C "$main" worktree add --detach "$frozen" 7b71861
+frozen="${STUDY_CODE_2:-$main/../study_code_9c49de1}"
+[ -d "$frozen" ] || git -C "$main" worktree add --detach "$frozen" 9c49de1
 export PYTHONPATH="$frozen"
 probe() { nice -n 10 .venv/bin/python -m probe "$@"; }
 # Reports are read with main's code (the latest reader: it adds, e.g., the design's power), not the frozen one.
