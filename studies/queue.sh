@@ -16,14 +16,20 @@ main="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$main"
 frozen="${STUDY_CODE_2:-$main/../study_code_9c49de1}"
 [ -d "$frozen" ] || git -C "$main" worktree add --detach "$frozen" 9c49de1
-export PYTHONPATH="$frozen"
-probe() { nice -n 10 .venv/bin/python -m probe "$@"; }
-# Reports are read with main's code (the latest reader: it adds, e.g., the design's power), not the frozen one.
-report() { (unset PYTHONPATH; probe report "studies/$1/trials" --spec "studies/$1/spec.toml" --dest "studies/$1" \
-  > "studies/$1/report-stdout.txt"); }
+# The frozen tree reads and writes the checkout's studies/ and runs/ and uses its venv. Every frozen command runs
+# with the frozen tree as its working directory: `python -m` puts the working directory first on sys.path, ahead
+# of PYTHONPATH, so from the checkout it would import the checkout's probe (S3's seed-0 trials did; trial.json's
+# "code" shows it).
+for d in studies runs .venv; do
+  [ -L "$frozen/$d" ] || { rm -rf "${frozen:?}/$d"; ln -s "$main/$d" "$frozen/$d"; }
+done
+frozen_probe() { (cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 "$main/.venv/bin/python" -m probe "$@"); }
+# Reports are read with the checkout's code (the latest reader: it adds, e.g., the design's power), not the frozen one.
+report() { (cd "$main" && .venv/bin/python -m probe report "studies/$1/trials" --spec "studies/$1/spec.toml" \
+  --dest "studies/$1" > "studies/$1/report-stdout.txt"); }
 mkdir -p runs/studies
-(unset PYTHONPATH; bash studies/s2ext-hiql100-carl/run.sh) && report s2ext-hiql100-carl
-[ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || probe data filter pointmaze --imbalance 75
-probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75
-nice -n 10 bash studies/u2-umap-symmetric/run.sh
-probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 && report s1b-hgcbc100-carl
+bash studies/s2ext-hiql100-carl/run.sh && report s2ext-hiql100-carl
+[ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || frozen_probe data filter pointmaze --imbalance 75
+frozen_probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75
+(cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 bash "$frozen/studies/u2-umap-symmetric/run.sh")
+frozen_probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 && report s1b-hgcbc100-carl
