@@ -268,6 +268,32 @@ def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_po
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("checkpoint.pt"))
 
 
+def test_a_rerun_with_nothing_to_run_keeps_the_committed_summary(tmp_path, tiny_pointmaze):
+    """Every trial already committed under `results`: nothing runs (Ray never starts), and the committed
+    sweep-<name>.json, the record of the run that trained them, is not replaced by "ran 0"."""
+    from probe.experiments import sweep
+    from probe.experiments.sweep_spec import trial_key
+
+    path = _spec(tmp_path, tiny_pointmaze, "again", tmp_path / "out")
+    path.write_text(path.read_text() + f'results = "{tmp_path / "committed"}"\n')
+    spec = load_spec(path)
+    sha = sweep.pio.sha256_file(tiny_pointmaze)
+    for trial in spec.trials():
+        d = tmp_path / "committed" / trial.arm.name / f"seed{trial.seed}"
+        d.mkdir(parents=True)
+        (d / "trial.json").write_text(json.dumps({"status": "done", "arm": trial.arm.name, "seed": trial.seed,
+                                                  "key": trial_key(trial, sha)}))
+    committed = tmp_path / "committed" / "sweep-again.json"
+    committed.write_text('{"spec": "again", "ran": 4}')
+    out = sweep.run_sweep(spec, workers=1, progress=False)
+    assert out["ran"] == 0 and out["skipped"] == out["done"] == 4
+    assert committed.read_text() == '{"spec": "again", "ran": 4}'
+    assert json.loads((tmp_path / "out" / DATASET / "sweep-again.json").read_text())["skipped"] == 4
+    committed.unlink()  # with no summary there yet, the rerun writes one
+    sweep.run_sweep(spec, workers=1, progress=False)
+    assert json.loads(committed.read_text())["skipped"] == 4
+
+
 def test_arms_keeps_a_subset_with_the_same_trial_keys(tmp_path, tiny_pointmaze):
     """`--arms` runs part of a spec; the trials it keeps have the keys of the whole spec's trials,
     so the rest resumes later as one sweep. An unknown arm is refused in one line."""

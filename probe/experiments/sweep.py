@@ -320,9 +320,10 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     summary.update(done=len(records), failed=failed,
                    records=[records[t.label] for t in trials if t.label in records])
     pio.write_json_atomic(spec.out / dataset_name / f"sweep-{spec.name}.json", summary)
-    if results is not None:
-        pio.write_json_atomic(Path(results) / f"sweep-{spec.name}.json",
-                              {k: v for k, v in summary.items() if k != "records"})
+    committed = None if results is None else Path(results) / f"sweep-{spec.name}.json"
+    # A rerun with nothing left to run keeps the committed summary of the run that did the work.
+    if committed is not None and (todo or not committed.exists()):
+        pio.write_json_atomic(committed, {k: v for k, v in summary.items() if k != "records"})
     return summary
 
 
