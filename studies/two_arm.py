@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from probe.stats import verdicts
+from probe.stats.power import power_sentence
 
 
 def paper_effect(paper: dict, a: str, b: str) -> float | None:
@@ -32,11 +33,8 @@ def _ci(c) -> str:
 
 
 def _power_line(p: dict | None) -> list[str]:
-    if not p or p.get("power") is None:
-        return []
-    need = f"80 % needs {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % out of reach"
-    return [f"power at the paper's effect with this study's SD of paired differences ({p['sd']:.1f}, post hoc): "
-            f"{p['power']:.2f} at {p['n']} seeds; {need}"]
+    sentence = power_sentence(p)
+    return [] if sentence is None else [sentence]
 
 
 def reading(report: dict, name: str) -> str:

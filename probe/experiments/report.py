@@ -32,7 +32,7 @@ from probe.core.errors import ProbeError
 from probe.stats import verdicts
 from probe.stats.intervals import CONFIDENCE, t_interval
 from probe.stats.paired import paired_difference
-from probe.stats.power import design_power
+from probe.stats.power import design_power, power_sentence
 
 
 def find_trials(dirs: list[str | Path], skipped: list[dict] | None = None) -> list[dict]:
@@ -268,11 +268,8 @@ def _budget_lines(b: dict | None) -> list[str]:
 
 
 def _power_lines(p: dict | None) -> list[str]:
-    if not p or p.get("power") is None:
-        return []
-    need = f"80 % would need {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % is out of reach"
-    return [f"- power of the paired t test at the paper's effect, taking this study's SD of paired differences "
-            f"({p['sd']:.1f} points) as the truth (post hoc): {p['power']:.2f} at {p['n']} seeds; {need}"]
+    sentence = power_sentence(p)
+    return [] if sentence is None else [f"- {sentence}"]
 
 
 def report_markdown(rep: dict, title: str) -> str:

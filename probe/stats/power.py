@@ -58,6 +58,15 @@ def design_power(differences: list[float], effect: float | None, alpha: float = 
             "seeds_for_80": seeds_for_power(effect, sd, TARGET, alpha), "alpha": alpha}
 
 
+def power_sentence(p: dict | None) -> str | None:
+    """:func:`design_power`'s result in words, for reports and readings (None when it has no power)."""
+    if not p or p.get("power") is None:
+        return None
+    need = f"80 % would need {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % is out of reach"
+    return (f"power of the paired t test at the paper's effect, taking this study's SD of paired differences "
+            f"({p['sd']:.1f} points) as the truth (post hoc): {p['power']:.2f} at {p['n']} seeds; {need}")
+
+
 def _sd(values) -> float:
     import numpy as np
 
