@@ -268,6 +268,22 @@ def test_sweep_refuses_to_overwrite_results_of_another_dataset(tmp_path, tiny_po
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("checkpoint.pt"))
 
 
+def test_a_pythonpath_that_does_not_win_is_named(tmp_path):
+    """`python -m probe` from one checkout with PYTHONPATH naming another tree runs the checkout's probe:
+    the sweep says so. A PYTHONPATH naming this probe's own tree, or one without a probe, is fine."""
+    from probe.experiments.sweep import shadowed_pythonpath
+
+    other = tmp_path / "frozen"
+    (other / "probe").mkdir(parents=True)
+    (other / "probe" / "__init__.py").write_text("")
+    msg = shadowed_pythonpath({"PYTHONPATH": f"{other}{os.pathsep}/elsewhere"})
+    assert msg and str(other) in msg and "run from inside that tree" in msg
+    here = Path(__file__).resolve().parents[1]
+    assert shadowed_pythonpath({"PYTHONPATH": str(here)}) is None
+    assert shadowed_pythonpath({"PYTHONPATH": str(tmp_path)}) is None
+    assert shadowed_pythonpath({}) is None
+
+
 def test_a_rerun_with_nothing_to_run_keeps_the_committed_summary(tmp_path, tiny_pointmaze):
     """Every trial already committed under `results`: nothing runs (Ray never starts), and the committed
     sweep-<name>.json, the record of the run that trained them, is not replaced by "ran 0"."""

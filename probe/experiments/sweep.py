@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -286,6 +287,9 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     import ray
 
     results = results if results is not None else spec.results
+    shadowed = shadowed_pythonpath(os.environ)
+    if shadowed and progress:
+        print(f"warning: {shadowed}", file=sys.stderr, flush=True)
     ref, family_name = dataset_for(spec, progress)
     sha = pio.sha256_file(ref.train_path)
     trials = spec.trials()
@@ -349,6 +353,23 @@ def _start_ray(address: str | None, workers: int | None):
         raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
                          "rerun when the machine is less loaded, or attach to a cluster with --address") from None
     return _start_reaper()
+
+
+def shadowed_pythonpath(environ) -> str | None:
+    """Why the probe that runs is not the one PYTHONPATH names first, or None.
+
+    ``python -m probe`` puts the working directory ahead of PYTHONPATH on sys.path: run from one
+    checkout with PYTHONPATH naming another (a frozen study worktree), it imports the checkout's probe,
+    and so do the trials (:func:`_trials_import_this_probe` pins the imported one).
+    """
+    import probe
+
+    root = Path(probe.__file__).resolve().parent.parent
+    first = next((p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p), None)
+    if first is None or not (Path(first) / "probe" / "__init__.py").is_file() or Path(first).resolve() == root:
+        return None
+    return (f"probe runs from {root}, not from {Path(first).resolve()}, which PYTHONPATH names first "
+            "(python -m puts the working directory ahead of PYTHONPATH: run from inside that tree)")
 
 
 def _trials_import_this_probe(environ) -> None:
