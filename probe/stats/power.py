@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from probe.stats.intervals import t_interval
+
 ALPHA = 0.05
 TARGET = 0.8
 
@@ -50,12 +52,10 @@ def design_power(differences: list[float], effect: float | None, alpha: float = 
     """The power of a study's design at ``effect`` (the paper's), taking the sample SD of its own paired
     ``differences`` as the truth (a post-hoc figure: it moves with the SD's own noise), and the seeds
     that 80 % power at that SD would need."""
-    n = len(differences)
-    sd = float(_sd(differences)) if n >= 2 else None
-    if effect is None or sd is None or sd == 0:
-        return {"n": n, "sd": sd, "effect": effect, "power": None, "seeds_for_80": None, "alpha": alpha}
-    return {"n": n, "sd": sd, "effect": effect, "power": paired_t_power(effect, sd, n, alpha),
-            "seeds_for_80": seeds_for_power(effect, sd, TARGET, alpha), "alpha": alpha}
+    n, sd = len(differences), t_interval(differences)["sd"]
+    power = None if effect is None or sd is None else paired_t_power(effect, sd, n, alpha)
+    return {"n": n, "sd": sd, "effect": effect, "power": power,
+            "seeds_for_80": None if power is None else seeds_for_power(effect, sd, TARGET, alpha), "alpha": alpha}
 
 
 def power_sentence(p: dict | None) -> str | None:
@@ -65,9 +65,3 @@ def power_sentence(p: dict | None) -> str | None:
     need = f"80 % would need {p['seeds_for_80']:,}" if p["seeds_for_80"] else "80 % is out of reach"
     return (f"power of the paired t test at the paper's effect, taking this study's SD of paired differences "
             f"({p['sd']:.1f} points) as the truth (post hoc): {p['power']:.2f} at {p['n']} seeds; {need}")
-
-
-def _sd(values) -> float:
-    import numpy as np
-
-    return float(np.std(np.asarray(values, dtype=float), ddof=1))
