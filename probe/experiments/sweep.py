@@ -210,13 +210,22 @@ def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, 
     return out
 
 
+def probe_root() -> Path:
+    """The directory holding the running ``probe`` package (a checkout's root)."""
+    import probe
+
+    return Path(probe.__file__).resolve().parent.parent
+
+
+def _pythonpath(environ) -> list[str]:
+    return [p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+
+
 def code_version() -> dict:
     """Where the running probe package lives and its git commit (None outside a git checkout)."""
     import subprocess
 
-    import probe
-
-    root = Path(probe.__file__).resolve().parent.parent
+    root = probe_root()
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                                 timeout=10).stdout.strip() or None
@@ -362,10 +371,8 @@ def shadowed_pythonpath(environ) -> str | None:
     checkout with PYTHONPATH naming another (a frozen study worktree), it imports the checkout's probe,
     and so do the trials (:func:`_trials_import_this_probe` pins the imported one).
     """
-    import probe
-
-    root = Path(probe.__file__).resolve().parent.parent
-    first = next((p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p), None)
+    root = probe_root()
+    first = next(iter(_pythonpath(environ)), None)
     if first is None or not (Path(first) / "probe" / "__init__.py").is_file() or Path(first).resolve() == root:
         return None
     return (f"probe runs from {root}, not from {Path(first).resolve()}, which PYTHONPATH names first "
@@ -379,10 +386,8 @@ def _trials_import_this_probe(environ) -> None:
     a directory named ``probe`` (a clone's parent) that directory imported as a namespace package
     before the editable install's finder was asked, and every trial failed inside it.
     """
-    import probe
-
-    root = str(Path(probe.__file__).resolve().parent.parent)
-    paths = [p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    root = str(probe_root())
+    paths = _pythonpath(environ)
     if paths[:1] != [root]:
         environ["PYTHONPATH"] = os.pathsep.join([root] + [p for p in paths if p != root])
 
