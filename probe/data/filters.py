@@ -107,17 +107,20 @@ def lone_rows(keep: np.ndarray, terminals: np.ndarray) -> np.ndarray:
     keep = np.asarray(keep, dtype=bool)
     terminals = np.asarray(terminals).astype(bool)
     starts = keep & (~np.insert(keep[:-1], 0, False) | np.insert(terminals[:-1], 0, True))
-    ends = keep & (terminals | ~np.append(keep[1:], False))
-    return starts & ends
+    return starts & keep & ends_after_mask(keep, terminals)
+
+
+def ends_after_mask(keep: np.ndarray, terminals: np.ndarray) -> np.ndarray:
+    """Per row: whether it ends a trajectory once the rows outside ``keep`` are gone (it ended one before,
+    or the next row is gone)."""
+    return np.asarray(terminals).astype(bool) | ~np.append(np.asarray(keep, dtype=bool)[1:], False)
 
 
 def apply_mask(arrays: dict, keep: np.ndarray) -> dict:
     """The rows of ``arrays`` under ``keep``, with a trajectory end wherever a removed gap or an old end follows."""
     terminals = np.asarray(arrays["terminals"]).astype(bool)
     n = len(terminals)
-    nxt_kept = np.append(keep[1:], False)
-    # A kept row ends a trajectory if it ended one before, or if the next row is gone.
-    new_terminals = (terminals | ~nxt_kept)[keep]
+    new_terminals = ends_after_mask(keep, terminals)[keep]
     out = {key: np.asarray(value)[keep] for key, value in arrays.items() if np.ndim(value) and len(value) == n}
     out["terminals"] = new_terminals.astype(np.asarray(arrays["terminals"]).dtype)
     return out
