@@ -104,3 +104,38 @@ def test_a_tau_override_names_its_new_key(tiny_pointmaze):
     cfg = build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0,
                            overrides={"temperature": 0.2})
     assert cfg["temperature"] == 0.2
+
+
+@pytest.mark.parametrize("key, value, kind", [("rep_dim", "100", "an integer"), ("rep_dim", 100.0, "an integer"),
+                                              ("layer_norm", 1, "true or false"), ("idm_reduction", 2, "a string"),
+                                              ("phi_hidden", 512, "a list"), ("temperature", "0.1", "a number"),
+                                              ("rep_dim", True, "an integer")])
+def test_an_override_of_the_wrong_kind_is_refused_naming_its_key(tiny_pointmaze, key, value, kind):
+    from probe.training.run_config import build_run_config
+
+    ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
+    with pytest.raises(ProbeError, match=f"arm 'x': override {key} = .* must be {kind} \\(its default is "):
+        build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={key: value},
+                         where="arm 'x'")
+
+
+def test_an_override_of_the_right_kind_passes(tiny_pointmaze):
+    from probe.training.run_config import build_run_config
+
+    ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
+    cfg = build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0,
+                           overrides={"temperature": 1, "layer_norm": False, "idm_reduction": "mean",
+                                      "phi_hidden": (64, 64), "rep_dim": 12})
+    assert (cfg["temperature"], cfg["layer_norm"], cfg["idm_reduction"], cfg["phi_hidden"], cfg["rep_dim"]) == \
+        (1, False, "mean", (64, 64), 12)
+
+
+def test_probe_sweep_refuses_a_wrong_kind_of_override_before_any_trial(tmp_path, tiny_pointmaze, capsys):
+    out = tmp_path / "runs"
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'name = "s"\nkind = "agent"\ndataset = "{tiny_pointmaze}"\nseeds = "0"\nsteps = 10\n'
+                    f'out = "{out}"\nagents = ["hiql"]\n[overrides]\nlayer_norm = "yes"\n')
+    assert main(["sweep", str(spec), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "override layer_norm = 'yes' must be true or false" in err
+    assert not any(out.rglob("trial.json"))

@@ -22,6 +22,14 @@ def test_moves_down_is_within_45_degrees_of_minus_y():
     assert data_filter.moves_down(d).tolist() == [True, True, True, False, False, False, False]
 
 
+def test_the_45_degree_threshold_is_cos_45_correctly_rounded():
+    """sqrt(1/2), not numpy's per-CPU cos: the same float on every CPU, and the one np.cos gave here before."""
+    from decimal import Decimal, getcontext
+
+    getcontext().prec = 50
+    assert data_filter.COS_DOWN_MAX == float(Decimal(2).sqrt() / 2) == 0.7071067811865476
+
+
 def _hand_made():
     """Two trajectories of 8 and 6 steps, chunks of 2: left half is x < 0.
 

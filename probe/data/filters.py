@@ -31,6 +31,7 @@ dataset name whose env and config the file trains with (see :mod:`probe.training
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,9 @@ from probe.data.generate import resolve_or_generate
 KINDS = ("coverage", "imbalance")
 DOWN = np.array([0.0, -1.0])
 DOWN_MAX_ANGLE_DEG = 45.0  # "moves downwards": −y is the dominant axis of the displacement
+# cos 45° as sqrt(1/2): sqrt is correctly rounded on every CPU, while numpy's float64 cos has per-CPU SIMD variants
+# (AVX-512 among them) that may differ by an ulp. Here both give 0.7071067811865476, so no filtered file changes.
+COS_DOWN_MAX = math.sqrt(0.5)
 
 
 def chunk_bounds(terminals: np.ndarray, chunk: int) -> np.ndarray:
@@ -60,7 +64,7 @@ def moves_down(displacement: np.ndarray) -> np.ndarray:
     d = np.asarray(displacement, dtype=np.float64).reshape(-1, 2)
     length = np.linalg.norm(d, axis=1)
     cos = (d @ DOWN) / np.maximum(length, 1e-12)
-    return (length > 0) & (cos >= np.cos(np.deg2rad(DOWN_MAX_ANGLE_DEG)))
+    return (length > 0) & (cos >= COS_DOWN_MAX)
 
 
 def candidate_chunks(xy: np.ndarray, terminals: np.ndarray, bounds: np.ndarray, kind: str, x_split: float

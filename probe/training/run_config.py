@@ -50,12 +50,42 @@ def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_na
         if key not in cfg:
             renamed = f" (it is now {LEGACY_KEYS[key]!r})" if key in LEGACY_KEYS else ""
             raise ProbeError(f"{where or target}: override {key!r} is not a config key of {target}{renamed}")
+        check_override_type(key, value, cfg[key], where or target)
         cfg[key] = value
     cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
                dataset_sha256=sha256 or pio.sha256_file(ref.train_path), seed=seed)
     if kind == "agent":
         cfg["env_name"] = datasets.env_name_for(family_name)
     return cfg
+
+
+def _kind_of(value) -> str:
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (tuple, list)):
+        return "a list"
+    return type(value).__name__
+
+
+def check_override_type(key: str, value, default, where: str) -> None:
+    """ProbeError unless an override ``value`` has the kind of the key's ``default`` (a bool for a bool, an integer
+    for an integer, a number for a float, a string for a string, a list for a tuple); a key whose default is None
+    takes anything. The caps (:mod:`probe.config.limits`) bound the numbers; this catches, e.g., ``rep_dim = "100"``
+    or ``layer_norm = 1`` before a trial starts."""
+    if default is None:
+        return
+    want = _kind_of(default)
+    have = _kind_of(value)
+    if want == "a number" and have == "an integer":
+        return
+    if have != want:
+        raise ProbeError(f"{where}: override {key} = {value!r} must be {want} (its default is {default!r})")
 
 
 def agent_arm(agent: str, rep_dim: int | None, family_name: str, preset: str = "cpu") -> tuple[str, dict]:
