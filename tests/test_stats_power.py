@@ -34,3 +34,16 @@ def test_edge_cases():
     assert p["n"] == 4 and p["sd"] == pytest.approx(np.std([1, 3, -2, 4], ddof=1))
     assert p["power"] == pytest.approx(paired_t_power(5.0, p["sd"], 4)) and p["seeds_for_80"] >= 4
     assert design_power([1.0, 1.0], 5.0)["power"] is None and design_power([1.0, 2.0], None)["power"] is None
+
+
+def test_the_detectable_effect_is_where_the_power_reaches_80_percent():
+    from probe.stats.power import detectable_effect
+
+    e = detectable_effect(18.7, 10)
+    assert paired_t_power(e, 18.7, 10) == pytest.approx(0.8, abs=1e-9)
+    # S2-ext's audit figure: 10 seeds reach 80 % at the paper's +18.9 and 9 do not, so the detectable effect
+    # at 10 seeds lies below +18.9 and at 9 above it
+    assert e <= 18.9 < detectable_effect(18.7, 9)
+    assert detectable_effect(2 * 18.7, 10) == pytest.approx(2 * e)  # in units of the SD
+    assert detectable_effect(1.0, 3) > 3.0  # three seeds (t(0.975, 2) = 4.30) see only effects over 3 SDs
+    assert detectable_effect(0.0, 8) is None and detectable_effect(1.0, 1) is None

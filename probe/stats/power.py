@@ -48,6 +48,20 @@ def seeds_for_power(effect: float, sd: float, target: float = TARGET, alpha: flo
     return lo
 
 
+def detectable_effect(sd: float, n: int, target: float = TARGET, alpha: float = ALPHA) -> float | None:
+    """The smallest true mean difference (> 0, in the units of ``sd``) that the paired t test over ``n`` seeds
+    detects with power ``target``: where the paper gives no effect size, what a study of n seeds could have
+    seen. None under two seeds or for a zero ``sd``."""
+    from scipy import optimize
+
+    if n < 2 or not sd > 0:
+        return None
+    hi = sd
+    while paired_t_power(hi, sd, n, alpha) < target:  # the power grows with the effect
+        hi *= 2
+    return float(optimize.brentq(lambda e: paired_t_power(e, sd, n, alpha) - target, 0.0, hi, xtol=1e-12 * hi))
+
+
 def design_power(differences: list[float], effect: float | None, alpha: float = ALPHA) -> dict:
     """The power of a study's design at ``effect`` (the paper's), taking the sample SD of its own paired
     ``differences`` as the truth (a post-hoc figure: it moves with the SD's own noise), and the seeds
