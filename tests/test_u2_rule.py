@@ -148,3 +148,14 @@ def test_reader_prints_each_comparison_and_the_verdicts_with_their_budget():
     assert sum("-> above" in line for line in lines) == 6 + 4  # tight's six, and random's four (planted above)
     assert sum(line.endswith("(not deciding)") for line in lines) == 4
     assert READ.reading(record(everywhere("above"), seeds=1)).splitlines()[-1].startswith("no verdict")
+
+
+def test_power_lines_give_the_detectable_effect_of_each_comparison():
+    from probe.stats.power import detectable_effect, paired_t_power
+
+    power = study_module("u2-umap-symmetric", "power")
+    lines = power.rows(record(everywhere("above")))
+    assert len(lines) == 1 + 12 and all(" n 3, mean +0.310, SD 0.01, " in line for line in lines[1:])
+    mde = detectable_effect(0.01, 3)
+    assert paired_t_power(mde, 0.01, 3) == pytest.approx(0.8) and f"detectable at 80 %: {mde:.3f}" in lines[1]
+    assert "-" == power.rows({"paired": {}})[1].split()[-1]  # a comparison missing from the file: a dash
