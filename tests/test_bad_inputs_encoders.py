@@ -180,3 +180,27 @@ def test_crafted_onnx_never_runs_its_payload(capsys, umap_argv, tiny_runs, tmp_p
     check_refused(capsys, umap_argv + ["--encoder", f"x={zipped}"], "a torch.save pickle", tiny_runs, tmp_path)
     assert not marker.exists()
 
+
+
+def test_an_embeddings_file_is_read_once_and_its_arrays_are_the_bytes_hashed(tmp_path, monkeypatch):
+    """load_encoder hashes the file's bytes and parses those same bytes: a file replaced after the read cannot give
+    arrays other than the hashed ones, and the npz is not opened a second time."""
+    import hashlib
+
+    from probe.analysis.encoders import load as encoders_load
+    from probe.data import datasets
+
+    path = tmp_path / "e.npz"
+    np.savez(path, embeddings=np.arange(12, dtype=np.float32).reshape(3, 4), inputs_sha256="a" * 64)
+    payload = path.read_bytes()
+    opened = []
+    real_load = np.load
+    monkeypatch.setattr(datasets.np, "load", lambda f, **kw: opened.append(f) or real_load(f, **kw))
+    enc = encoders_load.load_encoder("e", path)
+    assert opened and not any(isinstance(f, (str, Path)) for f in opened)  # parsed from memory, not the path
+    assert enc.provenance["sha256"] == hashlib.sha256(payload).hexdigest()
+    path.unlink()  # nothing left on disk: the payload alone gives the arrays
+    from probe.analysis.encoders.embeddings_file import EmbeddingsEncoder
+    again = EmbeddingsEncoder("e", path, hashlib.sha256(payload).hexdigest(), payload)
+    assert again.embeddings.tolist() == np.arange(12, dtype=np.float32).reshape(3, 4).tolist()
+    assert again.inputs_sha256 == "a" * 64

@@ -32,6 +32,7 @@ compares their sha256 with the metadata before any command touches a run directo
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
 import re
@@ -330,26 +331,28 @@ def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]
     return headers
 
 
-def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: tuple[str, ...] = ()
-                ) -> tuple[dict[str, tuple[tuple[int, ...], np.dtype]], list[str]]:
+def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: tuple[str, ...] = (),
+                data: bytes | None = None) -> tuple[dict[str, tuple[tuple[int, ...], np.dtype]], list[str]]:
     """The one reader of an npz's entries: ``({key: (shape, dtype)} of the members probe reads, [ignored entries])``.
 
     Each key of ``READ_KEYS`` maps to the entry ``np.load`` opens for it (``key`` itself, else
     ``key.npy``); only those members' headers are read, and each is checked (:func:`_check_member`,
     :func:`_check_stored_size`) and their total against the available memory, before anything is
     allocated. The other entries are listed, never opened. ``keys``: the members to read (another file kind's,
-    e.g. an embeddings file's); ``text_keys``: those of them that may be short unicode strings (a sha256).
+    e.g. an embeddings file's); ``text_keys``: those of them that may be short unicode strings (a sha256);
+    ``data``: the file's bytes, already read (then the file is not opened again, and ``path`` names it in errors).
     """
     path = Path(path)
-    _check_zip_file(path)
+    _check_zip_file(path, data)
+    size = len(data) if data is not None else path.stat().st_size
     headers, total = {}, 0
     try:
-        with zipfile.ZipFile(path) as z:
+        with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as z:
             infos = z.infolist()
             chosen = {key: _entry_for(path, infos, key) for key in keys}
             for key, info in chosen.items():
                 if info is not None:
-                    headers[key], nbytes = _member_header(path, z, info, key, path.stat().st_size, key in text_keys)
+                    headers[key], nbytes = _member_header(path, z, info, key, size, key in text_keys)
                     total += nbytes
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError) as exc:
         raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
@@ -420,13 +423,16 @@ def available_memory() -> int | None:
         return None
 
 
-def _check_zip_file(path: Path) -> None:
-    """ProbeError unless ``path`` is an existing regular file that starts as a zip archive."""
-    if not path.exists():
-        raise ProbeError(f"dataset file not found: {path}")
-    check_regular_file(path, "dataset")
-    with open(path, "rb") as f:
-        magic = f.read(6)
+def _check_zip_file(path: Path, data: bytes | None = None) -> None:
+    """ProbeError unless ``path`` is an existing regular file (or ``data``, its bytes) that starts as a zip archive."""
+    if data is None:
+        if not path.exists():
+            raise ProbeError(f"dataset file not found: {path}")
+        check_regular_file(path, "dataset")
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    else:
+        magic = data[:6]
     if magic == b"\x93NUMPY":
         raise ProbeError(f"{path}: not an npz file (a single .npy array under an .npz name; save with np.savez)")
     if not magic.startswith(b"PK"):
@@ -487,22 +493,24 @@ def check_terminals(terminals: np.ndarray, where: str) -> None:
         raise ProbeError(f"{where}: the last terminal is 0, expected 1: a cut-off (truncated) file?")
 
 
-def _read_checked(path: Path, keys) -> dict:
+def _read_checked(path: Path, keys, data: bytes | None = None) -> dict:
     """The members ``keys`` of an npz whose entries :func:`npz_entries` has checked (np.load reads them lazily,
-    by the same entry names)."""
+    by the same entry names), from ``data`` when given (the file's bytes, already read)."""
     try:
-        with np.load(path, allow_pickle=False) as raw:
+        with np.load(path if data is None else io.BytesIO(data), allow_pickle=False) as raw:
             return {key: raw[key] for key in keys}
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
 
 
-def read_arrays(path: str | Path, keys: tuple[str, ...], text_keys: tuple[str, ...] = ()) -> dict:
+def read_arrays(path: str | Path, keys: tuple[str, ...], text_keys: tuple[str, ...] = (),
+                data: bytes | None = None) -> dict:
     """The members ``keys`` (those present) of an npz that is not a dataset, through the same checks as a
-    dataset's (:func:`npz_entries`); ``text_keys`` may be one short unicode string each."""
+    dataset's (:func:`npz_entries`); ``text_keys`` may be one short unicode string each. ``data``: the file's
+    bytes when the caller has read them already (so the arrays are those of the bytes it hashed)."""
     path = Path(path)
-    headers, _ignored = npz_entries(path, keys, text_keys)
-    return _read_checked(path, tuple(headers))
+    headers, _ignored = npz_entries(path, keys, text_keys, data)
+    return _read_checked(path, tuple(headers), data)
 
 
 def read_members(path: str | Path, family: str | None = None) -> dict:

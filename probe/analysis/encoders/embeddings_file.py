@@ -26,11 +26,12 @@ class EmbeddingsEncoder(Encoder):
 
     kind = "embeddings"
 
-    def __init__(self, name: str, path: str | Path, sha256: str):
+    def __init__(self, name: str, path: str | Path, sha256: str, payload: bytes | None = None):
+        """``payload``: the file's bytes, whose sha256 is ``sha256`` (read from ``path`` when not given)."""
         from probe.data.datasets import read_arrays
 
         path = Path(path)
-        arrays = read_arrays(path, ("embeddings", "inputs_sha256"), text_keys=("inputs_sha256",))
+        arrays = read_arrays(path, ("embeddings", "inputs_sha256"), text_keys=("inputs_sha256",), data=payload)
         if "embeddings" not in arrays or "inputs_sha256" not in arrays:
             missing = "embeddings" if "embeddings" not in arrays else "inputs_sha256"
             raise ProbeError(f"{path}: an embeddings file needs members embeddings ([N, d] float32) and "

@@ -71,7 +71,7 @@ def load_encoder(name: str, path: str | Path, device: str = "cpu") -> Encoder:
     sha = hashlib.sha256(payload).hexdigest()
     kind = detect(path, payload)
     if kind == "embeddings":
-        return EmbeddingsEncoder(name, path, sha)
+        return EmbeddingsEncoder(name, path, sha, payload)  # the arrays of the bytes hashed: one read
     if kind == "pt2":
         return Pt2Encoder(name, path, payload, sha, device)
     return OnnxEncoder(name, path, payload, sha, device)
