@@ -168,6 +168,29 @@ def test_report_statistics_match_a_hand_computation(tmp_path):
     assert not done["difference"]["verdict"].startswith("interim")
 
 
+def test_the_report_names_the_papers_seed_count_only_when_the_spec_gives_it(tmp_path):
+    """S3's table in the paper is over 3 seeds, not the 8 the header once assumed for every study."""
+    for seed in range(2):
+        _write_trial(tmp_path, "carl", seed, {100: 0.2 + seed / 10})
+        _write_trial(tmp_path, "base", seed, {100: 0.1})
+    for record in tmp_path.glob(f"{DATASET}/*/seed*/trial.json"):  # steps and batch: the paper-budget line
+        record.write_text(json.dumps(dict(json.loads(record.read_text()), steps=100, batch_size=32)))
+    spec = _spec(tmp_path, Path("d.npz"), "p", tmp_path)
+    spec.write_text(spec.read_text() + '[paper]\nhgcbc = [36.3, 11.6]\nseeds = 3\n')
+    loaded = load_spec(spec)
+    assert loaded.paper == {"hgcbc": (36.3, 11.6)} and loaded.paper_seeds == 3
+    trials = report.find_trials([tmp_path])
+    md = report.report_markdown(report.build_report(trials, paper=loaded.paper, paper_seeds=3), "p")
+    assert "The paper's numbers are its mean ± 95 % CI over 3 seeds at 1M steps × batch 1024." in md
+    md = report.report_markdown(report.build_report(trials), "p")
+    assert "over 8 seeds" not in md and "the spec gives no seed count for the paper's table" in md
+    assert "days for this study's 4 trials, one trial per core" in md
+    for bad in ("3.5", "0", "true", '"three"'):
+        spec.write_text(spec.read_text().rsplit("seeds = ", 1)[0] + f"seeds = {bad}\n")
+        with pytest.raises(ProbeError, match="\\[paper\\] seeds must be the paper's seed count"):
+            load_spec(spec)
+
+
 def test_report_reads_its_interval_in_the_verdict_words():
     """report.json's verdict is probe.stats.verdicts' reading (every word: tests/test_stats.py)."""
     assert verdicts.read([-3.0, 4.0], 10.0, "A", "B").startswith("no effect of the paper's size")

@@ -162,9 +162,11 @@ def _skipped_note(skipped: list[dict]) -> str:
 
 
 def build_report(trials: list[dict], compare: tuple[str, str] | None = None, paper: dict | None = None,
-                 planned: dict | None = None, skipped: list[dict] | None = None) -> dict:
+                 planned: dict | None = None, skipped: list[dict] | None = None,
+                 paper_seeds: int | None = None) -> dict:
     """Statistics of ``trials`` (from :func:`find_trials`) as one JSON-ready dict; ``skipped``: the trials
-    :func:`find_trials` left out, counted in the report.
+    :func:`find_trials` left out, counted in the report; ``paper_seeds``: the seeds of the paper's table (None:
+    the spec does not say, and the report does not claim a count).
 
     ``planned``: the study's pre-registered ``{"trials": n, "steps": budget}``; a report on
     fewer finished trials, or short of the budget, is marked interim and gives no verdict.
@@ -206,7 +208,8 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     # with the batch (true of these matmul-bound CPU steps to within ~20 %, RESULTS.md)
                     "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
                     "machines": machines(trials)},
-           "paper": {k: list(v) for k, v in paper.items()}, "skipped": list(skipped or []),
+           "paper": {k: list(v) for k, v in paper.items()}, "paper_seeds": paper_seeds,
+           "skipped": list(skipped or []),
            "budget": budget(trials, final_step)}
     label = out["budget"]["label"]
     if compare:
@@ -279,8 +282,11 @@ def report_markdown(rep: dict, title: str) -> str:
     arms = [md(a) for a in rep["arms"]]
     lines = [f"# {md(title)}", "",
              f"Mean ± half-width of the two-sided {int(100 * rep['confidence'])} % Student t interval over seeds, "
-             f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI over 8 seeds at 1M steps "
-             "× batch 1024.", ""] + _budget_lines(rep.get("budget"))
+             f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI "
+             + (f"over {rep['paper_seeds']} seeds " if rep.get("paper_seeds") else "")
+             + "at 1M steps × batch 1024" + ("" if rep.get("paper_seeds") else " (the spec gives no seed count for "
+                                             "the paper's table: see its description)") + ".", ""]
+    lines += _budget_lines(rep.get("budget"))
     lines += ["| arm | ours | seeds | paper |", "|---|---|---|---|"]
     for arm in rep["arms"]:
         paper = rep["paper"].get(arm)
@@ -324,19 +330,20 @@ def report_markdown(rep: dict, title: str) -> str:
         if wall.get("paper_budget_s_per_trial"):
             days = wall["paper_budget_s_per_trial"] / 86400
             lines.append(f"- the paper's budget (1M steps × batch 1024, step cost taken as linear in the batch): "
-                         f"~{days:.1f} days per trial, ~{days * len(rep['arms']) * 8:.0f} days for "
-                         f"{len(rep['arms'])} arms × 8 seeds, one trial per core")
+                         f"~{days:.1f} days per trial, ~{days * wall['trials']:.0f} days for this study's "
+                         f"{wall['trials']} trials, one trial per core")
     return "\n".join(lines) + "\n"
 
 
 def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, str] | None = None,
-                 paper: dict | None = None, title: str = "probe report", planned: dict | None = None) -> dict:
+                 paper: dict | None = None, title: str = "probe report", planned: dict | None = None,
+                 paper_seeds: int | None = None) -> dict:
     """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``;
-    the report's ``skipped`` lists the malformed trials left out."""
+    the report's ``skipped`` lists the malformed trials left out; ``paper_seeds``: the seeds of the paper's table."""
     from viz.report_plots import learning_curves
 
     skipped: list[dict] = []
-    rep = build_report(find_trials(dirs, skipped), compare, paper, planned, skipped)
+    rep = build_report(find_trials(dirs, skipped), compare, paper, planned, skipped, paper_seeds)
     out = Path(out)
     pio.write_json_atomic(out / "report.json", rep)
     pio.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(rep, title)))

@@ -22,6 +22,7 @@ A spec (``studies/<name>/spec.toml``)::
     overrides = { rep_dim = 100 }
     [paper]                         # the paper's numbers for the report: mean and 95 % CI half-width (%)
     hgcbc = [0.0, 0.0]
+    seeds = 8                       # optional: the seeds of the paper's table (the report names them)
 
 Every value is checked here, before any trial runs, with a one-line error naming the key: sizes, counts,
 seeds and rates (the top keys and every config override) against the one table of caps,
@@ -99,6 +100,7 @@ class SweepSpec:
     compare: tuple[str, str] | None
     paper: dict
     text: str  # the file as written (its sha256 identifies the spec)
+    paper_seeds: int | None = None  # the seeds of the paper's table, when the spec gives them
 
     @property
     def sha256(self) -> str:
@@ -248,9 +250,7 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
                 and all(c in [a.name for a in all_arms] for c in compare)):
             raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
         compare = tuple(compare)
-    paper = raw.get("paper", {})
-    if not isinstance(paper, dict) or not all(isinstance(v, list) and len(v) == 2 for v in paper.values()):
-        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    paper, paper_seeds = _paper(raw.get("paper", {}), path)
     if arms is not None:
         names = [a.name for a in all_arms]
         if not arms:
@@ -273,7 +273,20 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
                      out=Path(out if out is not None else _named(raw.get("out", "runs"), "out")),
                      results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
                      overrides=_overrides(raw.get("overrides"), "overrides"), compare=compare,
-                     paper={k: tuple(float(x) for x in v) for k, v in paper.items()}, text=text)
+                     paper=paper, text=text, paper_seeds=paper_seeds)
+
+
+def _paper(value, path) -> tuple[dict, int | None]:
+    """The ``[paper]`` table: ``{arm: (mean, ci_half_width)}`` and its optional ``seeds`` (the paper's count)."""
+    if not isinstance(value, dict):
+        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    table = dict(value)
+    seeds = table.pop("seeds", None)
+    if not all(isinstance(v, list) and len(v) == 2 for v in table.values()):
+        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
+        raise ProbeError(f"{path}: [paper] seeds must be the paper's seed count (an integer >= 1), got {seeds!r}")
+    return {k: tuple(float(x) for x in v) for k, v in table.items()}, seeds
 
 
 def _named(value, key: str) -> str:

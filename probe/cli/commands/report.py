@@ -37,7 +37,8 @@ def run(args) -> int:
         compare = tuple(parts)
     title = f"{spec.name}" if spec else "probe report"
     planned = {"trials": len(spec.trials()), "steps": spec.steps} if spec else None
-    out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title, planned)
+    out = write_report(args.dirs, args.dest or args.dirs[0], compare, spec.paper if spec else None, title, planned,
+                       spec.paper_seeds if spec else None)
     for s in out["report"]["skipped"]:
         print(f"probe: warning: a malformed trial left out: {s['why']}", file=sys.stderr)
     print(report_markdown(out["report"], title))
