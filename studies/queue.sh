@@ -5,9 +5,11 @@
 # Commit studies/<id>/trials as trials finish (the sweeps copy each finished trial's small files there).
 #   S2-ext finished in session 11 (studies/s2ext-hiql100-carl/run.sh reruns it: S2's frozen code 3e45456 and dataset).
 #   1. U2: 4 encoders x 3 seeds at 17,000 x 256, then probe umap over 5 UMAP seeds and the U2 reading
-#      (its runs live in runs/u2, not in git: it goes first, so that it finishes in the session that starts it)
+#      (its runs live in runs/u2, not in git: it goes first, so that it finishes in the session that starts it;
+#      finished 2026-12-23, skipped while its reading.txt is committed)
 #   2. S3: the imbalanced dataset (filtered from the version-2 default dataset), HIQL vs HIQL+CARL, 8 seeds
-#      (commits trial by trial, so a session that ends mid-way loses only the trials then running)
+#      (commits trial by trial, so a session that ends mid-way loses only the trials then running; finished
+#      2026-12-23: its sweep finds every trial committed and the report is rewritten with the same numbers)
 #   3. S1b: HGCBC rep_dim 100 vs HGCBC+CARL, 16 seeds
 # All three run from code frozen at 9c49de1 (the filter fix of S3's amendment, studies/s3-imbalance75/AMENDMENT.md;
 # no trial of theirs had trained before it; a worktree beside the checkout, made here if absent), so that later
@@ -29,7 +31,10 @@ frozen_probe() { (cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 "$main/.venv/b
 report() { (cd "$main" && .venv/bin/python -m probe report "studies/$1/trials" --spec "studies/$1/spec.toml" \
   --dest "studies/$1" > "studies/$1/report-stdout.txt"); }
 mkdir -p runs/studies
-(cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 bash "$frozen/studies/u2-umap-symmetric/run.sh")
+# U2 finished on 2026-12-23 (its reading is committed); its runs are not in git, so on a fresh machine run.sh would
+# train them again and replace the committed measurement. It runs only when its reading is absent.
+[ -f studies/u2-umap-symmetric/reading.txt ] ||
+  (cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 bash "$frozen/studies/u2-umap-symmetric/run.sh")
 [ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || frozen_probe data filter pointmaze --imbalance 75
 frozen_probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75
 frozen_probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 && report s1b-hgcbc100-carl
