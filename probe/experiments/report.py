@@ -275,6 +275,13 @@ def _power_lines(p: dict | None) -> list[str]:
     return [] if sentence is None else [f"- {sentence}"]
 
 
+def _paper_seeds(rep: dict) -> str:
+    """Where the paper's numbers come from: its seeds only when the spec names them."""
+    if rep.get("paper_seeds"):
+        return f"over {rep['paper_seeds']} seeds at 1M steps × batch 1024"
+    return "at 1M steps × batch 1024 (the spec gives no seed count for the paper's table: see its description)"
+
+
 def report_markdown(rep: dict, title: str) -> str:
     """The report as Markdown: summary table (ours vs the paper), the paired difference and its verdict, tasks.
     Every name that comes from the files (arms, machines, the title) goes through :func:`md`."""
@@ -282,10 +289,7 @@ def report_markdown(rep: dict, title: str) -> str:
     arms = [md(a) for a in rep["arms"]]
     lines = [f"# {md(title)}", "",
              f"Mean ± half-width of the two-sided {int(100 * rep['confidence'])} % Student t interval over seeds, "
-             f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI "
-             + (f"over {rep['paper_seeds']} seeds " if rep.get("paper_seeds") else "")
-             + "at 1M steps × batch 1024" + ("" if rep.get("paper_seeds") else " (the spec gives no seed count for "
-                                             "the paper's table: see its description)") + ".", ""]
+             f"at step {final} (success in %). The paper's numbers are its mean ± 95 % CI {_paper_seeds(rep)}.", ""]
     lines += _budget_lines(rep.get("budget"))
     lines += ["| arm | ours | seeds | paper |", "|---|---|---|---|"]
     for arm in rep["arms"]:
