@@ -1,5 +1,6 @@
 """Segment index + embedding of a 2M-step humanoid-shaped dataset: peak memory and speed,
-and the 500-bin neighbour search over all its segments.
+the 500-bin neighbour search over all its segments, and the sha256 of its inputs file (the check the
+embeddings route makes: the file is written again into a temporary directory, hashed and removed).
 
     .venv/bin/python bench/embed_memory.py [--steps 2000000] [--threads N]
 
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 from probe.analysis.embed import embed_segments
+from probe.analysis.encoders.inputs import members_sha256, segment_members
 from probe.analysis.neighbours.search import bin_search, normalise
 from probe.config import defaults as config
 from probe.data.segments import SegmentIndex
@@ -77,6 +79,12 @@ def main() -> None:
             bin_search(many[:, j], int(r), args.bin, 30)
     rows.append(("search, bins of %d" % args.bin, f"1 ref {one * 1e3:.0f} ms; 64 refs {time.perf_counter() - t0:.2f} s",
                  f"peak RSS {peak_rss_gb():.2f} GB"))
+    members = segment_members(data, index)
+    temp_bytes = sum(int(np.prod(shape)) * dtype.itemsize for shape, dtype, _ in members.values())
+    t0 = time.perf_counter()
+    members_sha256(members)
+    rows.append(("inputs-file sha256", f"{temp_bytes / 1e9:.2f} GB written to a temporary file, "
+                 f"{time.perf_counter() - t0:.1f} s", f"peak RSS {peak_rss_gb():.2f} GB"))
     goal = data_bytes / 1e9 + 2
     print(f"# {n:,} steps, {len(index):,} segments, threads {args.threads}; goal: peak RSS <= {goal:.2f} GB "
           f"(dataset + 2 GB); interpreter + torch baseline {base:.2f} GB")
