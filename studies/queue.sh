@@ -10,7 +10,8 @@
 #   2. S3: the imbalanced dataset (filtered from the version-2 default dataset), HIQL vs HIQL+CARL, 8 seeds
 #      (commits trial by trial, so a session that ends mid-way loses only the trials then running; finished
 #      2026-12-23, skipped while its reading.txt is committed)
-#   3. S1b: HGCBC rep_dim 100 vs HGCBC+CARL, 16 seeds
+#   3. S1b: HGCBC rep_dim 100 vs HGCBC+CARL, 16 seeds (finished 2026-12-23, skipped while its reading.txt is committed)
+# All of issue 26's studies have finished: with the committed files the script only makes the frozen worktree.
 # All three run from code frozen at 9c49de1 (the filter fix of S3's amendment, studies/s3-imbalance75/AMENDMENT.md;
 # no trial of theirs had trained before it; a worktree beside the checkout, made here if absent), so that later
 # commits to main cannot reach a running study. The trial records name that commit (trial.json's "code").
@@ -35,9 +36,13 @@ mkdir -p runs/studies
 # train them again and replace the committed measurement. It runs only when its reading is absent.
 [ -f studies/u2-umap-symmetric/reading.txt ] ||
   (cd "$frozen" && PYTHONPATH="$frozen" nice -n 10 bash "$frozen/studies/u2-umap-symmetric/run.sh")
-[ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] || frozen_probe data filter pointmaze --imbalance 75
 # S3 finished on 2026-12-23 (its reading is committed): a rerun would skip every trial but overwrite the sweep record of
 # the run that finished it (trials/sweep-*.json: 11 skipped, 5 ran) with a no-op's. It runs only when its reading is absent.
 [ -f studies/s3-imbalance75/reading.txt ] ||
-  { frozen_probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75; }
-frozen_probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 && report s1b-hgcbc100-carl
+  { { [ -f ~/.cache/probe/data/pointmaze-medium-navigate-v0-imbalance75.npz ] ||
+      frozen_probe data filter pointmaze --imbalance 75; } &&
+    frozen_probe sweep studies/s3-imbalance75/spec.toml --workers 2 >> runs/studies/s3.log 2>&1 && report s3-imbalance75; }
+# S1b finished on 2026-12-23 (its reading is committed), skipped for the same reason as S3.
+[ -f studies/s1b-hgcbc100-carl/reading.txt ] ||
+  { frozen_probe sweep studies/s1b-hgcbc100-carl/spec.toml --workers 2 >> runs/studies/s1b.log 2>&1 &&
+    report s1b-hgcbc100-carl; }
