@@ -188,6 +188,7 @@ def test_umap_views_start_with_the_whole_method_name(tmp_path):
     names are beside their swatches, not on them."""
     from support.recordings import read_blueprint, read_umap_recording, record_batches
 
+    from viz.rerun_humanoid import LABEL_BACKGROUND, contrast_ratio
     from viz.rerun_umap import LEGEND_SWATCH, write_umap_recording
 
     methods = ["single-action-idm", "multi-action-idm", "single-action-carl", "random"]
@@ -214,6 +215,15 @@ def test_umap_views_start_with_the_whole_method_name(tmp_path):
     assert list(rec["/legend"]["class_ids"]) == [0, 1, 2, 3] and len(names) == 4
     for (sx, sy), (tx, ty) in zip(swatches, names):
         assert ty == pytest.approx(sy) and tx - sx > 3 * LEGEND_SWATCH  # a letter's half width clear of the swatch
+    # the names are readable on rerun's dark label box, each in its direction's hue, and only they carry labels
+    batch = {n: b.column(n).to_pylist()[0] for e, names_, b in record_batches(path) if e == "/legend/names"
+             for n in names_ if n.startswith("Points2D")}
+    rgb = [((c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255) for c in batch["Points2D:colors"]]
+    assert all(contrast_ratio(c, LABEL_BACKGROUND) >= 4.5 for c in rgb)
+    assert rgb[3][0] > rgb[3][1] and rgb[0][2] > rgb[0][0]  # W stays red, N blue
+    swatch_flags = [b.column("Points2D:show_labels").to_pylist()[0] for e, n, b in record_batches(path)
+                    if e == "/legend" and "Points2D:show_labels" in n]
+    assert swatch_flags == [[False]] and batch["Points2D:show_labels"] == [True]
 
 
 @pytest.mark.parametrize("value, text", [(-0.001, "0.00"), (-0.004999, "0.00"), (-0.005001, "-0.01"), (0.0, "0.00"),

@@ -35,7 +35,7 @@ def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title:
     from viz.figures import SHORT, fixed
 
     keys = list(SHORT)
-    lines = ([f"# {title}"] if title else []) + ([caption, ""] if caption else [])
+    lines = ([f"**{title}**", ""] if title else []) + ([caption, ""] if caption else [])  # a heading fills the panel
     lines += ["| method | probe | " + " | ".join(SHORT[k] + ("\\*" if k == primary else "") for k in keys) + " |",
               "|---|---|" + "---|" * len(keys)]
     for probe in probes:
@@ -57,19 +57,25 @@ LEGEND_SWATCH = 0.3  # a swatch's radius
 LEGEND_TEXT_X = 1.4  # where a legend row's name is centred, right of its swatch (rerun centres a label on its point)
 
 
-def log_legend(rec, directions: tuple[str, ...]):
+def log_legend(rec, directions: tuple[str, ...], colors: tuple[tuple[int, int, int], ...]):
     """Log the legend, a column of class-coloured swatches with each direction's name to its right,
-    clear of the swatch; returns the view showing it, bounded to the column (rerun's auto-fit would
-    zoom in on one swatch)."""
+    clear of the swatch, in the class colour lightened to WCAG's 4.5:1 on rerun's dark label box
+    (:func:`viz.rerun_humanoid.label_color`); returns the view showing it, bounded to the column
+    (rerun's auto-fit would zoom in on one swatch)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
+    from viz.rerun_humanoid import label_color
+
     n = len(directions)
     rows = -LEGEND_STEP * np.arange(n)
-    rec.log("legend", rr.Points2D(np.stack([np.zeros(n), rows], 1), radii=LEGEND_SWATCH, class_ids=np.arange(n)),
-            static=True)
+    # the swatches' class ids carry the annotation's label too, which rerun would draw over the swatch
+    rec.log("legend", rr.Points2D(np.stack([np.zeros(n), rows], 1), radii=LEGEND_SWATCH, class_ids=np.arange(n),
+                                  show_labels=False), static=True)
+    # rerun draws a label in its point's colour on a dark box: a dark colour leaves the name unreadable
     rec.log("legend/names", rr.Points2D(np.stack([np.full(n, LEGEND_TEXT_X), rows], 1), radii=0.01,
-                                        colors=[(40, 40, 40)] * n, labels=list(directions), show_labels=True),
+                                        colors=[label_color(colors[i]) for i in range(n)], labels=list(directions),
+                                        show_labels=True),
             static=True)
     bounds = rrb.VisualBounds2D(x_range=[-1.0, LEGEND_TEXT_X + 1.0], y_range=[-LEGEND_STEP * n + 0.3, 0.7])
     return rrb.Spatial2DView(origin="legend", name="legend: direction of motion", visual_bounds=bounds)
@@ -95,7 +101,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     with atomic_recording(path, application_id) as rec:
         classes = [rr.AnnotationInfo(id=i, label=d, color=colors[i]) for i, d in enumerate(directions)]
         rec.log("/", rr.AnnotationContext(classes), static=True)
-        legend = log_legend(rec, directions)
+        legend = log_legend(rec, directions, colors)
         rec.log("about", rr.TextDocument(metrics_markdown(panels, methods, probes, title, caption, primary),
                                          media_type=rr.MediaType.MARKDOWN), static=True)
         grid_rows = []
