@@ -68,7 +68,7 @@ def log_legend(rec, directions: tuple[str, ...], colors: tuple[tuple[int, int, i
     from viz.rerun_humanoid import label_color
 
     n = len(directions)
-    rows = -LEGEND_STEP * np.arange(n)
+    rows = LEGEND_STEP * np.arange(n)  # rerun's 2-D views draw +y downwards: the first direction on top, as in the PNG
     # the swatches' class ids carry the annotation's label too, which rerun would draw over the swatch
     rec.log("legend", rr.Points2D(np.stack([np.zeros(n), rows], 1), radii=LEGEND_SWATCH, class_ids=np.arange(n),
                                   show_labels=False), static=True)
@@ -77,7 +77,7 @@ def log_legend(rec, directions: tuple[str, ...], colors: tuple[tuple[int, int, i
                                         colors=[label_color(colors[i]) for i in range(n)], labels=list(directions),
                                         show_labels=True),
             static=True)
-    bounds = rrb.VisualBounds2D(x_range=[-1.0, LEGEND_TEXT_X + 1.0], y_range=[-LEGEND_STEP * n + 0.3, 0.7])
+    bounds = rrb.VisualBounds2D(x_range=[-1.0, LEGEND_TEXT_X + 1.0], y_range=[-0.7, LEGEND_STEP * n - 0.3])
     return rrb.Spatial2DView(origin="legend", name="legend: direction of motion", visual_bounds=bounds)
 
 
