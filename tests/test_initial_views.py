@@ -258,3 +258,33 @@ def test_screenshot_tool_brings_a_named_view_forward():
           "/view/g": {"ViewBlueprint": {"display_name": "carl: grid, all 30 neighbours"}}}
     assert select_tab(bp, "carl: grid") and bp["/container/t"]["ContainerBlueprint"]["active_tab"] == "view/g"
     assert not select_tab(bp, "random: grid")
+
+
+def test_html_shot_refuses_a_missing_page(tmp_path):
+    """viz.html_shot names a missing page in one line, before starting any browser."""
+    from probe.core.errors import ProbeError
+    from viz.html_shot import html_screenshot
+
+    with pytest.raises(ProbeError, match="no such file"):
+        html_screenshot(tmp_path / "nope.html", tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.slow
+def test_html_shot_paints_a_page(tmp_path):
+    """A real headless Chromium paints a page (a red square on white) into a PNG of the window's size."""
+    import shutil
+
+    from PIL import Image
+
+    from viz.html_shot import html_screenshot
+
+    if shutil.which("chromium") is None and shutil.which("chromium-browser") is None:
+        pytest.skip("no chromium on PATH")
+    page = tmp_path / "p.html"
+    page.write_text('<html><body style="margin:0;background:#fff">'
+                    '<div style="width:200px;height:200px;background:#f00"></div></body></html>')
+    out = html_screenshot(page, tmp_path / "p.png", wait=1.0, size=(400, 300))
+    im = Image.open(out["png"]).convert("RGB")
+    assert im.size == (400, 300)
+    assert im.getpixel((100, 100)) == (255, 0, 0) and im.getpixel((300, 250)) == (255, 255, 255)
