@@ -273,13 +273,11 @@ def test_html_shot_refuses_a_missing_page(tmp_path):
 @pytest.mark.slow
 def test_html_shot_paints_a_page(tmp_path):
     """A real headless Chromium paints a page (a red square on white) into a PNG of the window's size."""
-    import shutil
-
     from PIL import Image
 
-    from viz.html_shot import html_screenshot
+    from viz.html_shot import chromium_binary, html_screenshot
 
-    if shutil.which("chromium") is None and shutil.which("chromium-browser") is None:
+    if chromium_binary() is None:
         pytest.skip("no chromium on PATH")
     page = tmp_path / "p.html"
     page.write_text('<html><body style="margin:0;background:#fff">'

@@ -66,13 +66,18 @@ async def _shoot(socket_url: str, size: tuple[int, int], wait: float) -> bytes:
         return base64.b64decode((await _call(ws, 2, "Page.captureScreenshot", {"format": "png"}))["data"])
 
 
+def chromium_binary() -> str | None:
+    """Chromium's path on PATH (Debian's ``chromium``, elsewhere ``chromium-browser``), or None."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
 def html_screenshot(page: str | Path, png: str | Path, wait: float = 25.0, size: tuple[int, int] = SIZE) -> dict:
     """Open ``page`` (a file) in headless Chromium, wait ``wait`` s and save what it paints to ``png``
     (atomically); returns ``{"png": path, "bytes": n}``."""
     page = Path(page)
     if not page.is_file():
         raise ProbeError(f"{page}: no such file")
-    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    binary = chromium_binary()
     if binary is None:
         raise ProbeError("no chromium on PATH (Debian: apt-get install chromium)")
     port = free_port()
