@@ -74,7 +74,7 @@ def log_legend(rec, directions: tuple[str, ...], colors: tuple[tuple[int, int, i
                                   show_labels=False), static=True)
     # rerun draws a label in its point's colour on a dark box: a dark colour leaves the name unreadable
     rec.log("legend/names", rr.Points2D(np.stack([np.full(n, LEGEND_TEXT_X), rows], 1), radii=0.01,
-                                        colors=[label_color(colors[i]) for i in range(n)], labels=list(directions),
+                                        colors=[label_color(c) for c in colors[:n]], labels=list(directions),
                                         show_labels=True),
             static=True)
     bounds = rrb.VisualBounds2D(x_range=[-1.0, LEGEND_TEXT_X + 1.0], y_range=[-0.7, LEGEND_STEP * n - 0.3])
