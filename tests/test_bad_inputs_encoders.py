@@ -94,12 +94,14 @@ def check_refused(capsys, argv: list[str], expect: str, tiny_runs: Path, tmp_pat
                                         ("rows", "returned 1 rows for"), ("rank", "rank 1")])
 def test_bad_outputs_are_refused(capsys, umap_argv, tiny_runs, tmp_path, bad, expect):
     path = pt2(tmp_path / f"{bad}.pt2", Phi(2, bad))
-    check_refused(capsys, umap_argv + ["--encoder", f"bad={path}"], expect, tiny_runs, tmp_path)
+    check_refused(capsys, umap_argv + ["--encoder", f"bad={path}", "--trust-code", str(path)], expect, tiny_runs,
+                  tmp_path)
 
 
 def test_input_width_other_than_the_envs(capsys, umap_argv, tiny_runs, tmp_path):
     path = pt2(tmp_path / "wide.pt2", Phi(3), obs_dim=3)
-    check_refused(capsys, umap_argv + ["--encoder", f"wide={path}"], "takes s and g of width 3", tiny_runs, tmp_path)
+    check_refused(capsys, umap_argv + ["--encoder", f"wide={path}", "--trust-code", str(path)],
+                  "takes s and g of width 3", tiny_runs, tmp_path)
 
 
 def test_missing_file_name_clash_and_no_known_kind(capsys, umap_argv, tiny_runs, tmp_path):
@@ -162,9 +164,12 @@ def _crafted_pt2(tmp_path: Path, how: str, marker: Path) -> Path:
 @pytest.mark.parametrize("how,expect", [("weight", "stored as a pickle"), ("sample_inputs", "not plain tensors"),
                                         ("expression", "not an expression of sizes")])
 def test_crafted_pt2_never_runs_its_payload(capsys, umap_argv, tiny_runs, tmp_path, how, expect):
+    """Without --trust-code every .pt2 is refused unread; with it, the layout check still stops these three."""
     marker = tmp_path / "pwned"
     path = _crafted_pt2(tmp_path, how, marker)
-    check_refused(capsys, umap_argv + ["--encoder", f"x={path}"], expect, tiny_runs, tmp_path)
+    check_refused(capsys, umap_argv + ["--encoder", f"x={path}"], "pass --trust-code", tiny_runs, tmp_path)
+    check_refused(capsys, umap_argv + ["--encoder", f"x={path}", "--trust-code", str(path)], expect, tiny_runs,
+                  tmp_path)
     assert not marker.exists()
 
 

@@ -110,7 +110,8 @@ def test_umap_round_trip_and_embeddings_route(tiny_pointmaze, tiny_runs, exporte
     assert list(x["probe_names"]) == ["dataset", "fixed"] and set(x["label"]) == {0, 1, 2, 3}
     emb = embed_inputs(exported["onnx"], inputs, tmp_path / "embeddings.npz")
     m = umap_metrics(tiny_pointmaze, tiny_runs, tmp_path / "umap", "--encoder", f"onnx={exported['onnx']}",
-                     "--encoder", f"pt2={exported['pt2']}", "--encoder", f"file={emb}")
+                     "--encoder", f"pt2={exported['pt2']}", "--trust-code", str(exported["pt2"]),
+                     "--encoder", f"file={emb}")
     methods = m["methods"]
     assert list(methods) == ["carl", "onnx", "pt2", "file"]
     assert methods["onnx"]["encoder"]["kind"] == "onnx" and methods["file"]["encoder"]["kind"] == "embeddings"
@@ -174,7 +175,7 @@ def test_neighbours_round_trip_and_embeddings_route(humanoid_file, humanoid_runs
     run_cli(["neighbours", "--dataset", str(humanoid_file), "--out", str(humanoid_runs), "--reference", "fall",
              "--methods", "carl", "--top", "30", "--bin", "8", "--references", "3", "--no-video", "--no-progress",
              "--dest", str(tmp_path / "nb"), "--encoder", f"onnx={files['onnx']}", "--encoder",
-             f"pt2={files['pt2']}", "--encoder", f"file={emb}"])
+             f"pt2={files['pt2']}", "--trust-code", str(files["pt2"]), "--encoder", f"file={emb}"])
     report = json.loads((tmp_path / "nb" / "neighbours.json").read_text())
     rows = {m: [n["row"] for n in r["neighbours"]] for m, r in report["methods"].items()}
     assert len(rows["carl"]) == 30

@@ -79,7 +79,7 @@ port = int_at_least(1, 65535)
 
 def seed_list(text: str) -> list[int]:
     """An argparse type: comma-separated seeds or ranges ``a-b`` (both ends included), each in [0, MAX_SEED],
-    at most LIMITS["seeds"] of them in all."""
+    at most LIMITS["seeds"] of them in all, none listed twice (as a sweep spec's ``seeds``)."""
     items = [x.strip() for x in text.split(",") if x.strip()]
     if not items:
         raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
@@ -96,6 +96,11 @@ def seed_list(text: str) -> list[int]:
             seeds.append(seed(item))
         if len(seeds) > most:
             raise argparse.ArgumentTypeError(f"expected at most {most:,} seeds, got more in {text!r}")
+    seen: set[int] = set()
+    for s in seeds:
+        if s in seen:  # a spec's seeds refuse it too (probe.experiments.sweep_spec.parse_seeds)
+            raise argparse.ArgumentTypeError(f"seed {s} is listed twice in {text!r}")
+        seen.add(s)
     return seeds
 
 
@@ -105,6 +110,18 @@ def int_list(text: str) -> list[int]:
     if not items:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
     return [nonneg_int(x) for x in items]
+
+
+def name_list(what: str):
+    """An argparse type: comma-separated names (methods, agents), kept as the text; refused when it names none,
+    so ``""`` is refused as ``",,,"`` is rather than meaning the default."""
+    def parse(text: str) -> str:
+        if not any(x.strip() for x in text.split(",")):
+            raise argparse.ArgumentTypeError(f"expected comma-separated {what} names, got {text!r}")
+        return text
+
+    parse.__name__ = f"{what} list"
+    return parse
 
 
 def positive_float(text: str) -> float:
@@ -184,6 +201,17 @@ def add_encoder_option(p: argparse.ArgumentParser) -> None:
                    help="an encoder of your own, probed like a method under NAME: an ONNX model or torch.export "
                         ".pt2 program of phi(s, g) (inputs s, g: float32 [N, obs_dim]; output [N, d]), or an npz "
                         "of embeddings of `probe inputs` (embeddings, inputs_sha256); repeatable")
+    p.add_argument("--trust-code", action="append", default=None, metavar="PATH",
+                   help="load the --encoder .pt2 at PATH although torch runs code from it while loading (its guards "
+                        "and shape expressions are Python); without it a .pt2 is refused. Only for files you trust: "
+                        "ONNX and embeddings files never run code; repeatable")
+
+
+def encoders_of(args) -> list:
+    """The :class:`probe.analysis.encoders.load.EncoderSpec` list of ``--encoder`` and ``--trust-code``."""
+    from probe.analysis.encoders.load import encoder_specs
+
+    return encoder_specs(args.encoder, args.trust_code)
 
 
 def add_projector_option(p: argparse.ArgumentParser) -> None:

@@ -9,6 +9,10 @@ embeddings is never left behind.
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +23,11 @@ from probe.core.errors import ProbeError
 FORMATS = ("onnx", "pt2")
 CHECK_ROWS = 64
 TOLERANCE = 1e-5
+# A directory holding one of these is a run directory (probe.training.runs writes them); nothing is written
+# there without --force, and RUN_FILES (what loading and resuming a run read) never.
+RUN_MARKERS = ("checkpoint.pt", "metrics.jsonl")
+RUN_FILES = ("checkpoint.pt", "config.json", "metrics.jsonl", ".lock", "embeddings.npy", "embeddings.json")
+_EXPORTER_LOGGERS = ("torch.onnx", "torch.export", "torch._export", "onnxscript")
 
 
 def _phi_module(model):
@@ -41,6 +50,24 @@ def _phi_module(model):
     return Phi().eval()
 
 
+@contextlib.contextmanager
+def _quiet_exporter():
+    """torch.onnx's warnings and log lines (torchvision ops it skips, a deprecated tree spec, an axis name it drops)
+    silenced for one export: they are notes to torch's developers, not to the user, and the file is checked
+    against the run's φ after."""
+    loggers = [logging.getLogger(name) for name in _EXPORTER_LOGGERS]
+    levels = [logger.level for logger in loggers]
+    try:
+        for logger in loggers:
+            logger.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
+
+
 def _write(module, fmt: str, tmp: str, obs_dim: int) -> None:
     """Export ``module`` in ``fmt`` to ``tmp`` with a dynamic batch dimension."""
     import torch
@@ -48,7 +75,7 @@ def _write(module, fmt: str, tmp: str, obs_dim: int) -> None:
     example = (torch.zeros(4, obs_dim), torch.zeros(4, obs_dim))
     batch = torch.export.Dim("batch")
     shapes = ({0: batch}, {0: batch})
-    with torch.no_grad():
+    with torch.no_grad(), _quiet_exporter():
         if fmt == "pt2":
             torch.export.save(torch.export.export(module, example, dynamic_shapes=shapes), tmp)
         else:
@@ -56,9 +83,46 @@ def _write(module, fmt: str, tmp: str, obs_dim: int) -> None:
                               dynamic_shapes=shapes, dynamo=True, external_data=False, verbose=False)
 
 
-def export_run(run: str | Path, fmt: str, dest: str | Path) -> dict:
+def _run_dir_holding(place: Path, runs: tuple[Path, ...]) -> Path | None:
+    """The run directory that is the directory ``place`` or one above it: one of ``runs``, or one holding a
+    :data:`RUN_MARKERS` file (symlinked directories resolved, so a link into a run counts as inside it)."""
+    place = Path(os.path.abspath(place))
+    resolved = {Path(os.path.realpath(r)) for r in runs}
+    for where in dict.fromkeys([place, Path(os.path.realpath(place))]):  # as named, then with links resolved
+        for above in (where, *where.parents):
+            if above in resolved or any(os.path.lexists(above / name) for name in RUN_MARKERS):
+                return above
+    return None
+
+
+def check_out(dest: str | Path, force: bool = False, runs: tuple[str | Path, ...] = (), what: str = "--out") -> Path:
+    """``dest`` when a new file may be written there: ProbeError (nothing touched) when it is a directory, a
+    symlink or not a regular file, when it is a file of a run (:data:`RUN_FILES`) or any path inside a run
+    directory (one of ``runs``, or a directory holding a :data:`RUN_MARKERS` file, or below one), or when a file
+    is already there. ``force`` allows an existing file and a place inside a run, never a run's own files."""
+    dest = Path(dest)
+    if os.path.isdir(dest):
+        raise ProbeError(f"{what} {dest} is a directory; give the file to write")
+    exists = pio.check_regular(dest)  # a symlink, a FIFO or a device: refused with or without force
+    run = _run_dir_holding(dest.parent, tuple(Path(r) for r in runs))
+    if run is not None and dest.name in RUN_FILES and os.path.realpath(dest.parent) == os.path.realpath(run):
+        raise ProbeError(f"{what} {dest} is a file of the run {run}, which probe never replaces (nothing was "
+                         "written); write elsewhere")
+    if run is not None and not force:
+        raise ProbeError(f"{what} {dest} is inside the run directory {run}; write elsewhere, or pass --force to "
+                         "write there (nothing was written)")
+    if exists and not force:
+        raise ProbeError(f"{what} {dest} exists; pass --force to replace it, or give another --out (it is kept as "
+                         "it was)")
+    return dest
+
+
+def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False) -> dict:
     """Export the φ of the run directory ``run`` as ``fmt`` (onnx or pt2) to ``dest``; returns the facts
-    (path, sha256, obs_dim, rep_dim, the largest difference to the run's own output on a check batch)."""
+    (path, sha256, obs_dim, rep_dim, the largest difference to the run's own output on a check batch).
+
+    ``dest`` is checked first (:func:`check_out`): a file already there or a place inside a run directory is a
+    ProbeError unless ``force``; a run's own files never are written."""
     import torch
 
     from probe.analysis.encoders.load import detect, load_encoder
@@ -66,9 +130,7 @@ def export_run(run: str | Path, fmt: str, dest: str | Path) -> dict:
 
     if fmt not in FORMATS:
         raise ProbeError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    dest = Path(dest)
-    if dest.exists() and dest.is_dir():
-        raise ProbeError(f"--out {dest} is a directory; give the file to write")
+    dest = check_out(dest, force, runs=(Path(run),))
     model, cfg = load_method(Path(run))
     obs_dim = int(cfg["obs_dim"])
     module = _phi_module(model)
@@ -81,7 +143,8 @@ def export_run(run: str | Path, fmt: str, dest: str | Path) -> dict:
         payload = pio.read_bytes_bounded(tmp, pio.READ_CAPS["checkpoint"])
         if detect(dest, payload) != fmt:
             raise ProbeError(f"the exported {fmt} file is not recognised as {fmt}; nothing written")
-        got = load_encoder(cfg.get("method") or cfg.get("agent"), tmp).embed(s, g)
+        # the temp file is the program torch.export just wrote here, so running it is running probe's own code
+        got = load_encoder(cfg.get("method") or cfg.get("agent"), tmp, trust_code=True).embed(s, g)
         diff = float(np.abs(got - want).max())
         if not diff <= TOLERANCE:
             raise ProbeError(f"the exported {fmt} φ differs from the run's by {diff:.3g} (> {TOLERANCE}); nothing "

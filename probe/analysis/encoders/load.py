@@ -5,22 +5,69 @@ Kinds, by content (the suffix is not trusted): a zip whose members sit in one ro
 embeddings file (:mod:`.embeddings_file`); a zip holding ``data.pkl`` is a ``torch.save`` pickle
 (a pickled ``nn.Module``), refused; a file that starts as a pickle is refused; anything else must
 parse as an ONNX protobuf (:mod:`.onnx_file`). No file is ever unpickled and no user module imported.
+
+A ``.pt2`` is a program that torch runs as it loads it (its guards are ``exec``'d and its shape
+expressions evaluated), so no check of its fields makes it safe: it is loaded only when the user
+names that file with ``--trust-code`` (:class:`EncoderSpec`'s ``trust_code``). ONNX models and
+embeddings files are the safe routes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
+import os
 import re
+import stat
 import zipfile
 from pathlib import Path
 
 from probe.analysis.encoders.base import Encoder
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.zips import check_member_names
 
-NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}$")
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}")  # matched whole (fullmatch): no trailing newline
 KINDS = "an ONNX model, a torch.export .pt2 program or an npz embeddings file"
+ENCODER_CAP = 2 << 30  # protobuf's own limit on one message: no ONNX model (or .pt2 of probe's) is bigger
+PT2_CODE = ("a torch.export program is code that torch runs while loading it (its guards are exec'd and its "
+            "shape expressions evaluated as Python), and no check of its fields makes it safe")
+
+
+@dataclasses.dataclass(frozen=True)
+class EncoderSpec:
+    """One ``--encoder NAME=PATH``, with whether the user trusts that file to run code (``--trust-code PATH``)."""
+
+    name: str  #: the name the encoder is probed under (1-64 letters, digits or _.+-)
+    path: str  #: the file: ONNX, torch.export .pt2 or an npz of embeddings
+    trust_code: bool = False  #: load a .pt2 (torch executes it); ONNX and embeddings files never need it
+
+
+def encoder_specs(texts: list[str] | None, trusted: list[str] | None = None) -> list[EncoderSpec]:
+    """The :class:`EncoderSpec` of each ``NAME=PATH`` in ``texts``, trusted when its file is one of ``trusted``
+    (the same file, by device and inode); ProbeError for a bad spec or a ``trusted`` path that names no encoder."""
+    parsed = [parse_spec(text) for text in texts or []]
+    ids = {}
+    for text in trusted or []:
+        try:
+            st = os.stat(Path(text).expanduser())
+        except OSError as exc:
+            raise ProbeError(f"--trust-code {text}: {exc.strerror or exc}") from None
+        ids[(st.st_dev, st.st_ino)] = text
+    specs, used = [], set()
+    for name, path in parsed:
+        try:
+            st = os.stat(Path(path).expanduser())
+            key = (st.st_dev, st.st_ino)
+        except OSError:
+            key = None
+        specs.append(EncoderSpec(name, path, key in ids))
+        used.add(key)
+    unused = [text for key, text in ids.items() if key not in used]
+    if unused:
+        raise ProbeError(f"--trust-code {unused[0]} names no --encoder file; give it the path of the .pt2 you trust")
+    return specs
 
 
 def parse_spec(text: str) -> tuple[str, str]:
@@ -28,7 +75,7 @@ def parse_spec(text: str) -> tuple[str, str]:
     name, sep, path = text.partition("=")
     if not sep or not path.strip():
         raise ProbeError(f"--encoder {text!r}: expected NAME=PATH, e.g. mine=phi.onnx")
-    if not NAME.match(name):
+    if not NAME.fullmatch(name):
         raise ProbeError(f"--encoder {text!r}: the name must be 1-64 letters, digits or _.+- (starting with a "
                          "letter or digit)")
     return name, path
@@ -38,7 +85,8 @@ def detect(path: Path, payload: bytes) -> str:
     """``onnx``, ``pt2`` or ``embeddings`` by the content of ``payload``; ProbeError for anything else."""
     if payload[:4] == b"PK\x03\x04":
         try:
-            names = zipfile.ZipFile(io.BytesIO(payload)).namelist()
+            with zipfile.ZipFile(io.BytesIO(payload)) as z:
+                names = check_member_names(path, z)
         except zipfile.BadZipFile:
             raise ProbeError(f"{path}: a damaged zip archive, not {KINDS}") from None
         if any(n.endswith("/data.pkl") or n == "data.pkl" for n in names):
@@ -57,34 +105,51 @@ def detect(path: Path, payload: bytes) -> str:
     return "onnx"
 
 
-def load_encoder(name: str, path: str | Path, device: str = "cpu") -> Encoder:
+def _check_file(name: str, path: Path) -> None:
+    """ProbeError naming ``--encoder`` unless ``path`` is a regular file (a symlink, FIFO, device or directory is
+    refused before it is opened, so that nothing blocks or reads through a link)."""
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        raise ProbeError(f"--encoder {name}={path}: no such file") from None
+    except OSError as exc:
+        raise ProbeError(f"--encoder {name}={path}: cannot read it ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(mode):
+        kind = next((what for test, what in ((stat.S_ISLNK, "a symlink"), (stat.S_ISDIR, "a directory"),
+                                             (stat.S_ISFIFO, "a FIFO")) if test(mode)), "not a regular file")
+        raise ProbeError(f"--encoder {name}={path} is {kind}; give the path of the model or embeddings file itself")
+
+
+def load_encoder(name: str, path: str | Path, device: str = "cpu", trust_code: bool = False) -> Encoder:
     """The encoder ``name`` from the file ``path`` (its kind by :func:`detect`); ProbeError for a missing file, a
-    file of no known kind or a malformed one."""
+    file of no known kind or a malformed one, and for a ``.pt2`` unless ``trust_code`` (:data:`PT2_CODE`)."""
     from probe.analysis.encoders.embeddings_file import EmbeddingsEncoder
     from probe.analysis.encoders.onnx_file import OnnxEncoder
     from probe.analysis.encoders.pt2_file import Pt2Encoder
 
     path = Path(path).expanduser()
-    if not pio.check_regular(path):
-        raise ProbeError(f"--encoder {name}={path}: no such file")
-    payload = pio.read_bytes_bounded(path, pio.READ_CAPS["checkpoint"])
+    _check_file(name, path)
+    payload = pio.read_bytes_bounded(path, ENCODER_CAP)
     sha = hashlib.sha256(payload).hexdigest()
     kind = detect(path, payload)
     if kind == "embeddings":
         return EmbeddingsEncoder(name, path, sha, payload)  # the arrays of the bytes hashed: one read
     if kind == "pt2":
+        if not trust_code:
+            raise ProbeError(f"--encoder {name}={path}: refused, because {PT2_CODE}; pass --trust-code {path} to "
+                             "load it if you trust its source, or export phi to ONNX (probe export --format onnx)")
         return Pt2Encoder(name, path, payload, sha, device)
     return OnnxEncoder(name, path, payload, sha, device)
 
 
-def load_encoders(specs: list[str] | None, taken: list[str], device: str = "cpu") -> list[Encoder]:
-    """Encoders of ``--encoder NAME=PATH`` options, checked before any is loaded: each name unique and none of
-    ``taken`` (the method names of the command)."""
-    parsed = [parse_spec(text) for text in specs or []]
-    names = [n for n, _p in parsed]
+def load_encoders(specs: list[str | EncoderSpec] | None, taken: list[str], device: str = "cpu") -> list[Encoder]:
+    """Encoders of ``--encoder`` options (:class:`EncoderSpec`, or ``NAME=PATH`` text, never trusted to run code),
+    checked before any is loaded: each name unique and none of ``taken`` (the method names of the command)."""
+    parsed = [spec if isinstance(spec, EncoderSpec) else EncoderSpec(*parse_spec(spec)) for spec in specs or []]
+    names = [spec.name for spec in parsed]
     for n in names:
         if n in taken:
             raise ProbeError(f"--encoder {n}=...: {n!r} is a method name; give the encoder another name")
         if names.count(n) > 1:
             raise ProbeError(f"--encoder {n}=... is given twice; every encoder needs its own name")
-    return [load_encoder(n, p, device) for n, p in parsed]
+    return [load_encoder(spec.name, spec.path, device, spec.trust_code) for spec in parsed]

@@ -1,14 +1,19 @@
 """Source 3: an ONNX model of φ(s, g), run on onnxruntime (CPU, or CUDA when the provider is there).
 
 The model's inputs are named ``s`` and ``g`` (float32 [N, obs_dim]); its first output is [N, d].
-The file is parsed as an ONNX protobuf first (:func:`parse`): a file that is not one, or whose
-tensors live in external data files (which onnxruntime would open beside it), is refused. No
-custom-op library is ever registered, so loading and running it runs no user code: ONNX holds no
-pickle, and onnxruntime runs only its own kernels.
+The file is parsed as an ONNX protobuf first (:func:`parse`): a file that is not one is refused,
+and so is one in which any tensor (an initializer, a sparse initializer's values or indices, any
+node attribute, in subgraphs, functions and training graphs too) lives in external data, which
+onnxruntime would read from files beside the model or the working directory. No custom-op library
+is ever registered, so loading and running it runs no user code: ONNX holds no pickle, and
+onnxruntime runs only its own kernels. A graph can still ask for unbounded work (a ``Loop`` of
+10^15 iterations) or memory (an ``Expand`` to a huge width), so the model first embeds one pair
+under a time limit (:data:`PROBE_SECONDS`) and its output width is capped before any batch runs.
 """
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +22,30 @@ from probe.analysis.encoders.base import Encoder, file_provenance
 from probe.core.errors import ProbeError
 
 INPUT_NAMES = ("s", "g")
+PROBE_SECONDS = 30.0  # one pair through φ: a real encoder takes milliseconds
+MAX_OUT_WIDTH = 65_536  # the paper's φ has 10-100 dimensions; [8,192 x 65,536] float32 is 2 GiB per batch
+QUIET = 4  # onnxruntime's log severity "fatal": its own error lines would repeat probe's one line
+
+
+def external_tensor(model) -> str | None:
+    """The name of the first tensor anywhere in ``model`` (every message field, walked without recursion) whose
+    data lives outside the file: ``data_location`` EXTERNAL or an ``external_data`` entry; None when none does."""
+    import onnx
+
+    stack = [model]
+    while stack:
+        message = stack.pop()
+        if isinstance(message, onnx.TensorProto) and (
+                message.data_location == onnx.TensorProto.EXTERNAL or len(message.external_data)):
+            return message.name or "(unnamed)"
+        for field, value in message.ListFields():
+            if field.type != field.TYPE_MESSAGE:
+                continue
+            if hasattr(value, "ListFields"):
+                stack.append(value)
+            else:  # a repeated field of messages
+                stack.extend(value)
+    return None
 
 
 def parse(payload: bytes, path: Path):
@@ -24,7 +53,6 @@ def parse(payload: bytes, path: Path):
     or when it refers to external data."""
     import onnx
     from google.protobuf.message import DecodeError
-    from onnx.external_data_helper import _get_all_tensors, uses_external_data
 
     try:
         model = onnx.load_model_from_string(payload)
@@ -38,9 +66,10 @@ def parse(payload: bytes, path: Path):
     if sorted(n for n in names if n in INPUT_NAMES) != sorted(INPUT_NAMES):
         raise ProbeError(f"{path}: the ONNX model's inputs are {names}; probe feeds two, named s and g "
                          "(float32 [N, obs_dim])")
-    if any(uses_external_data(t) for t in _get_all_tensors(model)):
-        raise ProbeError(f"{path}: the ONNX model keeps tensors in external data files; save it as one file "
-                         "(onnx.save(model, path, save_as_external_data=False))")
+    name = external_tensor(model)
+    if name is not None:
+        raise ProbeError(f"{path}: the ONNX model keeps tensor {name[:60]!r} in an external data file, which "
+                         "probe never opens; save it as one file (onnx.save(model, path, save_as_external_data=False))")
     return model
 
 
@@ -79,10 +108,40 @@ class OnnxEncoder(Encoder):
         self.device = device
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
-        """One batch through the session (its first output)."""
+        """One batch through the session (its first output); the first call embeds one pair first
+        (:meth:`probe_one`)."""
+        if not getattr(self, "_probed", False) and len(s):
+            self.probe_one(s[:1], g[:1])
+        return self._run(s, g)
+
+    def probe_one(self, s: np.ndarray, g: np.ndarray) -> None:
+        """Embed one pair under :data:`PROBE_SECONDS` (onnxruntime's terminate flag, set from a timer) and check
+        that the output is one row no wider than :data:`MAX_OUT_WIDTH`; ProbeError otherwise."""
+        import onnxruntime as ort
+
+        options = ort.RunOptions()
+        options.log_severity_level = QUIET
+        timer = threading.Timer(PROBE_SECONDS, lambda: setattr(options, "terminate", True))
+        timer.start()
+        try:
+            out = self._run(s, g, options)
+        except ProbeError:
+            if options.terminate:
+                raise ProbeError(f"{self.describe()} did not embed one pair within {PROBE_SECONDS:g} s (a loop "
+                                 "without end?); refused") from None
+            raise
+        finally:
+            timer.cancel()
+        out = np.asarray(out)
+        if out.ndim == 2 and out.shape[1] > MAX_OUT_WIDTH:
+            raise ProbeError(f"{self.describe()} returns embeddings of width {out.shape[1]}, more than the "
+                             f"{MAX_OUT_WIDTH} probe embeds; refused")
+        self._probed = True
+
+    def _run(self, s: np.ndarray, g: np.ndarray, options=None) -> np.ndarray:
         try:
             return self.session.run(None, {"s": np.ascontiguousarray(s, np.float32),
-                                           "g": np.ascontiguousarray(g, np.float32)})[0]
+                                           "g": np.ascontiguousarray(g, np.float32)}, options)[0]
         except Exception as exc:  # onnxruntime raises its own types for shape and type errors
             first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
             raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs of width {s.shape[1]}: "
@@ -97,7 +156,7 @@ def _session(payload: bytes, path: Path, device: str):
     if device.startswith("cuda") and "CUDAExecutionProvider" in ort.get_available_providers():
         providers.insert(0, "CUDAExecutionProvider")
     options = ort.SessionOptions()
-    options.log_severity_level = 3  # errors only: its warnings are about graph rewrites
+    options.log_severity_level = QUIET  # probe reports a failure in one line of its own
     try:
         return ort.InferenceSession(payload, sess_options=options, providers=providers)
     except Exception as exc:  # an invalid graph: onnxruntime's own exception types

@@ -1,26 +1,20 @@
 """Source 4: a ``torch.export`` program (``.pt2``), loaded with ``torch.export.load``; never a pickled module.
 
-``torch.export.load`` is not safe on an untrusted file by itself: it unpickles weights and
-constants saved with ``use_pickle`` (``weights_only=False``), custom and opaque objects
-(``pickle.loads``), and the sample inputs (``weights_only=True`` with a fallback to
-``weights_only=False``); it loads AOTInductor shared libraries; and it parses every symbolic
-shape with ``sympy.sympify``, which evaluates a string. So the archive is checked first
-(:func:`check_archive`), by its layout and contents, before torch reads it:
+A ``.pt2`` is a program, and torch runs parts of it as Python while loading it: it ``exec``'s the
+guards of ``models/model.json`` when ``program.module()`` is built, parses every symbolic shape
+with ``sympy.sympify`` (which evaluates a string), unpickles weights saved with ``use_pickle``,
+and can load AOTInductor shared libraries. No check of some of its fields makes that safe, so
+:func:`probe.analysis.encoders.load.load_encoder` refuses a ``.pt2`` unless the user passes
+``--trust-code`` for that file; this module is reached only then (or for the file ``probe
+export`` has just written).
 
-- one root folder holding only the members ``torch.export.save`` writes for one program:
-  ``archive_format`` (``pt2``), ``archive_version``, ``byteorder``, ``.data/*``, ``models/model.json``,
-  ``data/weights/weight_<i>`` and ``data/constants/tensor_<i>`` (raw tensor bytes), their two
-  configs and ``data/sample_inputs/model.pt``; anything else (AOTInductor or ExecuTorch payloads,
-  extra files, legacy pickled weights, custom or opaque objects, another program) is refused;
-- no weight or constant with ``use_pickle``;
-- the sample inputs load with ``torch.load(weights_only=True)`` (the safe unpickler: tensors and
-  containers only), here, before torch's own fallback could run;
-- in ``model.json`` every node target is an operator (``torch.ops.<ns>.<op>[.<overload>]``, or one of
-  a few arithmetic ``_operator``/``math`` functions) and every symbolic expression is made of
-  symbol names, numbers, operators and sympy's own functions only (:func:`safe_expression`).
-
-Then ``torch.export.load`` runs with ``TORCH_FORCE_WEIGHTS_ONLY_LOAD=1`` (no unsafe unpickling
-even on a path missed here), and the loaded graph's call targets are checked again.
+What runs then is a sanity check of the layout, which catches a wrong or damaged file early and
+is no defence against a hostile one (:func:`check_archive`): one root folder holding only the
+members ``torch.export.save`` writes for one program, no member name with a NUL byte or used
+twice, no weight or constant stored as a pickle, sample inputs that ``torch.load(weights_only=True)``
+takes, node targets that are operators and symbolic shapes made of sizes. ``torch.export.load``
+then runs with ``TORCH_FORCE_WEIGHTS_ONLY_LOAD=1``, and the loaded graph's call targets are checked
+again.
 """
 
 from __future__ import annotations
@@ -37,6 +31,7 @@ import numpy as np
 
 from probe.analysis.encoders.base import Encoder, file_provenance
 from probe.core.errors import ProbeError
+from probe.core.zips import check_member_names
 
 FIXED_MEMBERS = {"archive_format", "archive_version", "byteorder", ".data/version", ".data/serialization_id",
                  "models/model.json", "data/weights/model_weights_config.json",
@@ -133,7 +128,7 @@ def check_archive(path: Path, handle) -> None:
     """The checks of the module docstring on an open ``.pt2`` file; ProbeError naming the first problem."""
     try:
         with zipfile.ZipFile(handle) as z:
-            names = z.namelist()
+            names = check_member_names(path, z)
             roots = {n.split("/", 1)[0] for n in names}
             if len(roots) != 1 or any("/" not in n for n in names):
                 raise ProbeError(f"{path}: not a torch.export archive (its members are not in one root folder)")

@@ -16,7 +16,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
-from probe.cli.option_types import add_encoder_option, add_projector_option
+from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -85,7 +85,7 @@ def run(args) -> int:
                         references=args.references, seed=args.seed, out=args.out, device=args.device,
                         progress=not args.no_progress, video=not args.no_video,
                         full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest,
-                        encoders=args.encoder, projector=args.projector)
+                        encoders=encoders_of(args), projector=args.projector)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")

@@ -17,7 +17,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
-from probe.cli.option_types import add_encoder_option, add_projector_option
+from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -62,7 +62,7 @@ def run(args) -> int:
                    per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed, k=args.k,
                    dest=args.dest, device=args.device, progress=not args.no_progress, log=print,
                    run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None,
-                   umap_seeds=args.umap_seeds, reference=args.reference, encoders=args.encoder,
+                   umap_seeds=args.umap_seeds, reference=args.reference, encoders=encoders_of(args),
                    projector=args.projector)
     print("\nwrote:")
     for path in out["paths"].values():
