@@ -18,6 +18,7 @@ that a study can be committed and resumed on a fresh machine from them alone.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -28,10 +29,13 @@ from probe.core import devices
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
+from probe.experiments.ray_cluster import error_line, probe_root, shadowed_pythonpath, start_ray, stop_ray
 from probe.experiments.sweep_spec import SweepSpec, Trial, trial_key
 from probe.training.run_config import build_run_config, resolve_run_dataset
 
 SMALL_FILES = ("config.json", "metrics.jsonl", "trial.json")  # plus eval_step*.json
+LOST_WORKER_ATTEMPTS = 4  # attempts of a trial whose worker or node is lost (the first included)
+LOST_LOCK_WAIT_S = 60.0  # how long a resubmitted trial waits for the lost worker's run lock
 
 
 def dataset_for(spec: SweepSpec, progress: bool = True) -> tuple[datasets.DatasetRef, str]:
@@ -150,6 +154,7 @@ def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, 
     if not todo:
         return done
     t0 = time.perf_counter()
+    started = {i: checkpoint_step(dirs[i]) for i in todo}  # 0, or the checkpoint a resumed trial goes on from
     train_data = datasets.load_dataset(ref.train_path)
     val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
     spec, arm = trials[0].spec, trials[0].arm
@@ -161,7 +166,7 @@ def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, 
         for i in todo:
             evals[i][step] = _evaluation_at(trials[i], dirs[i], step)
     for i in todo:
-        done[i] = _finish(trials[i], dirs[i], keys[i], ref, evals[i], time.perf_counter() - t0, results)
+        done[i] = _finish(trials[i], dirs[i], keys[i], ref, evals[i], time.perf_counter() - t0, results, started[i])
     return done
 
 
@@ -192,8 +197,10 @@ def _evaluation_at(trial: Trial, directory: Path, step: int) -> dict:
 
 
 def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, evals: dict, seconds: float,
-            results: Path | None) -> dict:
-    """Write a finished trial's trial.json (and its small files' copy under ``results``); the record."""
+            results: Path | None, started: int = 0) -> dict:
+    """Write a finished trial's trial.json (and its small files' copy under ``results``); the record.
+    ``started``: the checkpoint step this session of the trial resumed from (``resumed_from_step``; 0: from
+    scratch)."""
     from probe.training.runs import read_metrics
 
     rows = read_metrics(directory / "metrics.jsonl", trial.spec.steps)
@@ -202,23 +209,12 @@ def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, 
            "steps": trial.spec.steps, "batch_size": trial.spec.batch_size, "dataset": ref.name,
            "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
            "train_wall_s": rows[-1].get("wall_s") if rows else None,
-           "this_run_s": round(seconds, 2), "run_dir": str(directory), "code": code_version(),
-           "niceness": os.nice(0), "machine": devices.cpu_model()}
+           "this_run_s": round(seconds, 2), "resumed_from_step": started, "run_dir": str(directory),
+           "code": code_version(), "niceness": os.nice(0), "machine": devices.cpu_model()}
     pio.write_json_atomic(directory / "trial.json", out)
     if results is not None:
         copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
     return out
-
-
-def probe_root() -> Path:
-    """The directory holding the running ``probe`` package (a checkout's root)."""
-    import probe
-
-    return Path(probe.__file__).resolve().parent.parent
-
-
-def _pythonpath(environ) -> list[str]:
-    return [p for p in environ.get("PYTHONPATH", "").split(os.pathsep) if p]
 
 
 def code_version() -> dict:
@@ -243,13 +239,47 @@ def copy_small_files(directory: Path, dest: Path) -> None:
 
 
 def _ray_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, sha256: str, device: str,
-                results: Path | None) -> list[dict]:
-    """A Ray task: one torch thread (Ray also sets OMP_NUM_THREADS to the task's one CPU)."""
+                results: Path | None, attempt: int = 1) -> list[dict]:
+    """A Ray task: one torch thread (Ray also sets OMP_NUM_THREADS to the task's one CPU). A resubmitted
+    task (``attempt`` > 1, after its worker or node was lost) first waits for the lost worker's hold on each
+    run directory to go (:func:`wait_for_run_lock`), then resumes from the checkpoints."""
     import torch
 
     torch.set_num_threads(1)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if attempt > 1:
+        for trial in trials:
+            wait_for_run_lock(trial_dir(trial, ref.name), LOST_LOCK_WAIT_S)
     return run_trials(trials, ref, family_name, sha256, device, results)
+
+
+def wait_for_run_lock(directory: Path, seconds: float) -> None:
+    """Return once no process holds ``directory``'s run lock (``.lock``, :func:`probe.training.runs.lock_run`),
+    or after ``seconds``: a worker on a lost node may hold it a little longer than its node's raylet
+    lives. The training that follows takes the lock itself (and names a holder still there)."""
+    import fcntl
+
+    path = Path(directory) / ".lock"
+    deadline = time.monotonic() + seconds
+    while pio.check_regular(path):
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                return
+        finally:
+            os.close(fd)
+        time.sleep(0.5)
+
+
+def checkpoint_step(directory: Path) -> int:
+    """The step of the checkpoint in a run directory (0 when it has none)."""
+    from probe.training.runs import load_checkpoint
+
+    path = Path(directory) / "checkpoint.pt"
+    return int(load_checkpoint(path)["step"]) if pio.check_regular(path) else 0
 
 
 def task_groups(trials: list[Trial], vectorize: bool) -> list[list[Trial]]:
@@ -260,12 +290,6 @@ def task_groups(trials: list[Trial], vectorize: bool) -> list[list[Trial]]:
     for t in trials:
         by_arm.setdefault(t.arm.name, []).append(t)
     return list(by_arm.values())
-
-
-def _error_line(exc: BaseException) -> str:
-    cause = getattr(exc, "cause", None) or exc
-    text = str(cause).strip().splitlines()
-    return f"{type(cause).__name__}: {text[0] if text else ''}"[:300]
 
 
 def progress_line(name: str, total: int, done: int, failed: int, pending: int, slots: int, elapsed: float,
@@ -295,11 +319,15 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     """
     import ray
 
-    results = results if results is not None else spec.results
+    # Trials may run in another working directory (a local instance's workers run in a private one,
+    # probe.experiments.ray_cluster), so every path they get is absolute.
+    spec = dataclasses.replace(spec, out=_absolute(spec.out), results=_absolute(spec.results))
+    results = _absolute(results) if results is not None else spec.results
     shadowed = shadowed_pythonpath(os.environ)
     if shadowed and progress:
         print(f"warning: {shadowed}", file=sys.stderr, flush=True)
     ref, family_name = dataset_for(spec, progress)
+    ref = dataclasses.replace(ref, train_path=_absolute(ref.train_path), val_path=_absolute(ref.val_path))
     sha = pio.sha256_file(ref.train_path)
     trials = spec.trials()
     for trial in trials:  # check every trial's config before any runs
@@ -319,17 +347,21 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
         return dict(summary, done=len(records), failed={}, to_run=[t.label for t in todo],
                     records=[records[t.label] for t in trials if t.label in records])
     if todo:
-        reaper = _start_ray(address, workers)
+        session = start_ray(address, workers)
         try:
             task = ray.remote(num_cpus=1, max_retries=0)(_ray_trials)
-            pending = {task.remote(g, ref, family_name, sha, device, results): g for g in task_groups(todo, vectorize)}
+
+            def submit(group: list[Trial], attempt: int):
+                return task.remote(group, ref, family_name, sha, device, results, attempt)
+
             slots = workers or int(ray.cluster_resources().get("CPU", 1))
             if progress:
                 print(f"sweep {spec.name}: {len(trials)} trials, {len(records)} already finished, {len(todo)} to run "
                       f"on {slots} CPUs ({'Ray cluster at ' + address if address else 'local Ray'})", flush=True)
-            summary["ran"] = _collect(pending, records, failed, spec.name, len(trials), slots, progress)
+            summary["ran"] = _collect(submit, task_groups(todo, vectorize), records, failed,
+                                      _Progress(spec.name, len(trials), slots, progress), ref.name)
         finally:
-            _stop_ray(reaper)
+            stop_ray(session)
     summary.update(done=len(records), failed=failed,
                    records=[records[t.label] for t in trials if t.label in records])
     pio.write_json_atomic(spec.out / dataset_name / f"sweep-{spec.name}.json", summary)
@@ -340,194 +372,76 @@ def run_sweep(spec: SweepSpec, address: str | None = None, workers: int | None =
     return summary
 
 
-def _start_ray(address: str | None, workers: int | None):
-    """Attach to the Ray cluster at ``address``, or start a local instance with ``workers`` CPUs; returns
-    the local instance's reaper process (None when attached), which :func:`_stop_ray` ends."""
-    import ray
-
-    if address:
-        _attach_ray(address)
-        return None
-    # Ray's raylet starts workers at niceness 15, so any other job on the machine starves the trials
-    # (seen: a 2-trial study at a tenth of its speed beside nice-10 jobs). Trials run at the priority
-    # the sweep was started with; `nice probe sweep ...` still lowers them. The value is an increment
-    # on the raylet's own niceness, which is the sweep's (measured: "5" under `nice -n 5` gave trials at 10).
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    _trials_import_this_probe(os.environ)
-    try:
-        with _loopback_node():
-            ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False,
-                     object_store_memory=200 * 1024 * 1024)
-    except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
-        raise ProbeError(f"could not start a local Ray instance ({_error_line(exc)}); nothing ran: "
-                         "rerun when the machine is less loaded, or attach to a cluster with --address") from None
-    return _start_reaper()
+def _absolute(path: Path | None) -> Path | None:
+    """``path`` made absolute against the working directory (links kept), or None."""
+    return None if path is None else Path(os.path.abspath(path))
 
 
-def shadowed_pythonpath(environ) -> str | None:
-    """Why the probe that runs is not the one PYTHONPATH names first, or None.
+class _Progress:
+    """The sweep's progress lines: name, trial count, slots, whether to print, and the session's clock."""
 
-    ``python -m probe`` puts the working directory ahead of PYTHONPATH on sys.path: run from one
-    checkout with PYTHONPATH naming another (a frozen study worktree), it imports the checkout's probe,
-    and so do the trials (:func:`_trials_import_this_probe` pins the imported one).
-    """
-    root = probe_root()
-    first = next(iter(_pythonpath(environ)), None)
-    if first is None or not (Path(first) / "probe" / "__init__.py").is_file() or Path(first).resolve() == root:
-        return None
-    return (f"probe runs from {root}, not from {Path(first).resolve()}, which PYTHONPATH names first "
-            "(python -m puts the working directory ahead of PYTHONPATH: run from inside that tree)")
+    def __init__(self, name: str, n_trials: int, slots: int, show: bool):
+        self.name, self.n_trials, self.slots, self.show = name, n_trials, slots, show
+        self.t0, self.ran = time.perf_counter(), 0
 
-
-def _trials_import_this_probe(environ) -> None:
-    """Put the directory holding this ``probe`` package first on the workers' PYTHONPATH.
-
-    Ray puts the driver's working directory on every worker's sys.path; from a folder that holds
-    a directory named ``probe`` (a clone's parent) that directory imported as a namespace package
-    before the editable install's finder was asked, and every trial failed inside it.
-    """
-    root = str(probe_root())
-    paths = _pythonpath(environ)
-    if paths[:1] != [root]:
-        environ["PYTHONPATH"] = os.pathsep.join([root] + [p for p in paths if p != root])
+    def line(self, records: dict, failed: dict, pending: dict) -> None:
+        """Print the progress line (when shown); ``pending`` maps each Ray task to its (group, attempt)."""
+        if self.show:
+            print(progress_line(self.name, self.n_trials, len(records), len(failed),
+                                sum(len(g) for g, _ in pending.values()), self.slots,
+                                time.perf_counter() - self.t0, self.ran), flush=True)
 
 
-class _loopback_node:
-    """While a local instance starts, its node address is 127.0.0.1, so that the GCS, the raylet, the
-    workers and the runtime-env agent listen on loopback only.
+def lost_worker(exc: BaseException) -> bool:
+    """Whether a task's error says its worker process or its node was lost (not that the trial failed): the
+    node died, the worker crashed or was killed, or its actor died. Such a trial is resubmitted."""
+    from ray import exceptions as rex
 
-    Ray binds its gRPC servers to 127.0.0.1 only when the node address is 127.0.0.1, but it turns a
-    given ``_node_ip_address`` of 127.0.0.1 into the machine's external address, unless clusters are
-    off (its switch for Windows and macOS, read by ``get_node_ip_address``). The environment
-    variable reaches Ray's own processes, the module constant this driver (where ray may be imported).
-    """
-
-    def __enter__(self):
-        from ray._private import ray_constants
-
-        self._was = ray_constants.ENABLE_RAY_CLUSTER, os.environ.get("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")
-        ray_constants.ENABLE_RAY_CLUSTER = False
-        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-        return self
-
-    def __exit__(self, *exc) -> None:
-        from ray._private import ray_constants
-
-        ray_constants.ENABLE_RAY_CLUSTER, env = self._was
-        if env is None:
-            os.environ.pop("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", None)
-        else:
-            os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = env
+    return isinstance(exc, (rex.NodeDiedError, rex.WorkerCrashedError, rex.ActorDiedError))
 
 
-# Ray's GCS and raylet die with the driver (prctl), but its dashboard and runtime-env agents,
-# children of the raylet, outlived a SIGKILLed sweep by about two minutes, one still listening.
-# This watcher (its own session, so it outlives the sweep) notes the sweep's descendants every
-# half second and kills those still running once the sweep is gone.
-_REAPER = """
-import os, sys, time
-import psutil
-sweep, me, seen = psutil.Process(int(sys.argv[1])), os.getpid(), {}
-while sweep.is_running() and sweep.status() != psutil.STATUS_ZOMBIE:
-    try:
-        seen.update((p.pid, p) for p in sweep.children(recursive=True) if p.pid != me)
-    except psutil.Error:
-        pass
-    time.sleep(0.5)
-for p in seen.values():
-    try:
-        p.kill()
-    except psutil.Error:
-        pass
-"""
-
-
-def _start_reaper():
-    import subprocess
-    import sys
-
-    return subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-
-
-def _stop_ray(reaper) -> None:
-    """Shut Ray down, then end the local instance's reaper."""
-    import ray
-
-    ray.shutdown()
-    if reaper is not None:
-        reaper.kill()
-        reaper.wait()
-
-
-ATTACH_TIMEOUT_S = 5.0
-_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])  # + an empty SETTINGS
-
-
-def _speaks_grpc(host: str, port: int) -> bool:
-    """Whether ``host:port`` answers the HTTP/2 preface with a SETTINGS frame, as the head's GCS (gRPC) does;
-    False when it answers otherwise or not within ATTACH_TIMEOUT_S; OSError when nothing listens or the connect
-    times out. Ray itself retries a port that does not speak gRPC for minutes. A cluster with TLS (RAY_USE_TLS)
-    is left to Ray."""
-    import socket
-
-    with socket.create_connection((host, port), timeout=ATTACH_TIMEOUT_S) as s:
-        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
-            return True
-        s.sendall(_HTTP2_PREFACE)
+def _resubmit_line(group: list[Trial], dataset_name: str, exc: BaseException, attempt: int) -> str:
+    """What the sweep prints when it resubmits a group whose worker was lost: the error and where each
+    trial resumes (the checkpoint's step, when this machine sees the run directory)."""
+    steps = []
+    for trial in group:
         try:
-            header = s.recv(9)
-        except TimeoutError:
-            return False
-        return len(header) >= 4 and header[3] == 4
+            steps.append(f"{trial.label} at step {checkpoint_step(trial_dir(trial, dataset_name))}")
+        except (ProbeError, OSError):
+            steps.append(f"{trial.label} at its checkpoint")
+    return (f"lost the worker of {', '.join(t.label for t in group)} ({error_line(exc)}); resubmitted "
+            f"(attempt {attempt} of {LOST_WORKER_ATTEMPTS}), resuming {', '.join(steps)}")
 
 
-def _attach_ray(address: str) -> None:
-    """``ray.init(address=...)``, with a one-line ProbeError within seconds for an address that is not
-    ``auto`` or ``host:port``, or that nothing answers at (Ray itself retries for minutes)."""
+def _collect(submit, groups: list[list[Trial]], records: dict, failed: dict, progress: _Progress,
+             dataset_name: str) -> int:
+    """Submit each group (``submit(group, attempt)`` gives its Ray task) and wait for every one, filling
+    ``records`` (by trial label) and ``failed`` (label: error line); returns how many trials finished. One
+    failing trial (or group) never stops the others. A group whose worker or node is lost
+    (:func:`lost_worker`) is submitted again, up to LOST_WORKER_ATTEMPTS attempts in all, and resumes from
+    its checkpoints."""
     import ray
 
-    if address != "auto":
-        host, _, port = address.removeprefix("ray://").rpartition(":")
-        if not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise ProbeError(f"--address must be 'auto' or HOST:PORT of a Ray cluster's head, got {address!r}")
-        try:
-            grpc = _speaks_grpc(host.strip("[]"), int(port))
-        except OSError as exc:
-            raise ProbeError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); "
-                             "nothing ran") from None
-        if not grpc:
-            raise ProbeError(f"--address {address}: something listens there, but not a Ray cluster's head "
-                             "(no gRPC); nothing ran") from None
-    try:
-        ray.init(address=address, log_to_driver=False)
-    except Exception as exc:
-        raise ProbeError(f"--address {address}: could not attach to a Ray cluster ({_error_line(exc)}); "
-                         "nothing ran") from None
-
-
-def _collect(pending: dict, records: dict, failed: dict, name: str, n_trials: int, slots: int,
-             progress: bool) -> int:
-    """Wait for every pending Ray task, filling ``records`` (by trial label) and ``failed`` (label: error
-    line); returns how many trials finished. One failing trial (or group) never stops the others."""
-    import ray
-
-    t0, ran, finished = time.perf_counter(), 0, 0
+    pending = {submit(g, 1): (g, 1) for g in groups}
+    finished = 0
     while pending:
         ready, _ = ray.wait(list(pending), num_returns=1, timeout=5.0)
         for ref_ in ready:
-            group = pending.pop(ref_)
-            ran += len(group)  # finished or failed: the ETA's rate counts both
+            group, attempt = pending.pop(ref_)
             try:
-                for trial, record in zip(group, ray.get(ref_)):
-                    records[trial.label] = record
-                    finished += 1
+                out = ray.get(ref_)
             except Exception as exc:
+                if lost_worker(exc) and attempt < LOST_WORKER_ATTEMPTS:
+                    print(_resubmit_line(group, dataset_name, exc, attempt + 1), flush=True)
+                    pending[submit(group, attempt + 1)] = (group, attempt + 1)
+                    continue
                 for trial in group:
-                    failed[trial.label] = _error_line(exc)
+                    failed[trial.label] = error_line(exc)
                     print(f"trial {trial.label} failed: {failed[trial.label]}", flush=True)
-            if progress:
-                print(progress_line(name, n_trials, len(records), len(failed), sum(map(len, pending.values())), slots,
-                                    time.perf_counter() - t0, ran), flush=True)
+                out = []
+            progress.ran += len(group)  # finished or failed: the ETA's rate counts both
+            for trial, record in zip(group, out):
+                records[trial.label] = record
+                finished += 1
+            progress.line(records, failed, pending)
     return finished
-

@@ -1,0 +1,56 @@
+"""A sweep run from a folder that holds a ``probe`` package: the trials' Ray workers never import it
+(Ray puts the directory ``ray.init`` runs in on every worker's sys.path)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DATASET = "pointmaze-medium-navigate-v0"
+
+
+def _plant(folder: Path, marker: Path) -> None:
+    """A ``probe`` package in ``folder`` whose import appends the importing pid to ``marker``."""
+    (folder / "probe").mkdir(parents=True)
+    (folder / "probe" / "__init__.py").write_text(
+        f"import os\nwith open({str(marker)!r}, 'a') as f:\n    f.write(f'{{os.getpid()}}\\n')\n")
+
+
+@pytest.mark.slow
+def test_planted_probe_in_the_cwd_never_runs_in_a_sweep_worker(tmp_path, tiny_pointmaze):
+    cwd, marker = tmp_path / "folder", tmp_path / "MARK"
+    _plant(cwd, marker)
+    # the plant works: a plain `import probe` from that folder runs it
+    subprocess.run([sys.executable, "-c", "import probe"], cwd=cwd, check=True, timeout=60)
+    assert marker.read_text().strip().isdigit()
+    marker.unlink()
+    (cwd / "spec.toml").write_text(f"""
+name = "planted"
+kind = "agent"
+env = "pointmaze"
+dataset = "{tiny_pointmaze}"
+seeds = "0"
+steps = 20
+batch_size = 32
+eval_every = 20
+eval_episodes = 1
+eval_tasks = [1]
+out = "runs"
+agents = ["hgcbc"]
+""")
+    # -P keeps the folder off the driver's own sys.path (as the `probe` console script does)
+    proc = subprocess.run([sys.executable, "-P", "-m", "probe", "sweep", "spec.toml", "--workers", "1"],
+                          cwd=cwd, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1/1 trials done" in proc.stdout and "Traceback" not in proc.stdout + proc.stderr
+    assert not marker.exists(), f"the planted package ran in pid(s) {marker.read_text().split()}"
+    # the spec's relative `out` is still the folder's: trials got absolute paths
+    record = json.loads((cwd / "runs" / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
+    assert record["status"] == "done" and record["resumed_from_step"] == 0
+    assert Path(record["run_dir"]) == cwd / "runs" / DATASET / "hgcbc" / "seed0"
