@@ -34,7 +34,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import re
+import stat
 from pathlib import Path
 
 import tomllib
@@ -45,7 +47,8 @@ from probe.core import io as pio
 from probe.core.errors import ProbeError
 
 KINDS = ("agent", "method")
-ARM_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9+_.-]{0,63}$")
+# Matched whole (fullmatch): a "$"-anchored match would let a name end in a newline.
+ARM_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9+_.-]{0,63}")
 TOP_KEYS = {"name", "kind", "env", "dataset", "seeds", "steps", "batch_size", "eval_every", "eval_episodes",
             "eval_seed", "eval_tasks", "preset", "out", "results", "compare", "agents", "methods", "arms", "overrides",
             "paper", "hypothesis", "primary_metric", "decision_rule", "budget_rule", "description"}
@@ -141,8 +144,11 @@ def parse_seeds(value) -> tuple[int, ...]:
     limits.in_range("seeds", len(seeds), "seeds: the number of seeds")
     for s in seeds:
         limits.in_range("seed", s, "seeds")
-    if len(set(seeds)) != len(seeds):
-        raise ProbeError("seeds: a seed is listed twice")
+    seen: set[int] = set()
+    for s in seeds:
+        if s in seen:  # the CLI's --seeds (probe.cli.option_types.seed_list) refuses it in the same words
+            raise ProbeError(f"seeds: seed {s} is listed twice")
+        seen.add(s)
     return tuple(seeds)
 
 
@@ -187,9 +193,16 @@ def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
              else ("carl", "single-action-carl", "multi-action-idm", "single-action-idm"))
     field = "agent" if kind == "agent" else "method"
     entries = []
-    for target in raw.get(f"{field}s", []) or []:
+    targets = raw.get(f"{field}s", []) or []
+    if not (isinstance(targets, list) and all(isinstance(t, str) for t in targets)):
+        raise ProbeError(f"{field}s must be a list of {field} names, e.g. {field}s = [{known[0]!r}], "
+                         f"got {_shown(targets)}")
+    for target in targets:
         entries.append({"name": target, field: target})
-    for table in raw.get("arms", []) or []:
+    tables = raw.get("arms", []) or []
+    if not isinstance(tables, list):
+        raise ProbeError(f"arms must be [[arms]] tables (a name, its {field}, its overrides), got {_shown(tables)}")
+    for table in tables:
         if not isinstance(table, dict):
             raise ProbeError("each [[arms]] entry must be a table")
         entries.append(table)
@@ -201,7 +214,7 @@ def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
         if target not in known:
             raise ProbeError(f"unknown {field} {target!r}: choose from {', '.join(known)}")
         name = entry.get("name", target)
-        if not isinstance(name, str) or not ARM_NAME.match(name) or ".." in name:
+        if not isinstance(name, str) or not ARM_NAME.fullmatch(name) or ".." in name:
             raise ProbeError(f"arm name {name!r} must be letters, digits and + _ . - (it names a directory)")
         extra = set(entry) - {"name", field, "overrides"}
         if extra:
@@ -219,11 +232,7 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     the spec's arms) keeps only those, in the spec's order (a trial's key does not depend on the
     other arms, so the rest of the spec resumes later as if it had run in one go)."""
     path = Path(path)
-    if path.is_dir():
-        raise ProbeError(f"sweep spec {path} is a directory; give the spec file in it "
-                         f"(e.g. {path / 'spec.toml'})")
-    if not path.is_file():
-        raise ProbeError(f"sweep spec not found: {path}")
+    _check_spec_file(path)
     text = pio.read_text_bounded(path)  # a binary file is a one-line error, not a UnicodeDecodeError
     try:
         raw = tomllib.loads(text)
@@ -235,7 +244,7 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     if unknown:
         raise ProbeError(f"{path}: unknown key {unknown[0]!r} (known: {', '.join(sorted(TOP_KEYS))})")
     name = raw.get("name", path.stem)
-    if not isinstance(name, str) or not ARM_NAME.match(name):
+    if not isinstance(name, str) or not ARM_NAME.fullmatch(name):
         raise ProbeError(f"{path}: name {name!r} must be letters, digits and + _ . -")
     kind = raw.get("kind", "agent")
     if kind not in KINDS:
@@ -264,36 +273,78 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     _schedule(steps, eval_every)
     batch_size = _positive_int(raw, "batch_size", 256, minimum=2, quantity="batch_size")
     eval_seed = _positive_int(raw, "eval_seed", 0, minimum=0, quantity="seed")
-    return SweepSpec(name=name, kind=kind, env=raw.get("env", None if "dataset" in raw else "pointmaze"),
-                     dataset=raw.get("dataset"), seeds=parse_seeds(raw.get("seeds", 0)), steps=steps,
-                     batch_size=batch_size, eval_every=eval_every,
+    env = raw.get("env", None if "dataset" in raw else "pointmaze")
+    if env is not None and not (isinstance(env, str) and env.strip()):
+        raise ProbeError(f"{path}: env must be an env name such as 'pointmaze', got {_shown(env)}")
+    dataset = _named(raw["dataset"], "dataset", "an .npz file") if "dataset" in raw else None
+    results = Path(_named(raw["results"], "results")) if "results" in raw else None
+    return SweepSpec(name=name, kind=kind, env=env, dataset=dataset, seeds=parse_seeds(raw.get("seeds", 0)),
+                     steps=steps, batch_size=batch_size, eval_every=eval_every,
                      eval_episodes=_positive_int(raw, "eval_episodes", 20),
                      eval_seed=eval_seed, eval_tasks=_tasks(raw.get("eval_tasks")),
                      preset=preset,
                      out=Path(out if out is not None else _named(raw.get("out", "runs"), "out")),
-                     results=Path(raw["results"]) if raw.get("results") else None, arms=all_arms,
+                     results=results, arms=all_arms,
                      overrides=_overrides(raw.get("overrides"), "overrides"), compare=compare,
                      paper=paper, text=text, paper_seeds=paper_seeds)
+
+
+def _check_spec_file(path: Path) -> None:
+    """ProbeError unless ``path`` is there and is a file: a directory, FIFO, device or socket is named as such
+    (stat only, nothing is opened, so a FIFO cannot block). A symlink is followed here and refused by the read."""
+    if path.is_dir():
+        raise ProbeError(f"sweep spec {path} is a directory; give the spec file in it "
+                         f"(e.g. {path / 'spec.toml'})")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise ProbeError(f"sweep spec not found: {path}") from None
+    except (OSError, ValueError) as exc:
+        raise ProbeError(f"cannot read sweep spec {path}: {getattr(exc, 'strerror', None) or exc}") from None
+    if not stat.S_ISREG(mode):
+        kind = next((name for test, name in _NOT_FILES if test(mode)), "not a file")
+        raise ProbeError(f"sweep spec {path} is {kind}, not a regular file; give the spec file")
+
+
+_NOT_FILES = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+              (stat.S_ISSOCK, "a socket"))
+
+
+def _shown(value, most: int = 80) -> str:
+    """``repr(value)`` cut to ``most`` characters, for an error line that quotes what a spec wrote."""
+    text = repr(value)
+    return text if len(text) <= most else text[:most - 3] + "..."
+
+
+def _is_number(value) -> bool:
+    """A finite int or float that is not a bool (TOML's numbers)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and abs(value) < float("inf")
 
 
 def _paper(value, path) -> tuple[dict, int | None]:
     """The ``[paper]`` table: ``{arm: (mean, ci_half_width)}`` and its optional ``seeds`` (the paper's count)."""
     if not isinstance(value, dict):
-        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+        raise ProbeError(f"{path}: [paper] must be a table of [mean, ci_half_width] entries in percent, "
+                         f"got {_shown(value)}")
     table = dict(value)
     seeds = table.pop("seeds", None)
-    if not all(isinstance(v, list) and len(v) == 2 for v in table.values()):
-        raise ProbeError(f"{path}: [paper] entries must be [mean, ci_half_width] in percent")
+    for key, entry in table.items():
+        if not (isinstance(entry, list) and len(entry) == 2 and all(_is_number(x) for x in entry)):
+            raise ProbeError(f"{path}: [paper] {key} must be [mean, ci_half_width], two numbers in percent, "
+                             f"got {_shown(entry)}")
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
         raise ProbeError(f"{path}: [paper] seeds must be the paper's seed count (an integer >= 1), got {seeds!r}")
     return {k: tuple(float(x) for x in v) for k, v in table.items()}, seeds
 
 
-def _named(value, key: str) -> str:
+def _named(value, key: str, what: str = "a directory") -> str:
     """A spec's path value, which must be a non-empty string (an empty one would mean the current directory)."""
-    if not isinstance(value, str) or not value.strip():
-        raise ProbeError(f"spec {key} must name a directory, got {value!r} (an empty path would mean the current "
-                         "directory; '.' for this one)")
+    if not isinstance(value, str):
+        raise ProbeError(f"spec {key} must name {what} (a string), got {_shown(value)}")
+    if not value.strip():
+        here = "; '.' for this one" if what == "a directory" else ""
+        raise ProbeError(f"spec {key} must name {what}, got {value!r} (an empty path would mean the current "
+                         f"directory{here})")
     return value
 
 
