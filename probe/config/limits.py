@@ -46,6 +46,7 @@ LIMITS = {
     "references": Limit(1, 10**6, int, "the default is 300 references"),
     "task": Limit(1, 5, int, "every OGBench env has five evaluation tasks"),
     "evaluations": Limit(1, 10_000, int, "a sweep evaluates a trial a handful of times (steps / eval_every)"),
+    "interval": Limit(1, 10**9, int, "steps between validation losses or checkpoints; a run has at most 10^9 steps"),
     "temperature": Limit(1e-3, 1e3, float, "the paper's tau is 0.05-0.1; at 1e-30 the logits overflow (loss ~1e29)"),
     "lr": Limit(1e-9, 1.0, float, "the paper's learning rate is 3e-4"),
     "actor_temperature": Limit(0.0, 1e3, float, "0 is the deterministic actor; the scale is the actor's std"),
@@ -95,7 +96,8 @@ def seed_span(low: int, high: int, what: str = "seeds") -> range:
 # Config keys whose values are sizes or rates: what the checkpoint loader and a sweep's overrides check.
 CONFIG_QUANTITIES = {"k": "k", "stride": "stride", "subgoal_steps": "k", "rep_dim": "rep_dim",
                      "obs_dim": "obs_dim", "action_dim": "action_dim", "temperature": "temperature", "lr": "lr",
-                     "batch_size": "batch_size", "steps": "steps"}
+                     "batch_size": "batch_size", "steps": "steps", "eval_interval": "interval",
+                     "checkpoint_interval": "interval"}
 WIDTH_KEYS = ("phi_hidden", "psi_hidden", "head_hidden", "actor_hidden", "value_hidden")
 
 

@@ -4,11 +4,25 @@ A run config is the family's or agent's defaults (:mod:`probe.config.defaults`),
 overrides (budget, k, the temperature τ, rep_dim, ...), then the dataset's identity (name, path, source,
 sha256) and the seed. Every override must name an existing config key, so that a typo in a
 sweep spec or a flag that no longer exists fails before anything trains.
+
+The finished config then goes through the checks a run makes of it once it starts
+(:func:`check_run_config`): the caps, the precision, the model built from it (on the meta
+device) and the segment index of its k and stride on the files' longest trajectories. A value
+that would fail a run (``checkpoint_interval = 0``, ``precision = "fp8"``, a k longer than
+every trajectory) is a one-line error before anything trains, in ``probe train``,
+``train-ablations`` and every trial of a sweep and its dry run alike.
 """
 
 from __future__ import annotations
 
+import functools
+import os
+from pathlib import Path
+
+import numpy as np
+
 from probe.config import defaults as config
+from probe.config import limits
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
@@ -56,7 +70,84 @@ def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_na
                dataset_sha256=sha256 or pio.sha256_file(ref.train_path), seed=seed)
     if kind == "agent":
         cfg["env_name"] = datasets.env_name_for(family_name)
+    check_run_config(cfg, kind, target, ref, where or target)
     return cfg
+
+
+def check_run_config(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef, where: str) -> None:
+    """ProbeError (naming ``where``) unless a run of ``cfg`` could start on ``ref``'s files: every value within
+    its cap (:func:`probe.config.limits.check_config_value`; the intervals at least 1), the precision a run's
+    autocast takes, the model of ``target`` built from it (on the meta device: nothing is allocated), and the
+    segment index of its k and stride (:class:`probe.data.segments.SegmentIndex`, where the run builds one: every
+    method, and an agent with an auxiliary objective) on the train and -val files' longest trajectories."""
+    for key, value in cfg.items():
+        limits.check_config_value(key, value, f"{where}: {key}")
+    from probe.data.segments import SegmentIndex
+    from probe.training.steps import autocast
+
+    try:
+        autocast(cfg)
+        _build_on_meta(cfg, kind, target, ref)
+    except ProbeError as exc:
+        raise ProbeError(f"{where}: {exc}") from None
+    if kind == "method" or cfg.get("aux"):
+        for path in (ref.train_path, ref.val_path):
+            if path is None:
+                continue
+            try:
+                SegmentIndex(_longest_trajectory(path), cfg["k"], cfg["stride"])
+            except ProbeError as exc:
+                raise ProbeError(f"{where}: {exc} in {path}") from None
+
+
+def _build_on_meta(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef) -> None:
+    """Build the run's model as the run does (sizes from the train file's headers), on the meta device."""
+    import torch
+
+    from models import build_method
+    from probe.data.segments import window_len
+    from probe.training.runs import build_agent_for
+
+    headers = datasets.npz_headers(ref.train_path)
+    datasets.check_widths(headers, {}, None, ref.train_path)  # 2-D observations and actions, as the loader checks
+    sizes = {"obs_dim": int(headers["observations"][0][1]), "action_dim": int(headers["actions"][0][1])}
+    full = {k: v for k, v in cfg.items() if k != "seed"}  # no per-network initialisation on the meta device
+    full.update(sizes, method=target, **({"agent": target} if kind == "agent" else {}))
+    try:
+        with torch.device("meta"):
+            if kind == "agent":
+                build_agent_for(full)
+            else:
+                build_method(target, full["obs_dim"], full["action_dim"], full,
+                             window_len=window_len(full["k"], full["stride"]))
+    except (TypeError, ValueError, KeyError, RuntimeError) as exc:
+        message = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise ProbeError(f"the config does not build a {target} model ({message})") from None
+
+
+def _longest_trajectory(path: Path) -> dict:
+    """A stand-in of one file for :class:`probe.data.segments.SegmentIndex`: its longest trajectory alone, in the
+    compact format a run loads (``valids`` 0 on the last state), so that the index's checks of k and stride see
+    what they would see on the whole file, without its size."""
+    st = os.stat(path)
+    length = _longest_length(str(path), st.st_size, st.st_mtime_ns)
+    if length == 0:
+        raise ProbeError("the file has 0 steps; need at least one full trajectory")
+    valids = np.ones(length, dtype=np.float32)
+    valids[-1:] = 0.0
+    return {"observations": valids[:, None], "valids": valids}
+
+
+@functools.lru_cache(maxsize=8)
+def _longest_length(path: str, size: int, mtime_ns: int) -> int:
+    """Steps of a file's longest trajectory, from its raw terminals (cached per file version: a sweep checks every
+    trial's config on the same files)."""
+    terminals = datasets.read_arrays(path, ("terminals",))["terminals"]
+    datasets.check_terminals(terminals, path)
+    if not len(terminals):
+        return 0
+    starts, ends = datasets.trajectory_bounds(terminals)
+    return int((ends - starts + 1).max())
 
 
 def _kind_of(value) -> str:
