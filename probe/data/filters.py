@@ -150,14 +150,39 @@ def source_of(env: str | None, dataset: str | Path | None) -> tuple[datasets.Dat
     return ref, datasets.base_name_of(ref) or ref.name
 
 
+def check_transitions(steps: int, trajectories: int, where: str) -> None:
+    """ProbeError unless a file of ``steps`` rows and ``trajectories`` trajectory ends holds a trajectory of two
+    or more steps: with 0 or 1 rows, or a terminal on every step, it has no transition to train on (training's
+    segment index refuses it), so ``data info`` and ``data filter`` refuse it first."""
+    if steps == 0:
+        raise ProbeError(f"{where}: has 0 trajectories (0 steps); need at least one trajectory of 2 or more steps")
+    if steps <= trajectories:  # each trajectory has at least one step: here every one has exactly one
+        raise ProbeError(f"{where}: every trajectory has a single state ({steps} step{'' if steps == 1 else 's'}, "
+                         f"{trajectories} trajector{'y' if trajectories == 1 else 'ies'}): no transitions to train on")
+
+
+def _terminals_checked(arrays: dict, where: str) -> dict:
+    """``arrays`` after :func:`check_transitions` of its raw terminals."""
+    terminals = np.asarray(arrays["terminals"])
+    check_transitions(len(terminals), int(np.count_nonzero(terminals)), where)
+    return arrays
+
+
 def read_arrays(ref: datasets.DatasetRef, env: str | None) -> dict:
     """The arrays probe reads from the train file, after the checks training runs on the train and -val files
-    (:func:`probe.data.datasets.read_members`): a copy of data that training would refuse is never written.
-    Members probe does not read are not copied."""
+    (:func:`probe.data.datasets.read_members`, and :func:`check_transitions`): a copy of data that training would
+    refuse is never written. Members probe does not read are not copied."""
     family = datasets.family_of(ref, env)
+    arrays = _terminals_checked(datasets.read_members(ref.train_path, family), str(ref.train_path))
     if ref.val_path is not None:
-        datasets.read_members(ref.val_path, family)
-    return datasets.read_members(ref.train_path, family)
+        _terminals_checked(datasets.read_members(ref.val_path, family), str(ref.val_path))
+    return arrays
+
+
+def longest_trajectory(terminals: np.ndarray) -> int:
+    """Steps of the longest trajectory of raw ``terminals`` (1 on each trajectory's last step)."""
+    starts, ends = datasets.trajectory_bounds(terminals)
+    return int((ends - starts + 1).max()) if len(ends) else 0
 
 
 def filtered_name(base_name: str, kind: str, percent: int) -> str:
@@ -179,6 +204,8 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
         raise ProbeError(f"unknown filter {kind!r} (known: {', '.join(KINDS)})")
     if isinstance(percent, bool) or not isinstance(percent, int) or not 0 <= percent <= 100:
         raise ProbeError(f"--{kind} must be a whole percent in 0..100, got {percent!r}")
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1):
+        raise ProbeError(f"--chunk must be a whole number of steps ≥ 1, got {chunk!r}")
     ref, base_name = source_of(env, dataset)
     family = datasets.env_family(base_name)
     if family not in ("pointmaze", "antmaze", "humanoidmaze"):
@@ -189,6 +216,10 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
     chunk = chunk or config.FAMILIES[family]["k"]
     x_split = x_split_of(base_name) if x_split is None else float(x_split)
     arrays = read_arrays(ref, env)
+    longest = longest_trajectory(arrays["terminals"])
+    if chunk > longest:  # every trajectory would be one chunk: not the filter's granularity, and nothing says so
+        raise ProbeError(f"--chunk {chunk} is longer than every trajectory of {ref.name} (the longest has {longest} "
+                         f"steps); give 1 to {longest}")
     xy = np.asarray(arrays.get("qpos", arrays["observations"]))[:, :2]
     keep, counts = kept_rows(arrays["terminals"], xy, kind, percent / 100.0, x_split, chunk, seed)
     return write_filtered(ref, base_name, filtered_name(ref.name, kind, percent), arrays, keep, counts,

@@ -97,6 +97,7 @@ def run(args) -> int:
 
 def _info(args) -> int:
     from probe.data import datasets
+    from probe.data.filters import check_transitions
 
     target = args.name
     if target.endswith(".npz") or Path(target).expanduser().exists():
@@ -109,6 +110,9 @@ def _info(args) -> int:
                              + (f"run `probe data generate {name}`" if datasets.can_generate(name) else
                                 "probe cannot generate it: give the path of its .npz"))
     info = datasets.describe(ref, args.env)
+    for split in ("train", "val"):  # describe's checks are the loader's; a run also needs a transition
+        if info[split] is not None:
+            check_transitions(info[split]["steps"], info[split]["trajectories"], info[split]["path"])
     if info["family"] == "humanoidmaze":
         try:
             from probe.data import behaviours
