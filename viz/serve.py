@@ -6,7 +6,8 @@ another port). For an ``.rrd``, rerun-sdk's own web viewer is served too, from t
 binary (``rerun --serve-web``: its assets ship inside the binary, so nothing is fetched from the
 network), and the URL printed opens it on the file (``?url=``). An ``.html`` (viser's
 self-contained page) opens as it is; a ``.viser`` is served for viser's client (``?playbackPath=``).
-Everything binds 127.0.0.1 only. It serves until Ctrl-C (or ``seconds``).
+Everything binds 127.0.0.1 only. It serves until Ctrl-C, SIGTERM or SIGHUP (or ``seconds``); the
+rerun child dies with probe, even when probe is SIGKILLed (:func:`die_with_parent`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import contextlib
 import http.server
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -107,13 +109,33 @@ def viewer_url(path: Path, port: int, viewer_port: int | None) -> str:
     return file_url
 
 
+def die_with_parent(parent: int):
+    """A ``preexec_fn`` that has the kernel SIGKILL the child when the process ``parent`` (the one forking)
+    ends, however it ends (Linux prctl PR_SET_PDEATHSIG; a no-op elsewhere). Fork before starting threads:
+    the child runs this Python code between fork and exec."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+    def preexec() -> None:
+        if libc is None:
+            return
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before the prctl
+            os._exit(1)
+
+    return preexec
+
+
 @contextlib.contextmanager
 def rerun_web_viewer(viewer_port: int, grpc_port: int):
-    """rerun's web viewer served by the ``rerun`` binary beside this Python on 127.0.0.1 (no browser opened)."""
+    """rerun's web viewer served by the ``rerun`` binary beside this Python on 127.0.0.1 (no browser opened);
+    the child is stopped on leaving, and dies with this process (:func:`die_with_parent`)."""
     exe = rerun_binary()
     cmd = [exe, "--serve-web", "--bind", HOST, "--web-viewer-port", str(viewer_port), "--port", str(grpc_port)]
     try:
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                preexec_fn=die_with_parent(os.getpid()))
     except OSError as exc:
         raise ProbeError(f"cannot start rerun's web viewer ({exe}): {exc.strerror}") from None
     try:
@@ -126,32 +148,71 @@ def rerun_web_viewer(viewer_port: int, grpc_port: int):
         stop(proc)
 
 
+class Stopped(Exception):
+    """Raised in the main thread by SIGTERM or SIGHUP while a recording is served; ``signum`` names it."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """While serving in the main thread, SIGTERM and SIGHUP raise :class:`Stopped` (once: a second signal
+    during the clean-up is ignored), so that the server and the rerun child are stopped; handlers restored
+    on leaving. Elsewhere (a thread) nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        for s in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(s, signal.SIG_IGN)
+        raise Stopped(signum)
+
+    before = {s: signal.signal(s, handler) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
 def serve_recording(path: str | Path, port: int = 8000, viewer_port: int | None = 9090,
                     seconds: float | None = None, log=print) -> dict:
     """Serve the recording ``path`` on 127.0.0.1:``port`` (with CORS) and, for an .rrd with a
     ``viewer_port``, rerun's web viewer on 127.0.0.1:``viewer_port``; ``log`` gets the URL to open
-    and the tunnel to use. Serves until Ctrl-C, or ``seconds``; returns ``{"url", "file_url"}``."""
+    and the tunnel to use. Serves until Ctrl-C, SIGTERM or SIGHUP (in the main thread), or ``seconds``;
+    returns ``{"url", "file_url", "stopped_by"}`` (``stopped_by``: the signal's name, ``Ctrl-C`` or
+    ``time``)."""
     path = check_recording(path)
     server = file_server(path, port)
     port = server.server_address[1]
     viewer = viewer_port if path.suffix == ".rrd" else None
     url, file_url = viewer_url(path, port, viewer), viewer_url(path, port, None)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
+    stopped_by = "time"
     try:
-        with rerun_web_viewer(viewer, free_port()) if viewer else contextlib.nullcontext():
-            ports = f"-L {port}:{HOST}:{port}" + (f" -L {viewer}:{HOST}:{viewer}" if viewer else "")
-            log(f"serving {path} on {file_url} (Access-Control-Allow-Origin: *)")
-            log(f"open {url}")
-            log(f"from another machine: ssh -N {ports} user@host, then open the same URL; Ctrl-C stops")
-            _wait(seconds)
-    except KeyboardInterrupt:
-        pass
+        with _stop_on_signals():
+            try:
+                # the rerun child is forked before the server thread starts (see die_with_parent)
+                with rerun_web_viewer(viewer, free_port()) if viewer else contextlib.nullcontext():
+                    thread.start()
+                    ports = f"-L {port}:{HOST}:{port}" + (f" -L {viewer}:{HOST}:{viewer}" if viewer else "")
+                    log(f"serving {path} on {file_url} (Access-Control-Allow-Origin: *)")
+                    log(f"open {url}")
+                    log(f"from another machine: ssh -N {ports} user@host, then open the same URL; Ctrl-C stops")
+                    _wait(seconds)
+            except KeyboardInterrupt:
+                stopped_by = "Ctrl-C"
+            except Stopped as exc:
+                stopped_by = str(exc)
     finally:
-        server.shutdown()
+        if thread.ident is not None:  # started (a signal may come before it is)
+            server.shutdown()
+            thread.join(timeout=5)
         server.server_close()
-        thread.join(timeout=5)
-    return {"url": url, "file_url": file_url}
+    return {"url": url, "file_url": file_url, "stopped_by": stopped_by}
 
 
 def _wait(seconds: float | None) -> None:

@@ -46,7 +46,7 @@ class View:
 
     NAME = "view"
     HELP = ("serve a recording (.rrd with rerun's web viewer, viser's .html or .viser) on 127.0.0.1 and print "
-            "the URL to open; Ctrl-C stops")
+            "the URL to open; Ctrl-C (or SIGTERM) stops, and rerun's viewer stops with it")
 
     @staticmethod
     def configure(p) -> None:
@@ -58,11 +58,14 @@ class View:
 
     @staticmethod
     def run(args) -> int:
-        """Serve until Ctrl-C."""
+        """Serve until Ctrl-C (exit 0), or SIGTERM / SIGHUP (exit 128 + the signal's number, as a shell reports
+        a process it ended); the servers are stopped either way."""
+        import signal
+
         from viz.serve import serve_recording
 
-        serve_recording(args.file, port=args.port, viewer_port=args.viewer_port)
-        return 0
+        stopped_by = serve_recording(args.file, port=args.port, viewer_port=args.viewer_port)["stopped_by"]
+        return 128 + int(signal.Signals[stopped_by]) if stopped_by.startswith("SIG") else 0
 
 
 ALSO = (View,)  # further commands this module defines (probe.cli.main registers them beside replay)
