@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import time
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 
 from probe.core import io as pio
+from probe.data.npy_header import read_npy_header
 from probe.data.segments import SegmentIndex
 
 CACHE_FORMAT = 1
@@ -107,9 +109,27 @@ def _read_key(path: Path) -> dict | None:
     if not pio.check_regular(path):
         return None
     try:
-        return json.loads(pio.read_text_bounded(path))
+        return pio.loads_json_bounded(pio.read_text_bounded(path), str(path))  # nested too deep: ProbeError, kept
     except ValueError:
         return None
+
+
+def read_cache(npy: Path) -> np.ndarray | None:
+    """A cached ``embeddings.npy``: None when it is torn or holds something else than a 2-D float32 array (it is
+    embedded again and rewritten); ProbeError, the file kept, when its header is not one ``np.save`` writes
+    (:func:`probe.data.npy_header.read_npy_header`: read without recursion, before numpy parses it)."""
+    with pio.open_bounded(npy, pio.READ_CAPS["array"]) as f:
+        shape, fortran, dtype, header_bytes = read_npy_header(f, f"embeddings cache {npy}")
+        nbytes = dtype.itemsize
+        for dim in shape:
+            nbytes *= dim  # Python ints: no overflow, however large the header's claim
+        if dtype != np.float32 or len(shape) != 2 or fortran or nbytes != os.fstat(f.fileno()).st_size - header_bytes:
+            return None
+        f.seek(0)
+        try:
+            return np.load(f, allow_pickle=False)
+        except (OSError, ValueError):
+            return None
 
 
 def cache_fits(emb: np.ndarray, model, data: dict, index: SegmentIndex, device: str = "cpu") -> bool:
@@ -137,13 +157,9 @@ def cached_embed(model, key: dict, cache_dir: Path, data: dict, index: SegmentIn
     t0 = time.perf_counter()
     cached, cached_key = pio.check_regular(npy), _read_key(key_path)  # both checked before any work
     if cached and cached_key == json.loads(json.dumps(key)):
-        try:
-            with pio.open_bounded(npy, pio.READ_CAPS["array"]) as f:
-                emb = np.load(f, allow_pickle=False)
-            if cache_fits(emb, model, data, index, device):
-                return emb, {"cached": True, "seconds": round(time.perf_counter() - t0, 3), "path": str(npy)}
-        except (OSError, ValueError):
-            pass  # unreadable cache: embed again
+        emb = read_cache(npy)
+        if emb is not None and cache_fits(emb, model, data, index, device):
+            return emb, {"cached": True, "seconds": round(time.perf_counter() - t0, 3), "path": str(npy)}
     emb = embed_segments(model, data, index, progress=progress, device=device, desc=desc)
     seconds = time.perf_counter() - t0
     buf = io.BytesIO()

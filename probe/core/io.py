@@ -225,3 +225,54 @@ def sha256_file(path: str | Path) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+# The deepest nesting of arrays and objects a JSON file probe reads may hold: probe writes at most a few levels,
+# and Python's json recurses once per level (a file of 100,000 "[" would raise RecursionError).
+JSON_MAX_DEPTH = 64
+
+
+def json_too_deep(text: str, limit: int = JSON_MAX_DEPTH) -> bool:
+    """Whether the arrays and objects of the JSON ``text`` nest more than ``limit`` deep, counted without recursion
+    (brackets inside strings do not count)."""
+    import re
+
+    if text.count("[") + text.count("{") <= limit:  # it cannot nest deeper than its number of openers
+        return False
+    depth = 0
+    for match in re.finditer(_JSON_TOKENS, text, re.DOTALL):
+        token = match.group()
+        if token in "[{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif token in "]}":
+            depth -= 1
+    return False
+
+
+def loads_json_bounded(text: str, where: str, max_depth: int = JSON_MAX_DEPTH):
+    """``json.loads(text)`` once its nesting is at most ``max_depth`` deep (the one JSON parser of every file probe
+    reads: metadata, configs, metrics, cache keys, a checkpoint's meta record). ProbeError naming ``where`` when it
+    nests deeper; text that is not JSON raises ``ValueError`` as json's does, for callers that skip a torn line."""
+    if json_too_deep(text, max_depth):
+        raise ProbeError(f"{where}: its JSON nests deeper than {max_depth} levels; corrupt or not probe's? Remove it")
+    try:
+        return json.loads(text)
+    except RecursionError:  # not reached after the depth check; kept so that no file can raise it
+        raise ProbeError(f"{where}: its JSON nests too deep to read; corrupt or not probe's? Remove it") from None
+
+
+def read_json_bounded(path: str | Path, max_bytes: int = READ_CAPS["json"], max_depth: int = JSON_MAX_DEPTH):
+    """The JSON value of the regular file ``path``: at most ``max_bytes`` read (:func:`read_text_bounded`; a bigger
+    or sparse file is refused from its size, unread) and at most ``max_depth`` levels deep
+    (:func:`loads_json_bounded`); ProbeError when it is not JSON."""
+    try:
+        return loads_json_bounded(read_text_bounded(path, max_bytes), str(path), max_depth)
+    except ValueError as exc:  # JSONDecodeError, and the int-string conversion limit of a huge number
+        raise ProbeError(f"{path}: not valid JSON ({str(exc).splitlines()[0][:120]}); corrupt or not probe's? "
+                         "Remove it") from None
+
+
+# A JSON string (escapes included) or one bracket: what json_too_deep scans.
+_JSON_TOKENS = r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]'

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import os
 import re
 import stat
@@ -42,8 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.io import sha256_file
+from probe.data.npy_header import read_npy_header
 
 # Short names accepted by --env: the medium navigate datasets.
 ENV_ALIASES = {
@@ -101,9 +102,10 @@ def read_metadata(path: Path) -> dict | None:
     if not path.exists():
         return None
     check_regular_file(path, "metadata file")
-    try:
-        meta = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
+    target = path.resolve() if path.is_symlink() else path  # a link beside a linked dataset: read what it names
+    try:  # its size capped (a sparse 5 GB file is refused unread) and its nesting too (json recurses per level)
+        meta = pio.loads_json_bounded(pio.read_text_bounded(target, pio.READ_CAPS["json"]), f"metadata file {path}")
+    except ValueError as exc:
         raise ProbeError(f"corrupt metadata file {path}: {exc}") from None
     if not isinstance(meta, dict):
         raise ProbeError(f"corrupt metadata file {path}: expected a JSON object, found a {type(meta).__name__}")
@@ -130,8 +132,18 @@ def val_path_for(train_path: Path) -> Path:
 
 
 def data_dir() -> Path:
-    """Directory of probe's generated datasets: ``$PROBE_DATA`` or ``~/.cache/probe/data``."""
-    return Path(os.environ.get("PROBE_DATA", "~/.cache/probe/data")).expanduser()
+    """Directory of probe's generated datasets: ``$PROBE_DATA`` (when set and not empty) or ``~/.cache/probe/data``.
+
+    ProbeError when that path is there but is not a directory (a file, a FIFO): probe would look for datasets in it
+    and write generated ones into it.
+    """
+    setting = os.environ.get("PROBE_DATA") or None
+    path = Path(setting or "~/.cache/probe/data").expanduser()
+    if os.path.lexists(path) and not path.is_dir():
+        what = f"PROBE_DATA={setting}" if setting else str(path)
+        raise ProbeError(f"{what} is not a directory: probe keeps its generated datasets in a "
+                         "directory; point PROBE_DATA at one")
+    return path
 
 
 def ogbench_dir() -> Path:
@@ -378,15 +390,8 @@ def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: s
                    text: bool = False) -> tuple[tuple[tuple[int, ...], np.dtype], int]:
     """``((shape, dtype), data bytes)`` of one member from its header, checked before anything is allocated."""
     _check_compression(path, info, key, archive_size)
-    with z.open(info) as member:
-        if member.read(6) != b"\x93NUMPY":
-            raise ProbeError(f"{path}: entry {info.filename} is not a .npy array (raw bytes); probe reads arrays")
-        member.seek(0)
-        version = np.lib.format.read_magic(member)
-        shape, _, dtype = (np.lib.format.read_array_header_1_0(member) if version == (1, 0)
-                           else np.lib.format.read_array_header_2_0(member))
-        header_bytes = member.tell()
-    shape, dtype = tuple(shape), np.dtype(dtype)
+    with z.open(info) as member:  # parsed without recursion: numpy's literal_eval of a crafted header recurses
+        shape, _, dtype, header_bytes = read_npy_header(member, f"{path}: entry {info.filename}")
     if not (text and dtype.kind == "U" and dtype.itemsize <= 4 * 256 and int(np.prod(shape)) <= 1):
         _check_member(path, key, shape, dtype)
     nbytes = dtype.itemsize
@@ -410,17 +415,50 @@ def _check_compression(path: Path, info: zipfile.ZipInfo, key: str, archive_size
 
 
 def available_memory() -> int | None:
-    """Bytes of memory available now (``MemAvailable``, or free pages), None when unknown."""
+    """Bytes this process can still allocate, None when unknown: the least of the machine's available memory
+    (psutil's ``available``), the headroom of its cgroup (``memory.max`` less ``memory.current``) and of its
+    address-space and data limits (``RLIMIT_AS``, ``RLIMIT_DATA``) less what it maps now. A limit of the process
+    or its container is what a load runs into (a MemoryError or an OOM kill), not the machine's free pages."""
+    import resource
+
+    import psutil
+
     try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, AttributeError):
+        bounds = [psutil.virtual_memory().available]
+        mapped = psutil.Process().memory_info()
+    except (OSError, psutil.Error):
         return None
+    for limit, used in ((resource.RLIMIT_AS, mapped.vms), (resource.RLIMIT_DATA, getattr(mapped, "data", mapped.vms))):
+        soft = resource.getrlimit(limit)[0]
+        if soft != resource.RLIM_INFINITY:
+            bounds.append(max(0, soft - used))
+    headroom = _cgroup_headroom()
+    if headroom is not None:
+        bounds.append(headroom)
+    return min(bounds)
+
+
+# (limit, usage, stat) files of the memory cgroup as a container sees its own: v2, then v1.
+_CGROUP_FILES = (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current", "/sys/fs/cgroup/memory.stat"),
+                 ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+                  "/sys/fs/cgroup/memory/memory.stat"))
+
+
+def _cgroup_headroom() -> int | None:
+    """The memory cgroup's limit less its usage (v2 or v1), None when it sets no limit or there is none. The usage
+    leaves out the inactive page cache, which the kernel reclaims before it kills (as ``docker stats`` counts)."""
+    for limit_file, usage_file, stat_file in _CGROUP_FILES:
+        try:
+            limit = Path(limit_file).read_text().strip()
+            if limit == "max" or int(limit) >= 1 << 60:  # v1 writes "no limit" as a huge number
+                return None
+            usage = int(Path(usage_file).read_text().strip())
+            fields = dict(line.split()[:2] for line in Path(stat_file).read_text().splitlines() if " " in line)
+            cache = int(fields.get("inactive_file", fields.get("total_inactive_file", 0)))
+            return max(0, int(limit) - max(0, usage - cache))
+        except (OSError, ValueError):
+            continue
+    return None
 
 
 def _check_zip_file(path: Path, data: bytes | None = None) -> None:

@@ -97,13 +97,18 @@ def load_checkpoint(path: Path) -> dict:
     """
     path = Path(path)
     with pio.open_bounded(path, pio.READ_CAPS["checkpoint"]) as f:  # a regular file only: never a FIFO
+        check_archive(f, path)
         ckpt = _safe_load(f, path)
     if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_FORMATS or "model" not in ckpt:
         raise ProbeError(f"corrupt checkpoint {path}: not a probe checkpoint (format {CHECKPOINT_FORMAT})")
     if ckpt["format"] >= 2:
+        meta = ckpt.get("meta")
+        if not isinstance(meta, str) or len(meta) > pio.READ_CAPS["json"]:
+            raise ProbeError(f"corrupt checkpoint {path}: its meta record is not JSON text of at most "
+                             f"{pio.READ_CAPS['json']} characters")
         try:
-            meta = json.loads(ckpt.get("meta"))
-        except (TypeError, ValueError):
+            meta = pio.loads_json_bounded(meta, f"corrupt checkpoint {path}: its meta record")
+        except ValueError:
             raise ProbeError(f"corrupt checkpoint {path}: its meta record is not JSON") from None
     else:
         meta = ckpt
@@ -128,6 +133,39 @@ def load_checkpoint(path: Path) -> dict:
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             raise ProbeError(f"corrupt checkpoint {path}: weight {name!r} has non-finite values (NaN or inf)")
     return out
+
+
+def check_archive(f, path: Path) -> None:
+    """ProbeError unless the open checkpoint ``f`` is a zip archive as ``torch.save`` writes one, read from its
+    directory before anything is unpickled: every member stored uncompressed (torch inflates deflated members too,
+    so a crafted file of megabytes could fill gigabytes), each member's size its stored size within the file, and
+    their total within the memory available. ``f`` is left at its start."""
+    import zipfile
+
+    from probe.data.datasets import available_memory
+
+    size = os.fstat(f.fileno()).st_size
+    try:
+        with zipfile.ZipFile(f) as archive:
+            infos = archive.infolist()
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        raise ProbeError(f"corrupt checkpoint {path}: not a zip archive as torch.save writes ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    total = 0
+    for info in infos:
+        if info.compress_type != zipfile.ZIP_STORED:
+            raise ProbeError(f"corrupt checkpoint {path}: member {info.filename[:80]!r} is compressed (zip method "
+                             f"{info.compress_type}); torch.save stores every member as it is, so this file is "
+                             "crafted (it could inflate far beyond its size)")
+        if info.file_size != info.compress_size or info.file_size > size:
+            raise ProbeError(f"corrupt checkpoint {path}: member {info.filename[:80]!r} claims {info.file_size} "
+                             f"bytes from {info.compress_size} stored in a {size}-byte file: corrupt or crafted zip")
+        total += info.file_size
+    available = available_memory()
+    if available is not None and total > available:
+        raise ProbeError(f"checkpoint {path} needs {total / 2**30:.3g} GiB to load, more than the "
+                         f"{available / 2**30:.3g} GiB of memory available")
+    f.seek(0)
 
 
 def _safe_load(f, path: Path):
@@ -398,7 +436,7 @@ def _warn_thread_count(directory: Path) -> None:
     if not pio.check_regular(path):
         return
     try:
-        saved = json.loads(pio.read_text_bounded(path)).get("torch_threads")
+        saved = pio.loads_json_bounded(pio.read_text_bounded(path), str(path)).get("torch_threads")
     except (ValueError, AttributeError):
         return
     if saved is not None and saved != torch.get_num_threads():
@@ -417,8 +455,8 @@ def read_metrics(path: Path, upto_step: int) -> list[dict]:
     rows = []
     for number, line in enumerate(pio.read_text_bounded(path, pio.READ_CAPS["metrics"]).splitlines(), 1):
         try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
+            row = pio.loads_json_bounded(line, f"{path}: line {number}")
+        except ValueError:
             continue  # a line from a crashed write; the checkpoint decides what is kept
         if not isinstance(row, dict):
             raise ProbeError(f"{path}: line {number} is a JSON {type(row).__name__}, not an object; "

@@ -15,7 +15,6 @@ statistics are :mod:`probe.analysis.neighbours.study`, the outputs
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -177,7 +176,10 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
     dirs = _runs_under(trained, Path(out), ref, seed) if runs is None else _given_runs(trained, runs)
     found = {}
     for m, d in dirs.items():
-        cfg = json.loads(pio.read_text_bounded(d / "config.json")) if (d / "config.json").exists() else {}
+        cfg = pio.read_json_bounded(d / "config.json") if (d / "config.json").exists() else {}
+        if not isinstance(cfg, dict):
+            raise ProbeError(f"{d / 'config.json'} holds a JSON {type(cfg).__name__}, not an object; corrupt or not "
+                             "probe's? Remove it")
         if cfg.get("dataset_sha256") not in (None, sha):
             raise ProbeError(f"the {m} run in {d} was trained on another file than {ref.train_path} "
                              "(sha256 differs); retrain it or pass the file it was trained on with --dataset")
@@ -255,8 +257,11 @@ def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, 
 
 def resolve_bin(bin_option: int | str, n_segments: int, top: int, k: int) -> int:
     """Segments per bin: an integer (at least 1, checked by
-    :func:`probe.analysis.neighbours.find.check_options`), or ``auto`` (:func:`auto_bin`)."""
-    return auto_bin(n_segments, top, k) if bin_option == "auto" else int(bin_option)
+    :func:`probe.analysis.neighbours.find.check_options`), or ``auto`` (:func:`auto_bin`). A bin holds at most
+    every segment (``n_segments``): a larger one is the same single bin, and the search pads its bins to full
+    length (``--bin 1000000000`` would allocate 7.45 GiB for one bin of a small dataset)."""
+    size = auto_bin(n_segments, top, k) if bin_option == "auto" else int(bin_option)
+    return max(1, min(size, n_segments))
 
 
 def bin_rule(bin_option: int | str) -> str:
