@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.core import io as pio
+
 SHORT = {"kmeans_ari": "ARI", "hdbscan_ari": "HDB ARI", "silhouette_embedding": "sil emb", "silhouette_umap": "umap",
          "knn_accuracy": "kNN", "far_agreement": "far"}  # also the column order of the recording's metrics table
 PANEL_METRICS = (("kmeans_ari", "hdbscan_ari"), ("silhouette_embedding", "silhouette_umap"))  # two title lines
@@ -45,7 +47,8 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     ``panels[(probe, method)]`` holds ``xy`` (n, 2), ``labels`` (n,) direction ids and
     ``metrics`` (shown in the panel title, ``primary`` starred, values at or above
     ``saturated`` marked). Points are coloured by direction with a shared legend;
-    ``caption`` is wrapped under it. Returns the number of panels drawn.
+    ``caption`` is wrapped under it. Written atomically (:func:`probe.core.io.atomic_file`: a ``path`` that is a
+    symlink, a FIFO or a directory is a ProbeError, and left as it is). Returns the number of panels drawn.
     """
     import textwrap
 
@@ -87,9 +90,6 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     if title:
         fig.suptitle(title, fontsize=10, y=1 - 0.05 / height, va="top")
     fig.tight_layout(rect=(0, (caption_h + legend_h) / height, 1, 1))  # tight_layout makes room for the suptitle
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    with pio.atomic_file(path) as f:  # savefig into the open temp file: nothing opens a name of the folder
+        fig.savefig(f, dpi=110, format="png")
     return drawn

@@ -32,6 +32,9 @@ def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]]
     ax.set_title(title, fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    pio.atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    try:
+        with pio.atomic_file(path) as f:
+            fig.savefig(f, format="png")
+    finally:
+        plt.close(fig)
     return {"path": str(path)}

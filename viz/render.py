@@ -21,7 +21,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from probe.core.io import atomic_path
+from probe.core.io import atomic_file, atomic_path, check_regular
 
 TILE = (320, 240)  # (width, height) of one tile, pixels
 CAMERA = dict(lookat=(0.0, 0.0, 0.6), distance=3.4, azimuth=135.0, elevation=-20.0)
@@ -157,6 +157,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
 
     path = Path(path)
     n, shape = 0, None
+    if png_path is not None:
+        check_regular(png_path)  # a symlinked or FIFO png is refused before any frame is rendered
     with atomic_path(path, ".tmp.mp4") as tmp:
         writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=8,
                                     ffmpeg_log_level="error")
@@ -167,8 +169,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
             for i, frame in enumerate(frames):
                 writer.append_data(frame)
                 if png_path is not None and i == (png_frame or 0):
-                    with atomic_path(png_path, ".tmp.png") as png_tmp:
-                        imageio.imwrite(str(png_tmp), frame)
+                    with atomic_file(png_path, ".tmp.png") as f:
+                        imageio.imwrite(f, frame, format="png")
                 n, shape = n + 1, frame.shape
         finally:
             writer.close()

@@ -95,6 +95,9 @@ def write_rooms_figure(path: str | Path, summary: dict, per_seed: dict, train_ro
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    pio.atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
+    try:
+        with pio.atomic_file(path) as f:
+            fig.savefig(f, format="png")
+    finally:
+        plt.close(fig)
     return {"path": str(path)}

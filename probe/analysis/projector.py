@@ -33,6 +33,8 @@ probe's (then it is replaced); a file, a symlink, or a directory holding anythin
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
 import secrets
@@ -84,9 +86,9 @@ def write_projector(dest: str | Path, tensors: Mapping[str, np.ndarray], metadat
 
     def fill(tmp: Path) -> None:
         pio.write_bytes_atomic(tmp / CONFIG_NAME, config.encode())
-        pio.atomic_write(tmp / METADATA_NAME, lambda path: _write_metadata(path, columns, rows))
+        _write_metadata(str(tmp / METADATA_NAME), columns, rows)
         for method, z in arrays.items():
-            pio.atomic_write(tmp / names[method], lambda path, z=z: _write_tensor(path, z, rows))
+            _write_tensor(str(tmp / names[method]), z, rows)
 
     _replace_dir(dest, fill)
     return {"dir": dest, "files": [dest / CONFIG_NAME, dest / METADATA_NAME] + [dest / names[m] for m in arrays],
@@ -199,9 +201,20 @@ def _config_text(arrays: dict[str, np.ndarray], names: dict[str, str], kept: int
     return "\n".join(lines) + "\n"
 
 
+@contextlib.contextmanager
+def _text_file(path: str, encoding: str):
+    """A text file (``encoding``, ``\\n`` line ends) over the open temp file of :func:`probe.core.io.atomic_file`,
+    renamed onto ``path`` when the block ends."""
+    with pio.atomic_file(path) as raw:
+        text = io.TextIOWrapper(raw, encoding=encoding, newline="\n")
+        yield text
+        text.flush()
+        text.detach()  # atomic_file closes the file itself
+
+
 def _write_tensor(path: str, z: np.ndarray, rows: np.ndarray) -> None:
     """The rows ``rows`` of ``z`` as tab-separated ``%.9g`` values, one line each, in chunks of rows."""
-    with open(path, "w", encoding="ascii", newline="\n") as f:
+    with _text_file(path, "ascii") as f:
         for start in range(0, len(rows), _WRITE_ROWS):
             np.savetxt(f, z[rows[start:start + _WRITE_ROWS]], fmt=FLOAT_FORMAT, delimiter="\t")
 
@@ -209,7 +222,7 @@ def _write_tensor(path: str, z: np.ndarray, rows: np.ndarray) -> None:
 def _write_metadata(path: str, columns: dict[str, list[str]], rows: np.ndarray) -> None:
     """The header, then the row index and every column's cell of each kept row."""
     cells = list(columns.values())
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
+    with _text_file(path, "utf-8") as f:
         f.write("\t".join([ROW_COLUMN, *columns]) + "\n")
         for start in range(0, len(rows), _WRITE_ROWS):
             f.write("".join("\t".join([str(r), *(column[r] for column in cells)]) + "\n"

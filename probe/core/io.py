@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import secrets
+import shutil
 import stat
 import tempfile
 from pathlib import Path
@@ -124,35 +125,85 @@ def read_text_bounded(path: str | Path, max_bytes: int = READ_CAPS["json"]) -> s
                          "Remove it") from None
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | Path, suffix: str = ".tmp"):
-    """The path of a temp file beside ``path`` (a new file under a random name ending in ``suffix``, so no
-    existing file or symlink is written through) to write; renamed onto ``path`` when the block ends.
+_NEW_FILE = os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC  # a new name only: never an existing file or link
 
-    The temp file is removed on any error (KeyboardInterrupt included), so a failed write leaves ``path`` as it
-    was. A full disk, a read-only or missing place, and a ``path`` that is a symlink or not a regular file
-    (:func:`check_regular`) raise ProbeError.
+
+def _temp_name(path: Path, suffix: str) -> Path:
+    """A fresh random hidden name beside ``path`` (chosen before anything exists, so an interrupt can remove it)."""
+    return path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
+
+
+def _write_error(path: Path, exc: BaseException) -> None:
+    """Raise a ProbeError for a write failure that is the user's situation (full disk, read-only, no permission)."""
+    if isinstance(exc, OSError) and exc.errno in _USER_ERRNOS:
+        raise ProbeError(f"cannot write {path}: {exc.strerror or exc} ({path} is kept as it was)") from None
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | Path, suffix: str = ".tmp"):
+    """An open binary file (read and write, at offset 0) of a new temp file beside ``path``, renamed onto ``path``
+    when the block ends: the writer for every library that takes a file object (``savefig``, ``np.savez``,
+    ``torch.save``, ``zipfile``), so that nothing opens the temp file again by name.
+
+    The temp file is created under a fresh random name with O_CREAT | O_EXCL | O_NOFOLLOW, so no file or symlink
+    planted beside ``path`` is written through. On any error (KeyboardInterrupt included) it is removed and
+    ``path`` is as it was. A full disk, a read-only or missing place, and a ``path`` that is a symlink or not a
+    regular file (:func:`check_regular`: a FIFO, a directory) raise ProbeError.
     """
     path = Path(path)
     check_regular(path)  # os.replace would put the file in place of a symlink, FIFO or device: refuse it
-    # the name is chosen before the file exists, so that an interrupt at any point can remove it
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
+    tmp, f = _temp_name(path, suffix), None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the usual permissions (umask)
-        yield tmp
+        f = os.fdopen(os.open(tmp, os.O_RDWR | _NEW_FILE, 0o666), "w+b")  # the usual permissions (umask)
+        yield f
+        f.close()
         os.replace(tmp, path)
     except BaseException as exc:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError) and exc.errno in _USER_ERRNOS:
-            raise ProbeError(f"cannot write {path}: {exc.strerror or exc} ({path} is kept as it was)") from None
+        if f is not None:
+            with contextlib.suppress(OSError):
+                f.close()
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)  # only ever a name this call created (an O_EXCL failure leaves f None)
+        _write_error(path, exc)
         raise
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp"):
+    """The path of a new, empty temp file to write by name, renamed onto ``path`` when the block ends: for the
+    writers that take only a file name (ffmpeg through imageio, rerun's file sink, ``torch.onnx.export``).
+
+    The temp file lies in a new private directory (mode 0700, a fresh random name beside ``path``), so no other
+    user can put a symlink or a FIFO where the writer opens it; its name ends in ``suffix`` (ffmpeg picks the
+    container from it). The directory is removed when the block ends, and on any error (KeyboardInterrupt
+    included) ``path`` is as it was. The refusals are :func:`atomic_file`'s, and a temp file that is no longer a
+    regular file when the writer is done is refused too.
+    """
+    path = Path(path)
+    check_regular(path)
+    workdir, made = _temp_name(path, ".tmpdir"), False
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.mkdir(workdir, 0o700)
+        made = True
+        tmp = workdir / f"{path.name}{suffix}"
+        os.close(os.open(tmp, os.O_WRONLY | _NEW_FILE, 0o666))
+        yield tmp
+        check_regular(tmp)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        _write_error(path, exc)
+        raise
+    finally:
+        if made:
+            shutil.rmtree(workdir, ignore_errors=True)
 
 
 def atomic_write(path: str | Path, write) -> None:
     """Call ``write(tmp_path)`` (a str) on a temp file beside ``path``, then rename it into place
-    (:func:`atomic_path`: the same refusals, and ``path`` as it was after any failure)."""
+    (:func:`atomic_path`: the same refusals, and ``path`` as it was after any failure). A writer that takes a
+    file object is better served by :func:`atomic_file`."""
     with atomic_path(path) as tmp:
         write(str(tmp))
 
@@ -183,21 +234,19 @@ def check_writable_dir(path: str | Path, what: str = "--out") -> Path:
 def write_npz_atomic(path: str | Path, arrays: dict) -> None:
     """Write a compressed npz through a temp file and a rename (never a half-written file)."""
 
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **arrays)
-
-    atomic_write(Path(path), write)
+    with atomic_file(path) as f:
+        np.savez_compressed(f, **arrays)
 
 
 def write_json_atomic(path: str | Path, obj) -> None:
     """Write JSON (indented, numpy scalars and paths converted) through a temp file and a rename."""
-    atomic_write(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2, default=json_default) + "\n"))
+    write_bytes_atomic(path, (json.dumps(obj, indent=2, default=json_default) + "\n").encode())
 
 
 def write_bytes_atomic(path: str | Path, payload: bytes) -> None:
     """Write bytes through a temp file and a rename."""
-    atomic_write(Path(path), lambda tmp: Path(tmp).write_bytes(payload))
+    with atomic_file(path) as f:
+        f.write(payload)
 
 
 def json_default(obj):

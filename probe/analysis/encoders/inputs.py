@@ -89,9 +89,10 @@ def _header(shape: tuple[int, ...], dtype) -> bytes:
     return buf.getvalue()
 
 
-def _write_npz(path: Path, members: dict[str, tuple[tuple[int, ...], np.dtype, Callable]]) -> None:
-    """Stored npz members ``{name: (shape, dtype, chunks)}``, ``chunks()`` yielding the rows in order."""
-    with open(path, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
+def _write_npz(f, members: dict[str, tuple[tuple[int, ...], np.dtype, Callable]]) -> None:
+    """Stored npz members ``{name: (shape, dtype, chunks)}`` into the open binary file ``f``, ``chunks()`` yielding
+    the rows in order."""
+    with zipfile.ZipFile(f, "w", zipfile.ZIP_STORED, allowZip64=True) as z:
         for name, (shape, dtype, chunks) in members.items():
             info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_TIME)
             info.compress_type = zipfile.ZIP_STORED
@@ -120,20 +121,30 @@ def gathered(source: np.ndarray, rows: np.ndarray) -> tuple[tuple[int, ...], np.
 
 
 def write_inputs(path: str | Path, members: dict) -> str:
-    """Write an inputs file atomically (:func:`probe.core.io.atomic_path`); returns its sha256."""
-    path = Path(path)
-    with pio.atomic_path(path) as tmp:
-        _write_npz(Path(tmp), members)
-        sha = pio.sha256_file(tmp)
-    return sha
+    """Write an inputs file atomically (:func:`probe.core.io.atomic_file`: a ``path`` that is a symlink, a FIFO or
+    a directory is a ProbeError, and left as it is); returns its sha256."""
+    with pio.atomic_file(path) as f:
+        _write_npz(f, members)
+        return _sha256_of(f)
+
+
+def _sha256_of(f) -> str:
+    """The hex sha256 of everything in the open binary file ``f``, read from its start."""
+    import hashlib
+
+    f.flush()
+    f.seek(0)
+    h = hashlib.sha256()
+    for chunk in iter(lambda: f.read(1 << 20), b""):
+        h.update(chunk)
+    return h.hexdigest()
 
 
 def members_sha256(members: dict) -> str:
     """The sha256 the inputs file of ``members`` has, written into a temporary directory and removed."""
-    with tempfile.TemporaryDirectory(prefix="probe-inputs-") as d:
-        tmp = Path(d) / "inputs.npz"
-        _write_npz(tmp, members)
-        return pio.sha256_file(tmp)
+    with tempfile.TemporaryFile(prefix="probe-inputs-") as f:
+        _write_npz(f, members)
+        return _sha256_of(f)
 
 
 def umap_members(sets: dict) -> dict:
