@@ -21,19 +21,30 @@ INPUTS_HELP = ("write the (s, g) pairs probe umap or probe neighbours embeds (in
                "your own code (the embeddings route of --encoder)")
 
 
+def add_force_option(p) -> None:
+    """``--force`` of ``probe export`` and ``probe inputs`` (:func:`probe.analysis.encoders.export.check_out`)."""
+    p.add_argument("--force", action="store_true",
+                   help="replace a file already at --out, or write inside a run directory (a directory holding "
+                        "checkpoint.pt or metrics.jsonl, or below one); without it both are refused. A run's own "
+                        "files (checkpoint.pt, config.json, metrics.jsonl, .lock, embeddings.npy/.json) are never "
+                        "replaced")
+
+
 def configure_export(p) -> None:
     """Options of ``probe export``."""
     p.add_argument("run", metavar="RUN", type=named_path, help="a run directory (<out>/<dataset>/<method>/seed<S>)")
     p.add_argument("--format", required=True, choices=["onnx", "pt2"], help="ONNX (onnxruntime, jax2onnx's format) "
                    "or a torch.export program (torch.export.load)")
-    p.add_argument("--out", required=True, metavar="FILE", type=named_path, help="the file to write")
+    p.add_argument("--out", required=True, metavar="FILE", type=named_path,
+                   help="the file to write: a new file outside the run directory unless --force")
+    add_force_option(p)
 
 
 def run_export(args) -> int:
     """Export the run's φ; print what was written and how it was checked."""
     from probe.analysis.encoders.export import export_run
 
-    r = export_run(args.run, args.format, args.out)
+    r = export_run(args.run, args.format, args.out, force=args.force)
     print(f"wrote {r['path']} ({r['format']}, sha256 {r['sha256']}): phi(s, g) of {r['method']} at step {r['step']}, "
           f"inputs s, g float32 [N, {r['obs_dim']}], output [N, {r['rep_dim']}]")
     print(f"checked: read back through probe's loader, max |difference| to the run's own phi on {r['check_rows']} "
@@ -45,7 +56,9 @@ def configure_inputs(p) -> None:
     """Options of ``probe inputs``: the analysis, then the options of that analysis that change its inputs."""
     p.add_argument("analysis", choices=["umap", "neighbours"], help="whose inputs to write")
     add_data_options(p, default_env=None)
-    p.add_argument("--out", required=True, metavar="FILE", type=named_path, help="the inputs file to write (.npz)")
+    p.add_argument("--out", required=True, metavar="FILE", type=named_path,
+                   help="the inputs file to write (.npz): a new file outside any run directory unless --force")
+    add_force_option(p)
     p.add_argument("--runs", default="runs", metavar="DIR", type=writable_dir,
                    help="runs directory (the --out of probe umap / neighbours), where k is read from")
     p.add_argument("--methods", default=None,
@@ -62,6 +75,9 @@ def configure_inputs(p) -> None:
 
 def run_inputs(args) -> int:
     """Write the inputs file; print its sha256 and what to save beside the embeddings."""
+    from probe.analysis.encoders.export import check_out
+
+    check_out(args.out, args.force)  # before any dataset is read: nothing is computed for a refused --out
     methods = parse_list(args.methods, "method") if args.methods else None
     if args.analysis == "umap":
         from probe.analysis.umap.study import write_inputs
