@@ -56,5 +56,6 @@ def learning_curves(rep: dict, path: str | Path, title: str = "") -> Path:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    pio.atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    with pio.atomic_file(path) as f:
+        fig.savefig(f, dpi=110, format="png")
     return path
