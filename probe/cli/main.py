@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except ProbeError as exc:
-        print(f"probe: error: {exc}", file=sys.stderr)
+        # one line whatever the message quotes: a path or name holding a newline or CR is shown escaped
+        print("probe: error: " + str(exc).replace("\r", "\\r").replace("\n", "\\n"), file=sys.stderr)
         return 2
     except OSError as exc:
         return _name_too_long(exc)

@@ -40,7 +40,7 @@ class EmbeddingsEncoder(Encoder):
         if emb.dtype != np.float32:
             raise ProbeError(f"{path}: embeddings has dtype {emb.dtype}; expected float32 (emb.astype(np.float32))")
         sha = str(arrays["inputs_sha256"].item() if arrays["inputs_sha256"].dtype.kind == "U" else "")
-        if not SHA256.match(sha):
+        if not SHA256.fullmatch(sha):
             raise ProbeError(f"{path}: inputs_sha256 must be the 64 hex digits of the inputs file's sha256, "
                              f"got {sha[:70]!r}")
         super().__init__(name, None, None, file_provenance("embeddings", path, sha256))

@@ -60,7 +60,7 @@ def safe_expression(text: str) -> bool:
         if not m or m.end() == pos:
             return text[pos:].strip() == ""
         word = m.group("word")
-        if word is not None and word not in EXPRESSION_WORDS and not SYMBOL_NAME.match(word):
+        if word is not None and word not in EXPRESSION_WORDS and not SYMBOL_NAME.fullmatch(word):
             return False
         pos = m.end()
     return True
@@ -89,7 +89,7 @@ def _check_program(path: Path, text: bytes) -> None:
         raise ProbeError(f"{path}: its models/model.json is not JSON: not a torch.export program") from None
 
     def refuse(key: str, value: str) -> None:
-        if key == "target" and not (OP_TARGET.match(value) or value in OPERATOR_TARGETS):
+        if key == "target" and not (OP_TARGET.fullmatch(value) or value in OPERATOR_TARGETS):
             raise ProbeError(f"{path}: the program calls {value[:80]!r}, which is not a torch operator; probe "
                              "loads torch.export programs of operators only (nothing of a user's Python runs)")
         if key == "expr_str" and not safe_expression(value):
@@ -113,7 +113,7 @@ def _check_payloads(path: Path, z: zipfile.ZipFile, root: str) -> None:
                 from None
         for fqn, meta in (config.items() if isinstance(config, dict) else []):
             if not isinstance(meta, dict) or meta.get("use_pickle") is not False or \
-                    not RAW_MEMBERS.match("data/" + member.split("/")[1] + "/" + str(meta.get("path_name"))):
+                    not RAW_MEMBERS.fullmatch("data/" + member.split("/")[1] + "/" + str(meta.get("path_name"))):
                 raise ProbeError(f"{path}: {fqn!r} in {member} is stored as a pickle or an object, which probe "
                                  "never loads (save plain tensors with torch.export.save)")
     try:
@@ -134,7 +134,8 @@ def check_archive(path: Path, handle) -> None:
                 raise ProbeError(f"{path}: not a torch.export archive (its members are not in one root folder)")
             root = next(iter(roots)) + "/"
             inner = [n[len(root):] for n in names]
-            extra = [n for n in inner if n not in FIXED_MEMBERS and not RAW_MEMBERS.match(n) and not n.endswith("/")]
+            extra = [n for n in inner
+                     if n not in FIXED_MEMBERS and not RAW_MEMBERS.fullmatch(n) and not n.endswith("/")]
             if extra:
                 raise ProbeError(f"{path}: the archive holds {extra[0]!r}, which is not part of a plain torch.export "
                                  "program (AOTInductor code, extra files, pickled objects or another model are "
