@@ -12,7 +12,17 @@ from probe.core import io as pio
 
 def learning_curves(rep: dict, path: str | Path, title: str = "") -> Path:
     """Two panels: each arm's mean over seeds with its 95 % t band per evaluation step (left), and the
-    paired difference A − B per seed at the final step with its paired t and bootstrap intervals (right)."""
+    paired difference A − B per seed at the final step with its paired t and bootstrap intervals (right).
+
+    Every text is drawn as written: the arm names and the title come from a sweep spec, and matplotlib's mathtext
+    would parse a name holding ``$`` (``a$\\undefinedcmd{$`` fails to render), so math parsing and TeX are off."""
+    import matplotlib
+
+    with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
+        return _learning_curves(rep, path, title)
+
+
+def _learning_curves(rep: dict, path: str | Path, title: str) -> Path:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 4.2))

@@ -50,6 +50,8 @@ LIMITS = {
     "temperature": Limit(1e-3, 1e3, float, "the paper's tau is 0.05-0.1; at 1e-30 the logits overflow (loss ~1e29)"),
     "lr": Limit(1e-9, 1.0, float, "the paper's learning rate is 3e-4"),
     "actor_temperature": Limit(0.0, 1e3, float, "0 is the deterministic actor; the scale is the actor's std"),
+    "fps": Limit(0.1, 1_000.0, float, "a replay plays in real time at 1 / dt (25-100 frames per second); ffmpeg "
+                                      "fails on rates such as 1e-300 or 1e300"),
 }
 
 

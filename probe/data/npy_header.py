@@ -4,9 +4,9 @@ numpy's own reader evaluates the header with ``ast.literal_eval``, which recurse
 holding ``'x': 1+1+...`` three thousand times, or ``---...1``, raises RecursionError or MemoryError before any
 check runs. This parser reads the header without recursion, in one pass over a bounded number of bytes, and
 accepts only what numpy writes: a flat dict of exactly ``descr`` (a dtype string), ``fortran_order`` (True or
-False) and ``shape`` (a tuple of integers; a negative one is refused by the caller, naming it). Anything else (an expression, a nested value, a
-structured dtype's list, another key) is a one-line ProbeError. A header it accepts is a plain literal, so
-numpy's loader, which parses it again, reads the same values.
+False) and ``shape`` (a tuple of integers; a negative size is the caller's to refuse). Anything else (an
+expression, a nested value, a structured dtype's list, another key) is a one-line ProbeError. A header it
+accepts is a plain literal, so numpy's loader, which parses it again, reads the same values.
 """
 
 from __future__ import annotations

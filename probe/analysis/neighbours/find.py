@@ -19,6 +19,7 @@ from probe.analysis.neighbours import report as reporting
 from probe.analysis.neighbours import search as searching
 from probe.analysis.neighbours import study as studying
 from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES
+from probe.config.limits import in_range
 from probe.core.errors import ProbeError
 
 
@@ -215,6 +216,8 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     from probe.analysis.neighbours.replay import humanoid_env_for, neighbour_groups
 
     log = log or (lambda _line: None)
+    if fps is not None:
+        in_range("fps", fps, "--fps")
     t_start = time.perf_counter()
     inp = check_inputs(reference, env, dataset, list(methods), top, bin_option, references, seed, out, runs,
                        full_windows_only, dest, log, encoders, device)

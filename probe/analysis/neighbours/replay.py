@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from probe.analysis.neighbours.search import window_facts
+from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
@@ -204,6 +205,8 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     from probe.data.segments import SegmentIndex
     from viz import rerun_humanoid
 
+    if fps is not None:
+        in_range("fps", fps, "--fps")
     kind, t = parse_reference(segment, "the segment")
     if kind != "index":
         raise ProbeError(f"replay takes index:T, got {segment!r} (named behaviours: use probe neighbours)")
