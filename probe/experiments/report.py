@@ -10,7 +10,11 @@ scipy.stats:
   interval (``scipy.stats.ttest_rel(...).confidence_interval``) and a seed-level BCa
   bootstrap (``scipy.stats.bootstrap``, 10,000 resamples, fixed seed);
 - the reading of the paired t interval in :mod:`probe.stats.verdicts`' words (against 0 and the
-  paper's effect), which the S studies' rules (``studies/<id>/rule.py``) decide by.
+  paper's effect), which the S studies' rules (``studies/<id>/rule.py``) decide by;
+- at the final step, over the (seeds, tasks) matrix of per-task success, rliable's aggregates
+  (:mod:`probe.stats.aggregates`): each arm's IQM with its stratified-bootstrap interval, the probability of
+  improvement of the compared pair (else of every pair) with its interval, and the performance profile
+  (``profile.png``). They are reported beside the verdict and decide nothing.
 
 The statistics are :mod:`probe.stats`' (intervals, the paired difference, the verdict words).
 
@@ -29,7 +33,7 @@ from probe.config.defaults import PAPER_BUDGET
 from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
-from probe.stats import verdicts
+from probe.stats import aggregates, verdicts
 from probe.stats.intervals import CONFIDENCE, t_interval
 from probe.stats.paired import paired_difference
 from probe.stats.power import design_power, power_sentence
@@ -226,6 +230,45 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     if interim else verdicts.read(diff["t_ci"], effect, a, b, label),
                     curve={str(s): paired_difference(values(a, s), values(b, s)) for s in steps})
         out["difference"] = diff
+    out["aggregates"] = task_aggregates(by_arm, final_step, compare)
+    return out
+
+
+PROFILE_TAUS = tuple(float(t) for t in range(101))  # the profile's success thresholds (%), one point apart
+
+
+def score_matrices(by_arm: dict[str, list[dict]], step: int) -> dict[str, dict]:
+    """Per arm, its per-task success (%) at ``step`` as ``{"tasks": [task ids], "seeds": [...], "scores": (seeds,
+    tasks) array}``: the seeds whose evaluation at ``step`` holds every task that the arm's evaluations there name
+    (a seed missing a task is left out, so that the matrix has no hole). An arm with no such seed is absent."""
+    out = {}
+    for arm, trials in by_arm.items():
+        rows = {t["seed"]: {r["task_id"]: 100.0 * r["success"] for r in t["evals"].get(step, {}).get("tasks", [])}
+                for t in trials}
+        tasks = sorted({k for row in rows.values() for k in row})
+        seeds = [s for s in sorted(rows) if tasks and all(k in rows[s] for k in tasks)]
+        if seeds:
+            out[arm] = {"tasks": tasks, "seeds": seeds,
+                        "scores": np.array([[rows[s][k] for k in tasks] for s in seeds], dtype=float)}
+    return out
+
+
+def task_aggregates(by_arm: dict[str, list[dict]], step: int, compare: tuple[str, str] | None) -> dict | None:
+    """rliable's aggregates (:func:`probe.stats.aggregates.aggregates`) of the arms' :func:`score_matrices` at
+    ``step``: the IQM per arm, P(A > B) for the compared pair (else for every pair of arms in sorted order, A
+    before B) when both arms hold the same tasks, and the performance profile at :data:`PROFILE_TAUS`. None when
+    no arm's evaluations name tasks (a method study's losses)."""
+    matrices = score_matrices(by_arm, step)
+    if not matrices:
+        return None
+    names = sorted(matrices)
+    pairs = [compare] if compare else [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    pairs = [(a, b) for a, b in pairs
+             if a in matrices and b in matrices and matrices[a]["tasks"] == matrices[b]["tasks"]]
+    out = aggregates.aggregates({arm: m["scores"] for arm, m in matrices.items()}, pairs, PROFILE_TAUS)
+    out.update(step=int(step), scores="success (%) per seed and task",
+               tasks={arm: m["tasks"] for arm, m in matrices.items()},
+               seeds={arm: m["seeds"] for arm, m in matrices.items()})
     return out
 
 
@@ -268,6 +311,32 @@ def _budget_lines(b: dict | None) -> list[str]:
             f"| this study | {b['steps']:,} | {b['batch_size']:,} | {ours:,} |",
             f"| the paper | {b['paper_steps']:,} | {b['paper_batch_size']:,} | {theirs:,} |", "",
             f"Every verdict below is reached {b['label']}.", ""]
+
+
+def _aggregate_lines(agg: dict | None) -> list[str]:
+    """The aggregates section: IQM per arm, the probability of improvement, where the profile is drawn."""
+    if not agg:
+        return []
+    pct = int(100 * agg["confidence"])
+    lines = ["", f"## Aggregates over seeds × tasks (step {agg['step']}; rliable's definitions)", "",
+             f"Each arm's per-task success (%) as a seeds × tasks matrix. IQM: the mean of the middle 50 % of the "
+             f"matrix's scores. Intervals: two-sided {pct} % stratified percentile bootstrap (seeds resampled with "
+             f"replacement within each task, tasks fixed; {agg['iqm_resamples']:,} resamples, RandomState"
+             f"({agg['seed']})). These are reported beside the verdict above and decide nothing.", "",
+             f"| arm | IQM | {pct} % CI | seeds × tasks |", "|---|---|---|---|"]
+    for arm, v in agg["iqm"].items():
+        lines.append(f"| {md(arm)} | {v['iqm']:.1f} | [{v['ci'][0]:.1f}, {v['ci'][1]:.1f}] | "
+                     f"{v['runs']} × {v['tasks']} |")
+    if agg["improvement"]:
+        lines.append("")
+    for v in agg["improvement"]:
+        lines.append(f"- probability of improvement P({md(v['a'])} > {md(v['b'])}): {v['probability']:.2f} "
+                     f"[{v['ci'][0]:.2f}, {v['ci'][1]:.2f}] (per task, the share of the {v['runs_x']} × "
+                     f"{v['runs_y']} pairs of seeds in which {md(v['a'])} scores higher, ties a half, averaged over "
+                     f"{v['tasks']} tasks; the arms resampled independently, so the seed pairing is not used)")
+    lines += ["", "The performance profile (the fraction of seeds × tasks with success above τ, with its pointwise "
+              f"{pct} % band over {agg['profile_resamples']:,} resamples) is drawn in profile.png."]
+    return lines
 
 
 def _power_lines(p: dict | None) -> list[str]:
@@ -315,6 +384,7 @@ def report_markdown(rep: dict, title: str) -> str:
     names = sorted({n for arm in rep["arms"] for n in rep["tasks"][arm]})
     for name in names:
         lines.append(f"| {name} | " + " | ".join(_fmt(rep["tasks"][arm].get(name, {})) for arm in rep["arms"]) + " |")
+    lines += _aggregate_lines(rep.get("aggregates"))
     lines += ["", "## Learning curve (mean ± t half-width per evaluation step)", "",
               "| step | " + " | ".join(arms) + " |", "|---|" + "---|" * len(rep["arms"])]
     for step in rep["steps"]:
@@ -342,8 +412,10 @@ def report_markdown(rep: dict, title: str) -> str:
 def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, str] | None = None,
                  paper: dict | None = None, title: str = "probe report", planned: dict | None = None,
                  paper_seeds: int | None = None) -> dict:
-    """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``;
-    the report's ``skipped`` lists the malformed trials left out; ``paper_seeds``: the seeds of the paper's table."""
+    """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``
+    (and ``profile.png``, the performance profile, when the evaluations name tasks); the report's ``skipped``
+    lists the malformed trials left out; ``paper_seeds``: the seeds of the paper's table."""
+    from viz.profile_plot import performance_profile
     from viz.report_plots import learning_curves
 
     skipped: list[dict] = []
@@ -352,4 +424,7 @@ def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, st
     pio.write_json_atomic(out / "report.json", rep)
     pio.atomic_write(out / "report.md", lambda tmp: Path(tmp).write_text(report_markdown(rep, title)))
     learning_curves(rep, out / "curves.png", title)
-    return {"report": rep, "paths": [out / "report.md", out / "report.json", out / "curves.png"]}
+    paths = [out / "report.md", out / "report.json", out / "curves.png"]
+    if rep.get("aggregates"):
+        paths.append(performance_profile(rep, out / "profile.png", title))
+    return {"report": rep, "paths": paths}
