@@ -236,3 +236,34 @@ def test_an_encoder_file_over_two_gib_is_refused_unread(capsys, umap_argv, tiny_
     check_refused(capsys, umap_argv + ["--encoder", f"mine={path}"], "more than the 2147483648", tiny_runs, tmp_path)
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 512 * 1024  # KiB: far below the file's size
     assert (tiny_runs / POINTMAZE).is_dir()
+
+
+def test_zip_member_names_in_datasets_and_checkpoints(capsys, tmp_path):
+    """The same refusal in every zip probe reads: a dataset npz with ``terminals.npy`` twice (data info), and a
+    checkpoint with a member name holding a NUL byte (a resume), each one line, exit 2, the run kept."""
+    import shutil
+
+    from test_bad_inputs import NAME, TRAIN_A, arrays, refused
+
+    from probe.cli.main import main
+
+    data = tmp_path / "data"
+    data.mkdir()
+    good = arrays()
+    with zipfile.ZipFile(data / f"{NAME}.npz", "w") as z, pytest.warns(UserWarning):
+        for key, value in [*good.items(), ("terminals", np.zeros_like(good["terminals"]))]:
+            with z.open(f"{key}.npy", "w") as f:
+                np.save(f, value)
+    refused(capsys, ["data", "info", str(data / f"{NAME}.npz")], "two members named", data)
+    np.savez(data / f"{NAME}.npz", **good)
+    np.savez(data / f"{NAME}-val.npz", **good)
+    out = tmp_path / "runs"
+    assert main(["train-ablations", "--dataset", str(data / f"{NAME}.npz"), "--out", str(out), *TRAIN_A]) == 0
+    ckpt = out / NAME / "carl" / "seed0" / "checkpoint.pt"
+    with zipfile.ZipFile(ckpt) as z:
+        first = z.infolist()[-1].filename.encode()
+    patched = tmp_path / "patched.pt"
+    shutil.copy(ckpt, patched)
+    _rename_member(patched, ckpt, first, first[:-1] + b"\0")
+    refused(capsys, ["train-ablations", "--dataset", str(data / f"{NAME}.npz"), "--out", str(out),
+                     *TRAIN_A[:3], "4", *TRAIN_A[4:]], "NUL byte", out)

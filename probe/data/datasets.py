@@ -44,6 +44,7 @@ import numpy as np
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.io import sha256_file
+from probe.core.zips import check_member_names
 from probe.data.npy_header import read_npy_header
 
 # Short names accepted by --env: the medium navigate datasets.
@@ -360,6 +361,7 @@ def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: 
     headers, total = {}, 0
     try:
         with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as z:
+            check_member_names(path, z)
             infos = z.infolist()
             chosen = {key: _entry_for(path, infos, key) for key in keys}
             for key, info in chosen.items():

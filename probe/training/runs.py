@@ -142,11 +142,13 @@ def check_archive(f, path: Path) -> None:
     their total within the memory available. ``f`` is left at its start."""
     import zipfile
 
+    from probe.core.zips import check_member_names
     from probe.data.datasets import available_memory
 
     size = os.fstat(f.fileno()).st_size
     try:
         with zipfile.ZipFile(f) as archive:
+            check_member_names(path, archive)
             infos = archive.infolist()
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         raise ProbeError(f"corrupt checkpoint {path}: not a zip archive as torch.save writes ({type(exc).__name__}: "
