@@ -97,7 +97,7 @@ CASES = {
     "observations_shadowed_by_unsuffixed_entry": (lambda: good_entries() + [("observations", wide(5))],
                                                   "2 entries for observations (observations.npy, observations)"),
     "duplicate_actions_entry": (lambda: good_entries() + [("actions.npy", npy_bytes(np.zeros((N, 5), np.float32)))],
-                                "2 entries for actions (actions.npy, actions.npy)"),
+                                "two members named 'actions.npy'"),
     # declared sizes (issue 27 §1)
     "header_claims_300M_rows": (lambda: good_entries(observations=claims("observations", "<f4", (300_000_000, 2))),
                                 "observations's header declares shape (300000000, 2)"),
