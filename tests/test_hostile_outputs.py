@@ -282,3 +282,22 @@ def test_inputs_refuses_a_run_directory_and_an_existing_file_without_force(capsy
     refused(capsys, argv + ["--out", str(out)], "exists; pass --force", out)
     assert main(argv + ["--out", str(out), "--force"]) == 0
     assert pio.sha256_file(out) in capsys.readouterr().out
+
+
+def test_a_write_past_the_file_size_limit_keeps_the_earlier_file(tmp_path):
+    """A child under RLIMIT_FSIZE (the kernel refuses bytes past 1 MiB, as a full disk would refuse them) writes
+    2 MiB atomically over an earlier file: one line naming the file, exit 2, the earlier bytes kept, no temp."""
+    path = tmp_path / "checkpoint.pt"
+    path.write_bytes(PRECIOUS)
+    code = ("import resource, signal, sys\n"
+            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))\n"
+            "from probe.core import io as pio\nfrom probe.core.errors import ProbeError\n"
+            "try:\n    pio.write_bytes_atomic(sys.argv[1], b'x' * (2 << 20))\n"
+            "except ProbeError as e:\n    print(e, file=sys.stderr); sys.exit(2)\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=CHILD_TIMEOUT)
+    err = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2 and len(err) == 1, (proc.returncode, err)
+    assert f"cannot write {path}: File too large" in err[0] and "kept as it was" in err[0]
+    assert path.read_bytes() == PRECIOUS and temp_leftovers(tmp_path) == []

@@ -25,9 +25,10 @@ import numpy as np
 
 from probe.core.errors import ProbeError
 
-# Write failures that are the user's situation (full disk, read-only mount, no permission), not a bug.
-_USER_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOTDIR, errno.EISDIR,
-                errno.ENOENT, errno.EEXIST)
+# Write failures that are the user's situation (full disk, quota, a file size limit, read-only mount, no
+# permission), not a bug.
+_USER_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOTDIR,
+                errno.EISDIR, errno.ENOENT, errno.EEXIST)
 # The most bytes probe reads from one file of each kind (the one table of read caps): a bigger file is refused
 # before it is read, so that a runaway or hostile file cannot fill memory. It sits here, not beside the value caps
 # of probe.config.limits, because core is below config and every layer reads through these helpers.
