@@ -192,3 +192,19 @@ def test_no_pair_without_compare_is_every_pair_and_no_tasks_means_no_aggregates(
         _trial(tmp_path / "m", "loss", seed, {})
     rep = report.build_report(report.find_trials([tmp_path / "m"]))
     assert rep["aggregates"] is None and "Aggregates" not in report.report_markdown(rep, "m")
+
+
+def test_the_paper_cell_of_an_arm_with_overrides_names_the_papers_agent():
+    """S1b's rep_dim-100 HGCBC is read against the paper's HGCBC at the paper's rep_dim: the cell says so."""
+    trials = report.find_trials(["studies/s1b-hgcbc100-carl/trials"])
+    rep = report.build_report(trials, ("hgcbc+carl", "hgcbc-rep100"),
+                              {"hgcbc-rep100": (0.0, 0.0), "hgcbc+carl": (13.6, 1.8)})
+    assert rep["arm_settings"] == {"hgcbc+carl": {"target": "hgcbc+carl", "overrides": {}},
+                                   "hgcbc-rep100": {"target": "hgcbc", "overrides": {"rep_dim": 100}}}
+    rows: dict[str, str] = {}
+    for line in report.report_markdown(rep, "s1b").splitlines():  # the summary table's row: each arm's first
+        if line.startswith("| hgcbc"):
+            rows.setdefault(line.split(" | ")[0], line)
+    assert rows["| hgcbc+carl"].endswith("| 13.6 ± 1.8 |")
+    assert "0.0 ± 0.0 (the paper's hgcbc at the settings of its table" in rows["| hgcbc-rep100"]
+    assert "this arm sets rep\\_dim = 100" in rows["| hgcbc-rep100"]

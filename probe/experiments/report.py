@@ -213,6 +213,7 @@ def build_report(trials: list[dict], compare: tuple[str, str] | None = None, pap
                     "paper_budget_s_per_trial": float(np.mean(per_step)) * 1_000_000 if per_step else None,
                     "machines": machines(trials)},
            "paper": {k: list(v) for k, v in paper.items()}, "paper_seeds": paper_seeds,
+           "arm_settings": arm_settings(by_arm),
            "skipped": list(skipped or []),
            "budget": budget(trials, final_step)}
     label = out["budget"]["label"]
@@ -270,6 +271,35 @@ def task_aggregates(by_arm: dict[str, list[dict]], step: int, compare: tuple[str
                tasks={arm: m["tasks"] for arm, m in matrices.items()},
                seeds={arm: m["seeds"] for arm, m in matrices.items()})
     return out
+
+
+def arm_settings(by_arm: dict[str, list[dict]]) -> dict[str, dict]:
+    """Per arm, the agent or method it trains and its config overrides (trial.json's ``key``), where every trial of
+    the arm records the same ones; arms whose records hold no key, or disagree, are absent."""
+    out = {}
+    for arm, trials in by_arm.items():
+        keys = [t["record"].get("key") for t in trials]
+        if all(isinstance(k, dict) for k in keys):
+            found = {json.dumps([k.get("target"), k.get("overrides") or {}], sort_keys=True) for k in keys}
+            if len(found) == 1 and isinstance(keys[0].get("target"), str):
+                out[arm] = {"target": keys[0]["target"], "overrides": dict(keys[0].get("overrides") or {})}
+    return out
+
+
+def _paper_cell(rep: dict, arm: str) -> str:
+    """The paper's number the spec reads ``arm`` against; for an arm with config overrides, named as the paper's
+    agent (the spec's ``[paper]`` entry is keyed by our arm, and the paper's table may hold the agent at other
+    settings than the arm's overrides)."""
+    paper = rep["paper"].get(arm)
+    if not paper:
+        return "-"
+    cell = f"{paper[0]:.1f} ± {paper[1]:.1f}"
+    setting = rep.get("arm_settings", {}).get(arm)
+    if setting and setting["overrides"]:
+        ours = ", ".join(f"{k} = {v}" for k, v in sorted(setting["overrides"].items()))
+        cell += (f" (the paper's {md(setting['target'])} at the settings of its table, which the spec's description "
+                 f"gives; this arm sets {md(ours)})")
+    return cell
 
 
 def budget(trials: list[dict], final_step: int) -> dict:
@@ -362,9 +392,8 @@ def report_markdown(rep: dict, title: str) -> str:
     lines += _budget_lines(rep.get("budget"))
     lines += ["| arm | ours | seeds | paper |", "|---|---|---|---|"]
     for arm in rep["arms"]:
-        paper = rep["paper"].get(arm)
         lines.append(f"| {md(arm)} | {_fmt(rep['summary'][arm][final])} | {len(rep['seeds'][arm])} | "
-                     f"{f'{paper[0]:.1f} ± {paper[1]:.1f}' if paper else '-'} |")
+                     f"{_paper_cell(rep, arm)} |")
     diff = rep.get("difference")
     if diff:
         def ci(c):
