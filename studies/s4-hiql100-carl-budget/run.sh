@@ -43,7 +43,7 @@ echo "S4: frozen code $commit ($frozen), dataset $have_train, $(date -u +%FT%TZ)
 # Lists what would run and refuses to overwrite a committed trial made under another key.
 frozen_py -m probe sweep "$study/spec.toml" --dry-run
 frozen_py -m probe sweep "$study/spec.toml" --workers 1 --device cpu --no-progress || true
-done_trials=$(grep -l '"status": "done"' "$study"/trials/*/seed*/trial.json 2>/dev/null | wc -l)
+done_trials=$( (grep -l '"status": "done"' "$study"/trials/*/seed*/trial.json 2>/dev/null || true) | wc -l)
 echo "S4: $done_trials of 16 trials finished, $(date -u +%FT%TZ)"
 if [ "$done_trials" -eq 16 ]; then
   # The reports are read with the checkout's code (the latest reader), as studies/queue.sh does; trend.py imports no probe.
