@@ -665,26 +665,32 @@ def test_read_only_directory(capsys, tmp_path, small):
         ro.chmod(0o755)
 
 
-def test_full_disk_keeps_checkpoint_and_config(capsys, tmp_path, small, monkeypatch):
-    """ENOSPC while the resumed run writes its checkpoint: one line, exit 2; checkpoint, config and metrics as
-    they were."""
+def test_full_disk_keeps_checkpoint_and_config(tmp_path, small):
+    """The kernel refuses the checkpoint's bytes while the resumed run writes it (a child under RLIMIT_FSIZE below
+    the checkpoint's size, as a full disk would refuse them): one line, exit 2; checkpoint, config and metrics as
+    they were, no temp file left."""
+    import resource
     import shutil
 
     out = tmp_path / "runs"
     shutil.copytree(small["runs"], out)
     run = out / small["name"] / "carl" / "seed0"
-    real = Path.write_bytes
+    before = snapshot(run)
+    limit = (run / "checkpoint.pt").stat().st_size // 2  # above config.json and metrics.jsonl, below the checkpoint
 
-    def write_bytes(self, data):
-        if self.name.startswith(".checkpoint.pt."):
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return real(self, data)
+    def limited():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead of killing the child
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    monkeypatch.setattr(Path, "write_bytes", write_bytes)
-    refused(capsys, ["train-ablations", "--dataset", str(small["data"]), "--out", str(out), *TRAIN_A[:2],
-                     "--steps", "4", *TRAIN_A[4:]], "No space left on device", run)
+    proc = subprocess.run(_cli("train-ablations", "--dataset", str(small["data"]), "--out", str(out), *TRAIN_A[:2],
+                               "--steps", "4", *TRAIN_A[4:]), capture_output=True, text=True, timeout=300,
+                          preexec_fn=limited)
+    err = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, (proc.returncode, err)
+    assert len(err) == 1 and "File too large" in err[0] and "kept as it was" in err[0], err
+    assert snapshot(run) == before
     assert json.loads((run / "config.json").read_text())["steps"] == 2
-    assert not list(run.glob(".*.tmp"))
+    assert not [p for p in run.iterdir() if p.name.startswith(".") and p.name != ".lock"]  # no temp file
 
 
 # ---------------------------------------------------------------- interruption and concurrency
