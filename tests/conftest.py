@@ -76,3 +76,22 @@ def pytest_configure(config):
     import torch
 
     torch.set_num_threads(1)
+
+
+# Skips that CI accepts: the CUDA tests (no GPU there), and by its reason the parametrisation of
+# test_bad_inputs.py::test_bad_checkpoint that has no agent run to apply to (not a missing tool).
+CI_ALLOWED_SKIPS = ("cuda", "agent runs: one agent trained in the fixture")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """In CI (``CI=true``), a skip whose reason is not in :data:`CI_ALLOWED_SKIPS` fails: CI installs
+    every tool the tests drive (Chromium, Mesa's Vulkan driver), so a missing one is a broken CI."""
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("CI") != "true" or not report.skipped or hasattr(report, "wasxfail"):
+        return
+    reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+    if not any(allowed in reason.lower() for allowed in CI_ALLOWED_SKIPS):
+        report.outcome = "failed"
+        report.longrepr = f"skipped in CI, where only the CUDA tests may skip: {reason}"
