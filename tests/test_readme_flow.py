@@ -1,7 +1,7 @@
-"""README's flow against the real CLI: every documented probe command and option exists in its
---help, the rerun flags it documents exist in the pinned rerun, the two commands a new user
-types are exact, and the dataset line (name, source, size) is printed first by train-ablations
-and umap."""
+"""README's flow against the real CLI: every probe command and option documented in README.md and
+the docs/ pages exists in its --help, the rerun flags they document exist in the pinned rerun, the
+two commands a new user types are exact (and .ci/run runs the test command), and the dataset line
+(name, source, size) is printed first by train-ablations and umap."""
 
 import contextlib
 import io
@@ -15,29 +15,34 @@ from probe.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+DOCS = (README, *(page.read_text() for page in sorted((ROOT / "docs").glob("*.md"))))
 SETUP = "python3 -m venv .venv && .venv/bin/pip install -e . && .venv/bin/probe train-ablations"
-TESTS = ".venv/bin/python -m pytest -q tests"
+TESTS = ".venv/bin/pip install -e '.[dev]' && .venv/bin/python -m pytest -q tests"
 OPTION = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
 
 
-def code_lines() -> list[str]:
-    """README's code lines (indented four spaces), each with its continuation lines joined."""
+def code_lines(texts: tuple[str, ...] = DOCS) -> list[str]:
+    """The code lines (indented four spaces) of ``texts`` (README and the docs/ pages), each with its
+    continuation lines joined."""
     out = []
-    for line in README.splitlines():
-        if not line.startswith("    ") or not line.strip():
-            continue
-        text = line.strip()
-        if out and text.startswith(("[", "--")):  # a wrapped option list
-            out[-1] += " " + text
-        else:
-            out.append(text)
+    for page in texts:
+        lines = []
+        for line in page.splitlines():
+            if not line.startswith("    ") or not line.strip():
+                continue
+            text = line.strip()
+            if lines and text.startswith(("[", "--")):  # a wrapped option list
+                lines[-1] += " " + text
+            else:
+                lines.append(text)
+        out += lines
     return out
 
 
-def probe_commands() -> list[tuple[tuple[str, ...], set[str]]]:
+def probe_commands(texts: tuple[str, ...] = DOCS) -> list[tuple[tuple[str, ...], set[str]]]:
     """(sub-command path, options) of every documented ``probe`` command (comments dropped)."""
     found = []
-    for line in code_lines():
+    for line in code_lines(texts):
         for part in line.split("&&"):
             words = part.split("#")[0].split()
             if not words or Path(words[0]).name != "probe" or len(words) < 2 or words[1].startswith("-"):
@@ -61,14 +66,15 @@ def help_text(path: tuple[str, ...]) -> str:
 
 def test_readme_keeps_the_two_commands_exact():
     assert SETUP in README and TESTS in README
-    assert TESTS in (ROOT / ".ci" / "run").read_text()
+    assert TESTS in (ROOT / ".ci" / "run").read_text().splitlines()
 
 
 def test_every_documented_command_and_option_exists():
     commands = probe_commands()
     names = {path[0] for path, _ in commands}
-    # the headline commands of the flow are all documented
-    assert {"train-ablations", "umap", "neighbours", "data", "replay", "train", "eval", "sweep", "report"} <= names
+    # the headline commands of the flow are all documented in README itself
+    in_readme = {path[0] for path, _ in probe_commands((README,))}
+    assert {"train-ablations", "umap", "neighbours", "data", "replay", "train", "eval", "sweep", "report"} <= in_readme
     top = help_text(())
     for name in names:
         assert name in top, f"README documents `probe {name}`, which `probe --help` does not list"
