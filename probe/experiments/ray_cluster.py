@@ -11,6 +11,7 @@ raylet and workers run in it. The sweep passes absolute paths to its trials
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -204,11 +205,22 @@ def _speaks_grpc(host: str, port: int) -> bool:
         return len(header) >= 4 and header[3] == 4
 
 
+def _is_loopback(host: str) -> bool:
+    """Whether ``host`` names this machine's loopback interface (``localhost``, 127.0.0.0/8, ``::1``)."""
+    import ipaddress
+
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def _attach_ray(address: str) -> None:
     """``ray.init(address=...)``, with a one-line ProbeError within seconds for an address that is not
     ``auto`` or ``host:port``, or that nothing answers at (Ray itself retries for minutes)."""
     import ray
 
+    host = ""
     if address != "auto":
         host, _, port = address.removeprefix("ray://").rpartition(":")
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -222,7 +234,10 @@ def _attach_ray(address: str) -> None:
             raise ProbeError(f"--address {address}: something listens there, but not a Ray cluster's head "
                              "(no gRPC); nothing ran") from None
     try:
-        ray.init(address=address, log_to_driver=False)
+        # Ray turns a head at 127.0.0.1 into this machine's external address, where a loopback cluster's
+        # GCS does not listen (it then retries for minutes): keep loopback as it is.
+        with _loopback_node() if _is_loopback(host.strip("[]")) else contextlib.nullcontext():
+            ray.init(address=address, log_to_driver=False)
     except Exception as exc:
         raise ProbeError(f"--address {address}: could not attach to a Ray cluster ({error_line(exc)}); "
                          "nothing ran") from None
