@@ -23,10 +23,11 @@ import torch
 from probe.analysis.embed import embed_pairs
 from probe.config.defaults import config_for
 from probe.core import io as pio
+from probe.core.runtime import Runtime
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
 from probe.data.segments import SegmentIndex
-from probe.training.loop import train_method
+from probe.training.loop import train
 from probe.training.runs import load_method
 
 
@@ -41,7 +42,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     ref = resolve_or_generate("pointmaze", args.dataset)
-    train, val = datasets.load_dataset(ref.train_path), datasets.load_dataset(ref.val_path)
+    train_data, val = datasets.load_dataset(ref.train_path), datasets.load_dataset(ref.val_path)
     sha = pio.sha256_file(ref.train_path)
     base = dict(config_for("pointmaze"), steps=args.steps, batch_size=args.batch_size, seed=args.seed,
                 dataset=ref.name, dataset_sha256=sha)
@@ -49,21 +50,21 @@ def main() -> None:
     rows, walls = {}, {}
     for reduction in ("mean", "sum"):
         t0 = time.perf_counter()
-        train_method("multi-action-idm", train, val, dict(base, idm_reduction=reduction), out / reduction,
-                     progress=False)
+        train([dict(base, idm_reduction=reduction, method="multi-action-idm")], [out / reduction], train_data, val,
+              Runtime(progress=False))
         walls[reduction] = round(time.perf_counter() - t0, 1)
         rows[reduction] = [json.loads(line) for line in (out / reduction / "metrics.jsonl").read_text().splitlines()]
     models = {r: load_method(out / r)[0] for r in ("mean", "sum")}
     params = {r: torch.cat([p.detach().flatten() for p in m.parameters()]) for r, m in models.items()}
     rel = float((params["sum"] - params["mean"]).norm() / params["mean"].norm())
-    index = SegmentIndex(train, base["k"], base["stride"])
+    index = SegmentIndex(train_data, base["k"], base["stride"])
     rng = np.random.default_rng(0)
     t = np.sort(rng.choice(index.starts, 2000, replace=False))
-    obs = np.asarray(train["observations"])
+    obs = np.asarray(train_data["observations"])
     s, g = obs[t], obs[index.goal_indices(t, base["k"])]
     z = {r: embed_pairs(m, s, g) for r, m in models.items()}
     cos = np.sum(z["mean"] * z["sum"], 1) / (np.linalg.norm(z["mean"], axis=1) * np.linalg.norm(z["sum"], axis=1))
-    factor = base["k"] * int(train["actions"].shape[1])
+    factor = base["k"] * int(train_data["actions"].shape[1])
     ratios = [b["train_loss"] / a["train_loss"] for a, b in zip(rows["mean"], rows["sum"], strict=True)
               if "train_loss" in a and a["train_loss"]]
     result = {"dataset": ref.name, "dataset_sha256": sha, "steps": args.steps, "batch_size": args.batch_size,

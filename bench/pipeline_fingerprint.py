@@ -1,15 +1,19 @@
 """A fixed small pipeline through the CLI, and the sha256 of what it writes: run it before and after a change that
 must not move any number, then compare the two files.
 
-    python bench/pipeline_fingerprint.py --work /tmp/fp-before --out bench/results/fingerprint-before.json
-    python bench/pipeline_fingerprint.py --work /tmp/fp-after --out /tmp/fingerprint-after.json
+    python bench/pipeline_fingerprint.py --work /tmp/fp-work --out bench/results/fingerprint-before.json
+    rm -rf /tmp/fp-work   # then check out the change
+    python bench/pipeline_fingerprint.py --work /tmp/fp-work --out /tmp/fingerprint-after.json
     python bench/pipeline_fingerprint.py --compare bench/results/fingerprint-before.json /tmp/fingerprint-after.json
+
+Use the same ``--work`` folder for both runs: a run's config (in config.json and in its checkpoint) records the
+dataset's path.
 
 The pipeline: generate a small pointmaze dataset; train-ablations 200 steps; a vectorised 2-seed CARL run; umap;
 train hiql+carl 100 steps; eval 5 episodes; humanoid CARL 100 steps and neighbours --no-video; report on a committed
 study. Every command runs as ``<this interpreter> -m probe`` with one torch thread and one job (CPU training is
-bit-identical only at one thread count). Checkpoints and metrics.jsonl are hashed as bytes; the JSON summaries are
-hashed after dropping the keys that hold wall-clock times or paths of this work folder, which differ between any
+bit-identical only at one thread count). Checkpoints and the data file are hashed as bytes; metrics.jsonl (row by
+row) and the JSON summaries after dropping the keys that hold wall-clock times or paths, which differ between any
 two runs of the same code.
 """
 
@@ -26,9 +30,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 POINTMAZE = "pointmaze-medium-navigate-v0"
 HUMANOID = "humanoidmaze-medium-navigate-v0"
-TIMING = ("seconds", "_s", "per_s", "wall", "time", "elapsed", "started", "finished", "date", "path", "dir", "dest",
-          "written", "files", "code", "host", "machine", "cpu", "python", "torch", "version", "run_dir", "out")
-BYTES = ("checkpoint.pt", "metrics.jsonl")
+# keys that hold wall-clock times, paths of the work folder or the machine: dropped (by suffix, or as a word part)
+TIMING_SUFFIXES = ("_s", "_seconds")
+TIMING_WORDS = ("seconds", "wall", "time", "elapsed", "started", "finished", "date", "path", "dir", "dest", "written",
+                "files", "host", "machine", "cpu", "python", "torch_version")
+BYTES = ("checkpoint.pt",)
 SUMMARIES = ("metrics.json", "neighbours.json", "report.json", "eval.json", "config.json")
 
 
@@ -66,14 +72,16 @@ def run_pipeline(work: Path) -> None:
 def _stable(obj):
     """``obj`` without the keys of :data:`TIMING` (at any depth)."""
     if isinstance(obj, dict):
-        return {k: _stable(v) for k, v in obj.items() if not any(t in k.lower() for t in TIMING)}
+        return {k: _stable(v) for k, v in obj.items()
+                if not (k.endswith(TIMING_SUFFIXES) or any(t in k.lower() for t in TIMING_WORDS))}
     if isinstance(obj, list):
         return [_stable(v) for v in obj]
     return obj
 
 
 def fingerprint(work: Path) -> dict[str, str]:
-    """{relative path: sha256} of every checkpoint, metrics.jsonl and (timing-stripped) JSON summary in ``work``."""
+    """{relative path: sha256} of every checkpoint, metrics.jsonl and (timing-stripped) JSON summary in ``work``
+    (:data:`TIMING_SUFFIXES`, :data:`TIMING_WORDS`)."""
     out = {}
     for path in sorted(work.rglob("*")):
         if not path.is_file() or "data" == path.relative_to(work).parts[0]:
@@ -81,6 +89,9 @@ def fingerprint(work: Path) -> dict[str, str]:
         rel = str(path.relative_to(work))
         if path.name in BYTES or path.suffix == ".npz" and "eval" in path.name:
             out[rel] = hashlib.sha256(path.read_bytes()).hexdigest()
+        elif path.name == "metrics.jsonl":
+            rows = [_stable(json.loads(line)) for line in path.read_text().splitlines() if line.strip()]
+            out[rel] = hashlib.sha256(json.dumps(rows, sort_keys=True).encode()).hexdigest()
         elif path.name in SUMMARIES:
             text = json.dumps(_stable(json.loads(path.read_text())), sort_keys=True)
             out[rel] = hashlib.sha256(text.encode()).hexdigest()
@@ -108,10 +119,12 @@ def main() -> int:
     p.add_argument("--work", type=Path, help="an empty folder to run the pipeline in")
     p.add_argument("--out", type=Path, help="where to write the fingerprint JSON")
     p.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"))
+    p.add_argument("--rehash", action="store_true", help="hash the files of an earlier run in --work, without running")
     args = p.parse_args()
     if args.compare:
         return compare(*args.compare)
-    run_pipeline(args.work)
+    if not args.rehash:
+        run_pipeline(args.work)
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"commit": commit.strip(), "files": fingerprint(args.work)}, indent=2) + "\n")

@@ -485,8 +485,11 @@ def test_nan_weights_cache_and_wrong_width_cache_are_not_trusted(small, tmp_path
 
 def test_a_run_whose_loss_turns_nan_stops_and_keeps_its_last_good_checkpoint(tmp_path, capsys):
     """fit checks the logged window means (no per-step sync): the run stops with one line, exit 2."""
+    from support import ToyTrainable, toy_data
+
     from probe.core.errors import ProbeError
-    from probe.training.loop import TRAIN_LOG_INTERVAL, fit
+    from probe.core.runtime import Runtime
+    from probe.training.loop import TRAIN_LOG_INTERVAL, train
     from probe.training.runs import load_checkpoint
 
     class Toy(torch.nn.Module):
@@ -505,7 +508,8 @@ def test_a_run_whose_loss_turns_nan_stops_and_keeps_its_last_good_checkpoint(tmp
                method="single-action-idm", k=1, stride=1, obs_dim=2, action_dim=2,
                checkpoint_interval=TRAIN_LOG_INTERVAL)
     with pytest.raises(ProbeError, match=r"training diverged at step 150: train_loss is nan.*step 100\) is kept"):
-        fit(Toy(), lambda rng, *step: {}, None, cfg, tmp_path / "run", ("method",), progress=False)
+        train([cfg], [tmp_path / "run"], toy_data(2, 2), None, Runtime(progress=False),
+              trainable=ToyTrainable(Toy(), lambda rng, *step: {}, identity_keys=("method",)))
     assert load_checkpoint(tmp_path / "run" / "checkpoint.pt")["step"] == 2 * TRAIN_LOG_INTERVAL
 
 

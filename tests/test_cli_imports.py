@@ -25,10 +25,10 @@ def test_building_the_parser_imports_no_heavy_library():
 
 def test_train_ablations_default_methods_are_the_trained_methods():
     from models import TRAINED_METHODS
-    from probe.cli.commands.train_ablations import resolve_methods
     from probe.cli.main import build_parser
+    from probe.training.launch import AblationOptions, resolve_methods
 
-    assert resolve_methods(None) == list(TRAINED_METHODS)
+    assert resolve_methods(AblationOptions().methods) == list(TRAINED_METHODS)
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     help_text = next(a.help for a in sub.choices["train-ablations"]._actions if a.dest == "methods")
     assert all(m in help_text for m in TRAINED_METHODS)

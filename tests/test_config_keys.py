@@ -10,9 +10,12 @@ from probe.cli.main import main
 from probe.config import defaults as config
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
 from probe.data import datasets
-from probe.training.loop import train_agent, train_method
+from probe.training.loop import train
 from probe.training.runs import LEGACY_KEYS, load_agent, load_checkpoint, load_method, save_checkpoint, upgrade_config
+
+QUIET = Runtime(progress=False)  # the runs of these tests draw no progress bars
 
 
 def _method_cfg(dataset_path, steps: int) -> dict:
@@ -50,25 +53,25 @@ def test_a_method_run_saved_with_tau_loads_embeds_and_resumes_the_same(tmp_path,
     data = datasets.load_dataset(tiny_pointmaze)
     val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
     full, old = tmp_path / "full", tmp_path / "old"
-    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 20), full, progress=False)
-    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 10), old, progress=False)
+    train([dict(_method_cfg(tiny_pointmaze, 20), method="carl")], [full], data, val, QUIET)
+    train([dict(_method_cfg(tiny_pointmaze, 10), method="carl")], [old], data, val, QUIET)
     _as_saved_before_the_rename(old)
     before = load_checkpoint(old / "checkpoint.pt")
     assert before["config"]["temperature"] == 0.1 and "tau" not in before["config"]
     model, cfg = load_method(old)
     assert cfg["temperature"] == 0.1 and model.temperature == 0.1
-    again = train_method("carl", data, val, _method_cfg(tiny_pointmaze, 10), tmp_path / "again", progress=False)
+    again = train([dict(_method_cfg(tiny_pointmaze, 10), method="carl")], [tmp_path / "again"], data, val, QUIET)[0]
     fresh, _ = load_method(tmp_path / "again")
     s = torch.as_tensor(data["observations"][:16])
     g = torch.as_tensor(data["observations"][5:21])
     assert torch.equal(model.embed(s, g), fresh.embed(s, g)) and again["step"] == 10
-    train_method("carl", data, val, _method_cfg(tiny_pointmaze, 20), old, progress=False)  # resumes the old run
+    train([dict(_method_cfg(tiny_pointmaze, 20), method="carl")], [old], data, val, QUIET)  # resumes the old run
     a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(old / "checkpoint.pt")
     assert a["step"] == b["step"] == 20 and a["rng"] == b["rng"]
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     assert json.loads((old / "config.json").read_text())["temperature"] == 0.1
     with pytest.raises(ProbeError, match="temperature: 0.1 in the run, 0.2 now"):
-        train_method("carl", data, val, dict(_method_cfg(tiny_pointmaze, 30), temperature=0.2), old, progress=False)
+        train([dict(dict(_method_cfg(tiny_pointmaze, 30), temperature=0.2), method="carl")], [old], data, val, QUIET)
 
 
 def test_an_agent_run_saved_with_tau_loads_and_resumes(tmp_path, tiny_pointmaze):
@@ -78,12 +81,12 @@ def test_an_agent_run_saved_with_tau_loads_and_resumes(tmp_path, tiny_pointmaze)
                actor_hidden=(16, 16), psi_hidden=(16,), seed=0, eval_interval=2, checkpoint_interval=2,
                dataset="tiny", dataset_sha256="x")
     full, old = tmp_path / "full", tmp_path / "old"
-    train_agent("hiql+carl", data, None, dict(cfg, steps=6), full, progress=False)
-    train_agent("hiql+carl", data, None, cfg, old, progress=False)
+    train([dict(cfg, steps=6)], [full], data, None, QUIET)
+    train([cfg], [old], data, None, QUIET)
     _as_saved_before_the_rename(old)
     agent, saved = load_agent(old)
     assert saved["temperature"] == agent.aux.temperature == cfg["temperature"]
-    train_agent("hiql+carl", data, None, dict(cfg, steps=6), old, progress=False)
+    train([dict(cfg, steps=6)], [old], data, None, QUIET)
     a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(old / "checkpoint.pt")
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
 
@@ -100,8 +103,8 @@ def test_a_tau_override_names_its_new_key(tiny_pointmaze):
 
     ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
     with pytest.raises(ProbeError, match="override 'tau' is not a config key of carl \\(it is now 'temperature'\\)"):
-        build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={"tau": 0.2})
-    cfg = build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0,
+        build_run_config("carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={"tau": 0.2})
+    cfg = build_run_config("carl", ref, "pointmaze-medium-navigate-v0", seed=0,
                            overrides={"temperature": 0.2})
     assert cfg["temperature"] == 0.2
 
@@ -115,7 +118,7 @@ def test_an_override_of_the_wrong_kind_is_refused_naming_its_key(tiny_pointmaze,
 
     ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
     with pytest.raises(ProbeError, match=f"arm 'x': override {key} = .* must be {kind} \\(its default is "):
-        build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={key: value},
+        build_run_config("carl", ref, "pointmaze-medium-navigate-v0", seed=0, overrides={key: value},
                          where="arm 'x'")
 
 
@@ -123,7 +126,7 @@ def test_an_override_of_the_right_kind_passes(tiny_pointmaze):
     from probe.training.run_config import build_run_config
 
     ref = datasets.resolve_dataset(None, str(tiny_pointmaze))
-    cfg = build_run_config("method", "carl", ref, "pointmaze-medium-navigate-v0", seed=0,
+    cfg = build_run_config("carl", ref, "pointmaze-medium-navigate-v0", seed=0,
                            overrides={"temperature": 1, "layer_norm": False, "idm_reduction": "mean",
                                       "phi_hidden": (64, 64), "rep_dim": 12})
     assert (cfg["temperature"], cfg["layer_norm"], cfg["idm_reduction"], cfg["phi_hidden"], cfg["rep_dim"]) == \

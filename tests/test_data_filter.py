@@ -112,7 +112,7 @@ def test_the_imbalance_file_of_1001_like_episodes_trains(tiny_pointmaze, tmp_pat
     assert counts["lone_rows_removed"] == 3  # before the fix, three one-state trajectories (training refused them)
     assert counts["rows_kept"] == counts["rows"] - counts["removed_rows"] - counts["lone_rows_removed"]
     ref, name = resolve_run_dataset(None, str(path), progress=False)
-    HGCSampler(data, build_run_config("agent", "hiql", ref, name, seed=0))
+    HGCSampler(data, build_run_config("hiql", ref, name, seed=0))
 
 
 def test_apply_mask_ends_a_trajectory_at_every_gap():
@@ -150,7 +150,7 @@ def test_filtered_file_loads_and_trains_as_its_source(tiny_pointmaze, tmp_path):
         assert np.array_equal(out["actions"], src["actions"][~removed])
     ref, name = resolve_run_dataset(None, str(path), progress=False)
     assert ref.name == path.stem and ref.source == "filtered" and name == "pointmaze-medium-navigate-v0"
-    cfg = build_run_config("agent", "hiql", ref, name, seed=0)
+    cfg = build_run_config("hiql", ref, name, seed=0)
     assert cfg["env_name"] == "pointmaze-medium-v0" and cfg["dataset"] == path.stem
     # the same filter again is fine; another filter under that name is refused
     data_filter.filter_dataset(dataset=tiny_pointmaze, kind="imbalance", percent=100, seed=0, chunk=10, out=tmp_path)

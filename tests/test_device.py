@@ -137,13 +137,15 @@ def _steps_without_reading(device: str, kind: str) -> None:
 
 @needs_cuda
 def test_fit_trains_a_run_on_cuda_that_loads_on_cpu(tmp_path):
-    from probe.training.loop import train_method
+    from probe.core.runtime import Runtime
+    from probe.training.loop import train
     from probe.training.runs import load_method
 
     data = tiny_data(6, 40)
     cfg = dict(config.config_for("pointmaze"), k=5, batch_size=32, steps=60, eval_interval=30, eval_batches=2,
                checkpoint_interval=30, dataset="tiny", dataset_sha256="0", seed=0)
-    row = train_method("carl", data, data, cfg, tmp_path / "carl" / "seed0", progress=False, device="cuda")
+    row = train([dict(cfg, method="carl")], [tmp_path / "carl" / "seed0"], data, data,
+                Runtime("cuda", progress=False))[0]
     assert np.isfinite(row["val_loss"])
     model, saved = load_method(tmp_path / "carl" / "seed0")
     assert saved["step"] == 60 and next(model.parameters()).device.type == "cpu"

@@ -262,12 +262,13 @@ def test_configs_have_no_dead_keys_and_share_one_base():
 
 
 def test_agent_run_config_records_the_batch_size(tmp_path, data):
-    from probe.training.loop import train_agent
+    from probe.core.runtime import Runtime
+    from probe.training.loop import train
 
     cfg = dict(config.agent_config("hiql+carl", "pointmaze-medium-navigate-v0"), k=10, subgoal_steps=10, steps=1,
                actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), batch_size=8, eval_interval=1,
                checkpoint_interval=1, dataset="tiny", dataset_sha256="x", seed=0)
-    train_agent("hiql+carl", data, None, cfg, tmp_path, progress=False)
+    train([cfg], [tmp_path], data, None, Runtime(progress=False))
     assert json.loads((tmp_path / "config.json").read_text())["batch_size"] == 8
 
 

@@ -11,9 +11,12 @@ from models.agents.common import GaussianActor, awr_weights, expectile_loss, len
 from models.objectives import info_nce
 from probe.config import defaults as config
 from probe.core import io as pio
+from probe.core.runtime import Runtime
 from probe.data import datasets
-from probe.training.loop import train_agent
+from probe.training.loop import train
 from probe.training.runs import load_agent, load_checkpoint, load_encoder, load_method
+
+QUIET = Runtime(progress=False)  # the runs of these tests draw no progress bars
 
 OBS, ACT, B = 2, 2, 5
 
@@ -219,9 +222,9 @@ def test_resume_matches_uninterrupted(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
     full, parts = tmp_path / "full", tmp_path / "parts"
-    train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 12), full, progress=False)
-    train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 5), parts, progress=False)
-    train_agent("hiql+carl", data, val, _train_cfg(tiny_pointmaze, "hiql+carl", 12), parts, progress=False)
+    train([_train_cfg(tiny_pointmaze, "hiql+carl", 12)], [full], data, val, QUIET)
+    train([_train_cfg(tiny_pointmaze, "hiql+carl", 5)], [parts], data, val, QUIET)
+    train([_train_cfg(tiny_pointmaze, "hiql+carl", 12)], [parts], data, val, QUIET)
     a = load_checkpoint(full / "checkpoint.pt")
     b = load_checkpoint(parts / "checkpoint.pt")
     assert a["step"] == b["step"] == 12 and a["rng"] == b["rng"]
@@ -234,7 +237,7 @@ def test_resume_matches_uninterrupted(tmp_path, tiny_pointmaze):
 
 def test_load_encoder_and_load_method(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
-    train_agent("hiql", data, None, _train_cfg(tiny_pointmaze, "hiql", 3), tmp_path / "run", progress=False)
+    train([_train_cfg(tiny_pointmaze, "hiql", 3)], [tmp_path / "run"], data, None, QUIET)
     agent, cfg = load_agent(tmp_path / "run")
     assert cfg["agent"] == cfg["method"] == "hiql" and cfg["step"] == 3
     phi, cfg2 = load_encoder(tmp_path / "run")

@@ -51,7 +51,8 @@ def test_phi_ignores_xy_with_the_key_and_sees_it_without():
 
 def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
     """A run trained with drop_xy reloads with the mask, and is not resumed without the key."""
-    from probe.training.loop import train_method
+    from probe.core.runtime import Runtime
+    from probe.training.loop import train
     from probe.training.runs import load_method
 
     rng = np.random.default_rng(0)
@@ -64,7 +65,7 @@ def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
     cfg = _cfg(drop_xy=True, k=8, stride=4, steps=4, batch_size=8, eval_interval=2, checkpoint_interval=2,
                seed=0, dataset="humanoidmaze-medium-navigate-v0", dataset_sha256="x")
     run = tmp_path / "humanoidmaze-medium-navigate-v0" / "carl" / "seed0"
-    train_method("carl", data, None, cfg, run, progress=False)
+    train([dict(cfg, method="carl")], [run], data, None, Runtime(progress=False))
     model, saved = load_method(run)
     assert saved["drop_xy"] is True
     s, g = torch.randn(3, 69), torch.randn(3, 69)
@@ -73,7 +74,7 @@ def test_drop_xy_is_part_of_a_runs_identity(tmp_path):
     assert torch.equal(model.embed(s, g), model.embed(s2, g))
     plain = {k: v for k, v in cfg.items() if k != "drop_xy"}
     with pytest.raises(ProbeError, match="drop_xy"):
-        train_method("carl", data, None, dict(plain, steps=6), run, progress=False)
+        train([dict(dict(plain, steps=6), method="carl")], [run], data, None, Runtime(progress=False))
 
 
 def test_drop_xy_needs_a_maze_family():

@@ -5,12 +5,15 @@ import json
 import numpy as np
 import pytest
 import torch
-from support import tiny_method_config
+from support import ToyTrainable, tiny_method_config, toy_data
 
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
 from probe.data import datasets
-from probe.training.loop import fit, train_method, window_means
+from probe.training.loop import train, window_means
 from probe.training.runs import final_losses, load_checkpoint, load_method, save_checkpoint
+
+QUIET = Runtime(progress=False)  # the runs of these tests draw no progress bars
 
 
 def _cfg(dataset_path, steps: int) -> dict:
@@ -35,13 +38,13 @@ def test_resume_matches_uninterrupted_and_same_seed_is_bit_identical(tmp_path, t
     val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
     for method in ("carl", "single-action-idm"):
         full, again, parts = tmp_path / method / "full", tmp_path / method / "again", tmp_path / method / "parts"
-        train_method(method, data, val, _cfg(tiny_pointmaze, 30), full, progress=False)
-        train_method(method, data, val, _cfg(tiny_pointmaze, 30), again, progress=False)
+        train([dict(_cfg(tiny_pointmaze, 30), method=method)], [full], data, val, QUIET)
+        train([dict(_cfg(tiny_pointmaze, 30), method=method)], [again], data, val, QUIET)
         _assert_same(_state(full), _state(again))
         assert (full / "checkpoint.pt").read_bytes() == (again / "checkpoint.pt").read_bytes()
-        train_method(method, data, val, _cfg(tiny_pointmaze, 20), parts, progress=False)
+        train([dict(_cfg(tiny_pointmaze, 20), method=method)], [parts], data, val, QUIET)
         assert _state(parts)["step"] == 20
-        train_method(method, data, val, _cfg(tiny_pointmaze, 30), parts, progress=False)
+        train([dict(_cfg(tiny_pointmaze, 30), method=method)], [parts], data, val, QUIET)
         _assert_same(_state(full), _state(parts))
         rows = [json.loads(line) for line in (parts / "metrics.jsonl").read_text().splitlines()]
         steps = [r["step"] for r in rows]
@@ -53,7 +56,7 @@ def test_resume_matches_uninterrupted_and_same_seed_is_bit_identical(tmp_path, t
 def test_load_method_restores_the_trained_encoder(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     directory = tmp_path / "run"
-    train_method("multi-action-idm", data, None, _cfg(tiny_pointmaze, 10), directory, progress=False)
+    train([dict(_cfg(tiny_pointmaze, 10), method="multi-action-idm")], [directory], data, None, QUIET)
     model, cfg = load_method(directory)
     assert cfg["method"] == "multi-action-idm" and cfg["step"] == 10
     s = torch.as_tensor(data["observations"][:4])
@@ -67,9 +70,9 @@ def test_bf16_training_learns_and_resumes_bit_identically(tmp_path, tiny_pointma
     val = datasets.load_dataset(datasets.val_path_for(tiny_pointmaze))
     cfg = dict(_cfg(tiny_pointmaze, 30), precision="bf16")
     full, parts = tmp_path / "full", tmp_path / "parts"
-    train_method("carl", data, val, cfg, full, progress=False)
-    train_method("carl", data, val, dict(cfg, steps=20), parts, progress=False)
-    train_method("carl", data, val, cfg, parts, progress=False)
+    train([dict(cfg, method="carl")], [full], data, val, QUIET)
+    train([dict(dict(cfg, steps=20), method="carl")], [parts], data, val, QUIET)
+    train([dict(cfg, method="carl")], [parts], data, val, QUIET)
     _assert_same(_state(full), _state(parts))
     rows = [json.loads(line) for line in (full / "metrics.jsonl").read_text().splitlines()]
     val_losses = [r["val_loss"] for r in rows if r.get("val_loss") is not None]
@@ -80,23 +83,22 @@ def test_bf16_training_learns_and_resumes_bit_identically(tmp_path, tiny_pointma
 def test_run_saved_before_precision_existed_resumes_as_fp32_only(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     directory = tmp_path / "run"
-    train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 10), directory, progress=False)
+    train([dict(_cfg(tiny_pointmaze, 10), method="single-action-idm")], [directory], data, None, QUIET)
     ckpt = _state(directory)
     del ckpt["config"]["precision"]  # as written before the precision option
     save_checkpoint(directory / "checkpoint.pt", ckpt["model"], ckpt["optimizer"], ckpt["rng"], ckpt["step"],
                     ckpt["config"])
     with pytest.raises(ProbeError, match="precision: 'fp32' in the run, 'bf16' now"):
-        train_method("single-action-idm", data, None, dict(_cfg(tiny_pointmaze, 20), precision="bf16"), directory,
-                     progress=False)
-    assert train_method("single-action-idm", data, None, _cfg(tiny_pointmaze, 20), directory,
-                        progress=False)["step"] == 20
+        train([dict(_cfg(tiny_pointmaze, 20), precision="bf16", method="single-action-idm")], [directory], data, None,
+              QUIET)
+    rows = train([dict(_cfg(tiny_pointmaze, 20), method="single-action-idm")], [directory], data, None, QUIET)
+    assert rows[0]["step"] == 20
 
 
 def test_unknown_precision_is_a_clear_error(tmp_path, tiny_pointmaze):
     data = datasets.load_dataset(tiny_pointmaze)
     with pytest.raises(ProbeError, match="unknown precision 'fp16'"):
-        train_method("carl", data, None, dict(_cfg(tiny_pointmaze, 10), precision="fp16"), tmp_path / "r",
-                     progress=False)
+        train([dict(_cfg(tiny_pointmaze, 10), precision="fp16", method="carl")], [tmp_path / "r"], data, None, QUIET)
 
 
 class _Line(torch.nn.Module):
@@ -121,22 +123,24 @@ def test_fit_calls_the_hook_every_step_logs_window_means_and_resumes(tmp_path):
     # a config that a checkpoint reader accepts (a known method, k, stride and sizes); the model is a toy
     cfg = dict(method="single-action-idm", k=1, stride=1, obs_dim=3, action_dim=1, seed=3, steps=60, lr=0.05,
                eval_interval=30, checkpoint_interval=30, eval_batches=2)
-    calls = []
-    full = fit(_Line(), _line_batch, _line_batch, cfg, tmp_path / "full", ("method", "seed"),
-               after_step=lambda: calls.append(1), progress=False)
+    calls, data = [], toy_data(3, 1)
+
+    def toy(val=True, hook=True):
+        return ToyTrainable(_Line(), _line_batch, _line_batch if val else None,
+                            after=(lambda: calls.append(1)) if hook else None)
+
+    full = train([cfg], [tmp_path / "full"], data, None, QUIET, trainable=toy())[0]
     assert len(calls) == 60 and full["step"] == 60 and full["val_loss"] < 0.1
     rows = [json.loads(line) for line in (tmp_path / "full" / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == [0, 30, 50, 60] and isinstance(rows[2]["train_max_err"], float)
-    assert fit(_Line(), _line_batch, None, dict(cfg, steps=20), tmp_path / "parts", ("method", "seed"),
-               progress=False)["step"] == 20
+    assert train([dict(cfg, steps=20)], [tmp_path / "parts"], data, None, QUIET,
+                 trainable=toy(val=False, hook=False))[0]["step"] == 20
     calls.clear()
-    fit(_Line(), _line_batch, _line_batch, cfg, tmp_path / "parts", ("method", "seed"),
-        after_step=lambda: calls.append(1), progress=False)
+    train([cfg], [tmp_path / "parts"], data, None, QUIET, trainable=toy())
     assert len(calls) == 40
     _assert_same(_state(tmp_path / "full"), _state(tmp_path / "parts"))
     with pytest.raises(ProbeError, match="seed: 3 in the run, 4 now"):
-        fit(_Line(), _line_batch, None, dict(cfg, seed=4, steps=70), tmp_path / "full", ("method", "seed"),
-            progress=False)
+        train([dict(cfg, seed=4, steps=70)], [tmp_path / "full"], data, None, QUIET, trainable=toy(val=False))
 
 
 def test_window_means_are_the_means_of_the_items():

@@ -16,8 +16,11 @@ import torch
 
 from probe.config import defaults as config
 from probe.core.errors import ProbeError
-from probe.training.loop import train_agent, train_agent_seeds, train_method, train_method_seeds
+from probe.core.runtime import Runtime
+from probe.training.loop import train
 from probe.training.runs import load_checkpoint, load_encoder, load_method, read_metrics
+
+QUIET = Runtime(progress=False)  # the runs of these tests draw no progress bars
 
 SEEDS = [0, 3, 5]
 
@@ -71,11 +74,11 @@ def assert_runs_match(separate, vectorised, rtol, atol):
 def test_vectorised_method_seeds_match_separate_runs(tmp_path, method):
     data, cfg = tiny_data(), method_cfg(200)
     vec = [tmp_path / "vec" / method / f"seed{s}" for s in SEEDS]
-    rows = train_method_seeds(method, data, data, cfg, SEEDS, vec, progress=False)
+    rows = train([dict(cfg, seed=int(s), method=method) for s in SEEDS], vec, data, data, QUIET)
     assert [r["step"] for r in rows] == [200] * len(SEEDS)
     for s, d in zip(SEEDS, vec):
         sep = tmp_path / "sep" / method / f"seed{s}"
-        train_method(method, data, data, dict(cfg, seed=s), sep, progress=False)
+        train([dict(cfg, seed=s, method=method)], [sep], data, data, QUIET)
         assert_runs_match(sep, d, rtol=1e-4, atol=1e-5)
         model, saved = load_method(d)  # an ordinary run directory
         assert saved["seed"] == s and saved["step"] == 200 and saved["method"] == method
@@ -88,10 +91,10 @@ def test_vectorised_method_seeds_match_separate_runs(tmp_path, method):
 def test_vectorised_agent_seeds_match_separate_runs(tmp_path):
     data, cfg = tiny_data(), agent_cfg("hiql+carl", 300)
     vec = [tmp_path / "vec" / f"seed{s}" for s in SEEDS[:2]]
-    train_agent_seeds("hiql+carl", data, data, cfg, SEEDS[:2], vec, progress=False)
+    train([dict(cfg, seed=int(s)) for s in SEEDS[:2]], vec, data, data, QUIET)
     for s, d in zip(SEEDS[:2], vec):
         sep = tmp_path / "sep" / f"seed{s}"
-        train_agent("hiql+carl", data, data, dict(cfg, seed=s), sep, progress=False)
+        train([dict(cfg, seed=s)], [sep], data, data, QUIET)
         assert_runs_match(sep, d, rtol=1e-3, atol=1e-4)  # target heads included
         encoder, saved = load_encoder(d)
         assert saved["seed"] == s and saved["step"] == 300
@@ -101,20 +104,21 @@ def test_vectorised_agent_seeds_match_separate_runs(tmp_path):
 def test_a_vectorised_run_resumes_and_a_separate_run_resumes_it(tmp_path):
     data = tiny_data()
     vec = [tmp_path / "carl" / f"seed{s}" for s in SEEDS[:2]]
-    train_method_seeds("carl", data, data, method_cfg(100), SEEDS[:2], vec, progress=False)
-    train_method_seeds("carl", data, data, method_cfg(200), SEEDS[:2], vec, progress=False)  # resumed, batched
-    train_method("carl", data, data, dict(method_cfg(300), seed=SEEDS[0]), vec[0], progress=False)  # resumed alone
+    train([dict(method_cfg(100), seed=int(s), method="carl") for s in SEEDS[:2]], vec, data, data, QUIET)
+    # resumed, batched:
+    train([dict(method_cfg(200), seed=int(s), method="carl") for s in SEEDS[:2]], vec, data, data, QUIET)
+    train([dict(method_cfg(300), seed=SEEDS[0], method="carl")], [vec[0]], data, data, QUIET)  # resumed alone
     full = tmp_path / "full" / "carl" / f"seed{SEEDS[0]}"
-    train_method("carl", data, data, dict(method_cfg(300), seed=SEEDS[0]), full, progress=False)
+    train([dict(method_cfg(300), seed=SEEDS[0], method="carl")], [full], data, data, QUIET)
     assert_runs_match(full, vec[0], rtol=1e-4, atol=1e-5)  # Adam state carried across both hand-overs
 
 
 def test_seeds_at_different_steps_are_refused(tmp_path):
     data = tiny_data()
     dirs = [tmp_path / "carl" / f"seed{s}" for s in SEEDS[:2]]
-    train_method("carl", data, data, dict(method_cfg(100), seed=SEEDS[0]), dirs[0], progress=False)
+    train([dict(method_cfg(100), seed=SEEDS[0], method="carl")], [dirs[0]], data, data, QUIET)
     with pytest.raises(ProbeError, match="different steps"):
-        train_method_seeds("carl", data, data, method_cfg(200), SEEDS[:2], dirs, progress=False)
+        train([dict(method_cfg(200), seed=int(s), method="carl") for s in SEEDS[:2]], dirs, data, data, QUIET)
     assert not (dirs[1] / "checkpoint.pt").exists()
 
 

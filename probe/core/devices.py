@@ -71,10 +71,10 @@ def to_device(array: np.ndarray, device):
     import torch
 
     tensor = torch.from_numpy(np.ascontiguousarray(array))
-    kind = torch.device(device).type
-    if kind == "cpu":
+    target = torch.device(device).type
+    if target == "cpu":
         return tensor
-    if kind == "cuda":
+    if target == "cuda":
         return tensor.pin_memory().to(device, non_blocking=True)
     return tensor.to(device)
 

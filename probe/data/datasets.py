@@ -394,7 +394,7 @@ def _member_header(path: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, key: s
     _check_compression(path, info, key, archive_size)
     with z.open(info) as member:  # parsed without recursion: numpy's literal_eval of a crafted header recurses
         shape, _, dtype, header_bytes = read_npy_header(member, f"{path}: entry {info.filename}")
-    if not (text and dtype.kind == "U" and dtype.itemsize <= 4 * 256 and int(np.prod(shape)) <= 1):
+    if not (text and np.issubdtype(dtype, np.str_) and dtype.itemsize <= 4 * 256 and int(np.prod(shape)) <= 1):
         _check_member(path, key, shape, dtype)
     nbytes = dtype.itemsize
     for dim in shape:
@@ -484,14 +484,14 @@ def _check_member(path: Path, key: str, shape: tuple[int, ...], dtype: np.dtype)
     (module docstring), or whose header claims too many rows or a negative size."""
     if dtype.hasobject:
         raise ProbeError(f"{path}: {key} contains pickled (object) data, which probe never loads")
-    if dtype.kind == "c":
+    if np.issubdtype(dtype, np.complexfloating):
         raise ProbeError(f"{path}: {key} has complex dtype {dtype}; expected real numbers")
     if dtype.kind not in "biuf" or dtype.subdtype is not None:
         raise ProbeError(f"{path}: {key} has non-numeric dtype {dtype}")
     if not dtype.isnative:
         raise ProbeError(f"{path}: {key} has byte-swapped dtype {dtype.str}; probe reads the machine's byte order "
                          f"(save it with arr.astype(arr.dtype.newbyteorder('=')))")
-    if key in VALUE_KEYS and not (dtype.kind == "f" and dtype.itemsize in (4, 8)):
+    if key in VALUE_KEYS and not (np.issubdtype(dtype, np.floating) and dtype.itemsize in (4, 8)):
         raise ProbeError(f"{path}: {key} has dtype {dtype}; probe reads float32 or float64 {key} "
                          "(convert them, e.g. arr.astype(np.float32))")
     if any(dim < 0 for dim in shape):

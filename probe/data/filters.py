@@ -67,13 +67,13 @@ def moves_down(displacement: np.ndarray) -> np.ndarray:
     return (length > 0) & (cos >= COS_DOWN_MAX)
 
 
-def candidate_chunks(xy: np.ndarray, terminals: np.ndarray, bounds: np.ndarray, kind: str, x_split: float
+def candidate_chunks(xy: np.ndarray, terminals: np.ndarray, bounds: np.ndarray, rule: str, x_split: float
                      ) -> np.ndarray:
     """Indices of the chunks a filter may remove: in the left half (coverage), and moving down (imbalance)."""
-    if kind not in KINDS:
-        raise ProbeError(f"unknown filter {kind!r} (known: {', '.join(KINDS)})")
+    if rule not in KINDS:
+        raise ProbeError(f"unknown filter {rule!r} (known: {', '.join(KINDS)})")
     left = xy[bounds[:, 0], 0] < x_split
-    if kind == "coverage":
+    if rule == "coverage":
         return np.flatnonzero(left)
     # The position after a chunk's last step is the next row's, or the last row's own at a trajectory's end.
     ends_trajectory = np.asarray(terminals).astype(bool)[bounds[:, 1] - 1]
@@ -81,7 +81,7 @@ def candidate_chunks(xy: np.ndarray, terminals: np.ndarray, bounds: np.ndarray, 
     return np.flatnonzero(left & moves_down(xy[after] - xy[bounds[:, 0]]))
 
 
-def kept_rows(terminals: np.ndarray, xy: np.ndarray, kind: str, fraction: float, x_split: float, chunk: int,
+def kept_rows(terminals: np.ndarray, xy: np.ndarray, rule: str, fraction: float, x_split: float, chunk: int,
               seed: int) -> tuple[np.ndarray, dict]:
     """Boolean mask of the rows that stay, and counts of what the filter removed.
 
@@ -90,8 +90,8 @@ def kept_rows(terminals: np.ndarray, xy: np.ndarray, kind: str, fraction: float,
     if not 0.0 <= fraction <= 1.0:
         raise ProbeError(f"the filter's fraction must be in [0, 1], got {fraction}")
     bounds = chunk_bounds(terminals, chunk)
-    candidates = candidate_chunks(xy, terminals, bounds, kind, x_split)
-    n_remove = int(round((1.0 - fraction if kind == "coverage" else fraction) * len(candidates)))
+    candidates = candidate_chunks(xy, terminals, bounds, rule, x_split)
+    n_remove = int(round((1.0 - fraction if rule == "coverage" else fraction) * len(candidates)))
     rng = np.random.default_rng(seed)
     removed = rng.choice(candidates, size=n_remove, replace=False) if n_remove else np.zeros(0, dtype=np.int64)
     keep = np.ones(len(terminals), dtype=bool)

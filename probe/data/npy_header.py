@@ -63,8 +63,8 @@ def parse_header(text: str, where: str) -> dict:
     fields: dict = {}
     i = _expect(tokens, 0, "{", where)
     while tokens[i] != ("punct", "}"):
-        kind, key = tokens[i]
-        if kind != "str" or key[1:-1] not in _KEYS or key[1:-1] in fields:
+        token, key = tokens[i]
+        if token != "str" or key[1:-1] not in _KEYS or key[1:-1] in fields:
             raise _malformed(where, f"unexpected {key[:20]!r} where a key ({', '.join(_KEYS)}) was due")
         i = _expect(tokens, i + 1, ":", where)
         fields[key[1:-1]], i = _value(tokens, i, key[1:-1], where)
@@ -81,11 +81,11 @@ def _tokens(text: str, where: str) -> list[tuple[str, str]]:
     """The tokens of a header's text, then an end marker; ProbeError at the first character no header holds."""
     tokens = []
     for match in _TOKEN.finditer(text.rstrip()):
-        kind = match.lastgroup
-        if kind == "bad":
-            raise _malformed(where, f"unexpected {match.group(kind)!r} (only a literal dict of descr, "
+        token = match.lastgroup
+        if token == "bad":
+            raise _malformed(where, f"unexpected {match.group(token)!r} (only a literal dict of descr, "
                                     "fortran_order and shape is read)")
-        tokens.append((kind, match.group(kind)))
+        tokens.append((token, match.group(token)))
     return tokens + [("end", "")]
 
 
@@ -97,20 +97,20 @@ def _expect(tokens: list, i: int, punct: str, where: str) -> int:
 
 def _value(tokens: list, i: int, key: str, where: str):
     """The value of ``key`` starting at token ``i``, and the index after it."""
-    kind, text = tokens[i]
+    token, text = tokens[i]
     if key == "descr":
-        if kind != "str":
+        if token != "str":
             raise _malformed(where, "descr must be a dtype string (structured dtypes are not read)")
         return text[1:-1], i + 1
     if key == "fortran_order":
-        if kind != "bool":
+        if token != "bool":
             raise _malformed(where, f"fortran_order must be True or False, found {text[:20]!r}")
         return text == "True", i + 1
     i = _expect(tokens, i, "(", where)
     dims: list[int] = []
     while tokens[i] != ("punct", ")"):
-        kind, text = tokens[i]
-        if kind != "int" or len(text.lstrip("-")) > MAX_DIGITS or len(dims) >= MAX_DIMS:
+        token, text = tokens[i]
+        if token != "int" or len(text.lstrip("-")) > MAX_DIGITS or len(dims) >= MAX_DIMS:
             raise _malformed(where, f"shape must be a tuple of at most {MAX_DIMS} sizes, found {text[:20]!r}")
         dims.append(int(text))
         i += 1

@@ -25,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+from probe.config.defaults import AGENTS
 from probe.core import devices
 from probe.core import io as pio
 from probe.core.errors import ProbeError
@@ -52,7 +53,7 @@ def trial_config(trial: Trial, ref: datasets.DatasetRef, family_name: str, sha25
     """The run config of a trial: the agent's or method's defaults, the spec's budget and overrides."""
     spec = trial.spec
     overrides = {"steps": spec.steps, "batch_size": spec.batch_size, **spec.overrides, **trial.arm.overrides}
-    return build_run_config(spec.kind, trial.arm.target, ref, family_name, seed=trial.seed, preset=spec.preset,
+    return build_run_config(trial.arm.target, ref, family_name, seed=trial.seed, preset=spec.preset,
                             overrides=overrides, sha256=sha256, where=f"arm {trial.arm.name!r}")
 
 
@@ -125,7 +126,7 @@ def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
     from probe.training.runs import final_losses, load_agent
 
     spec = trial.spec
-    if spec.kind != "agent":
+    if trial.arm.target not in AGENTS:  # an encoder method: its losses (nothing to roll out)
         return dict(final_losses(directory), step=step)
     from probe.evaluation.evaluate import evaluate
 
@@ -161,7 +162,7 @@ def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, 
     cfgs = {i: trial_config(trials[i], ref, family_name, sha256) for i in todo}
     evals: dict[int, dict] = {i: {} for i in todo}
     for step in spec.eval_steps():
-        _train_to(step, arm, spec.kind, [cfgs[i] for i in todo], [dirs[i] for i in todo], train_data, val_data,
+        _train_to(step, arm, [cfgs[i] for i in todo], [dirs[i] for i in todo], train_data, val_data,
                   device)
         for i in todo:
             evals[i][step] = _evaluation_at(trials[i], dirs[i], step)
@@ -170,19 +171,14 @@ def run_trials(trials: list[Trial], ref: datasets.DatasetRef, family_name: str, 
     return done
 
 
-def _train_to(step: int, arm, kind: str, cfgs: list[dict], dirs: list[Path], train_data: dict,
-              val_data: dict | None, device: str) -> None:
+def _train_to(step: int, arm, cfgs: list, dirs: list[Path], train_data: dict, val_data: dict | None,
+              device: str) -> None:
     """Train one run, or several seeds as one batched model, to ``step``."""
-    from probe.training import loop as train
+    from probe.core.runtime import Runtime
+    from probe.training.loop import train
 
-    cfgs = [dict(cfg, steps=step) for cfg in cfgs]
-    if len(cfgs) == 1:
-        fit = train.train_agent if kind == "agent" else train.train_method
-        fit(arm.target, train_data, val_data, cfgs[0], dirs[0], progress=False, device=device)
-        return
-    fit_seeds = train.train_agent_seeds if kind == "agent" else train.train_method_seeds
-    fit_seeds(arm.target, train_data, val_data, cfgs[0], [cfg["seed"] for cfg in cfgs], dirs, progress=False,
-              device=device)
+    train([dict(cfg, steps=step, method=arm.target) for cfg in cfgs], dirs, train_data, val_data,
+          Runtime(device, progress=False))
 
 
 def _evaluation_at(trial: Trial, directory: Path, step: int) -> dict:

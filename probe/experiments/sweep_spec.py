@@ -188,10 +188,13 @@ def _overrides(value, where: str) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in checked.items()}
 
 
+# What each kind of trial trains: the names its arms may use, and the spec key (plural) that lists them.
+TARGETS = {"agent": (config.AGENTS, "agent"),
+           "method": (("carl", "single-action-carl", "multi-action-idm", "single-action-idm"), "method")}
+
+
 def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
-    known = (config.AGENTS if kind == "agent"
-             else ("carl", "single-action-carl", "multi-action-idm", "single-action-idm"))
-    field = "agent" if kind == "agent" else "method"
+    known, field = TARGETS[kind]
     entries = []
     targets = raw.get(f"{field}s", []) or []
     if not (isinstance(targets, list) and all(isinstance(t, str) for t in targets)):

@@ -1,16 +1,13 @@
-"""One training loop (:func:`fit_runs`) for one seed or N seeds, the four objectives and the agents.
+"""The one training loop: :func:`train` builds and trains (or resumes) one seed, or N seeds as one batched model.
 
-:func:`train_runs` builds a run's models (one per seed, each from its own seed) and its batch
-samplers (:func:`probe.training.samplers.build_samplers`) and calls :func:`fit_runs`;
-:func:`train_method` / :func:`train_method_seeds` (train-ablations), :func:`train_agent` /
-:func:`train_agent_seeds` (probe train) and the rooms φ-input variant
-(:func:`probe.analysis.rooms.local_agent.train_local_agent`) are its callers. One seed takes
-the plain step (:class:`probe.training.steps.PlainStep`; the agents' target update is its
-``after_step``), N seeds the vmapped one (:class:`probe.training.seed_stack.StackedStep`);
-resuming, metrics, checkpoints and progress are the same code for both. Runs are laid out and
-checkpointed by :mod:`probe.training.runs`. Rerunning with more steps resumes from the
-checkpoint (model, optimiser, step, sampler RNG state); the same seed gives bit-identical
-checkpoints on CPU.
+What is trained, a CARL-style method or a hierarchical agent, is a :class:`probe.training.trainables.Trainable`
+chosen from the run's spec (:mod:`probe.config.schema`): it builds each seed's model and its batch samplers,
+names the identity keys a checkpoint must agree on and what runs after each step. One seed takes the plain
+step (:class:`probe.training.steps.PlainStep`; the agents' target update is its ``after_step``), N seeds the
+vmapped one (:class:`probe.training.seed_stack.StackedStep`); resuming, metrics, checkpoints and progress
+are the same code for both. Runs are laid out and checkpointed by :mod:`probe.training.runs`. Rerunning
+with more steps resumes from the checkpoint (model, optimiser, step, sampler RNG state); the same seed gives
+bit-identical checkpoints on CPU.
 
 A training step never waits for the device: the losses return detached tensors in
 ``info``, and the loop converts them to floats only when it writes a metrics row (every
@@ -27,27 +24,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from models import build_method
+from probe.config import schema
 from probe.core.devices import prepare
 from probe.core.errors import ProbeError
-from probe.data.segments import window_len
-from probe.training.runs import (
-    AGENT_IDENTITY_KEYS,
-    IDENTITY_KEYS,
-    build_agent_for,
-    check_finite_row,
-    release_run,
-    resume_run,
-    save_run,
-)
-from probe.training.samplers import build_samplers
+from probe.core.runtime import Runtime
+from probe.training.runs import check_finite_row, release_run, resume_run, save_run
 from probe.training.seed_stack import StackedStep
 from probe.training.steps import PRECISIONS, PlainStep, autocast, make_optimizer, validation_loss, window_means
+from probe.training.trainables import Trainable, trainable_for
 
-__all__ = ["PRECISIONS", "TRAIN_LOG_INTERVAL", "VAL_SEED_OFFSET", "autocast", "fit", "fit_runs", "make_optimizer",
-           "train_agent", "train_agent_seeds", "train_method", "train_method_seeds", "train_runs", "validation_loss",
-           "window_means"]
+__all__ = ["PRECISIONS", "TRAIN_LOG_INTERVAL", "VAL_SEED_OFFSET", "autocast", "make_optimizer", "train",
+           "validation_loss", "window_means"]
 
+DEFAULT_RUNTIME = Runtime()
 TRAIN_LOG_INTERVAL = 50  # steps between train-loss records in metrics.jsonl
 VAL_SEED_OFFSET = 10_000  # the validation batches are drawn with seed + this (fixed for the whole run)
 
@@ -106,40 +95,33 @@ class _Progress:
             print(f"{self.name}: step {step}/{self.total} loss {loss} val {val}", flush=True)
 
 
-def fit_runs(models: list[torch.nn.Module], sample_batch: Callable[[int, np.random.Generator, int], dict],
-             sample_val: Callable[[int, np.random.Generator], dict] | None, cfgs: list[dict],
-             directories: list[Path], identity_keys: tuple[str, ...], after_step: Callable[[], None] | None = None,
-             target_pairs: list[tuple[str, str]] | None = None, progress: bool = True, desc: str | None = None,
-             position: int | None = None, device: str = "cpu", compile: bool = False) -> list[dict]:
+def _fit(models: list[torch.nn.Module], samplers: tuple[Callable, Callable | None], cfgs: list, directories: list[Path],
+         trainable: Trainable, runtime: Runtime, desc: str | None) -> list[dict]:
     """Train (or resume) seed i's ``models[i]`` to ``cfgs[i]['steps']`` in ``directories[i]``; each seed's final
     metrics row. One seed is the plain case; N seeds train as one batched model (:mod:`probe.training.seed_stack`).
 
-    ``model.loss(batch)`` returns ``(loss, info)``, ``info`` a dict of detached 0-d tensors
-    with the total as ``info['loss']``. ``sample_batch(i, rng, step)`` draws seed i's training
-    batch of step ``step`` (0-based) from its sampler RNG (seeded by its ``cfg['seed']``,
-    checkpointed); ``sample_val(i, rng)`` draws one of its ``cfg['eval_batches']`` fixed
-    validation batches (or None: no validation loss). One seed: ``after_step()`` runs after every
-    optimiser step (the agents' target update). N seeds: ``target_pairs`` are the (online, target)
-    parameters soft-updated at ``cfg['tau_target']`` instead; the configs must agree on everything
-    but the seed, and the runs must be at the same step. ``identity_keys``: the config entries a
-    resumed checkpoint must agree on (:func:`probe.training.runs.check_identity`). ``cfg`` also
-    needs ``lr``, ``precision`` (default fp32), ``eval_interval`` and ``checkpoint_interval``; it
-    is written to config.json. Train losses are window means over ``TRAIN_LOG_INTERVAL`` steps;
-    the validation loss is computed in fp32 and eval mode. ``device``: where the models and the
-    batches live (set up by :func:`probe.core.devices.prepare`: TF32 on CUDA). ``compile``: the
-    training loss runs through ``torch.compile`` (opt-in; not an identity key: it changes speed,
-    not the model).
+    ``model.loss(batch)`` returns ``(loss, info)``, ``info`` a dict of detached 0-d tensors with the total as
+    ``info['loss']``. ``samplers``: ``sample_batch(i, rng, step)`` draws seed i's training batch of step ``step``
+    (0-based) from its sampler RNG (seeded by its ``cfg['seed']``, checkpointed); ``sample_val(i, rng)`` one of its
+    ``cfg['eval_batches']`` fixed validation batches (or None: no validation loss). One seed: the trainable's
+    ``after_step`` runs after every optimiser step (the agents' target update). N seeds: its ``target_pairs`` are
+    soft-updated at ``cfg['tau_target']`` instead; the configs must agree on everything but the seed, and the
+    runs must be at the same step. A resumed checkpoint must agree on the trainable's ``identity_keys``
+    (:func:`probe.training.runs.check_identity`). Train losses are window means over ``TRAIN_LOG_INTERVAL``
+    steps; the validation loss is computed in fp32 and eval mode. ``runtime``: the device (set up by
+    :func:`probe.core.devices.prepare`: TF32 on CUDA), torch.compile of the loss, the progress bar.
     """
+    sample_batch, sample_val = samplers
     directories = [Path(d) for d in directories]
     _check_seeds(models, cfgs, directories)
     n, cfg0 = len(models), cfgs[0]
-    precision = autocast(cfg0, device)  # checks cfg['precision'] before the run directory is touched
-    prepare(device)
-    stepper = PlainStep(models[0], precision, after_step, compile) if n == 1 else \
-        StackedStep(models, precision, cfg0, target_pairs, compile)
+    precision = autocast(cfg0, runtime.device)  # checks cfg['precision'] before the run directory is touched
+    prepare(runtime.device)
+    stepper = PlainStep(models[0], precision, trainable.after_step(models[0]), runtime.compile) if n == 1 else \
+        StackedStep(models, precision, cfg0, trainable.target_pairs(models[0]), runtime.compile)
     opts = [make_optimizer(m.parameters(), c) for m, c in zip(models, cfgs)]
     rngs = [np.random.default_rng(c["seed"]) for c in cfgs]
-    step, metrics = _resume(models, opts, rngs, cfgs, directories, identity_keys)
+    step, metrics = _resume(models, opts, rngs, cfgs, directories, trainable.identity_keys)
     total = int(cfg0["steps"])
     last = [m[-1] if m else {"step": step} for m in metrics]
     bar = None
@@ -155,8 +137,7 @@ def fit_runs(models: list[torch.nn.Module], sample_batch: Callable[[int, np.rand
         clock = _Clock(metrics[0], step, last)
         for model in models:
             model.train()
-        name = desc or (cfg0["method"] if n == 1 else f"{cfg0.get('agent') or cfg0['method']} x{n} seeds")
-        bar = _Progress(name, total, step, progress, position)
+        bar = _Progress(desc or _name(cfg0, n), total, step, runtime.progress, runtime.position)
         window: list[dict] = []
         while step < total:
             window.append(stepper.step([sample_batch(i, rngs[i], step) for i in range(n)]))
@@ -218,103 +199,41 @@ class _Clock:
             metrics[i].append(row)
 
 
-def fit(model: torch.nn.Module, sample_batch: Callable[[np.random.Generator, int], dict],
-        sample_val: Callable[[np.random.Generator], dict] | None, cfg: dict, directory: Path,
-        identity_keys: tuple[str, ...], after_step: Callable[[], None] | None = None, progress: bool = True,
-        desc: str | None = None, position: int | None = None, device: str = "cpu", compile: bool = False) -> dict:
-    """:func:`fit_runs` for one model: ``sample_batch(rng, step)``, ``sample_val(rng)``; the final metrics row."""
-    val = (lambda i, rng: sample_val(rng)) if sample_val is not None else None
-    return fit_runs([model], lambda i, rng, step: sample_batch(rng, step), val, [cfg], [directory], identity_keys,
-                    after_step=after_step, progress=progress, desc=desc, position=position, device=device,
-                    compile=compile)[0]
+def _name(cfg0, n: int) -> str:
+    """The progress bar's name: ``carl seed0``, ``hiql seed0``, ``carl x4 seeds``."""
+    return f"{cfg0['method']} seed{cfg0['seed']}" if n == 1 else f"{cfg0['method']} x{n} seeds"
 
 
-def _with_sizes(cfg: dict, train_data: dict, **identity) -> dict:
-    """``cfg`` with ``identity`` and the dataset's observation and action sizes."""
-    return dict(cfg, **identity, obs_dim=int(train_data["observations"].shape[1]),
-                action_dim=int(train_data["actions"].shape[1]))
+def _sized(cfg, train_data: dict) -> schema.RunSpec:
+    """``cfg`` as its spec, with ``method`` (an agent's is its name) and the dataset's observation and action
+    sizes (appended, in the order config.json has always had them)."""
+    sized = dict(cfg)
+    sized.setdefault("method", sized.get("agent"))
+    sized.update(obs_dim=int(train_data["observations"].shape[1]), action_dim=int(train_data["actions"].shape[1]))
+    return schema.from_json(sized, f"the {sized.get('method')} run config")
 
 
-def _build_method(cfg: dict):
-    """The encoder method of a run config, sized to its segment window."""
-    return build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg,
-                        window_len=window_len(cfg["k"], cfg["stride"]))
+def train(cfgs: list, directories: list[Path], train_data: dict, val_data: dict | None = None,
+          runtime: Runtime = DEFAULT_RUNTIME, *, trainable: Trainable | None = None, desc: str | None = None,
+          aux_data: dict | None = None) -> list[dict]:
+    """Train (or resume) one run per config of ``cfgs`` (one per seed) into ``directories``; each run's final
+    metrics row. One config trains alone; several train as one batched model (:mod:`probe.training.seed_stack`),
+    each seed writing the run its own call would write (same initialisation, batches and checkpoint format).
 
-
-def train_runs(kind: str, target: str, train_data: dict, val_data: dict | None, cfgs: list[dict],
-               directories: list[Path], build: Callable[[dict], torch.nn.Module] | None = None,
-               identity_keys: tuple[str, ...] | None = None, extra: dict | None = None, desc: str | None = None,
-               progress: bool = True, device: str = "cpu", position: int | None = None,
-               aux_data: dict | None = None, compile: bool = False) -> list[dict]:
-    """Build and train (or resume) the runs of ``cfgs`` (one per seed) of an encoder method (``kind="method"``)
-    or agent (``kind="agent"``) named ``target``; each run's final metrics row.
-
-    Each seed's model is built by ``build(cfg)`` right after ``torch.manual_seed(cfg['seed'])``
-    (default: the method's or agent's own builder); its samplers by
-    :func:`probe.training.samplers.build_samplers`. ``extra``: config entries the run adds (the rooms
-    variant's ``actor_inputs``); ``identity_keys`` default to the kind's. ``aux_data``: see
-    :func:`train_agent`. Other arguments: :func:`fit_runs`.
+    A config is a :class:`probe.config.schema.RunSpec` or a mapping of one (a method's names its ``method``, an
+    agent's its ``agent``), with the dataset identity, ``seed`` and every hyperparameter of
+    :mod:`probe.config.defaults`; the observation and action sizes come from ``train_data``. Each seed's model is
+    built right after ``torch.manual_seed(cfg['seed'])`` by ``trainable`` (default: the spec's,
+    :func:`probe.training.trainables.trainable_for`). ``aux_data``: a dataset an agent's auxiliary objective draws
+    its segments from instead of ``train_data`` (the five-rooms experiment; its identity belongs in the config).
+    Resuming restores the model (an agent's target heads included), the optimiser, the step and the sampler's
+    RNG, so an interrupted run ends bit-identical to an uninterrupted one.
     """
-    agent = kind == "agent"
-    identity = dict(agent=target, method=target) if agent else dict(method=target)
-    cfgs = [_with_sizes(c, train_data, **identity, **(extra or {})) for c in cfgs]
-    build = build or (build_agent_for if agent else _build_method)
+    specs = [_sized(c, train_data) for c in cfgs]
+    trainable = trainable or trainable_for(specs[0])
     models = []
-    for cfg in cfgs:
+    for cfg in specs:
         torch.manual_seed(cfg["seed"])
-        models.append(build(cfg).to(device))
-    sample_batch, sample_val = build_samplers(kind, train_data, val_data, cfgs, models, device, aux_data)
-    return fit_runs(models, sample_batch, sample_val, cfgs, directories,
-                    identity_keys or (AGENT_IDENTITY_KEYS if agent else IDENTITY_KEYS),
-                    after_step=models[0].update_target if agent else None,
-                    target_pairs=models[0].target_pairs() if agent else None, progress=progress, desc=desc,
-                    position=position, device=device, compile=compile)
-
-
-def train_method(method: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,
-                 progress: bool = True, device: str = "cpu", position: int | None = None,
-                 compile: bool = False) -> dict:
-    """Train (or resume) one method to ``cfg['steps']``; returns the final metrics row.
-
-    ``cfg`` must hold the dataset identity (``dataset``, ``dataset_sha256``), ``seed``,
-    ``method`` and every hyperparameter of :mod:`probe.config.defaults`. ``compile``: see :func:`fit_runs`.
-    """
-    return train_runs("method", method, train_data, val_data, [cfg], [directory], desc=f"{method} seed{cfg['seed']}",
-                      progress=progress, device=device, position=position, compile=compile)[0]
-
-
-def train_agent(agent_name: str, train_data: dict, val_data: dict | None, cfg: dict, directory: Path,
-                progress: bool = True, device: str = "cpu", aux_data: dict | None = None,
-                compile: bool = False) -> dict:
-    """Train (or resume) a hierarchical agent to ``cfg['steps']``; returns the final metrics row.
-
-    ``cfg`` is :func:`probe.config.defaults.agent_config` plus the dataset identity and ``seed``.
-    ``aux_data``: a dataset the auxiliary objective draws its segments from instead of
-    ``train_data`` (the five-rooms experiment); its identity belongs in ``cfg``.
-    Resuming restores the agent (target heads included), the optimiser, the step and the
-    goal sampler's RNG, so an interrupted run ends bit-identical to an uninterrupted one.
-    ``compile``: see :func:`fit_runs`.
-    """
-    return train_runs("agent", agent_name, train_data, val_data, [cfg], [directory], desc=agent_name,
-                      progress=progress, device=device, aux_data=aux_data, compile=compile)[0]
-
-
-def train_method_seeds(method: str, train_data: dict, val_data: dict | None, cfg: dict, seeds: list[int],
-                       directories: list[Path], progress: bool = True, device: str = "cpu",
-                       compile: bool = False) -> list[dict]:
-    """:func:`train_method` for several seeds at once, as one batched model (:mod:`probe.training.seed_stack`).
-
-    Seed i trains into ``directories[i]`` the run its separate ``train_method`` would write
-    (same initialisation, batches and checkpoint format); returns each seed's final metrics row.
-    """
-    return train_runs("method", method, train_data, val_data, [dict(cfg, seed=int(s)) for s in seeds], directories,
-                      desc=f"{method} x{len(seeds)} seeds", progress=progress, device=device, compile=compile)
-
-
-def train_agent_seeds(agent_name: str, train_data: dict, val_data: dict | None, cfg: dict, seeds: list[int],
-                      directories: list[Path], progress: bool = True, device: str = "cpu",
-                      aux_data: dict | None = None, compile: bool = False) -> list[dict]:
-    """:func:`train_agent` for several seeds at once, as one batched model (:mod:`probe.training.seed_stack`)."""
-    return train_runs("agent", agent_name, train_data, val_data, [dict(cfg, seed=int(s)) for s in seeds],
-                      directories, desc=f"{agent_name} x{len(seeds)} seeds", progress=progress, device=device,
-                      aux_data=aux_data, compile=compile)
+        models.append(trainable.build(cfg).to(runtime.device))
+    samplers = trainable.samplers(train_data, val_data, specs, models, runtime.device, aux_data)
+    return _fit(models, samplers, specs, directories, trainable, runtime, desc)

@@ -22,14 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from probe.config import defaults as config
-from probe.config import limits
+from probe.config import limits, schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
 from probe.training.runs import LEGACY_KEYS
-
-KINDS = ("agent", "method")
+from probe.training.trainables import trainable_for
 
 
 def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: bool = True
@@ -45,21 +44,19 @@ def resolve_run_dataset(env: str | None, dataset: str | None = None, progress: b
     return ref, name
 
 
-def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_name: str, *, seed: int,
-                     preset: str = "cpu", overrides: dict | None = None, sha256: str | None = None,
-                     where: str | None = None) -> dict:
-    """The full config of one run of an agent (``kind="agent"``) or encoder method (``kind="method"``).
+def build_run_config(target: str, ref: datasets.DatasetRef, family_name: str, *, seed: int, preset: str = "cpu",
+                     overrides: dict | None = None, sha256: str | None = None,
+                     where: str | None = None) -> schema.RunSpec:
+    """The spec of one run of the agent or encoder method ``target``: an :class:`probe.config.schema.AgentSpec` for
+    an agent of :data:`probe.config.defaults.AGENTS`, else a :class:`probe.config.schema.MethodSpec`.
 
     ``family_name`` is the dataset name that picks the family (see :func:`resolve_run_dataset`);
     ``overrides`` are applied in order and must name existing keys (``where`` names the caller in the
     error); ``sha256`` is the training file's hash (computed when not given).
     """
-    if kind == "agent":
-        cfg = config.agent_config(target, family_name, preset)
-    elif kind == "method":
-        cfg = config.config_for(datasets.env_family(family_name), preset)
-    else:
-        raise ProbeError(f"unknown run kind {kind!r} (known: {', '.join(KINDS)})")
+    agent = target in config.AGENTS
+    cfg = config.agent_config(target, family_name, preset) if agent else \
+        config.config_for(datasets.env_family(family_name), preset)
     for key, value in (overrides or {}).items():
         if key not in cfg:
             renamed = f" (it is now {LEGACY_KEYS[key]!r})" if key in LEGACY_KEYS else ""
@@ -68,13 +65,14 @@ def build_run_config(kind: str, target: str, ref: datasets.DatasetRef, family_na
         cfg[key] = value
     cfg.update(dataset=ref.name, dataset_path=str(ref.train_path), dataset_source=ref.source,
                dataset_sha256=sha256 or pio.sha256_file(ref.train_path), seed=seed)
-    if kind == "agent":
+    if agent:
         cfg["env_name"] = datasets.env_name_for(family_name)
-    check_run_config(cfg, kind, target, ref, where or target)
-    return cfg
+    spec = (schema.AgentSpec if agent else schema.MethodSpec).from_json(cfg, where or target)
+    check_run_config(spec, target, ref, where or target)
+    return spec
 
 
-def check_run_config(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef, where: str) -> None:
+def check_run_config(cfg, target: str, ref: datasets.DatasetRef, where: str) -> None:
     """ProbeError (naming ``where``) unless a run of ``cfg`` could start on ``ref``'s files: every value within
     its cap (:func:`probe.config.limits.check_config_value`; the intervals at least 1), the precision a run's
     autocast takes, the model of ``target`` built from it (on the meta device: nothing is allocated), and the
@@ -87,10 +85,10 @@ def check_run_config(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef
 
     try:
         autocast(cfg)
-        _build_on_meta(cfg, kind, target, ref)
+        _build_on_meta(cfg, target, ref)
     except ProbeError as exc:
         raise ProbeError(f"{where}: {exc}") from None
-    if kind == "method" or cfg.get("aux"):
+    if trainable_for(cfg).uses_segments(cfg):
         for path in (ref.train_path, ref.val_path):
             if path is None:
                 continue
@@ -100,26 +98,17 @@ def check_run_config(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef
                 raise ProbeError(f"{where}: {exc} in {path}") from None
 
 
-def _build_on_meta(cfg: dict, kind: str, target: str, ref: datasets.DatasetRef) -> None:
+def _build_on_meta(cfg, target: str, ref: datasets.DatasetRef) -> None:
     """Build the run's model as the run does (sizes from the train file's headers), on the meta device."""
     import torch
 
-    from models import build_method
-    from probe.data.segments import window_len
-    from probe.training.runs import build_agent_for
-
     headers = datasets.npz_headers(ref.train_path)
     datasets.check_widths(headers, {}, None, ref.train_path)  # 2-D observations and actions, as the loader checks
-    sizes = {"obs_dim": int(headers["observations"][0][1]), "action_dim": int(headers["actions"][0][1])}
     full = {k: v for k, v in cfg.items() if k != "seed"}  # no per-network initialisation on the meta device
-    full.update(sizes, method=target, **({"agent": target} if kind == "agent" else {}))
+    full.update(obs_dim=int(headers["observations"][0][1]), action_dim=int(headers["actions"][0][1]), method=target)
     try:
         with torch.device("meta"):
-            if kind == "agent":
-                build_agent_for(full)
-            else:
-                build_method(target, full["obs_dim"], full["action_dim"], full,
-                             window_len=window_len(full["k"], full["stride"]))
+            trainable_for(cfg).build(full)
     except (TypeError, ValueError, KeyError, RuntimeError) as exc:
         message = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise ProbeError(f"the config does not build a {target} model ({message})") from None

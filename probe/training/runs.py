@@ -26,49 +26,25 @@ import torch
 
 from models import Method, build_method
 from models.agents import HierarchicalAgent, build_agent
+from probe.config import schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data.segments import window_len
+from probe.training.trainables import trainable_for
 
 # Format 2 keeps only tensors and plain containers in the pickle (model, optimiser) and
 # everything else (sampler RNG, step, config) as one JSON string, so that every checkpoint
 # loads with ``torch.load(weights_only=True)``: a checkpoint can never run code.
 CHECKPOINT_FORMAT = 2
 READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
-# Config entries that define a run: a checkpoint trained with other values is not resumed.
-# IDENTITY_KEYS for the encoders of train-ablations, AGENT_IDENTITY_KEYS for probe train's agents.
-IDENTITY_KEYS = ("method", "dataset", "dataset_sha256", "seed", "k", "stride", "temperature", "lr", "batch_size",
-                 "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm", "interior", "precision",
-                 "idm_reduction", "drop_xy")
-AGENT_IDENTITY_KEYS = ("agent", "dataset", "dataset_sha256", "seed", "k", "stride", "temperature", "lr",
-                       "batch_size", "actor_hidden", "value_hidden", "psi_hidden", "head_hidden", "rep_dim",
-                       "layer_norm", "interior", "discount", "expectile", "tau_target", "low_alpha", "high_alpha",
-                       "adv_clip",
-                       "subgoal_steps", "lambda_aux", "low_actor_rep_grad", "value_p_curgoal", "value_p_trajgoal",
-                       "value_p_randomgoal", "value_geom_sample", "actor_p_curgoal", "actor_p_trajgoal",
-                       "actor_p_randomgoal", "actor_geom_sample", "gc_negative", "aux_dataset_sha256", "precision",
-                       "idm_reduction", "random_streams")
-# Identity keys added after runs already existed: a saved config (or a config) without one
-# means this value.
-LATER_IDENTITY_DEFAULTS = {"precision": "fp32", "idm_reduction": "mean", "random_streams": "shared"}
-# Config keys renamed since runs were saved: old name -> today's (applied to every saved config
-# read, by :func:`upgrade_config`). ``tau`` was the InfoNCE temperature; OGBench's tau is the
-# target-update rate (``tau_target``), so the temperature got a name of its own.
-LEGACY_KEYS = {"tau": "temperature"}
+# Config entries that define a run: a checkpoint trained with other values is not resumed. They, the values an
+# older run without a later identity key means, and the renamed keys are the run specs' (probe.config.schema).
+IDENTITY_KEYS = schema.MethodSpec.identity_keys()
+AGENT_IDENTITY_KEYS = schema.AgentSpec.identity_keys()
+LATER_IDENTITY_DEFAULTS = {**schema.MethodSpec.later_defaults(), **schema.AgentSpec.later_defaults()}
+LEGACY_KEYS = schema.LEGACY_KEYS
+upgrade_config = schema.upgrade_keys
 
-
-def upgrade_config(cfg: dict) -> dict:
-    """A saved config with its :data:`LEGACY_KEYS` renamed in place (order kept); today's name wins if both exist."""
-    if not any(old in cfg for old in LEGACY_KEYS):
-        return cfg
-    out = {}
-    for key, value in cfg.items():
-        new = LEGACY_KEYS.get(key)
-        if new is None:
-            out[key] = value
-        elif new not in cfg:
-            out[new] = value
-    return out
 
 def build_agent_for(cfg: dict) -> HierarchicalAgent:
     """The agent of a run config (``obs_dim``, ``action_dim`` and the agent's settings), its
@@ -82,9 +58,10 @@ def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
     return Path(out) / dataset_name / method / f"seed{seed}"
 
 
-def jsonable_config(cfg: dict) -> dict:
-    """``cfg`` as plain JSON types, as config.json and the checkpoint store it."""
-    return pio.jsonable(cfg)
+def jsonable_config(cfg) -> dict:
+    """``cfg`` (a dict or a :class:`probe.config.schema.RunSpec`) as plain JSON types, as config.json and the
+    checkpoint store it."""
+    return pio.jsonable(dict(cfg))
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -199,9 +176,10 @@ def _check_config(cfg: dict, path: Path, weights: dict | None = None) -> None:
     from probe.config.defaults import AGENTS
 
     agent, method = cfg.get("agent"), cfg.get("method")
-    if agent is not None and agent not in AGENTS:
-        raise ProbeError(f"corrupt checkpoint {path}: unknown agent {agent!r} (known: {', '.join(AGENTS)})")
-    if agent is None and method not in METHODS:
+    if schema.spec_class(cfg) is schema.AgentSpec:
+        if agent not in AGENTS:
+            raise ProbeError(f"corrupt checkpoint {path}: unknown agent {agent!r} (known: {', '.join(AGENTS)})")
+    elif method not in METHODS:
         raise ProbeError(f"corrupt checkpoint {path}: unknown method {method!r} (known: {', '.join(METHODS)})")
     for key in ("k", "stride", "obs_dim", "action_dim"):
         if not _is_int(cfg.get(key), 1):
@@ -220,8 +198,7 @@ def _check_shapes(cfg: dict, weights: dict, path: Path) -> None:
     """ProbeError unless ``weights`` has the tensor names and shapes of the model ``cfg`` describes."""
     try:
         with torch.device("meta"):  # shapes only: a config that claims huge layers allocates nothing
-            model = build_agent_for(cfg) if cfg.get("agent") else build_method(
-                cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window_len(cfg["k"], cfg["stride"]))
+            model = trainable_for(cfg).build(cfg)
     except KeyError:  # a partial config (older formats, hand-made tests): its sizes are capped, shapes checked at load
         return
     except (TypeError, ValueError, RuntimeError) as exc:
@@ -297,12 +274,9 @@ def restored(model, ckpt: dict, ckpt_path: Path):
 def load_method(directory: Path) -> tuple[Method, dict]:
     """The trained method and its config from a run directory (for embedding)."""
     ckpt_path, ckpt = read_run(directory)
-    cfg = ckpt["config"]
-    if cfg.get("agent"):  # a hierarchical agent (probe train): its φ
-        return load_encoder(directory)
-    window = window_len(cfg["k"], cfg["stride"])
-    return restored(build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg, window_len=window), ckpt,
-                    ckpt_path)
+    trainable = trainable_for(ckpt["config"])
+    model, cfg = restored(trainable.build(ckpt["config"]), ckpt, ckpt_path)
+    return trainable.encoder(model), cfg  # an agent's (probe train) is its φ
 
 
 def save_run(directory: Path, model, opt, rng, step: int, cfg: dict, metrics: list[dict]) -> None:
@@ -511,7 +485,7 @@ def load_agent(directory: Path, device: str = "cpu"):
 
     ckpt_path, ckpt = read_run(directory)
     cfg = ckpt["config"]
-    if not cfg.get("agent"):
+    if schema.spec_class(cfg) is not schema.AgentSpec:
         raise ProbeError(f"{directory} is a {cfg.get('method')} encoder run, not an agent (probe train) run")
     agent, cfg = restored(build_agent_for(cfg), ckpt, ckpt_path)
     return agent.to(device), cfg

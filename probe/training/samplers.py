@@ -1,11 +1,12 @@
 """The batch samplers of a training run, built in one place for the encoder methods and the agents.
 
-:func:`build_samplers` gives the training loop (:func:`probe.training.loop.fit_runs`) its two
-callables: ``sample_batch(i, rng, step)``, seed i's training batch of step ``step`` drawn from
-its sampler RNG, and ``sample_val(i, rng)``, one of its fixed validation batches (None without
-validation data). The encoder methods draw CARL segments (:class:`probe.data.segments.SegmentBatcher`);
-the agents draw OGBench's goals plus, with an auxiliary objective, a segment per start
-(:class:`probe.data.goal_sampling.AgentBatcher`), the segments from their own stream.
+:func:`method_samplers` and :func:`agent_samplers` give the training loop (:func:`probe.training.loop.train`,
+through :mod:`probe.training.trainables`) its two callables: ``sample_batch(i, rng, step)``, seed i's
+training batch of step ``step`` drawn from its sampler RNG, and ``sample_val(i, rng)``, one of its fixed
+validation batches (None without validation data). The encoder methods draw CARL segments
+(:class:`probe.data.segments.SegmentBatcher`); the agents draw OGBench's goals plus, with an auxiliary
+objective, a segment per start (:class:`probe.data.goal_sampling.AgentBatcher`), the segments from their
+own stream.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ from collections.abc import Callable
 from probe.core.errors import ProbeError
 from probe.data.goal_sampling import AgentBatcher, aux_stream
 from probe.data.segments import SegmentBatcher, SegmentIndex
-
-KINDS = ("method", "agent")
 
 
 def _validation_sampler(make: Callable[[], object], data: dict | None):
@@ -30,29 +29,32 @@ def _validation_sampler(make: Callable[[], object], data: dict | None):
         return None
 
 
-def build_samplers(kind: str, train_data: dict, val_data: dict | None, cfgs: list[dict], models: list,
-                   device: str = "cpu", aux_data: dict | None = None) -> tuple[Callable, Callable | None]:
-    """(``sample_batch(i, rng, step)``, ``sample_val(i, rng)`` or None) for the runs of ``cfgs``.
-
-    ``kind``: ``"method"`` (an encoder objective of train-ablations) or ``"agent"`` (a hierarchical
-    agent, the rooms φ-input variant included). The configs agree on everything but the seed;
-    ``models[0]`` says whether the auxiliary objective sees a single action and (agents) whether
-    there is one. ``aux_data``: the dataset an agent's auxiliary segments come from instead of
-    ``train_data`` (the five-rooms experiment).
-    """
+def method_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: list,
+                    device: str = "cpu") -> tuple[Callable, Callable | None]:
+    """(``sample_batch(i, rng, step)``, ``sample_val(i, rng)`` or None) of an encoder method's runs: CARL segments
+    (:class:`probe.data.segments.SegmentBatcher`). The configs agree on everything but the seed; ``models[0]``
+    says whether the objective sees a single action."""
     cfg, model = cfgs[0], models[0]
     batch_size, single = cfg["batch_size"], model.single
-    if kind == "method":
-        batcher = SegmentBatcher(train_data, SegmentIndex(train_data, cfg["k"], cfg["stride"]), device)
-        val = _validation_sampler(lambda: SegmentBatcher(val_data, SegmentIndex(val_data, cfg["k"], cfg["stride"]),
-                                                         device), val_data)
+    batcher = SegmentBatcher(train_data, SegmentIndex(train_data, cfg["k"], cfg["stride"]), device)
+    val = _validation_sampler(lambda: SegmentBatcher(val_data, SegmentIndex(val_data, cfg["k"], cfg["stride"]),
+                                                     device), val_data)
 
-        def segments(source):
-            return lambda i, rng, step=None: source.sample(rng, batch_size, single=single, interior=cfg["interior"])
+    def segments(source):
+        return lambda i, rng, step=None: source.sample(rng, batch_size, single=single, interior=cfg["interior"])
 
-        return segments(batcher), segments(val) if val is not None else None
-    if kind != "agent":
-        raise ProbeError(f"unknown run kind {kind!r} (known: {', '.join(KINDS)})")
+    return segments(batcher), segments(val) if val is not None else None
+
+
+def agent_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: list, device: str = "cpu",
+                   aux_data: dict | None = None) -> tuple[Callable, Callable | None]:
+    """(``sample_batch(i, rng, step)``, ``sample_val(i, rng)`` or None) of a hierarchical agent's runs (the rooms
+    φ-input variant included): OGBench's goals plus, with an auxiliary objective, a segment per start
+    (:class:`probe.data.goal_sampling.AgentBatcher`). ``models[0]`` says whether there is an auxiliary objective
+    and whether it sees a single action; ``aux_data``: the dataset its segments come from instead of
+    ``train_data`` (the five-rooms experiment)."""
+    cfg, model = cfgs[0], models[0]
+    batch_size, single = cfg["batch_size"], model.single
     aux = model.aux is not None
     batcher = AgentBatcher(train_data, cfg, device, with_segments=aux, aux_data=aux_data)
     val = _validation_sampler(lambda: AgentBatcher(val_data, cfg, device, with_segments=aux), val_data)

@@ -27,8 +27,9 @@ import torch
 
 def main() -> None:
     """Train in stages and copy the run directory after each."""
+    from probe.core.runtime import Runtime
     from probe.data import datasets
-    from probe.training.loop import train_method
+    from probe.training.loop import train
     from probe.training.run_config import build_run_config, resolve_run_dataset
     from probe.training.runs import run_dir
 
@@ -43,17 +44,17 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     ref, family_name = resolve_run_dataset("humanoidmaze", args.dataset, progress=False)
-    train = datasets.load_dataset(ref.train_path)
+    train_data = datasets.load_dataset(ref.train_path)
     val = datasets.load_dataset(ref.val_path)
-    base = build_run_config("method", args.method, ref, family_name, seed=args.seed)
+    base = build_run_config(args.method, ref, family_name, seed=args.seed)
     if args.drop_xy:  # set only when asked, as train-ablations does, so earlier runs still resume
-        base["drop_xy"] = True
+        base = base.replace(drop_xy=True)
     name = args.name or args.method + ("-drop-xy" if args.drop_xy else "")
     root = Path(args.out) / name
     run = run_dir(root / "budget", ref.name, args.method, args.seed)
     t0 = time.perf_counter()
     for steps in (int(s) for s in args.stages.split(",")):
-        row = train_method(args.method, train, val, dict(base, steps=steps), run, progress=False)
+        row = train([dict(base, steps=steps, method=args.method)], [run], train_data, val, Runtime(progress=False))[0]
         copy = run_dir(root / f"step{steps}", ref.name, args.method, args.seed)
         shutil.copytree(run, copy, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".lock", "embeddings.*"))
         print(f"{name} seed {args.seed}: step {steps} val {row.get('val_loss')} "

@@ -36,3 +36,44 @@ def study_module(study: str, name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+class ToyTrainable:
+    """A :class:`probe.training.trainables.Trainable` of a hand-made model, for the loop's own tests:
+    ``sample_batch(rng, step)`` and ``sample_val(rng)`` draw its batches, ``after`` runs after each step."""
+
+    def __init__(self, model, sample_batch, sample_val=None, identity_keys=("method", "seed"), after=None):
+        self.model, self.sample_batch, self.sample_val, self.after = model, sample_batch, sample_val, after
+        self.identity_keys = tuple(identity_keys)
+
+    def build(self, cfg):
+        """The model given."""
+        return self.model
+
+    def samplers(self, train_data, val_data, cfgs, models, device, aux_data=None):
+        """The batch functions given, in the loop's ``(i, rng, step)`` form."""
+        val = (lambda i, rng: self.sample_val(rng)) if self.sample_val is not None else None
+        return (lambda i, rng, step: self.sample_batch(rng, step)), val
+
+    def after_step(self, model):
+        """The hook given."""
+        return self.after
+
+    def target_pairs(self, model):
+        """None: no target network."""
+        return None
+
+    def encoder(self, model):
+        """The model."""
+        return model
+
+    def uses_segments(self, cfg):
+        """No."""
+        return False
+
+
+def toy_data(obs_dim: int, action_dim: int) -> dict:
+    """The arrays the loop reads the sizes from: one step of the given widths."""
+    import numpy as np
+
+    return {"observations": np.zeros((1, obs_dim), np.float32), "actions": np.zeros((1, action_dim), np.float32)}

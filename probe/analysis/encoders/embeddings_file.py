@@ -39,7 +39,7 @@ class EmbeddingsEncoder(Encoder):
         emb = arrays["embeddings"]
         if emb.dtype != np.float32:
             raise ProbeError(f"{path}: embeddings has dtype {emb.dtype}; expected float32 (emb.astype(np.float32))")
-        sha = str(arrays["inputs_sha256"].item() if arrays["inputs_sha256"].dtype.kind == "U" else "")
+        sha = str(arrays["inputs_sha256"].item() if np.issubdtype(arrays["inputs_sha256"].dtype, np.str_) else "")
         if not SHA256.fullmatch(sha):
             raise ProbeError(f"{path}: inputs_sha256 must be the 64 hex digits of the inputs file's sha256, "
                              f"got {sha[:70]!r}")

@@ -131,10 +131,10 @@ def load_encoder(name: str, path: str | Path, device: str = "cpu", trust_code: b
     _check_file(name, path)
     payload = pio.read_bytes_bounded(path, ENCODER_CAP)
     sha = hashlib.sha256(payload).hexdigest()
-    kind = detect(path, payload)
-    if kind == "embeddings":
+    fmt = detect(path, payload)
+    if fmt == "embeddings":
         return EmbeddingsEncoder(name, path, sha, payload)  # the arrays of the bytes hashed: one read
-    if kind == "pt2":
+    if fmt == "pt2":
         if not trust_code:
             raise ProbeError(f"--encoder {name}={path}: refused, because {PT2_CODE}; pass --trust-code {path} to "
                              "load it if you trust its source, or export phi to ONNX (probe export --format onnx)")

@@ -5,7 +5,7 @@ see :mod:`models.agents.local_inputs`.
 
 Runs live in ``<out>/rooms<N>/<agent>-phi/seed<S>`` with ``actor_inputs = "phi"`` in their config.
 The model is :class:`models.agents.local_inputs.LocalInputsHIQL`; this module builds, trains (with
-:func:`probe.training.loop.train_runs`, the loop and samplers of every run) and loads the rooms arms of it.
+:func:`probe.training.loop.train`, the loop and samplers of every run) and loads the rooms arms of it.
 """
 
 from __future__ import annotations
@@ -14,12 +14,14 @@ from pathlib import Path
 
 from models.agents.local_inputs import LocalInputsHIQL
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+from probe.training.trainables import AgentTrainable
 
-__all__ = ["IDENTITY_KEYS_EXTRA", "SUFFIX", "LocalInputsHIQL", "build_local_agent", "load_local_agent",
+__all__ = ["SUFFIX", "LocalAgentTrainable", "LocalInputsHIQL", "build_local_agent", "load_local_agent",
            "train_local_agent"]
+DEFAULT_RUNTIME = Runtime()
 
 SUFFIX = "-phi"  # run directory name of a variant arm: <agent>-phi
-IDENTITY_KEYS_EXTRA = ("actor_inputs",)
 
 
 def build_local_agent(obs_dim: int, action_dim: int, cfg: dict) -> LocalInputsHIQL:
@@ -34,17 +36,23 @@ def build_local_agent(obs_dim: int, action_dim: int, cfg: dict) -> LocalInputsHI
     return agent
 
 
-def train_local_agent(agent_name: str, train_data: dict, cfg: dict, directory: Path, progress: bool = True,
-                      device: str = "cpu", aux_data: dict | None = None) -> dict:
-    """Train (or resume) the variant of ``agent_name`` to ``cfg['steps']`` as :func:`probe.training.loop.train_agent`
-    does (the same loop and sampler streams, no validation data); returns the final metrics row."""
-    from probe.training.loop import train_runs
-    from probe.training.runs import AGENT_IDENTITY_KEYS
+class LocalAgentTrainable(AgentTrainable):
+    """An agent whose actors see the state only through φ: the variant's own builder, the agents' samplers."""
 
-    return train_runs("agent", agent_name, train_data, None, [cfg], [directory],
-                      build=lambda c: build_local_agent(c["obs_dim"], c["action_dim"], c),
-                      identity_keys=AGENT_IDENTITY_KEYS + IDENTITY_KEYS_EXTRA, extra={"actor_inputs": "phi"},
-                      desc=agent_name + SUFFIX, progress=progress, device=device, aux_data=aux_data)[0]
+    def build(self, cfg):
+        """The variant agent of ``cfg`` (:func:`build_local_agent`)."""
+        return build_local_agent(cfg["obs_dim"], cfg["action_dim"], cfg)
+
+
+def train_local_agent(agent_name: str, train_data: dict, cfg: dict, directory: Path, runtime: Runtime = DEFAULT_RUNTIME,
+                      aux_data: dict | None = None) -> dict:
+    """Train (or resume) the variant of ``agent_name`` to ``cfg['steps']`` in the one loop
+    (:func:`probe.training.loop.train`: the same samplers and streams as the agent, no validation data);
+    returns the final metrics row."""
+    from probe.training.loop import train
+
+    return train([dict(cfg, actor_inputs="phi")], [directory], train_data, None, runtime,
+                 trainable=LocalAgentTrainable(), desc=agent_name + SUFFIX, aux_data=aux_data)[0]
 
 
 def load_local_agent(directory: Path, device: str = "cpu") -> tuple[LocalInputsHIQL, dict]:

@@ -65,7 +65,8 @@ def train_arm(arm: str, agent_name: str, inputs: str, paths: dict[str, Path], na
               steps: int | None, batch_size: int | None, progress: bool, device: str):
     """Train (or resume) one arm of one seed; returns (agent, saved config, run directory)."""
     from probe.analysis.rooms.local_agent import load_local_agent, train_local_agent
-    from probe.training.loop import train_agent
+    from probe.core.runtime import Runtime
+    from probe.training.loop import train
     from probe.training.runs import load_agent, run_dir
 
     cfg = config.rooms_config(agent_name)
@@ -80,10 +81,11 @@ def train_arm(arm: str, agent_name: str, inputs: str, paths: dict[str, Path], na
     all_data = datasets.load_dataset(paths["all"]) if aux else None
     directory = run_dir(out, name, arm, seed)
     if inputs == "phi":
-        train_local_agent(agent_name, train_data, cfg, directory, progress=progress, device=device, aux_data=all_data)
+        train_local_agent(agent_name, train_data, cfg, directory, Runtime(device, progress=progress), aux_data=all_data)
         agent, saved = load_local_agent(directory)
     else:
-        train_agent(agent_name, train_data, None, cfg, directory, progress=progress, device=device, aux_data=all_data)
+        train([cfg], [directory], train_data, None, Runtime(device, progress=progress), desc=agent_name,
+              aux_data=all_data)
         agent, saved = load_agent(directory)
     return agent, saved, directory
 

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import time
-from pathlib import Path
-
 from probe.cli.commands._common import (
     RUN_SECONDS_LEGEND,
     add_data_options,
@@ -46,39 +43,20 @@ def configure(p) -> None:
 def run(args) -> int:
     """Train one agent and seed (or --seeds); print the final losses."""
     from probe.core.errors import ProbeError
-    from probe.data import datasets
-    from probe.training.loop import train_agent, train_agent_seeds
-    from probe.training.run_config import agent_arm, build_run_config, resolve_run_dataset
-    from probe.training.runs import final_losses, run_dir
+    from probe.core.runtime import Runtime
+    from probe.training.launch import AgentOptions, train_agents
+    from probe.training.runs import final_losses
 
-    seeds = list(dict.fromkeys(args.seeds)) if args.seeds else [args.seed]
     if args.vectorize and not args.seeds:
         raise ProbeError("--vectorize trains several seeds as one model: give them with --seeds (e.g. --seeds 0-7)")
-    ref, name = resolve_run_dataset(args.env, args.dataset, progress=not args.no_progress)
-    arm, overrides = agent_arm(args.agent, args.rep_dim, name, args.preset)
-    overrides.update({k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size)) if v is not None})
-    cfg = build_run_config("agent", args.agent, ref, name, seed=seeds[0], preset=args.preset, overrides=overrides)
-    train_data = datasets.load_dataset(ref.train_path)
-    val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
-    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
-    if val_data is None:
-        print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    directories = [run_dir(Path(args.out), ref.name, arm, s) for s in seeds]
-    progress = not args.no_progress
-    rows = []
-    start = time.perf_counter()
-    if args.vectorize and len(seeds) > 1:
-        train_agent_seeds(args.agent, train_data, val_data, cfg, seeds, directories, progress=progress,
-                          device=args.device, compile=args.compile)
-    else:
-        for s, directory in zip(seeds, directories):
-            start = time.perf_counter()
-            train_agent(args.agent, train_data, val_data, dict(cfg, seed=s), directory, progress=progress,
-                        device=args.device, compile=args.compile)
-            rows.append(round(time.perf_counter() - start, 1))
-    elapsed = round(time.perf_counter() - start, 1)
-    table = [{"agent": arm, "seed": s, **final_losses(d), "this_run_s": rows[i] if rows else elapsed}
-             for i, (s, d) in enumerate(zip(seeds, directories))]
+    options = AgentOptions(agent=args.agent, env=args.env, dataset=args.dataset,
+                           seeds=tuple(args.seeds) if args.seeds else (args.seed,), steps=args.steps,
+                           batch_size=args.batch_size, rep_dim=args.rep_dim, preset=args.preset,
+                           vectorize=args.vectorize, out=args.out)
+    result = train_agents(options, Runtime(args.device, args.compile, not args.no_progress))
+    directories = [row["directory"] for row in result["rows"]]
+    table = [{"agent": result["arm"], "seed": row["seed"], **final_losses(row["directory"]),
+              "this_run_s": row["this_run_s"]} for row in result["rows"]]
     print("\nwrote:")
     for directory in directories:
         print(f"  {directory}/{{config.json, checkpoint.pt, metrics.jsonl}}")

@@ -16,7 +16,6 @@ from probe.cli.commands._common import (
     seed_list,
 )
 from probe.config import defaults as config
-from probe.core.errors import ProbeError
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -65,49 +64,18 @@ def configure(p) -> None:
     add_run_options(p)
 
 
-def resolve_methods(text: str | None) -> list[str]:
-    """Validate a comma-separated method list against the trained methods (None: all of them)."""
-    from models import TRAINED_METHODS  # torch: imported by a run, not by --help
-
-    methods = list(TRAINED_METHODS) if text is None else parse_list(text, "method")
-    unknown = [m for m in methods if m not in TRAINED_METHODS]
-    if unknown:
-        raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(TRAINED_METHODS)}")
-    return methods
-
-
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
-    from probe.data import datasets
-    from probe.data.segments import SegmentIndex
-    from probe.envs.ids import check_xy_family
-    from probe.training.launch import loss_legend, train_methods
-    from probe.training.run_config import build_run_config, resolve_run_dataset
+    from probe.core.runtime import Runtime
+    from probe.training.launch import AblationOptions, loss_legend, train_ablations
 
-    methods = list(dict.fromkeys(resolve_methods(args.methods)))  # carl,carl is one run
-    seeds = list(dict.fromkeys(args.seeds))  # checked by seed_list; a repeated seed is one run
-    ref, family_name = resolve_run_dataset(args.env, args.dataset, progress=not args.no_progress)
-    train_data = datasets.load_dataset(ref.train_path)
-    val_data = datasets.load_dataset(ref.val_path) if ref.val_path else None
-    print(f"dataset {ref.name} ({ref.source}): {len(train_data['observations'])} steps from {ref.train_path}")
-    if val_data is None:
-        print(f"warning: no validation file beside {ref.train_path}; no validation loss will be logged")
-    options = (("steps", args.steps), ("batch_size", args.batch_size), ("k", args.k),
-               ("temperature", args.temperature), ("precision", args.precision))
-    overrides = {key: value for key, value in options if value is not None}
-    if args.surface:
-        overrides["interior"] = False
-    # One config per method differs only in the seed; the method itself is not a config key.
-    base = build_run_config("method", methods[0], ref, family_name, seed=seeds[0], preset=args.preset,
-                            overrides=overrides)
-    arm = "{}"
-    if args.drop_xy:  # set only when asked, so runs made before the key existed still resume
-        check_xy_family(datasets.env_family(family_name))
-        base["drop_xy"], arm = True, "{}-drop-xy"
-    SegmentIndex(train_data, base["k"], base["stride"])  # a k longer than every trajectory fails here, not in a worker
-    rows = train_methods(methods, seeds, base, train_data, val_data, args.out, ref.name, arm=arm, jobs=args.jobs,
-                         vectorize=args.vectorize, device=args.device, compile=args.compile,
-                         progress=not args.no_progress)
+    options = AblationOptions(
+        env=args.env, dataset=args.dataset, methods=tuple(parse_list(args.methods, "method")) if args.methods else (),
+        seeds=tuple(args.seeds), steps=args.steps, batch_size=args.batch_size, k=args.k,
+        temperature=args.temperature, precision=args.precision, surface=args.surface, drop_xy=args.drop_xy,
+        preset=args.preset, jobs=args.jobs, vectorize=args.vectorize, out=args.out)
+    result = train_ablations(options, Runtime(args.device, args.compile, not args.no_progress))
+    rows, ref = result["rows"], result["ref"]
     print("\nwrote:")
     for row in rows:
         print(f"  {row.pop('directory')}/{{config.json, checkpoint.pt, metrics.jsonl}}")
@@ -115,6 +83,6 @@ def run(args) -> int:
     kinds = list(dict.fromkeys(r["loss_kind"] for r in rows))
     print_table(rows, ["method", "seed", "loss_kind", "step", "train_loss", "val_loss", "wall_s", "this_run_s"],
                 legend=f"loss_kind: the method's training loss; step: its last logged step; train_loss, val_loss: "
-                       f"the loss there, {loss_legend(kinds, base['batch_size'])}; {RUN_SECONDS_LEGEND}")
-    print(f"dataset {ref.name} ({ref.source}), {len(train_data['observations'])} steps")
+                       f"the loss there, {loss_legend(kinds, result['base']['batch_size'])}; {RUN_SECONDS_LEGEND}")
+    print(f"dataset {ref.name} ({ref.source}), {result['steps']} steps")
     return 0
