@@ -14,7 +14,8 @@ def configure(p) -> None:
                    help="sweep spec (see studies/*/spec.toml and probe.experiments.sweep_spec)")
     p.add_argument("--address", default=None,
                    help="an existing Ray cluster to attach to ('auto' inside a job that ran `ray start`); "
-                        "default: start a local Ray instance")
+                        "default: start a local Ray instance. A trial whose worker or node is lost is "
+                        "resubmitted and resumes from its checkpoint")
     p.add_argument("--workers", type=positive_int, default=None,
                    help="local Ray CPUs = trials at once, one torch thread each (default: every core)")
     p.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
