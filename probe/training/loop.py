@@ -143,18 +143,7 @@ def _fit(models: list[torch.nn.Module], samplers: tuple[Callable, Callable | Non
             window.append(stepper.step([sample_batch(i, rngs[i], step) for i in range(n)]))
             step += 1
             bar.bar.update(1)
-            rows: list[dict | None] = [None] * n
-            if step % TRAIN_LOG_INTERVAL == 0 or step == total:
-                rows = [{"step": step, "train_loss": m.pop("loss"), **{f"train_{k}": v for k, v in m.items()}}
-                        for m in stepper.means(window)]
-                window = []
-            validate = step % cfg0["eval_interval"] == 0 or step == total
-            checkpoint = step % cfg0["checkpoint_interval"] == 0 or step == total
-            if validate or checkpoint:
-                stepper.sync()
-            if validate:
-                rows = [dict(r or {"step": step}, val_loss=validation_loss(models[i], val_batches[i]))
-                        for i, r in enumerate(rows)]
+            rows, window, checkpoint = _step_rows(step, total, window, stepper, models, val_batches, cfg0)
             if rows[0] is not None:
                 clock.record(rows, step, metrics, directories)
                 bar.show(step, rows, metrics)
@@ -167,6 +156,27 @@ def _fit(models: list[torch.nn.Module], samplers: tuple[Callable, Callable | Non
         for directory in directories:
             release_run(directory)
     return [m[-1] for m in metrics]
+
+
+def _step_rows(step: int, total: int, window: list[dict], stepper, models: list, val_batches: list,
+               cfg0) -> tuple[list[dict | None], list[dict], bool]:
+    """After optimiser step ``step``: each seed's metrics row (None when the step logs nothing; the train-loss
+    window means every ``TRAIN_LOG_INTERVAL`` steps, the validation loss every ``eval_interval``), the window
+    left to average, and whether the step checkpoints. The device is synchronised before a validation or a
+    checkpoint, never otherwise."""
+    rows: list[dict | None] = [None] * len(models)
+    if step % TRAIN_LOG_INTERVAL == 0 or step == total:
+        rows = [{"step": step, "train_loss": m.pop("loss"), **{f"train_{k}": v for k, v in m.items()}}
+                for m in stepper.means(window)]
+        window = []
+    validate = step % cfg0["eval_interval"] == 0 or step == total
+    checkpoint = step % cfg0["checkpoint_interval"] == 0 or step == total
+    if validate or checkpoint:
+        stepper.sync()
+    if validate:
+        rows = [dict(r or {"step": step}, val_loss=validation_loss(models[i], val_batches[i]))
+                for i, r in enumerate(rows)]
+    return rows, window, checkpoint
 
 
 def _validation_batches(sample_val, cfgs: list[dict]) -> list[list[dict]]:

@@ -86,8 +86,6 @@ class AgentTrainable:
 
     def build(self, cfg: Mapping) -> torch.nn.Module:
         """The agent of ``cfg['agent']``, each network initialised from ``cfg['seed']``."""
-        from probe.training.runs import build_agent_for
-
         return build_agent_for(cfg)
 
     def samplers(self, train_data, val_data, cfgs, models, device, aux_data=None):
@@ -111,6 +109,16 @@ class AgentTrainable:
     def uses_segments(self, cfg):
         """With an auxiliary objective (its segments)."""
         return bool(cfg.get("aux"))
+
+
+def build_agent_for(cfg: Mapping):
+    """The agent of a run config (``obs_dim``, ``action_dim`` and the agent's settings), its
+    auxiliary objective sized to the config's segment window (``k``, ``stride``)."""
+    from models.agents import build_agent
+    from probe.data.segments import window_len
+
+    aux_window = window_len(cfg["k"], cfg["stride"]) if cfg.get("aux") else None
+    return build_agent(cfg["obs_dim"], cfg["action_dim"], cfg, aux_window)
 
 
 _BY_SPEC: dict[type[RunSpec], Trainable] = {MethodSpec: MethodTrainable(), AgentSpec: AgentTrainable()}
