@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from probe.analysis.umap import study as umap_study
+from probe.analysis.umap import captions as umap_captions
+from probe.analysis.umap import tables as umap_tables
 from probe.cli.commands._common import print_table
 from probe.cli.main import main
 from probe.training.launch import loss_legend
@@ -25,10 +26,10 @@ def test_loss_legend_names_only_the_kinds_in_the_table():
 
 
 def test_umap_header_and_counts_read_as_words():
-    assert umap_study.seed_span(0, 1) == "seed 0" and umap_study.seed_span(3, 5) == "seeds 3-7"
-    assert umap_study._mean_sd("hdbscan_clusters", {"mean": 15.0, "sd": None}) == "15"
-    assert umap_study._mean_sd("hdbscan_clusters", {"mean": 15.5, "sd": 0.7071}) == "15.5 ± 0.7"
-    assert umap_study._mean_sd("kmeans_ari", {"mean": 0.25, "sd": None}) == "0.250"
+    assert umap_captions.seed_span(0, 1) == "seed 0" and umap_captions.seed_span(3, 5) == "seeds 3-7"
+    assert umap_tables._mean_sd("hdbscan_clusters", {"mean": 15.0, "sd": None}) == "15"
+    assert umap_tables._mean_sd("hdbscan_clusters", {"mean": 15.5, "sd": 0.7071}) == "15.5 ± 0.7"
+    assert umap_tables._mean_sd("kmeans_ari", {"mean": 0.25, "sd": None}) == "0.250"
 
 
 def test_umap_drawn_cell_row_holds_every_metric():
@@ -37,7 +38,7 @@ def test_umap_drawn_cell_row_holds_every_metric():
 
     cell = {key: 0.5 for key in METRICS + SEPARATION_METRICS} | {"hdbscan_clusters": 4}
     result = {"probes": {"fixed": None}, "panels": {("fixed", "carl"): {"metrics": cell}}}
-    (row,) = umap_study.table_rows({"carl": (None, {"step": 7})}, result)
+    (row,) = umap_tables.table_rows({"carl": (None, {"step": 7})}, result)
     assert row == {"method": "carl", "probe": "fixed", "step": 7, **cell}
 
 

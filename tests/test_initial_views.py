@@ -240,7 +240,7 @@ def test_umap_footer_names_one_primary_and_what_the_numbers_measure():
     """One seed of each reads "no spread" (not "mean ± sd over 1 ... seeds"); several keep mean ± sd;
     the abbreviations name one primary metric; the line on what the numbers measure is in the figure's
     caption and in the printed legend."""
-    from probe.analysis.umap.study import ABBREVIATIONS, COLUMNS_LEGEND, READING, seeds_note
+    from probe.analysis.umap.captions import ABBREVIATIONS, COLUMNS_LEGEND, READING, seeds_note
 
     assert seeds_note(1, 1) == "1 training seed, 1 UMAP seed: no spread"
     assert seeds_note(3, 5) == "mean ± sd over 3 training seeds x 5 UMAP seeds"

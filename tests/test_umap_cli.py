@@ -143,6 +143,19 @@ def test_bad_inputs(tiny_pointmaze, tiny_runs, tmp_path, capsys):
     assert "needs a maze env" in err or "humanoidmaze expects" in err  # the dataset check may refuse it first
 
 
+@pytest.mark.parametrize("text", ["", ",,,", " , "])
+def test_methods_naming_nothing_is_a_usage_error(tiny_pointmaze, tiny_runs, tmp_path, capsys, text):
+    """``--methods ""`` is refused as ``--methods ,,,`` is (exit 2, one line), not read as the default methods;
+    nothing is written."""
+    dest = tmp_path / "umap"
+    rc = main(["umap", "--dataset", str(tiny_pointmaze), "--out", str(tiny_runs), "--methods", text,
+               "--dest", str(dest), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "--methods" in err and "expected comma-separated method names" in err
+    assert not dest.exists()
+
+
 def test_help_lists_options(capsys):
     """`probe umap --help` documents the options with their defaults."""
     assert main(["umap", "--help"]) == 0

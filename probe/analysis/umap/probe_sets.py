@@ -136,15 +136,15 @@ def _balance(per_dir: list[np.ndarray], per_direction: int) -> tuple[int, list[s
 
 
 def dataset_probe(obs: np.ndarray, starts: np.ndarray, end_of: np.ndarray, k: int, maze: Maze,
-                  per_direction: int, rng: np.random.Generator, max_angle_deg: float = MAX_ANGLE_DEG,
-                  min_length_frac: float = MIN_LENGTH_FRAC) -> ProbeSet:
+                  per_direction: int, rng: np.random.Generator) -> ProbeSet:
     """Real k-step pairs (s_t, s_{t+k}) moving along a cardinal direction.
 
     ``starts`` are segment starts and ``end_of[t]`` the inclusive end of t's trajectory
     (:class:`probe.data.segments.SegmentIndex`). Only full windows count (t + k <= end). A
-    pair is kept when its displacement is within ``max_angle_deg`` of a direction and at
-    least ``min_length_frac`` times the median displacement length of all full windows.
+    pair is kept when its displacement is within :data:`MAX_ANGLE_DEG` of a direction and at
+    least :data:`MIN_LENGTH_FRAC` times the median displacement length of all full windows.
     """
+    max_angle_deg, min_length_frac = MAX_ANGLE_DEG, MIN_LENGTH_FRAC
     obs = np.asarray(obs)
     starts = np.asarray(starts, dtype=np.int64)
     full = starts[starts + k <= np.asarray(end_of)[starts]]

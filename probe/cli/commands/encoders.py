@@ -2,7 +2,7 @@
 
 ``probe export RUN --format onnx|pt2 --out FILE`` calls
 :func:`probe.analysis.encoders.export.export_run`. ``probe inputs umap|neighbours ... --out FILE``
-calls :func:`probe.analysis.umap.study.write_inputs` or
+calls :func:`probe.analysis.umap.inputs.write_inputs` or
 :func:`probe.analysis.neighbours.find.write_inputs`: the (s, g) rows that command embeds, for a
 user to embed in their own code and hand back as ``--encoder NAME=embeddings.npz``. This module
 holds two commands: ``export`` (``NAME``, ``configure``, ``run``) and ``inputs`` (in :data:`ALSO`), both
@@ -80,13 +80,15 @@ def run_inputs(args) -> int:
     check_out(args.out, args.force)  # before any dataset is read: nothing is computed for a refused --out
     methods = parse_list(args.methods, "method") if args.methods else None
     if args.analysis == "umap":
-        from probe.analysis.umap.study import write_inputs
+        from probe.analysis.umap.inputs import write_inputs
+        from probe.analysis.umap.options import UmapOptions
         from probe.experiments.sweep_spec import parse_seeds
 
         env = args.env or "pointmaze"
-        r = write_inputs(args.out, env=env, dataset=args.dataset, out=args.runs, methods=methods, probe=args.probe,
-                         per_direction=args.per_direction, seed=args.seed, k=args.k,
-                         run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None)
+        r = write_inputs(args.out, UmapOptions(
+            env=env, dataset=args.dataset, out=args.runs, methods=methods, probe=args.probe,
+            per_direction=args.per_direction, seed=args.seed, k=args.k,
+            run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None))
     else:
         from probe.analysis.neighbours.find import write_inputs
 

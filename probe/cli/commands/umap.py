@@ -1,6 +1,6 @@
 """``probe umap``: the paper's cluster figure (Q3) as a PNG, a rerun recording and numbers.
 
-Parses the options, calls :func:`probe.analysis.umap.study.run_umap` and prints what it wrote, the
+Parses the options, calls :func:`probe.analysis.umap.run.run_umap` and prints what it wrote, the
 metrics table and the mean ± sd rows with the paired intervals (``umap.png``, ``umap.rrd``,
 ``metrics.json`` in ``<out>/<dataset>/umap/`` or ``--dest``). A study's verdict is its reader's
 (``studies/u1-umap-seeds/read.py``), not this command's.
@@ -17,7 +17,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
-from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
+from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of, name_list
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -26,7 +26,7 @@ HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png,
 def configure(p) -> None:
     """Options of ``probe umap``."""
     add_data_options(p)
-    p.add_argument("--methods", default=None,
+    p.add_argument("--methods", default=None, type=name_list("method"),
                    help="comma-separated methods (default: the four trained methods, any other method found "
                         "in the runs directory, and random)")
     add_encoder_option(p)
@@ -53,17 +53,20 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Run the UMAP study; print the written paths and the metrics table."""
+    from probe.analysis.umap.captions import COLUMNS_LEGEND
     from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
-    from probe.analysis.umap.study import COLUMNS_LEGEND, run_umap
+    from probe.analysis.umap.options import UmapOptions
+    from probe.analysis.umap.run import run_umap
+    from probe.core.runtime import Runtime
     from probe.experiments.sweep_spec import parse_seeds
 
-    out = run_umap(env=args.env, dataset=args.dataset, out=args.out,
-                   methods=parse_list(args.methods, "method") if args.methods else None, probe=args.probe,
-                   per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed, k=args.k,
-                   dest=args.dest, device=args.device, progress=not args.no_progress, log=print,
-                   run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None,
-                   umap_seeds=args.umap_seeds, reference=args.reference, encoders=encoders_of(args),
-                   projector=args.projector)
+    options = UmapOptions(
+        env=args.env, dataset=args.dataset, out=args.out,
+        methods=parse_list(args.methods, "method") if args.methods else None, probe=args.probe,
+        per_direction=args.per_direction, seed=args.seed, run_seed=args.run_seed,
+        run_seeds=list(parse_seeds(args.run_seeds)) if args.run_seeds else None, umap_seeds=args.umap_seeds,
+        reference=args.reference, k=args.k, dest=args.dest, encoders=encoders_of(args), projector=args.projector)
+    out = run_umap(options, Runtime(args.device, progress=not args.no_progress), log=print)
     print("\nwrote:")
     for path in out["paths"].values():
         print(f"  {path}")
