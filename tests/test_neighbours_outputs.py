@@ -390,8 +390,7 @@ def test_neighbours_random_baseline_has_the_trained_runs_architecture(tmp_path, 
     save_checkpoint(run / "checkpoint.pt", model.state_dict(), {}, np.random.default_rng(0).bit_generator.state, 0, cfg)
     (run / "config.json").write_text(json.dumps(jsonable_config(cfg)))
     ref = datasets.resolve_dataset(None, humanoid_file)
-    per_method, _ = neighbours.method_embeddings(["carl", "random"], tmp_path, ref, data, sha, family, 0,
-                                                 progress=False)
+    per_method, _ = neighbours.method_embeddings(["carl", "random"], tmp_path, ref, data, sha, 0)
     assert per_method["carl"][0].shape[1] == per_method["random"][0].shape[1] == 8
     assert per_method["random"][1]["k"] == TINY_K
 
@@ -424,13 +423,14 @@ def test_neighbours_json_marks_truncated_windows_and_full_windows_leaves_them_ou
     trajectory's end) and how many states it holds; --full-windows matches full windows only
     (written to its own ``dest``)."""
     from probe.analysis.neighbours.find import find_neighbours
+    from probe.analysis.neighbours.options import NeighbourOptions
 
     data = datasets.load_dataset(humanoid_file)
     index = SegmentIndex(data, TINY_K, 1)
     for full in (False, True):
-        r = find_neighbours("fall", dataset=humanoid_file, methods=["carl", "random"], top=12, bin_option=TINY_K,
-                            references=2, out=humanoid_runs, video=False, full_windows_only=full,
-                            dest=tmp_path / "full" if full else None)
+        r = find_neighbours(NeighbourOptions("fall", dataset=humanoid_file, methods=["carl", "random"], top=12,
+                                             bin_option=TINY_K, references=2, out=humanoid_runs, video=False,
+                                             full_windows_only=full, dest=tmp_path / "full" if full else None))
         assert r["json"] == (tmp_path / "full" / "neighbours.json" if full else
                              humanoid_runs / "humanoidmaze-medium-navigate-v0" / "neighbours" / "fall"
                              / "neighbours.json")

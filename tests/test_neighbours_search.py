@@ -7,7 +7,7 @@ import pytest
 
 from probe.analysis.neighbours import replay, study
 from probe.analysis.neighbours import search as nb
-from probe.analysis.neighbours.find import check_options
+from probe.analysis.neighbours.options import NeighbourOptions
 from probe.analysis.neighbours.stats import leaked
 from probe.core.errors import ProbeError
 
@@ -54,10 +54,10 @@ def test_bin_search_picks_the_best_of_each_bin():
     assert rows.tolist() == [13, 24] and vals.tolist() == [0.95, 0.7]
     for bad in (0, "0", "many"):  # refused once, at the edge, before any search
         with pytest.raises(ProbeError, match="--bin"):
-            check_options("fall", ["carl"], 5, bad, None)
+            NeighbourOptions("fall", methods=["carl"], top=5, bin_option=bad, references=None)
     with pytest.raises(ProbeError, match="--top"):
-        check_options("fall", ["carl"], 0, 10, None)
-    assert check_options("fall", ["carl"], 5, "auto", None) == ("fall", None)
+        NeighbourOptions("fall", methods=["carl"], top=0, bin_option=10, references=None)
+    assert NeighbourOptions("fall", methods=["carl"], top=5, bin_option="auto", references=None).top == 5
 
 
 def test_auto_bin_keeps_ten_bins_per_neighbour_and_at_least_k():
@@ -71,13 +71,10 @@ def test_auto_bin_keeps_ten_bins_per_neighbour_and_at_least_k():
 def test_auto_is_the_default_bin_and_equals_the_papers_on_large_data():
     """The default (``auto``) is the paper's 500 wherever the data holds 10 x top bins of 500, smaller only
     where 500 would bias the agreement; the CLI and the library share it, and the log line names the rule."""
-    import inspect
-
-    from probe.analysis.neighbours.find import find_neighbours
     from probe.cli.main import build_parser
 
     assert nb.DEFAULT_BIN == "auto"
-    assert inspect.signature(find_neighbours).parameters["bin_option"].default == nb.DEFAULT_BIN
+    assert NeighbourOptions("fall").bin_option == nb.DEFAULT_BIN
     args = build_parser().parse_args(["neighbours", "--reference", "fall"])
     assert args.bin == nb.DEFAULT_BIN
     assert nb.resolve_bin(args.bin, nb.PAPER_BIN * nb.MIN_BINS_PER_TOP * 30, 30, 25) == nb.PAPER_BIN

@@ -84,7 +84,7 @@ def test_agreement_excludes_leaked_neighbours():
     seg = SegmentLabels(starts, goals, labels.astype(float), labels)
     neighbours = np.array([[12, 3, 25, 30], [33, 30, -1, -1]])  # reference 10, and reference 33 (2 found)
     entry, per_ref = label_statistics(seg, "backward-walk", np.array([10, 33]), neighbours, ends,
-                                      np.array([0, 1]), 0.1, 10, neighbours[0])
+                                      np.array([0, 1]), 0.1, (10, neighbours[0]))
     # reference 33 ([33, 37], trajectory 1): 33 is itself (overlap), 30 ([30, 34]) overlaps: nothing clean
     assert per_ref[0] == 0.5 and np.isnan(per_ref[1])
     assert entry["agreement"] == 0.5 and entry["agreement_with_leaked"] == 0.75

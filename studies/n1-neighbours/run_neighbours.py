@@ -96,10 +96,11 @@ def search(root: Path, setting: str, seed: int, methods: list[str], runs: dict[s
     ``runs``; writes into ``root/results/<setting>/seed<S>`` and returns the report, ``n1_steps``
     added."""
     from probe.analysis.neighbours.find import find_neighbours
+    from probe.analysis.neighbours.options import NeighbourOptions
 
-    r = find_neighbours(LABEL, dataset=dataset, methods=methods, top=30, bin_option="auto", references=None,
-                        seed=seed, out=root, runs=runs, video=False,
-                        dest=root / "results" / setting.replace(" ", "-") / f"seed{seed}")
+    r = find_neighbours(NeighbourOptions(LABEL, dataset=dataset, methods=methods, top=30, bin_option="auto",
+                                         references=None, seed=seed, out=root, runs=runs, video=False,
+                                         dest=root / "results" / setting.replace(" ", "-") / f"seed{seed}"))
     r["report"]["n1_step"] = steps.get("carl")
     r["report"]["n1_steps"] = steps
     c = {f"{x['a']}-{x['b']}": x for x in r["report"]["comparisons"][LABEL]}

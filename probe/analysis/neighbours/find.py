@@ -1,5 +1,5 @@
 """``probe neighbours`` as a function (:func:`find_neighbours`): its inputs checked once, at the
-edge (:func:`check_inputs`), then the three stages: search
+edge (:class:`probe.analysis.neighbours.options.NeighbourOptions`, :func:`check_inputs`), then the three stages: search
 (:mod:`probe.analysis.neighbours.search`: embeddings, bins, top-k, leakage), study
 (:mod:`probe.analysis.neighbours.study`: labels, agreement, precision@k, clustered intervals,
 oracle gap) and report (:mod:`probe.analysis.neighbours.report`: neighbours.json, summary,
@@ -18,36 +18,8 @@ import numpy as np
 from probe.analysis.neighbours import report as reporting
 from probe.analysis.neighbours import search as searching
 from probe.analysis.neighbours import study as studying
-from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES
-from probe.config.limits import in_range
-from probe.core.errors import ProbeError
-
-
-def check_options(reference: str, methods: list[str], top: int, bin_option: int | str,
-                  references: int | None) -> tuple[str, int | None]:
-    """ProbeError for an unknown or repeated method, a top / references count below 1
-    (``references`` None: all), a bin that is neither ``auto`` nor an integer of at least 1, or
-    a malformed reference; returns the parsed reference (:func:`probe.analysis.neighbours.replay.parse_reference`)."""
-    from probe.analysis.neighbours.replay import parse_reference
-
-    known = searching.known_methods()
-    unknown = [m for m in methods if m not in known]
-    if unknown:
-        raise ProbeError(f"unknown method {unknown[0]!r}: choose from {', '.join(known)}")
-    if len(set(methods)) != len(methods):
-        raise ProbeError(f"--methods lists a method twice: {','.join(methods)}")
-    if top < 1:
-        raise ProbeError(f"--top must be at least 1, got {top}")
-    if references is not None and references < 1:
-        raise ProbeError(f"--references must be at least 1 or all, got {references}")
-    if bin_option != "auto":
-        try:
-            bin_size = int(bin_option)
-        except ValueError:
-            raise ProbeError(f"--bin must be an integer or auto, got {bin_option!r}") from None
-        if bin_size < 1:
-            raise ProbeError(f"--bin must be at least 1, got {bin_size}")
-    return parse_reference(reference)
+from probe.analysis.neighbours.options import NeighbourOptions
+from probe.core.runtime import Runtime
 
 
 @dataclass
@@ -101,32 +73,28 @@ def _reference_row(kind: str, t_ref: int | None, index, seg) -> tuple[int, list[
     return labelling.best_of_label(seg, kind), [kind], kind
 
 
-def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: list[str], top: int,
-                 bin_option: int | str, references: int | None, seed: int, out: str | Path,
-                 runs: dict[str, str | Path] | None, full_windows_only: bool, dest: str | Path | None,
-                 log: Callable[[str], None], encoders: list[str] | None = None, device: str = "cpu") -> Inputs:
+def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str], None]) -> Inputs:
     """Check every input of :func:`find_neighbours` that can be refused, before anything is
-    written: the options (:func:`check_options`), the dataset (humanoid qpos), the trained runs
-    (:func:`probe.analysis.neighbours.search.method_runs`), the external ``encoders`` (``--encoder``
-    specs: names, files, input widths; :func:`external_encoders`) and the reference (a labelled
-    segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
+    written: the options (:class:`probe.analysis.neighbours.options.NeighbourOptions` checked them when built), the
+    dataset (humanoid qpos), the trained runs (:func:`probe.analysis.neighbours.search.method_runs`), the external
+    encoders (``--encoder`` specs: names, files, input widths; :func:`external_encoders`) and the reference (a
+    labelled segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
     the reference."""
     from probe.analysis.neighbours import labels as labelling
-    from probe.analysis.neighbours.replay import load_humanoid_dataset, where
-    from probe.config import defaults as config
+    from probe.analysis.neighbours.replay import load_humanoid_dataset, parse_reference, where
     from probe.data import datasets
     from probe.data.segments import SegmentIndex
 
-    kind, t_ref = check_options(reference, methods, top, bin_option, references)
-    out, timings, t0 = Path(out), {}, time.perf_counter()
-    ref, data, sha = load_humanoid_dataset(env, dataset)
-    family = datasets.env_family(ref.name)
-    family_cfg = config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+    kind, t_ref = parse_reference(options.reference)
+    methods, seed, top = list(options.methods), options.seed, options.top
+    out, timings, t0 = Path(options.out), {}, time.perf_counter()
+    ref, data, sha = load_humanoid_dataset(options.env, options.dataset)
+    family_cfg = searching.family_config(ref)
     timings["load_s"] = round(time.perf_counter() - t0, 2)
     n_steps = len(data["observations"])
     log(f"dataset {ref.name} ({ref.source}): {n_steps} steps from {ref.train_path}")
-    found = searching.method_runs(methods, out, ref, sha, seed, runs)
-    externals = external_encoders(encoders, methods, out, ref, data, device)
+    found = searching.method_runs(methods, out, ref, sha, seed, options.runs)
+    externals = external_encoders(options.encoders, methods, out, ref, data, runtime.device)
     trained = [m for m in methods if m in found]
     k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
     index = SegmentIndex(data, k, 1)  # segment starts and goals do not depend on the action stride
@@ -136,13 +104,15 @@ def check_inputs(reference: str, env: str, dataset: str | Path | None, methods: 
     ref_row, target_labels, ref_name = _reference_row(kind, t_ref, index, seg)
     t_ref = int(index.starts[ref_row])
     loc = where(data, t_ref)
-    log(f"reference {reference}: segment at dataset index {t_ref} (trajectory {loc['trajectory']}, "
+    log(f"reference {options.reference}: segment at dataset index {t_ref} (trajectory {loc['trajectory']}, "
         f"step {loc['step_in_trajectory']}, start (x, y) = {tuple(loc['start_xy'])}), k = {k}")
     log(f"  labels: {', '.join(seg.names_at(ref_row)) or 'none'}; scores: {seg.scores_at(ref_row)}")
-    bin_size = searching.resolve_bin(bin_option, len(index), top, k)
-    out_dir = Path(dest) if dest else out / ref.name / "neighbours" / (ref_name + (f"-seed{seed}" if seed else ""))
-    return Inputs(reference=reference, methods=methods, top=top, bin_option=bin_option, references=references,
-                  seed=seed, out=out, out_dir=out_dir, full_windows_only=full_windows_only, ref=ref, data=data,
+    bin_size = searching.resolve_bin(options.bin_option, len(index), top, k)
+    out_dir = (Path(options.dest) if options.dest else
+               out / ref.name / "neighbours" / (ref_name + (f"-seed{seed}" if seed else "")))
+    return Inputs(reference=options.reference, methods=methods, top=top, bin_option=options.bin_option,
+                  references=options.references, seed=seed, out=out, out_dir=out_dir,
+                  full_windows_only=options.full_windows_only, ref=ref, data=data,
                   sha=sha, family_cfg=family_cfg, dataset_line=f"{ref.name} ({ref.source}), {n_steps} steps, "
                   f"{ref.train_path}", runs=found, k=k, index=index, seg=seg, ref_row=ref_row, t_ref=t_ref, loc=loc,
                   target_labels=target_labels, bin_size=bin_size, bins=searching.n_bins(len(index), bin_size),
@@ -179,22 +149,17 @@ def _search_notes(inp: Inputs, ks: dict[str, int], log: Callable[[str], None]) -
     return notes
 
 
-def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Path | None = None,
-                    methods: tuple[str, ...] | list[str] = ("carl", "random"), top: int = 30,
-                    bin_option: int | str = DEFAULT_BIN, references: int | None = DEFAULT_REFERENCES, seed: int = 0,
-                    out: str | Path = "runs", device: str = "cpu", progress: bool = False, video: bool = True,
-                    full_windows_only: bool = False, fps: float | None = None,
-                    log: Callable[[str], None] | None = None, dest: str | Path | None = None,
-                    runs: dict[str, str | Path] | None = None, encoders: list[str] | None = None,
-                    projector: str | Path | None = None) -> dict:
+def find_neighbours(options: NeighbourOptions, runtime: Runtime | None = None,
+                    log: Callable[[str], None] | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
-    ``reference`` is a behaviour name (the segment that fits it best) or ``index:T``;
-    ``bin_option`` an integer or ``auto`` (the default,
+    ``options`` (:class:`probe.analysis.neighbours.options.NeighbourOptions`): ``reference`` is a behaviour name
+    (the segment that fits it best) or ``index:T``; ``bin_option`` an integer or ``auto`` (the default,
     :data:`probe.analysis.neighbours.search.DEFAULT_BIN`). The trained methods' runs are ``runs``
     (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``;
     ``encoders``: ``--encoder NAME=PATH`` specs, searched like the methods (at the labels' k); ``projector``: a
     directory for every method's embeddings in TensorBoard projector format (:func:`write_projector`).
+    ``runtime``: the device and progress bars (default: cpu, no bars).
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
     with leaked neighbours excluded (:data:`probe.analysis.neighbours.search.LEAK_RULE`), 95 %
@@ -213,29 +178,27 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     <path of neighbours.json>, "groups": <the replay groups>, "env_name": <the env replaying them>}``.
     """
     from probe.analysis.encoders.inputs import segments_for
-    from probe.analysis.neighbours.replay import humanoid_env_for, neighbour_groups
+    from probe.analysis.neighbours.replay import Scene, humanoid_env_for, neighbour_groups
 
+    runtime = runtime or Runtime(progress=False)
     log = log or (lambda _line: None)
-    if fps is not None:
-        in_range("fps", fps, "--fps")
     t_start = time.perf_counter()
-    inp = check_inputs(reference, env, dataset, list(methods), top, bin_option, references, seed, out, runs,
-                       full_windows_only, dest, log, encoders, device)
+    inp = check_inputs(options, runtime, log)
     timings = inp.timings
-    encs = searching.method_encoders(inp.methods, inp.out, inp.ref, inp.data, inp.family_cfg, seed, inp.runs,
+    encs = searching.method_encoders(inp.methods, inp.out, inp.ref, inp.data, inp.family_cfg, inp.seed, inp.runs,
                                      inp.encoders)
-    per_method, emb_t = searching.embed_all(encs, segments_for(inp.data, inp.index, inp.sha), progress, device)
+    per_method, emb_t = searching.embed_all(encs, segments_for(inp.data, inp.index, inp.sha), runtime)
     timings.update(emb_t)
     ks = {m: v[1]["k"] for m, v in per_method.items()}
     bin_notes = _search_notes(inp, ks, log)
 
     t0 = time.perf_counter()
-    allowed = searching.full_windows(inp.index, inp.k) if full_windows_only else None
+    allowed = searching.full_windows(inp.index, inp.k) if inp.full_windows_only else None
     if allowed is not None:
         log(f"full windows only: {int(allowed.sum())} of {len(inp.index)} segments hold all k + 1 = {inp.k + 1} states")
-    refs = studying.label_references(inp.seg, inp.target_labels, allowed, references, inp.bin_size, log)
-    found = {m: searching.search_method(emb, inp.seg, inp.index, inp.data["qpos"], inp.ref_row, refs, inp.bin_size,
-                                        top, allowed, ks[m]) for m, (emb, _, _) in per_method.items()}
+    refs = studying.label_references(inp.seg, inp.target_labels, allowed, inp.references, inp.bin_size, log)
+    space = searching.SearchSpace(inp.seg, inp.index, inp.data["qpos"], inp.bin_size, inp.top, allowed)
+    found = {m: searching.search_method(emb, space, inp.ref_row, refs, ks[m]) for m, (emb, _, _) in per_method.items()}
     study = studying.label_study(inp.seg, found, {m: v[1] for m, v in per_method.items()}, refs,
                                  studying.reference_clusters(inp.traj_starts, inp.index, refs),
                                  searching.trajectory_ids(inp.index), inp.base, inp.ref_row)
@@ -244,12 +207,12 @@ def find_neighbours(reference: str, env: str = "humanoidmaze", dataset: str | Pa
     ref_labels = inp.seg.names_at(inp.ref_row)
     groups, video_rows = neighbour_groups(study["results"], ks, inp.data, inp.index, inp.t_ref, ref_labels, inp.loc,
                                           searching.VIDEO_NEIGHBOURS)
-    summary = reporting.summary_markdown(reference, inp.t_ref, inp.loc, ref_labels, inp.bin_size, study["results"],
-                                         inp.base, inp.dataset_line, study["comparisons"], study["oracle_gap"])
-    written = reporting.write_outputs(inp.out_dir, inp, groups, video_rows if video else None, study["results"],
-                                      summary, timings, fps, progress)
-    if projector is not None:
-        written["projector"] = {"path": str(write_projector(projector, inp, per_method, seed)["dir"])}
+    summary = reporting.summary_markdown(inp, study)
+    scene = Scene(groups, video_rows if options.video else None, humanoid_env_for(inp.ref.name), summary,
+                  inp.dataset_line)
+    written = reporting.write_outputs(inp, scene, study["results"], timings, options.fps, runtime.progress)
+    if options.projector is not None:
+        written["projector"] = {"path": str(write_projector(options.projector, inp, per_method, inp.seed)["dir"])}
     timings["total_s"] = round(time.perf_counter() - t_start, 2)
     report = reporting.neighbours_report(inp, study, summary, bin_notes, written, timings)
     return {"report": report, "table": study["table"], "comparisons": study["comparisons"], "summary": summary,
@@ -281,15 +244,12 @@ def write_inputs(dest: str | Path, env: str = "humanoidmaze", dataset: str | Pat
     from probe.analysis.encoders.inputs import segment_members
     from probe.analysis.encoders.inputs import write_inputs as write_file
     from probe.analysis.neighbours.replay import load_humanoid_dataset
-    from probe.config import defaults as config
     from probe.config.limits import in_range
-    from probe.data import datasets
     from probe.data.segments import SegmentIndex
 
     ref, data, sha = load_humanoid_dataset(env, dataset)
     if k is None:
-        family = datasets.env_family(ref.name)
-        family_cfg = config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+        family_cfg = searching.family_config(ref)
         found = searching.method_runs(list(methods), Path(out), ref, sha, seed)
         trained = [m for m in methods if m in found]
         k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])

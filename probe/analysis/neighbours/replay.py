@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from probe.analysis.neighbours.search import window_facts
 from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
 from probe.data import datasets
 
 DEFAULT_ENV = "humanoidmaze-medium-v0"  # the env whose model replays a dataset of no humanoidmaze env
@@ -120,12 +122,22 @@ def serve_groups(groups: list[dict], env_name: str, port: int, seconds: float | 
 REPLAY_SUFFIXES = (".rrd", ".viser", ".html", ".mp4", ".png")  # what write_replays may write, per stem
 
 
-def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list[list[dict]] | None,
-                  env_name: str, summary: str | None, timings: dict, fps: float | None = None,
-                  progress: bool = False, title: str | None = None) -> dict:
-    """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless ``video_rows`` is None) ``.mp4``
-    plus a PNG of its middle frame; fills ``timings`` (seconds per output). ``title`` (the
-    dataset's name, source and size) is drawn above the mp4's grid, so also on the PNG.
+@dataclass(frozen=True)
+class Scene:
+    """What a replay shows: the humanoids of every group, the mp4's rows, the env that replays them and the text."""
+
+    groups: list[dict]  #: one per method: the reference, then its neighbours, each centred at its own start
+    video_rows: list[list[dict]] | None  #: the mp4's rows of captioned humanoids (None: no mp4 and no png)
+    env_name: str  #: the env whose MuJoCo model replays the qpos
+    summary: str | None = None  #: markdown shown beside the replays in the recording
+    title: str | None = None  #: drawn above the mp4's grid (so also on the png): the dataset's name, source and size
+
+
+def write_replays(out_dir: Path, stem: str, scene: Scene, timings: dict, fps: float | None = None,
+                  progress: bool = False) -> dict:
+    """Write ``<stem>.rrd``, ``.viser``, ``.html`` and (unless the ``scene`` has no video rows) ``.mp4``
+    plus a PNG of its middle frame; fills ``timings`` (seconds per output). The scene's ``title`` is drawn above
+    the mp4's grid, so also on the PNG.
 
     ``fps`` None plays the mp4 in real time (one frame per dataset step, 1 / dt). Files of
     ``stem`` an earlier run wrote and this one does not (the mp4 and png under ``--no-video``)
@@ -133,10 +145,11 @@ def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list
     from viz import render, rerun_humanoid, viser_scene
     from viz.outputs import prune_outputs
 
-    model, dt = replay_env(env_name)
+    groups, video_rows = scene.groups, scene.video_rows
+    model, dt = replay_env(scene.env_name)
     written = {}
     t0 = time.perf_counter()
-    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, model, summary=summary,
+    written["rrd"] = rerun_humanoid.write_rrd(out_dir / f"{stem}.rrd", groups, dt, model, summary=scene.summary,
                                               progress=progress)
     timings["rrd_s"] = round(time.perf_counter() - t0, 2)
     t0 = time.perf_counter()
@@ -148,7 +161,7 @@ def write_replays(out_dir: Path, stem: str, groups: list[dict], video_rows: list
         t0 = time.perf_counter()
         T = max(len(c["qpos"]) for row in video_rows for c in row)
         written["mp4"] = render.write_mp4(out_dir / f"{stem}.mp4", video_rows, fps=fps or 1.0 / dt, png_frame=T // 2,
-                                          png_path=out_dir / f"{stem}.png", progress=progress, title=title)
+                                          png_path=out_dir / f"{stem}.png", progress=progress, title=scene.title)
         written["png"] = {"path": str(out_dir / f"{stem}.png"), "frame": T // 2}
         timings["mp4_s"] = round(time.perf_counter() - t0, 2)
     prune_outputs(out_dir, [f"{stem}{s}" for s in REPLAY_SUFFIXES], [Path(v["path"]).name for v in written.values()])
@@ -193,9 +206,9 @@ def caption(method: str, info: dict) -> str:
 
 def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path | None = None, k: int | None = None,
                    out: str | Path = "runs", video: bool = True, fps: float | None = None,
-                   progress: bool = False) -> dict:
+                   runtime: Runtime | None = None) -> dict:
     """Replay the segment ``index:T`` (k steps; default the env family's k), centred at its start;
-    ``fps`` None plays the mp4 in real time.
+    ``fps`` None plays the mp4 in real time; ``runtime``: its progress bars (default: none).
 
     Returns ``{"dataset" (name, source, steps, path), "t", "k", "where", "labels", "scores",
     "states", "truncated", "written" (output name -> facts with ``path``), "timings_s"}``.
@@ -230,10 +243,10 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=caption("segment", info))]]
     timings: dict = {}
     t0 = time.perf_counter()
-    written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", groups,
-                            rows if video else None, humanoid_env_for(ref.name), None, timings,
-                            fps=fps, progress=progress,
-                            title=f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}")
+    title = f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}"
+    scene = Scene(groups, rows if video else None, humanoid_env_for(ref.name), None, title)
+    written = write_replays(Path(out) / ref.name / "replay" / f"index-{t}", "replay", scene, timings, fps=fps,
+                            progress=bool(runtime and runtime.progress))
     timings["total_s"] = round(time.perf_counter() - t0, 2)
     return {"dataset": dict(name=ref.name, source=ref.source, steps=int(len(data["observations"])),
                             path=str(ref.train_path)),

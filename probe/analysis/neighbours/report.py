@@ -22,13 +22,16 @@ def _ci(mean, ci) -> str:
     return f"{mean:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci and ci[0] is not None else "")
 
 
-def summary_markdown(spec: str, t_ref: int, loc: dict, ref_labels: list[str], bin_size: int, results: dict,
-                     base: dict, dataset: str = "", comparisons_by_label: dict | None = None,
-                     gaps_by_label: dict | None = None) -> str:
+def summary_markdown(inp, study: dict) -> str:
     """The agreement table as markdown (shown beside the replays in the recording, printed and
-    kept in neighbours.json): the dataset line, the reference, the reference and leakage
-    rules, truncated windows, agreement per method with its 95 % interval, the excluded
+    kept in neighbours.json) of the checked inputs ``inp`` (:class:`probe.analysis.neighbours.find.Inputs`) and
+    their ``study`` (:func:`probe.analysis.neighbours.study.label_study`): the dataset line, the reference, the
+    reference and leakage rules, truncated windows, agreement per method with its 95 % interval, the excluded
     neighbours, the paired differences and the oracle gap fractions."""
+    spec, t_ref, loc, bin_size, base, dataset = inp.reference, inp.t_ref, inp.loc, inp.bin_size, inp.base, \
+        inp.dataset_line
+    ref_labels = inp.seg.names_at(inp.ref_row)
+    results, comparisons_by_label, gaps_by_label = study["results"], study["comparisons"], study["oracle_gap"]
     truncated = {m: sum(bool(n.get("truncated")) for n in r["neighbours"]) for m, r in results.items()}
     lines = [f"# neighbours of {spec}", ""] + ([f"- dataset: {dataset}"] if dataset else []) + [
              f"- reference: dataset index {t_ref} (trajectory {loc['trajectory']}, step {loc['step_in_trajectory']}), "
@@ -74,17 +77,17 @@ def write_precision(out_dir: Path, results: dict, base: dict, title: str) -> dic
     return plot
 
 
-def write_outputs(out_dir: Path, inp, groups: list[dict], video_rows: list[list[dict]] | None, results: dict,
-                  summary: str, timings: dict, fps: float | None, progress: bool) -> dict:
-    """The replays (``neighbours.rrd``, ``.viser``, ``.html`` and, with ``video_rows``, ``.mp4``
-    and ``.png``) and the precision@k plot of the checked inputs ``inp``
-    (:class:`probe.analysis.neighbours.find.Inputs`); returns output name -> facts with path."""
-    from probe.analysis.neighbours.replay import humanoid_env_for, write_replays
+def write_outputs(inp, scene, results: dict, timings: dict, fps: float | None = None,
+                  progress: bool = False) -> dict:
+    """The replays of ``scene`` (:class:`probe.analysis.neighbours.replay.Scene`: ``neighbours.rrd``, ``.viser``,
+    ``.html`` and, with its video rows, ``.mp4`` and ``.png``) and the precision@k plot of the checked inputs ``inp``
+    (:class:`probe.analysis.neighbours.find.Inputs`), into its ``out_dir``; returns output name -> facts with
+    path."""
+    from probe.analysis.neighbours.replay import write_replays
 
-    written = write_replays(out_dir, "neighbours", groups, video_rows, humanoid_env_for(inp.ref.name), summary,
-                            timings, fps=fps, progress=progress, title=inp.dataset_line)
-    plot = write_precision(out_dir, results, inp.base, f"precision@k, {inp.reference}: "
-                                f"{inp.dataset_line.rsplit(', ', 1)[0]}")
+    written = write_replays(inp.out_dir, "neighbours", scene, timings, fps=fps, progress=progress)
+    plot = write_precision(inp.out_dir, results, inp.base, f"precision@k, {inp.reference}: "
+                                    f"{inp.dataset_line.rsplit(', ', 1)[0]}")
     if plot is not None:
         written["precision_at_k"] = plot
     return written

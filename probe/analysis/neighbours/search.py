@@ -16,12 +16,14 @@ statistics are :mod:`probe.analysis.neighbours.study`, the outputs
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
 
 PAPER_BIN = 500  # segments per bin in the paper
 MIN_BINS_PER_TOP = 10  # fewer than this many bins per wanted neighbour: a top-N takes nearly every bin
@@ -187,6 +189,16 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
     return found
 
 
+def family_config(ref) -> dict:
+    """The default training config of the dataset's env family (humanoidmaze's for a family probe has no defaults
+    for): the k and architecture of a search without a trained run."""
+    from probe.config import defaults as config
+    from probe.data import datasets
+
+    family = datasets.env_family(ref.name)
+    return config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+
+
 def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: dict, seed: int,
                     runs: dict[str, tuple[Path, dict]], encoders: list | None = None) -> list:
     """The encoders of ``methods`` (:mod:`probe.analysis.encoders`), in order, then the external ``encoders``.
@@ -223,10 +235,13 @@ def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: 
     return out_list + list(encoders or [])
 
 
-def embed_all(encoders: list, segments, progress: bool = True, device: str = "cpu") -> tuple[dict, dict]:
+def embed_all(encoders: list, segments, runtime: Runtime | None = None) -> tuple[dict, dict]:
     """``{name: (embeddings, info, SegmentIndex)}`` of every encoder over ``segments``
     (:class:`probe.analysis.encoders.inputs.Segments`; a run embeds at its own k), in the encoders' order, and
-    seconds per encoder. The external encoders embed first, so that one refused leaves no cache written."""
+    seconds per encoder, on ``runtime``'s device (default: cpu, no bars). The external encoders embed first, so
+    that one refused leaves no cache written."""
+    runtime = runtime or Runtime(progress=False)
+    progress, device = runtime.progress, runtime.device
     result, timings = {}, {}
     for enc in sorted(encoders, key=lambda e: not e.external):
         t0 = time.perf_counter()
@@ -240,19 +255,21 @@ def embed_all(encoders: list, segments, progress: bool = True, device: str = "cp
                                                           for e in encoders}
 
 
-def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, family_cfg: dict, seed: int,
-                      progress: bool = True, device: str = "cpu", runs: dict | None = None) -> tuple[dict, dict]:
+def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, seed: int,
+                      runtime: Runtime | None = None, runs: dict | None = None) -> tuple[dict, dict]:
     """``{method: (embeddings, info, SegmentIndex)}`` in ``methods`` order, and seconds per method (for
     notebooks): :func:`method_encoders` (``runs`` from :func:`method_runs`, the ``seed<S>`` runs under ``out``
-    when None), embedded by :func:`embed_all` at the first trained run's k (the family's without one)."""
+    when None), embedded by :func:`embed_all` at the first trained run's k (the family's, :func:`family_config`,
+    without one)."""
     from probe.analysis.encoders.inputs import segments_for
     from probe.data.segments import SegmentIndex
 
+    family_cfg = family_config(ref)
     runs = method_runs(methods, out, ref, sha, seed) if runs is None else runs
     trained = [m for m in methods if m in runs]
     k = int(runs[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
     encoders = method_encoders(methods, Path(out), ref, data, family_cfg, seed, runs)
-    return embed_all(encoders, segments_for(data, SegmentIndex(data, k, 1), sha), progress, device)
+    return embed_all(encoders, segments_for(data, SegmentIndex(data, k, 1), sha), runtime)
 
 
 def resolve_bin(bin_option: int | str, n_segments: int, top: int, k: int) -> int:
@@ -301,16 +318,29 @@ def trajectory_ids(index) -> np.ndarray:
     return np.asarray(index.end_of, np.int64)[index.starts]
 
 
-def search(unit: np.ndarray, seg, index, qpos: np.ndarray, ref_row: int, bin_size: int,
-           top: int, allowed: np.ndarray | None = None, k: int | None = None) -> tuple[list[dict], np.ndarray, int]:
-    """The top neighbours of ``ref_row`` in unit-length embeddings: report entries (rank, row,
+@dataclass(frozen=True)
+class SearchSpace:
+    """What every search over one dataset's segments shares: the segments and their labels, the bins, how many
+    neighbours to keep and which rows may match."""
+
+    seg: object  #: the segments' labels (probe.analysis.neighbours.labels.SegmentLabels)
+    index: object  #: the segments (probe.data.segments.SegmentIndex)
+    qpos: np.ndarray  #: the dataset's qpos (the neighbours' start (x, y))
+    bin_size: int  #: segments per bin
+    top: int  #: neighbours kept across bins
+    allowed: np.ndarray | None = None  #: rows that may match (None: every row; :func:`bin_search`)
+
+
+def search(unit: np.ndarray, space: SearchSpace, ref_row: int, k: int | None = None
+           ) -> tuple[list[dict], np.ndarray, int]:
+    """The top neighbours of ``ref_row`` in unit-length embeddings over ``space``: report entries (rank, row,
     dataset index, similarity, labels, overlap with the reference, whether it is excluded as
     leaked (:data:`LEAK_RULE`), start (x, y) and, with ``k``, ``states`` in the window and
-    ``truncated``), their rows, and how many overlap the reference's window. ``allowed``:
-    rows that may match (:func:`bin_search`)."""
+    ``truncated``), their rows, and how many overlap the reference's window."""
     from probe.analysis.neighbours.stats import leaked
 
-    rows, vals = bin_search(cosine_to(unit, ref_row), ref_row, bin_size, top, allowed)
+    seg, index, qpos = space.seg, space.index, space.qpos
+    rows, vals = bin_search(cosine_to(unit, ref_row), ref_row, space.bin_size, space.top, space.allowed)
     excluded, over = leaked(seg.starts, seg.goals, trajectory_ids(index), ref_row, rows)
     neigh = [dict(rank=r + 1, row=int(row), dataset_index=int(index.starts[row]), similarity=round(float(v), 5),
                   labels=seg.names_at(int(row)), overlaps_reference=bool(o), excluded=bool(x),
@@ -334,13 +364,12 @@ def reference_matrix(unit: np.ndarray, refs: np.ndarray, bin_size: int, top: int
     return out
 
 
-def search_method(emb: np.ndarray, seg, index, qpos: np.ndarray, ref_row: int, refs: dict[str, np.ndarray],
-                  bin_size: int, top: int, allowed: np.ndarray | None, k: int) -> dict:
-    """One method's search: the top neighbours of the replayed reference ``ref_row``
+def search_method(emb: np.ndarray, space: SearchSpace, ref_row: int, refs: dict[str, np.ndarray], k: int) -> dict:
+    """One method's search over ``space``: the top neighbours of the replayed reference ``ref_row``
     (:func:`search`: ``neighbours`` entries, their ``rows``, ``overlapping`` count) and, per
     label, the top neighbours of each of its references ``refs`` (``matrices``,
     :func:`reference_matrix`); ``k`` is the method's own."""
     unit = normalise(emb)
-    neigh, rows, n_over = search(unit, seg, index, qpos, ref_row, bin_size, top, allowed, k)
-    matrices = {lab: reference_matrix(unit, r, bin_size, top, allowed) for lab, r in refs.items()}
+    neigh, rows, n_over = search(unit, space, ref_row, k)
+    matrices = {lab: reference_matrix(unit, r, space.bin_size, space.top, space.allowed) for lab, r in refs.items()}
     return dict(neighbours=neigh, rows=rows, overlapping=n_over, matrices=matrices)

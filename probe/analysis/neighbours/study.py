@@ -48,14 +48,15 @@ def _num(x, digits: int = 4):
 
 
 def label_statistics(seg, label: str, refs: np.ndarray, neighbour_rows: np.ndarray, trajectory: np.ndarray,
-                     clusters: np.ndarray, base_rate: float, main_ref: int,
-                     main_rows: np.ndarray) -> tuple[dict, np.ndarray]:
+                     clusters: np.ndarray, base_rate: float, main: tuple[int, np.ndarray]) -> tuple[dict, np.ndarray]:
     """Agreement with ``label`` of one method: per reference (rows ``refs``, their neighbours
     ``neighbour_rows`` from :func:`probe.analysis.neighbours.search.reference_matrix`) over the neighbours that are not
     excluded (:data:`LEAK_RULE`), its mean over references with a 95 % interval clustered by
     trajectory (``clusters``: the references' trajectories), precision@k for k = 1..top, the
-    excluded counts, and the agreement of the main reference's neighbours ``main_rows``.
+    excluded counts, and the agreement of the main reference's neighbours (``main``: the replayed reference's row
+    and its neighbours' rows).
     Returns (the json entry, the per-reference agreement array, NaN where nothing is clean)."""
+    main_ref, main_rows = main
     j = seg.column(label)
     found = neighbour_rows >= 0
     excluded = np.zeros(neighbour_rows.shape, bool)
@@ -134,7 +135,7 @@ def label_study(seg, found: dict[str, dict], infos: dict[str, dict], refs: dict[
         agree = {}
         for lab in refs:
             agree[lab], per_ref[lab][m] = label_statistics(seg, lab, refs[lab], f["matrices"][lab], trajectory,
-                                                           clusters[lab], base[lab], ref_row, f["rows"])
+                                                           clusters[lab], base[lab], (ref_row, f["rows"]))
         table += [{"method": m, "label": lab, "agreement": a["agreement"], "mean": a["mean"], "ci_low": a["ci95"][0],
                    "ci_high": a["ci95"][1], "references": a["references"], "excluded": a["excluded"]["total"],
                    "base_rate": round(base[lab], 4)} for lab, a in agree.items()]

@@ -77,15 +77,17 @@ def configure(p) -> None:
 def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
     from probe.analysis.neighbours.find import find_neighbours
+    from probe.analysis.neighbours.options import NeighbourOptions
+    from probe.core.runtime import Runtime
 
     if args.serve is not None:
         _refuse_taken_port(args.serve)
-    r = find_neighbours(args.reference, env=args.env, dataset=args.dataset,
-                        methods=parse_list(args.methods, "method"), top=args.top, bin_option=args.bin,
-                        references=args.references, seed=args.seed, out=args.out, device=args.device,
-                        progress=not args.no_progress, video=not args.no_video,
-                        full_windows_only=args.full_windows, fps=args.fps, log=print, dest=args.dest,
-                        encoders=encoders_of(args), projector=args.projector)
+    options = NeighbourOptions(
+        args.reference, env=args.env, dataset=args.dataset, methods=parse_list(args.methods, "method"), top=args.top,
+        bin_option=args.bin, references=args.references, seed=args.seed, out=args.out, video=not args.no_video,
+        full_windows_only=args.full_windows, fps=args.fps, dest=args.dest, encoders=encoders_of(args),
+        projector=args.projector)
+    r = find_neighbours(options, Runtime(args.device, progress=not args.no_progress), log=print)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
         print(f"  {v['path']}")

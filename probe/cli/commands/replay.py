@@ -22,9 +22,11 @@ def configure(p) -> None:
 def run(args) -> int:
     """Write the replay files and print the segment's labels."""
     from probe.analysis.neighbours.replay import replay_segment
+    from probe.core.runtime import Runtime
 
     r = replay_segment(args.segment, env=args.env, dataset=args.dataset, k=args.k, out=args.out,
-                       video=not args.no_video, fps=args.fps, progress=not args.no_progress)
+                       video=not args.no_video, fps=args.fps,
+                       runtime=Runtime(args.device, progress=not args.no_progress))
     d = r["dataset"]
     print(f"dataset {d['name']} ({d['source']}): {d['steps']} steps from {d['path']}")
     loc = r["where"]
