@@ -8,7 +8,8 @@ from support import build_agent
 
 from probe.cli.main import main
 from probe.config import defaults as config
-from probe.evaluation.evaluate import evaluate, make_env, run_episode
+from probe.core.runtime import Runtime
+from probe.evaluation.evaluate import EvalOptions, evaluate, make_env, run_episode
 
 
 class OraclePolicy:
@@ -42,7 +43,8 @@ def test_one_episode_end_to_end_in_pointmaze():
 
 def test_success_is_detected_and_ends_the_episode():
     env = make_env("pointmaze-medium-v0")
-    result = evaluate(OraclePolicy(env), "pointmaze-medium-v0", episodes=1, tasks=[3, 5], progress=False)
+    result = evaluate(OraclePolicy(env), "pointmaze-medium-v0", EvalOptions(episodes=1, tasks=[3, 5]),
+                      Runtime(progress=False))
     assert [r["task_id"] for r in result["tasks"]] == [3, 5]
     assert result["overall_success"] == 1.0 and all(r["mean_length"] < 1000 for r in result["tasks"])
 

@@ -9,6 +9,7 @@ or truncates (time limit); its success is the env's ``info['success']`` at the l
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -17,6 +18,35 @@ import torch
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalOptions:
+    """The options of :func:`evaluate` and :func:`evaluate_run` (``probe eval``); checked when built, each problem a
+    one-line ProbeError, before any episode runs."""
+
+    episodes: int = 20  #: episodes per task (the paper's 20)
+    tasks: tuple[int, ...] | list[int] | None = None  #: task ids, 1-based (None: every task of the env)
+    seed: int = 0  #: seed of the episodes' initial states and of the actors' noise
+    temperature: float = 0.0  #: std of both actors' Gaussians (0: their means, OGBench's evaluation default)
+    record: bool = False  #: also write every episode's states and subgoals (eval_trajectories.npz, eval.rrd)
+    decode_every: int | None = None  #: with record: decode the proposed subgoal every N steps (None: 25)
+    decode_candidates: int | None = None  #: with record: waypoints of the run's dataset to decode among (None: 2000)
+    video: int = 0  #: an mp4 of the first N episodes (0: none)
+    video_every: int | None = None  #: with video: a frame every K steps (None: 4)
+
+    def __post_init__(self) -> None:
+        if self.video < 0:
+            raise ProbeError(f"--video must be >= 0 episodes, got {self.video}")
+        if self.video_every is not None and self.video_every < 1:
+            raise ProbeError(f"--video-every must be at least 1, got {self.video_every}")
+        if self.decode_every is not None and self.decode_every < 1:
+            raise ProbeError(f"--decode-every must be at least 1, got {self.decode_every}")
+        if self.decode_candidates is not None and self.decode_candidates < 1:
+            raise ProbeError(f"--decode-candidates must be at least 1, got {self.decode_candidates}")
+        if self.episodes < 1:
+            raise ProbeError(f"--episodes must be at least 1, got {self.episodes}")
 
 
 def make_env(env_name: str):
@@ -68,27 +98,31 @@ def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, r
     return out
 
 
-def evaluate(agent, env_name: str, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
-             temperature: float = 0.0, progress: bool = True, record: bool = False, observer=None) -> dict:
-    """Success per task and overall (the mean over tasks) of ``agent`` in the OGBench env ``env_name``.
+def evaluate(agent, env_name: str, options: EvalOptions | None = None, runtime: Runtime | None = None,
+             observer=None) -> dict:
+    """Success per task and overall (the mean over tasks) of ``agent`` in the OGBench env ``env_name``, with the
+    ``options``' episodes, tasks, seed, temperature and record (default :class:`EvalOptions`); ``runtime``: its
+    progress bar (default: shown).
 
     ``observer(task_id, episode)``, if given, returns each episode's ``on_step`` callback for
     :func:`run_episode` (or None), as :class:`viz.eval_video.EvalVideo` does.
     """
     from tqdm import tqdm
 
-    if episodes < 1:
-        raise ProbeError(f"--episodes must be at least 1, got {episodes}")
+    options = options or EvalOptions()
+    runtime = runtime or Runtime()
+    episodes, seed, temperature, record = options.episodes, options.seed, options.temperature, options.record
     env = make_env(env_name)
     task_infos = env.unwrapped.task_infos
-    tasks = list(tasks) if tasks else list(range(1, len(task_infos) + 1))
+    tasks = list(options.tasks) if options.tasks else list(range(1, len(task_infos) + 1))
     bad = [t for t in tasks if not 1 <= t <= len(task_infos)]
     if bad:
         raise ProbeError(f"task {bad[0]} does not exist: {env_name} has tasks 1..{len(task_infos)}")
     generator = torch.Generator().manual_seed(seed)
     rows, recorded = [], []
     t0 = time.perf_counter()
-    bar = tqdm(total=len(tasks) * episodes, desc="eval", unit="ep", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=len(tasks) * episodes, desc="eval", unit="ep", disable=not runtime.progress,
+               position=runtime.position, dynamic_ncols=True)
     try:
         for task_id in tasks:
             results = []
@@ -128,33 +162,26 @@ def write_trajectories(path: Path, recorded: list[dict]) -> None:
     pio.write_npz_atomic(path, arrays)
 
 
-def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = None, seed: int = 0,
-                 temperature: float = 0.0, progress: bool = True, record: bool = False,
-                 decode_every: int | None = None, decode_candidates: int | None = None, video: int = 0,
-                 video_every: int | None = None) -> dict:
+def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Runtime | None = None) -> dict:
     """Evaluate the agent of a ``probe train`` run directory and write ``eval.json`` beside its checkpoint.
 
-    With ``record``, also ``eval_trajectories.npz`` (every episode's states and proposed subgoal
+    With ``options.record``, also ``eval_trajectories.npz`` (every episode's states and proposed subgoal
     representations) and ``eval.rrd`` (:mod:`viz.rerun_eval`: the episodes on the maze, with the
     subgoals proposed every ``decode_every`` steps decoded to positions by
     :mod:`probe.evaluation.subgoal_decode` among ``decode_candidates`` observations of the run's dataset, a
     sample fixed by seed 0 whatever the evaluation seed). With ``video`` N > 0, also
     ``eval_video.mp4`` of the first N episodes (a frame every ``video_every`` steps). Every input is
-    checked, the decoding dataset included, before the first episode runs.
+    checked, the decoding dataset included, before the first episode runs. ``runtime``: its progress bar
+    (default: shown).
     """
     from probe.evaluation import subgoal_decode
     from probe.training.runs import load_agent
 
-    decode_every = subgoal_decode.DEFAULT_EVERY if decode_every is None else int(decode_every)
-    decode_candidates = subgoal_decode.DEFAULT_CANDIDATES if decode_candidates is None else int(decode_candidates)
-    if video < 0:
-        raise ProbeError(f"--video must be >= 0 episodes, got {video}")
-    if video_every is not None and video_every < 1:
-        raise ProbeError(f"--video-every must be at least 1, got {video_every}")
-    if decode_every < 1:
-        raise ProbeError(f"--decode-every must be at least 1, got {decode_every}")
-    if decode_candidates < 1:
-        raise ProbeError(f"--decode-candidates must be at least 1, got {decode_candidates}")
+    options = options or EvalOptions()
+    record, video, video_every = options.record, options.video, options.video_every
+    decode_every = subgoal_decode.DEFAULT_EVERY if options.decode_every is None else int(options.decode_every)
+    decode_candidates = (subgoal_decode.DEFAULT_CANDIDATES if options.decode_candidates is None
+                         else int(options.decode_candidates))
     run_dir = Path(run_dir)
     written = ["eval.json"] + (["eval_trajectories.npz", "eval.rrd"] if record else []) + \
         (["eval_video.mp4"] if video else [])
@@ -175,7 +202,7 @@ def evaluate_run(run_dir: Path, episodes: int = 20, tasks: list[int] | None = No
         recorder = EvalVideo(run_dir / "eval_video.mp4", video, DEFAULT_EVERY if video_every is None else video_every)
     try:
         with torch.no_grad():
-            result = evaluate(agent, cfg["env_name"], episodes, tasks, seed, temperature, progress, record, recorder)
+            result = evaluate(agent, cfg["env_name"], options, runtime, recorder)
             t0 = time.perf_counter()
             decoded = [subgoal_decode.decode_subgoals(agent.encoder, r["states"], r["subgoals"], waypoints,
                                                       decode_every) for r in result.get("recorded", [])]

@@ -128,13 +128,15 @@ def _evaluate_step(trial: Trial, directory: Path, step: int) -> dict:
     spec = trial.spec
     if trial.arm.target not in AGENTS:  # an encoder method: its losses (nothing to roll out)
         return dict(final_losses(directory), step=step)
-    from probe.evaluation.evaluate import evaluate
+    from probe.core.runtime import Runtime
+    from probe.evaluation.evaluate import EvalOptions, evaluate
 
     agent, cfg = load_agent(directory)
     if cfg["step"] != step:
         raise ProbeError(f"{directory}: checkpoint at step {cfg['step']}, expected {step}")
     tasks = list(spec.eval_tasks) if spec.eval_tasks else None
-    result = evaluate(agent, cfg["env_name"], spec.eval_episodes, tasks, seed=spec.eval_seed, progress=False)
+    options = EvalOptions(episodes=spec.eval_episodes, tasks=tasks, seed=spec.eval_seed)
+    result = evaluate(agent, cfg["env_name"], options, Runtime(progress=False))
     return dict(result, step=step, agent=cfg["agent"], arm=trial.arm.name, train_seed=trial.seed)
 
 

@@ -13,6 +13,7 @@ reading of these numbers is the study's (``studies/r1-rooms/rule.py``, printed b
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Callable
 
@@ -21,6 +22,7 @@ import numpy as np
 from probe.config import defaults as config
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
 from probe.data import datasets
 from probe.envs import rooms
 
@@ -61,14 +63,35 @@ def seed_data(world: rooms.Rooms, spec: dict, root: Path, seed: int) -> dict[str
     return paths
 
 
-def train_arm(arm: str, agent_name: str, inputs: str, paths: dict[str, Path], name: str, out: Path, seed: int,
-              steps: int | None, batch_size: int | None, progress: bool, device: str):
-    """Train (or resume) one arm of one seed; returns (agent, saved config, run directory)."""
+@dataclasses.dataclass(frozen=True)
+class RoomsOptions:
+    """The options of :func:`run_rooms` (``probe rooms``); checked when built, each problem a one-line ProbeError."""
+
+    rooms: int = 5  #: the world: 5 (train in room 0, test in 1-4) or 20 (train in rooms 0-3, test in 4-19)
+    agents: tuple[str, ...] | list[str] = ("hiql", "hiql+carl")  #: agents to train, each an arm per reading
+    seeds: tuple[int, ...] | list[int] = (0,)  #: seeds of data, weights and sampler, run and aggregated
+    steps: int | None = None  #: gradient steps (None: config.ROOMS's)
+    batch_size: int | None = None  #: batch size (None: config.ROOMS's)
+    out: str | Path = "runs"  #: runs directory (the world's data, runs and summaries go under <out>/rooms<N>)
+    actor_inputs: str = "state"  #: state (the paper's Algorithm 2), phi (both actors through φ) or both
+
+    def __post_init__(self) -> None:
+        if self.rooms not in rooms.WORLDS:
+            raise ProbeError(f"--rooms must be one of {', '.join(map(str, rooms.WORLDS))}, got {self.rooms}")
+        arms_for(list(self.agents), self.actor_inputs)
+
+
+def train_arm(arm: tuple[str, str, str], paths: dict[str, Path], seed: int, options: RoomsOptions,
+              runtime: Runtime):
+    """Train (or resume) one arm (``(arm, agent, actor inputs)`` of :func:`arms_for`) of one seed; returns (agent,
+    saved config, run directory)."""
     from probe.analysis.rooms.local_agent import load_local_agent, train_local_agent
-    from probe.core.runtime import Runtime
     from probe.training.loop import train
     from probe.training.runs import load_agent, run_dir
 
+    arm_dir, agent_name, inputs = arm
+    name, out = f"rooms{options.rooms}", Path(options.out)
+    steps, batch_size = options.steps, options.batch_size
     cfg = config.rooms_config(agent_name)
     for key, value in (("steps", steps), ("batch_size", batch_size)):
         if value is not None:
@@ -79,13 +102,12 @@ def train_arm(arm: str, agent_name: str, inputs: str, paths: dict[str, Path], na
                aux_dataset_sha256=pio.sha256_file(paths["all"]) if aux else None)
     train_data = datasets.load_dataset(paths["train"])
     all_data = datasets.load_dataset(paths["all"]) if aux else None
-    directory = run_dir(out, name, arm, seed)
+    directory = run_dir(out, name, arm_dir, seed)
     if inputs == "phi":
-        train_local_agent(agent_name, train_data, cfg, directory, Runtime(device, progress=progress), aux_data=all_data)
+        train_local_agent(agent_name, train_data, cfg, directory, runtime, aux_data=all_data)
         agent, saved = load_local_agent(directory)
     else:
-        train([cfg], [directory], train_data, None, Runtime(device, progress=progress), desc=agent_name,
-              aux_data=all_data)
+        train([cfg], [directory], train_data, None, runtime, desc=agent_name, aux_data=all_data)
         agent, saved = load_agent(directory)
     return agent, saved, directory
 
@@ -143,23 +165,19 @@ def summarize_seeds(per_seed: dict[int, dict], arms: list[str], floor_names: lis
     return out
 
 
-def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int] | None = None,
-              steps: int | None = None, batch_size: int | None = None, out: str | Path = "runs",
-              actor_inputs: str = "state", device: str = "cpu", progress: bool = False,
-              log: Callable[[str], None] | None = None) -> dict:
-    """Every seed and arm: train, measure, floors; write rooms-seed<S>.json and rooms-summary.json.
+def run_rooms(options: RoomsOptions, runtime: Runtime | None = None, log: Callable[[str], None] | None = None) -> dict:
+    """Every seed and arm of ``options``: train, measure, floors; write rooms-seed<S>.json and rooms-summary.json.
+    ``runtime``: the device and progress bars (default: cpu, no bars).
 
     Returns ``{"summary", "rows", "paths"}``: rows one per arm and floor for printing.
     """
+    runtime = runtime or Runtime(progress=False)
     log = log or (lambda _line: None)
-    agents = list(agents or ["hiql", "hiql+carl"])
-    seeds = list(seeds if seeds is not None else [0])
-    if n_rooms not in rooms.WORLDS:
-        raise ProbeError(f"--rooms must be one of {', '.join(map(str, rooms.WORLDS))}, got {n_rooms}")
-    arms = arms_for(agents, actor_inputs)
+    n_rooms, seeds, actor_inputs = options.rooms, list(options.seeds), options.actor_inputs
+    arms = arms_for(list(options.agents), actor_inputs)
     spec = rooms.WORLDS[n_rooms]
     world = rooms.Rooms(spec["rooms"], spec["per_row"])
-    name, root = f"rooms{n_rooms}", Path(out) / f"rooms{n_rooms}"
+    name, root = f"rooms{n_rooms}", Path(options.out) / f"rooms{n_rooms}"
     held = [r for r in range(spec["rooms"]) if r not in set(spec["train_rooms"])]
     per_seed, paths_written = {}, []
     for seed in seeds:
@@ -169,8 +187,7 @@ def run_rooms(n_rooms: int = 5, agents: list[str] | None = None, seeds: list[int
                   "solved_at": rooms.SOLVED_AT, "arms": {}, "agents": {},
                   "floors": rooms.floors(world, held, seed)}
         for arm, agent_name, inputs in arms:
-            agent, saved, directory = train_arm(arm, agent_name, inputs, paths, name, Path(out), seed, steps,
-                                                batch_size, progress, device)
+            agent, saved, directory = train_arm((arm, agent_name, inputs), paths, seed, options, runtime)
             measured = measure_arm(agent, saved, inputs, world, spec)
             record["arms"][arm] = dict(measured, agent=agent_name, run_dir=str(directory))
             record["agents"][arm] = {"run_dir": str(directory), "step": saved["step"], "rooms": measured["rooms"]}

@@ -40,16 +40,17 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Evaluate, write eval.json, print the table."""
-    from probe.evaluation.evaluate import evaluate_run
+    from probe.core.runtime import Runtime
+    from probe.evaluation.evaluate import EvalOptions, evaluate_run
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ProbeError(f"no run directory {run_dir}")
-    tasks = args.tasks  # int_list, capped and the other types checked the numbers
-    # --video, --video-every and the decoding options are checked by evaluate_run before any episode runs
-    result = evaluate_run(run_dir, args.episodes, tasks, args.seed, args.temperature, progress=not args.no_progress,
+    # --video, --video-every and the decoding options are checked by EvalOptions before any episode runs
+    options = EvalOptions(episodes=args.episodes, tasks=args.tasks, seed=args.seed, temperature=args.temperature,
                           record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,
                           video=args.video, video_every=args.video_every)
+    result = evaluate_run(run_dir, options, Runtime(progress=not args.no_progress))
     written = [run_dir / "eval.json"]
     if args.record:
         written += [run_dir / "eval_trajectories.npz", run_dir / "eval.rrd"]

@@ -38,16 +38,18 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Run every seed and arm; print the written paths and the table."""
-    from probe.analysis.rooms.study import run_rooms
+    from probe.analysis.rooms.study import RoomsOptions, run_rooms
     from probe.core.errors import ProbeError
+    from probe.core.runtime import Runtime
     from probe.envs.rooms import SOLVED_AT
     from probe.experiments.sweep_spec import parse_seeds
 
     if args.seed is not None and args.seeds:
         raise ProbeError("give --seed or --seeds, not both")
     seeds = list(parse_seeds(args.seeds)) if args.seeds else [args.seed if args.seed is not None else 0]
-    out = run_rooms(args.rooms, parse_list(args.agents, "agent"), seeds, args.steps, args.batch_size, args.out,
-                    args.actor_inputs, args.device, progress=not args.no_progress, log=print)
+    options = RoomsOptions(rooms=args.rooms, agents=parse_list(args.agents, "agent"), seeds=seeds, steps=args.steps,
+                           batch_size=args.batch_size, out=args.out, actor_inputs=args.actor_inputs)
+    out = run_rooms(options, Runtime(args.device, progress=not args.no_progress), log=print)
     print("\nwrote:")
     for path in out["paths"]:
         print(f"  {path}")

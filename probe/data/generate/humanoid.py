@@ -215,12 +215,26 @@ def changed_options(*, seed: int = 0, episodes: int | None = None, transitions: 
     return out
 
 
-def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int | None = None,
-             transitions: int | None = None, episode_steps: int | None = None, workers: int | None = None,
-             progress: bool = True, planner: dict | None = None, expert: dict | None = None,
-             partial_ok: bool = False, **kwargs) -> list[pathlib.Path]:
+@dataclasses.dataclass(frozen=True)
+class GenerateOptions:
+    """What :func:`generate` makes (``probe data generate`` for a humanoidmaze dataset); None: the default."""
+
+    seed: int = 0  #: seed of the episodes (start, goal and the planner's noise)
+    episodes: int | None = None  #: train episodes (None: ceil(transitions / episode_steps))
+    transitions: int | None = None  #: train transitions (None: DEFAULT_TRANSITIONS)
+    episode_steps: int | None = None  #: steps per episode (None: DEFAULT_EPISODE_STEPS)
+    workers: int | None = None  #: worker processes; the bytes do not depend on it (None: 1)
+    planner: dict | None = None  #: fields of PlannerConfig to override (tests use tiny planners)
+    expert: dict | None = None  #: fields of ExpertConfig to override
+    partial_ok: bool = False  #: assemble the files from the finished episodes (at least one per split)
+
+
+def generate(name: str, out_dir: pathlib.Path, options: GenerateOptions | None = None, *, progress: bool = True,
+             **fields) -> list[pathlib.Path]:
     """Generate ``<out_dir>/<name>.npz``, ``<name>-val.npz`` and ``<name>.meta.json`` with the MPC expert.
 
+    ``options`` (:class:`GenerateOptions`), or its ``fields`` as keywords, as
+    :func:`probe.data.generate.run_generator` passes them (the keywords a generator does not use are ignored).
     Train episodes: ``episodes`` if given, else ``ceil(transitions / episode_steps)``;
     validation episodes: about 10% of that (at least 1). ``planner`` / ``expert`` override
     fields of :class:`PlannerConfig` / :class:`ExpertConfig` (tests use tiny planners).
@@ -228,6 +242,11 @@ def generate(name: str, out_dir: pathlib.Path, *, seed: int = 0, episodes: int |
     (at least one per split) and the metadata says ``partial: true``; otherwise the
     function first runs the missing episodes. Returns the written paths.
     """
+    known = {f.name for f in dataclasses.fields(GenerateOptions)}
+    options = options or GenerateOptions(**{key: v for key, v in fields.items() if key in known})
+    seed, episodes, transitions = options.seed, options.episodes, options.transitions
+    episode_steps, workers, partial_ok = options.episode_steps, options.workers, options.partial_ok
+    planner, expert = options.planner, options.expert
     from probe.data.generate.humanoid_mpc import PlannerConfig
 
     env_id_for(name)
