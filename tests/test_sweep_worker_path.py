@@ -54,3 +54,55 @@ agents = ["hgcbc"]
     record = json.loads((cwd / "runs" / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
     assert record["status"] == "done" and record["resumed_from_step"] == 0
     assert Path(record["run_dir"]) == cwd / "runs" / DATASET / "hgcbc" / "seed0"
+
+
+@pytest.mark.slow
+def test_a_killed_local_sweep_leaves_no_private_working_directory(tmp_path, tiny_pointmaze):
+    """The local instance's raylet runs in the sweep's private empty directory (not the folder the sweep ran
+    from); after a SIGKILL of the sweep, the reaper removes it with Ray's processes."""
+    import signal
+    import time
+
+    import psutil
+
+    cwd = tmp_path / "folder"
+    cwd.mkdir()
+    (cwd / "spec.toml").write_text(f"""
+name = "long"
+kind = "agent"
+env = "pointmaze"
+dataset = "{tiny_pointmaze}"
+seeds = "0"
+steps = 100000
+batch_size = 32
+eval_every = 100000
+eval_episodes = 1
+eval_tasks = [1]
+out = "runs"
+agents = ["hgcbc"]
+""")
+    proc = subprocess.Popen([sys.executable, "-P", "-m", "probe", "sweep", "spec.toml", "--workers", "1"], cwd=cwd,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                            env=dict(os.environ, OMP_NUM_THREADS="1"))
+    private = None
+    try:
+        deadline = time.monotonic() + 300
+        while private is None and time.monotonic() < deadline and proc.poll() is None:
+            for p in psutil.Process(proc.pid).children(recursive=True):
+                try:
+                    if "raylet" in p.name() and (cwd / "runs").exists():
+                        private = Path(p.cwd())
+                except psutil.Error:
+                    pass
+            time.sleep(0.5)
+        assert private is not None, "no raylet started"
+        assert private != cwd and private.name.startswith("probe-ray-cwd-") and not any(private.iterdir())
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 20
+        while private.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not private.exists()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)

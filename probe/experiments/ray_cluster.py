@@ -78,7 +78,8 @@ class RaySession:
 
 class _private_cwd:
     """Run the block in a fresh empty directory (mode 0700) and come back; the directory is kept until
-    :func:`stop_ray` removes it (a local instance's raylet and workers run in it).
+    :func:`stop_ray` removes it (a local instance's raylet and workers run in it), or the reaper does
+    when the sweep is killed. A driver attached to a cluster and SIGKILLed leaves it, empty.
 
     Ray adds ``os.path.abspath(os.curdir)`` at ``ray.init`` to the workers' ``sys.path`` (its
     ``py_driver_sys_path``), in front: from a folder holding a ``probe`` package, every worker
@@ -120,7 +121,7 @@ def start_ray(address: str | None, workers: int | None) -> RaySession:
         except Exception as exc:  # e.g. "The current node timed out during startup" on an overloaded machine
             raise ProbeError(f"could not start a local Ray instance ({error_line(exc)}); nothing ran: "
                              "rerun when the machine is less loaded, or attach to a cluster with --address") from None
-        return RaySession(_start_reaper(), cwd)
+        return RaySession(_start_reaper(cwd), cwd)
 
 
 def stop_ray(session: RaySession) -> None:
@@ -165,9 +166,10 @@ class _loopback_node:
 # Ray's GCS and raylet die with the driver (prctl), but its dashboard and runtime-env agents,
 # children of the raylet, outlived a SIGKILLed sweep by about two minutes, one still listening.
 # This watcher (its own session, so it outlives the sweep) notes the sweep's descendants every
-# half second and kills those still running once the sweep is gone.
+# half second and kills those still running once the sweep is gone; then it removes the private
+# directory the instance ran in (argv[2]).
 _REAPER = """
-import os, sys, time
+import os, shutil, sys, time
 import psutil
 sweep, me, seen = psutil.Process(int(sys.argv[1])), os.getpid(), {}
 while sweep.is_running() and sweep.status() != psutil.STATUS_ZOMBIE:
@@ -181,11 +183,13 @@ for p in seen.values():
         p.kill()
     except psutil.Error:
         pass
+psutil.wait_procs(list(seen.values()), timeout=10)
+shutil.rmtree(sys.argv[2], ignore_errors=True)
 """
 
 
-def _start_reaper() -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.DEVNULL,
+def _start_reaper(cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid()), str(cwd)], stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
