@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 from probe.cli.commands._common import int_at_least, positive_int, seed, writable_dir
-from probe.core.errors import ProbeError
 
 percent = int_at_least(0, 100)
 NAME = "data"
@@ -96,35 +95,17 @@ def run(args) -> int:
 
 
 def _info(args) -> int:
-    from probe.data import datasets
-    from probe.data.filters import check_transitions
+    from probe.data.info import dataset_info  # the library (and numpy) load when the command runs, not for --help
 
-    target = args.name
-    if target.endswith(".npz") or Path(target).expanduser().exists():
-        ref = datasets.find_dataset(dataset_path=target)
-    else:
-        ref = datasets.find_dataset(target)
-        if ref is None:
-            name = datasets.canonical_name(target)
-            raise ProbeError(f"no dataset {name!r} found in {datasets.ogbench_dir()} or {datasets.data_dir()}; "
-                             + (f"run `probe data generate {name}`" if datasets.can_generate(name) else
-                                "probe cannot generate it: give the path of its .npz"))
-    info = datasets.describe(ref, args.env)
-    for split in ("train", "val"):  # describe's checks are the loader's; a run also needs a transition
-        if info[split] is not None:
-            check_transitions(info[split]["steps"], info[split]["trajectories"], info[split]["path"])
-    if info["family"] == "humanoidmaze":
-        try:
-            from probe.data import behaviours
-        except ImportError:
-            behaviours = None
-        if behaviours is not None:
-            raw = datasets.read_members(ref.train_path, info["family"])
-            if "qpos" in raw and "qvel" in raw:
-                info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])
+    info = dataset_info(args.name, args.env)
     if args.json:
         print(json.dumps(info, indent=2))
-        return 0
+    else:
+        _print_info(info)
+    return 0
+
+
+def _print_info(info: dict) -> None:
     print(f"dataset   {info['name']}")
     print(f"source    {info['source']}" + (f" ({info['generator']})" if info.get("generator") else ""))
     if info.get("note"):
@@ -142,4 +123,3 @@ def _info(args) -> int:
             print(f"          ignored (not read): {', '.join(s['ignored'])}")
     for key, value in info.get("behaviour", {}).items():
         print(f"behaviour {key}: {value:.4g}" if isinstance(value, float) else f"behaviour {key}: {value}")
-    return 0

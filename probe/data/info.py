@@ -1,0 +1,35 @@
+"""What ``probe data info`` reports of a dataset: its files, sizes, shapes, hashes and, for humanoids, behaviours."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from probe.core.errors import ProbeError
+from probe.data import datasets
+from probe.data.filters import check_transitions
+
+
+def dataset_info(target: str, env: str | None = None) -> dict:
+    """The facts of the dataset ``target`` (a name, an env short name or a path to an .npz; ``env`` names the
+    family of a file named outside every family): :func:`probe.data.datasets.describe`'s, each file checked
+    to hold a transition, and ``behaviour`` statistics for a humanoid file with ``qpos`` and ``qvel``."""
+    if target.endswith(".npz") or Path(target).expanduser().exists():
+        ref = datasets.find_dataset(dataset_path=target)
+    else:
+        ref = datasets.find_dataset(target)
+        if ref is None:
+            name = datasets.canonical_name(target)
+            raise ProbeError(f"no dataset {name!r} found in {datasets.ogbench_dir()} or {datasets.data_dir()}; "
+                             + (f"run `probe data generate {name}`" if datasets.can_generate(name) else
+                                "probe cannot generate it: give the path of its .npz"))
+    info = datasets.describe(ref, env)
+    for split in ("train", "val"):  # describe's checks are the loader's; a run also needs a transition
+        if info[split] is not None:
+            check_transitions(info[split]["steps"], info[split]["trajectories"], info[split]["path"])
+    if info["family"] == "humanoidmaze":
+        from probe.data import behaviours  # MuJoCo's humanoid model: only a humanoid file needs it
+
+        raw = datasets.read_members(ref.train_path, info["family"])
+        if "qpos" in raw and "qvel" in raw:
+            info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])
+    return info
