@@ -266,6 +266,17 @@ def spec_class(mapping: Mapping) -> type[RunSpec]:
     return AgentSpec if mapping.get("agent") else MethodSpec
 
 
+def run_name(mapping: Mapping) -> str | None:
+    """The method or agent a config trains (a saved agent's config before ``method`` was written names only its
+    agent)."""
+    return mapping.get("method") or mapping.get("agent")
+
+
+def is_agent(mapping: Mapping) -> bool:
+    """Whether a config is a hierarchical agent's (:func:`spec_class`)."""
+    return spec_class(mapping) is AgentSpec
+
+
 def from_json(mapping: Mapping, where: str = "config", saved: bool = False) -> RunSpec:
     """The :class:`MethodSpec` or :class:`AgentSpec` of a config mapping (:func:`spec_class`,
     :meth:`RunSpec.from_json`)."""

@@ -50,7 +50,7 @@ def load_checkpoint(path: Path) -> dict:
            "step": meta.get("step"), "config": meta.get("config")}
     if not isinstance(out["model"], dict):
         raise ProbeError(f"corrupt checkpoint {path}: its model weights are not a state dict")
-    if not isinstance(out["config"], dict) or not (out["config"].get("method") or out["config"].get("agent")):
+    if not isinstance(out["config"], dict) or not schema.run_name(out["config"]):
         raise ProbeError(f"corrupt checkpoint {path}: missing or malformed config")
     if not _is_int(out["step"], 0):
         raise ProbeError(f"corrupt checkpoint {path}: step {out['step']!r} is not a non-negative integer")

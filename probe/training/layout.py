@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from probe.config import schema
 from probe.core.errors import ProbeError
 
 
@@ -25,7 +26,7 @@ def check_layout(directory: Path, cfg: dict) -> None:
     if not re.fullmatch(r"seed\d+", directory.name):
         return
     named = directory.parent.name
-    found = cfg.get("agent") or cfg.get("method")
+    found = schema.run_name(cfg)
     if (named in METHODS or named in AGENTS) and found != named:
         raise ProbeError(f"{directory} holds a {found!r} run, not {named!r} as its directory says; "
                          "remove it or train it again")

@@ -218,7 +218,7 @@ def _sized(cfg, train_data: dict) -> schema.RunSpec:
     """``cfg`` as its spec, with ``method`` (an agent's is its name) and the dataset's observation and action
     sizes (appended, in the order config.json has always had them)."""
     sized = dict(cfg)
-    sized.setdefault("method", sized.get("agent"))
+    sized["method"] = schema.run_name(sized)  # an agent's is its name (appended, as it has always been)
     sized.update(obs_dim=int(train_data["observations"].shape[1]), action_dim=int(train_data["actions"].shape[1]))
     return schema.from_json(sized, f"the {sized.get('method')} run config")
 

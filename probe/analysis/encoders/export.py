@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.config import schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 
@@ -144,11 +145,11 @@ def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False)
         if detect(dest, payload) != fmt:
             raise ProbeError(f"the exported {fmt} file is not recognised as {fmt}; nothing written")
         # the temp file is the program torch.export just wrote here, so running it is running probe's own code
-        got = load_encoder(cfg.get("method") or cfg.get("agent"), tmp, trust_code=True).embed(s, g)
+        got = load_encoder(schema.run_name(cfg), tmp, trust_code=True).embed(s, g)
         diff = float(np.abs(got - want).max())
         if not diff <= TOLERANCE:
             raise ProbeError(f"the exported {fmt} φ differs from the run's by {diff:.3g} (> {TOLERANCE}); nothing "
                              "written")
     return {"path": str(dest), "format": fmt, "sha256": pio.sha256_file(dest), "obs_dim": obs_dim,
-            "rep_dim": int(want.shape[1]), "method": cfg.get("method") or cfg.get("agent"), "step": cfg.get("step"),
+            "rep_dim": int(want.shape[1]), "method": schema.run_name(cfg), "step": cfg.get("step"),
             "max_abs_diff": diff, "check_rows": CHECK_ROWS}

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from probe.analysis.encoders.base import PAIR_BATCH, Encoder, check_output
+from probe.config import schema
 
 
 class ModelEncoder(Encoder):
@@ -44,7 +45,7 @@ class RunEncoder(ModelEncoder):
 
         self.run_dir = Path(run_dir)
         model, cfg = load_method(self.run_dir)
-        name = name or cfg.get("method") or cfg.get("agent")
+        name = name or schema.run_name(cfg)
         super().__init__(name, model, cfg, {"kind": "run", "path": str(self.run_dir / "checkpoint.pt"),
                                             "sha256": None})
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from models import TRAINED_METHODS
+from probe.config import schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
@@ -33,7 +34,7 @@ def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "po
     if method in config.AGENTS:
         return f"probe train {data} --agent {method} --out {out}"
     extra = ""
-    if cfg and not cfg.get("agent"):
+    if cfg and not schema.is_agent(cfg):
         extra = (f" --k {cfg['k']} --steps {cfg['steps']} --batch-size {cfg['batch_size']}"
                  f" --temperature {cfg['temperature']}")
         if not cfg.get("interior", True):
@@ -124,7 +125,7 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
         named = ", ".join(m for m in methods if m != "random") or "any trained method"
         raise ProbeError(f"no runs{seed_note} of {named} "
                          f"under {root} (found: {', '.join(sorted(runs))})")
-    encoder_cfgs = [cfg for _m, cfg in models.values() if not cfg.get("agent")]
+    encoder_cfgs = [cfg for _m, cfg in models.values() if not schema.is_agent(cfg)]
     ref_cfg = encoder_cfgs[0] if encoder_cfgs else next(iter(models.values()))[1]
     warnings = [f"no run of {m} under {root}; create it with `{train_command(m, ref_cfg, out, env, dataset)}`"
                 for m in methods if m != "random" and m not in chosen]
