@@ -28,6 +28,7 @@ class Encoder:
     ``{"step": None}`` for a file)."""
 
     kind = "encoder"
+    hand_made = False  #: a hand-made feature map (the oracle), timed as a whole rather than by its embed call
 
     def __init__(self, name: str, in_dim: int | None, out_dim: int | None, provenance: dict,
                  config: dict | None = None):

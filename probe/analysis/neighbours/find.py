@@ -62,15 +62,16 @@ class Inputs:
         return len(self.data["observations"])
 
 
-def _reference_row(kind: str, t_ref: int | None, index, seg) -> tuple[int, list[str], str]:
-    """The reference's row, the labels its agreement is measured on, and its output name."""
+def _reference_row(reference: str, t_ref: int | None, index, seg) -> tuple[int, list[str], str]:
+    """The reference's row, the labels its agreement is measured on, and its output name (``reference``: a
+    behaviour label, or ``index`` with ``t_ref``)."""
     from probe.analysis.neighbours import labels as labelling
     from probe.analysis.neighbours.replay import row_of_index
 
-    if kind == "index":
+    if reference == "index":
         row = row_of_index(index, t_ref)
         return row, seg.names_at(row), f"index-{t_ref}"
-    return labelling.best_of_label(seg, kind), [kind], kind
+    return labelling.best_of_label(seg, reference), [reference], reference
 
 
 def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str], None]) -> Inputs:

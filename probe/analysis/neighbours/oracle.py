@@ -71,6 +71,7 @@ class OracleEncoder(Encoder):
     """The oracle as an encoder: it sees the whole window in qpos, so it embeds segments only."""
 
     kind = "oracle"
+    hand_made = True
 
     def __init__(self):
         super().__init__("oracle", None, FEATURES, {"kind": "oracle", "path": None, "sha256": None}, {"step": 0})

@@ -220,8 +220,8 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
 
     if fps is not None:
         in_range("fps", fps, "--fps")
-    kind, t = parse_reference(segment, "the segment")
-    if kind != "index":
+    reference, t = parse_reference(segment, "the segment")
+    if reference != "index":
         raise ProbeError(f"replay takes index:T, got {segment!r} (named behaviours: use probe neighbours)")
     ref, data, _ = load_humanoid_dataset(env, dataset)
     family = datasets.env_family(ref.name)

@@ -249,7 +249,7 @@ def embed_all(encoders: list, segments, runtime: Runtime | None = None) -> tuple
         info = result[enc.name][1]
         if getattr(enc, "drop_xy", None) is not None:
             info["drop_xy"] = enc.drop_xy
-        timings[f"embed_{enc.name}_s"] = info["seconds"] if enc.kind != "oracle" else round(
+        timings[f"embed_{enc.name}_s"] = info["seconds"] if not enc.hand_made else round(
             time.perf_counter() - t0, 3)
     return {e.name: result[e.name] for e in encoders}, {f"embed_{e.name}_s": timings[f"embed_{e.name}_s"]
                                                           for e in encoders}
