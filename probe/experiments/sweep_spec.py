@@ -229,6 +229,28 @@ def _arms(raw: dict, kind: str) -> tuple[Arm, ...]:
     return tuple(arms)
 
 
+def _compare(compare, arms: tuple[Arm, ...], path: Path) -> tuple[str, str] | None:
+    """The spec's ``compare`` pair, two of its arms' names (None when it gives none)."""
+    if compare is None:
+        return None
+    if not (isinstance(compare, list) and len(compare) == 2 and all(c in [a.name for a in arms] for c in compare)):
+        raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
+    return tuple(compare)
+
+
+def _chosen_arms(arms: tuple[Arm, ...], chosen, path: Path) -> tuple[Arm, ...]:
+    """The arms ``--arms`` keeps, in the spec's order (all of them when ``chosen`` is None)."""
+    if chosen is None:
+        return arms
+    names = [a.name for a in arms]
+    if not chosen:
+        raise ProbeError(f"{path}: --arms names no arm")
+    unknown = [a for a in chosen if a not in names]
+    if unknown:
+        raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(names)})")
+    return tuple(a for a in arms if a.name in chosen)
+
+
 def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] | tuple[str, ...] | None = None
               ) -> SweepSpec:
     """Read and check a sweep spec; ``out`` overrides the spec's runs directory, ``arms`` (names of
@@ -256,21 +278,9 @@ def load_spec(path: str | Path, out: str | Path | None = None, arms: list[str] |
     if preset not in config.PRESETS:
         raise ProbeError(f"{path}: preset must be one of {', '.join(config.PRESETS)}")
     all_arms = _arms(raw, kind)
-    compare = raw.get("compare")
-    if compare is not None:
-        if not (isinstance(compare, list) and len(compare) == 2
-                and all(c in [a.name for a in all_arms] for c in compare)):
-            raise ProbeError(f"{path}: compare must name two arms of the spec, got {compare!r}")
-        compare = tuple(compare)
+    compare = _compare(raw.get("compare"), all_arms, path)
     paper, paper_seeds = _paper(raw.get("paper", {}), path)
-    if arms is not None:
-        names = [a.name for a in all_arms]
-        if not arms:
-            raise ProbeError(f"{path}: --arms names no arm")
-        unknown = [a for a in arms if a not in names]
-        if unknown:
-            raise ProbeError(f"{path}: no arm named {unknown[0]!r} (arms: {', '.join(names)})")
-        all_arms = tuple(a for a in all_arms if a.name in arms)
+    all_arms = _chosen_arms(all_arms, arms, path)
     steps = _positive_int(raw, "steps", None, quantity="steps")
     eval_every = _positive_int(raw, "eval_every", 0, minimum=0)
     _schedule(steps, eval_every)
