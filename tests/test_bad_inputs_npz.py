@@ -23,7 +23,7 @@ import pytest
 from test_bad_inputs import NAME, TRAIN_A, N, arrays, refused, snapshot
 
 from probe.cli.main import main
-from probe.data import datasets
+from probe.data import npz_files
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -108,7 +108,7 @@ CASES = {
                                    "qpos's header declares shape (40, 40000000000000)"),
     "negative_dimension": (lambda: good_entries(actions=claims("actions", "<f4", (N, -2))), "negative size"),
     "bzip2_member": (lambda: "bzip2", "compressed with zip method 12"),
-    # dtypes (issue 27 §4): refused, not converted (datasets' module docstring)
+    # dtypes (issue 27 §4): refused, not converted (npz_files' module docstring)
     "bool_observations": (edited("observations", lambda a: a["observations"] > 0.5),
                           "observations has dtype bool; probe reads float32 or float64"),
     "uint8_observations": (edited("observations", lambda a: (a["observations"] * 255).astype(np.uint8)),
@@ -247,7 +247,7 @@ def test_declared_bytes_beyond_available_memory(capsys, tmp_path, monkeypatch):
     """Arrays whose declared size (twice: the raw arrays and OGBench's copies) exceeds the memory available."""
     path = make("wrong_obs_width", tmp_path / "data")
     np.savez(path, **arrays())
-    monkeypatch.setattr(datasets, "available_memory", lambda: 1000)
+    monkeypatch.setattr(npz_files, "available_memory", lambda: 1000)
     refused(capsys, argv_of("data-info", path, tmp_path / "out"), "more than the 9.31e-07 GiB of memory available",
             tmp_path)
 
