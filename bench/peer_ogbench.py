@@ -17,12 +17,14 @@ Both sides train on the same arrays: the default generated pointmaze-medium data
 with probe's sizes for pointmaze (actor and value MLPs 512-512-512, rep_dim 10). For each
 (threads, batch) cell, ``--rounds`` alternating A/B rounds: A = OGBench (after its jit
 warm-up, ``--steps`` updates, host-blocked at the end), B = ``probe train --agent hiql``
-(a real run into a temporary --out; its rate from metrics.jsonl between the step-50 and
-step-100 rows, so start-up, the first steps and the final validation are excluded). One
+(a real run into a temporary --out, as ``<this interpreter> -m probe`` with this checkout first on
+PYTHONPATH; its rate from metrics.jsonl between the step-50 and step-100 rows, so start-up, the
+first steps and the final validation are excluded). One
 thread: both processes pinned to one core (sched_setaffinity), OMP_NUM_THREADS=1 and XLA's
 single-threaded CPU flags; two threads: both cores, OMP_NUM_THREADS=2, XLA's defaults.
 Prints the median steps/s per side and their ratio (probe / OGBench), with the load
-average of every round; with --write-results, appends the table to bench/RESULTS.md.
+average of every round and the CPU's model and flags (``lscpu``, the SIMD subset); with
+--write-results, appends the table to bench/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -43,6 +46,22 @@ PEER_PACKAGES = ["jax", "flax", "optax", "distrax", "ml-collections", "absl-py",
 DEFAULT_VENV = Path.home() / ".cache" / "probe" / "peer-ogbench-venv"
 SIZES = {"actor_hidden": (512, 512, 512), "value_hidden": (512, 512, 512), "rep_dim": 10}
 PROBE_WINDOW = (50, 100)  # probe's metrics rows (every 50 steps) whose wall clocks bound the timed steps
+SIMD_FLAGS = re.compile(r"^(avx\S*|fma|f16c|amx\S*|sse4_2)$")  # the flags that pick GEMM kernels
+
+
+def cpu_line() -> str:
+    """``lscpu``'s model name, core count and SIMD flags (AVX*, AMX*, FMA, F16C, SSE4.2), as one line."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True,
+                             env=dict(os.environ, LC_ALL="C")).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return f"CPU unknown (no lscpu), {os.cpu_count()} cores"
+    fields = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
+    get = {k.strip(): v.strip() for k, v in fields.items()}.get
+    flags = [f for f in get("Flags", "").split() if SIMD_FLAGS.match(f)]
+    family = f", family {get('CPU family')} model {get('Model')}" if get("CPU family") else ""
+    return (f"CPU: {get('Model name', 'unknown')}{family}, {os.cpu_count()} cores; "
+            f"flags: {' '.join(flags) or 'none of AVX/AMX/FMA'}")
 
 
 def ensure_venv(venv: Path) -> Path:
@@ -138,11 +157,12 @@ def run_jax(python: Path, impls: Path, data: Path, batch_size: int, steps: int, 
 def run_probe(data: Path, batch_size: int, threads: int) -> float:
     """Steps/s of one ``probe train --agent hiql`` round (steps 50..100 of a real run)."""
     with tempfile.TemporaryDirectory(prefix="peer-probe-") as out:
-        cmd = [str(ROOT / ".venv" / "bin" / "probe"), "train", "--agent", "hiql", "--dataset", str(data),
+        cmd = [sys.executable, "-m", "probe", "train", "--agent", "hiql", "--dataset", str(data),
                "--steps", str(PROBE_WINDOW[1] + 1), "--batch-size", str(batch_size), "--device", "cpu",
                "--out", out, "--no-progress"]
-        proc = subprocess.run(cmd, env=thread_env(threads), capture_output=True, text=True,
-                              preexec_fn=lambda: pin(threads))
+        env = thread_env(threads)
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, preexec_fn=lambda: pin(threads))
         if proc.returncode != 0:
             raise SystemExit(f"probe round failed:\n{proc.stderr[-3000:]}")
         metrics = next(Path(out).rglob("metrics.jsonl"))
@@ -179,6 +199,7 @@ def main() -> None:
     lines = [f"OGBench HIQL (jax {versions[0]}, flax {versions[1]}) vs probe train --agent hiql, pointmaze-medium "
              f"(probe's generated dataset), MLPs 512x3, rep_dim 10, {os.cpu_count()} cores, "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; medians of {args.rounds} alternating rounds", "",
+             cpu_line(), "",
              "| threads | batch | OGBench steps/s | probe steps/s | probe / OGBench | load (1-min) per round |",
              "|---|---|---|---|---|---|"]
     print(lines[0], flush=True)
