@@ -53,9 +53,9 @@ def _sweep(spec: Path, timeout: float = 600, **popen):
 
 
 def _files(out: Path) -> dict:
-    """Every trial's evaluation records and checkpoint weights."""
+    """Every finished trial's evaluation records and checkpoint weights."""
     found = {}
-    for trial in sorted((out / DATASET).glob("*/seed*")):
+    for trial in sorted(t.parent for t in (out / DATASET).glob("*/seed*/trial.json")):
         evals = {p.name: {k: v for k, v in json.loads(p.read_text()).items() if k != "wall_s"}
                  for p in sorted(trial.glob("eval_step*.json"))}
         found[f"{trial.parent.name}/{trial.name}"] = (evals, load_checkpoint(trial / "checkpoint.pt")["model"])
@@ -64,9 +64,13 @@ def _files(out: Path) -> dict:
 
 @pytest.mark.slow
 def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointmaze):
-    bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\noverrides = { k = 10000 }\n'
-    # uninterrupted, with one arm whose every trial fails (k longer than every trajectory)
+    bad_arm = '[[arms]]\nname = "hgcbc-badk"\nagent = "hgcbc+carl"\n'
+    # uninterrupted, with one arm whose every trial fails in its worker: a corrupt checkpoint where each of its
+    # trials resumes (a config that fails every trial is refused before Ray starts; see test_hostile_specs.py)
     full = tmp_path / "full"
+    for seed in (0, 1):
+        (full / DATASET / "hgcbc-badk" / f"seed{seed}").mkdir(parents=True)
+        (full / DATASET / "hgcbc-badk" / f"seed{seed}" / "checkpoint.pt").write_bytes(b"not a checkpoint")
     spec_full = _spec(tmp_path, tiny_pointmaze, "full", full, bad_arm)
     proc = _sweep(spec_full)
     out, _ = proc.communicate(timeout=900)
