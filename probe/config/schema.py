@@ -42,6 +42,11 @@ def spec_field(kind: str, doc: str, *, cite: str | None = None, identity: bool =
     return dataclasses.field(default=ABSENT, metadata=meta)
 
 
+def _goal(value_kind: str, who: str, what: str, ogbench: str):
+    """A goal-sampling field of the agents (an identity key): ``who``'s goals, ``what``, OGBench's value."""
+    return spec_field(value_kind, f"{who} goals: {what}", cite=f"OGBench HGCDataset: {ogbench}", identity=True)
+
+
 def _check_value(name: str, value, meta: dict, where: str):
     """``value`` of field ``name`` in its canonical type (widths as a tuple); ProbeError when of the wrong kind
     or out of range."""
@@ -213,22 +218,16 @@ class AgentSpec(RunSpec):
     adv_clip: float = spec_field("float", "clip of exp(α·A)", cite="OGBench hiql.py: 100", identity=True)
     low_actor_rep_grad: bool = spec_field("bool", "low-level actor gradient into φ",
                                           cite="OGBench: False for states; HGCBC: True", identity=True)
-    value_p_curgoal: float = spec_field("float", "value goals: share at the current state",
-                                        cite="OGBench HGCDataset: 0.2", identity=True)
-    value_p_trajgoal: float = spec_field("float", "value goals: share later in the trajectory",
-                                         cite="OGBench HGCDataset: 0.5", identity=True)
-    value_p_randomgoal: float = spec_field("float", "value goals: share drawn at random", cite="OGBench: 0.3",
-                                           identity=True)
-    value_geom_sample: bool = spec_field("bool", "value trajectory goals at a geometric offset", cite="OGBench: True",
-                                         identity=True)
-    actor_p_curgoal: float = spec_field("float", "actor goals: share at the current state", cite="OGBench: 0.0",
-                                        identity=True)
-    actor_p_trajgoal: float = spec_field("float", "actor goals: share later in the trajectory",
-                                         cite="OGBench: 1.0 (0.5 stitch, 0 explore)", identity=True)
-    actor_p_randomgoal: float = spec_field("float", "actor goals: share drawn at random",
-                                           cite="OGBench: 0.0 (0.5 stitch, 1 explore)", identity=True)
-    actor_geom_sample: bool = spec_field("bool", "actor trajectory goals at a geometric offset", cite="OGBench: False",
-                                         identity=True)
+    # OGBench's HGCDataset goal sampling: the share of value and actor goals at the current state, later in the
+    # trajectory (geometric offsets or uniform) and drawn at random
+    value_p_curgoal: float = _goal("float", "value", "share at the current state", "0.2")
+    value_p_trajgoal: float = _goal("float", "value", "share later in the trajectory", "0.5")
+    value_p_randomgoal: float = _goal("float", "value", "share drawn at random", "0.3")
+    value_geom_sample: bool = _goal("bool", "value", "trajectory goals at a geometric offset", "True")
+    actor_p_curgoal: float = _goal("float", "actor", "share at the current state", "0.0")
+    actor_p_trajgoal: float = _goal("float", "actor", "share later in the trajectory", "1.0 (0.5 stitch, 0 explore)")
+    actor_p_randomgoal: float = _goal("float", "actor", "share drawn at random", "0.0 (0.5 stitch, 1 explore)")
+    actor_geom_sample: bool = _goal("bool", "actor", "trajectory goals at a geometric offset", "False")
     gc_negative: bool = spec_field("bool", "reward 0 at the goal and -1 elsewhere", cite="OGBench: True",
                                    identity=True)
     subgoal_steps: int = spec_field("int", "steps to the high-level actor's subgoal",

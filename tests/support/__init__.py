@@ -8,6 +8,7 @@ from pathlib import Path
 from probe.config import defaults as config
 from probe.core import io as pio
 from probe.training.runs import build_agent_for
+from probe.training.trainables import MethodTrainable
 
 
 def build_agent(obs_dim: int, action_dim: int, cfg: dict):
@@ -38,9 +39,10 @@ def study_module(study: str, name: str):
     return module
 
 
-class ToyTrainable:
+class ToyTrainable(MethodTrainable):
     """A :class:`probe.training.trainables.Trainable` of a hand-made model, for the loop's own tests:
-    ``sample_batch(rng, step)`` and ``sample_val(rng)`` draw its batches, ``after`` runs after each step."""
+    ``sample_batch(rng, step)`` and ``sample_val(rng)`` draw its batches, ``after`` runs after each step
+    (a method's other answers: no target network, the model is its own encoder)."""
 
     def __init__(self, model, sample_batch, sample_val=None, identity_keys=("method", "seed"), after=None):
         self.model, self.sample_batch, self.sample_val, self.after = model, sample_batch, sample_val, after
@@ -58,18 +60,6 @@ class ToyTrainable:
     def after_step(self, model):
         """The hook given."""
         return self.after
-
-    def target_pairs(self, model):
-        """None: no target network."""
-        return None
-
-    def encoder(self, model):
-        """The model."""
-        return model
-
-    def uses_segments(self, cfg):
-        """No."""
-        return False
 
 
 def toy_data(obs_dim: int, action_dim: int) -> dict:
