@@ -14,6 +14,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -285,8 +286,6 @@ JSON_MAX_DEPTH = 64
 def json_too_deep(text: str, limit: int = JSON_MAX_DEPTH) -> bool:
     """Whether the arrays and objects of the JSON ``text`` nest more than ``limit`` deep, counted without recursion
     (brackets inside strings do not count)."""
-    import re
-
     if text.count("[") + text.count("{") <= limit:  # it cannot nest deeper than its number of openers
         return False
     depth = 0

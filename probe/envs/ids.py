@@ -15,6 +15,7 @@ from probe.core.errors import ProbeError
 @functools.lru_cache(maxsize=1)
 def known_env_ids() -> frozenset[str]:
     """Every env id that OGBench registers with gymnasium (entry points inside ``ogbench``)."""
+    # gymnasium and OGBench's envs (~0.3 s) only when an env is made or an id checked
     import gymnasium
     import ogbench  # noqa: F401  (registers the envs)
 
@@ -32,6 +33,7 @@ def check_env_id(env_id: str) -> str:
 
 def make_env(env_id: str, **kwargs):
     """``gymnasium.make(env_id, **kwargs)`` for a known OGBench env id (see :func:`check_env_id`)."""
+    # gymnasium and OGBench's envs (~0.3 s) only when an env is made or an id checked
     import gymnasium
 
     check_env_id(env_id)

@@ -12,6 +12,8 @@ import dataclasses
 
 import numpy as np
 
+from probe.envs.ids import make_env
+
 
 @dataclasses.dataclass(frozen=True)
 class Maze:
@@ -25,8 +27,6 @@ class Maze:
     @classmethod
     def from_env(cls, env_name: str) -> "Maze":
         """The maze of a real OGBench locomaze env (e.g. ``pointmaze-medium-v0``)."""
-        from probe.envs.ids import make_env
-
         env = make_env(env_name)
         try:
             return cls.of(env)

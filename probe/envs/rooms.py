@@ -163,6 +163,7 @@ def evaluate_policy(policy, world: Rooms, rooms: list[int]) -> list[dict]:
 
 def evaluate_rooms(agent, world: Rooms, rooms: list[int]) -> list[dict]:
     """Per room: success of every task with the agent's deterministic policy, and whether the room is solved."""
+    # torch (~0.7 s) only to evaluate an agent: building the rooms needs none
     import torch
 
     def policy(xy, goal):

@@ -43,6 +43,7 @@ def _matrix(scores) -> np.ndarray:
 
 def iqm(scores) -> float:
     """The interquartile mean of a (runs, tasks) matrix: ``scipy.stats.trim_mean(scores, 0.25, axis=None)``."""
+    # scipy.stats (~0.5 s) on the path that computes an interval: the stats constants are imported without it
     from scipy import stats
 
     return float(stats.trim_mean(_matrix(scores), 0.25, axis=None))
@@ -89,6 +90,7 @@ def iqm_interval(scores, reps: int = IQM_RESAMPLES, seed: int = AGGREGATE_SEED,
                  confidence: float = CONFIDENCE) -> dict:
     """``{"iqm", "ci", "runs", "tasks"}``: the IQM of a (runs, tasks) matrix and its stratified percentile bootstrap
     interval over ``reps`` resamples drawn from ``RandomState(seed)``."""
+    # scipy.stats (~0.5 s) on the path that computes an interval: the stats constants are imported without it
     from scipy import stats
 
     x = _matrix(scores)

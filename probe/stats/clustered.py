@@ -43,6 +43,7 @@ def ratio_bootstrap(num_sums: np.ndarray, den_sums: np.ndarray, confidence: floa
     degenerate or too small sample) the percentile interval is given, and ``method`` says
     so. Returns {estimate, low, high, standard_error, clusters, method}; low/high are None
     with fewer than two clusters, and equal the estimate when every resample is."""
+    # scipy.stats (~0.5 s) on the path that computes an interval: the stats constants are imported without it
     from scipy import stats
 
     num_sums = np.asarray(num_sums, np.float64)

@@ -18,6 +18,7 @@ CONFIDENCE = 0.95
 def t_interval(values, confidence: float = CONFIDENCE) -> dict:
     """``{"n", "mean", "sd", "ci": [low, high], "half_width"}`` of the finite ``values``
     (``ci`` [None, None] and ``sd``/``half_width`` None where they do not exist)."""
+    # scipy.stats (~0.5 s) on the path that computes an interval: the stats constants are imported without it
     from scipy import stats
 
     v = np.asarray([float(x) for x in values if x is not None and math.isfinite(float(x))], dtype=np.float64)

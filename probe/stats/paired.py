@@ -36,6 +36,7 @@ def paired_difference(a: dict[int, float], b: dict[int, float], confidence: floa
     ``{"seeds", "n", "differences", "mean", "t_ci", "bootstrap_ci"}``; both intervals [None, None]
     under two seeds, and collapsed to the value when every seed gives the same difference.
     """
+    # scipy.stats (~0.5 s) on the path that computes an interval: the stats constants are imported without it
     from scipy import stats
 
     seeds = sorted(set(a) & set(b))

@@ -18,6 +18,7 @@ TARGET = 0.8
 def paired_t_power(effect: float, sd: float, n: int, alpha: float = ALPHA) -> float | None:
     """P(|T| > t_crit) for T noncentral t with n − 1 degrees of freedom and noncentrality
     ``effect / (sd / sqrt(n))``; None under two seeds or for a zero ``sd``."""
+    # scipy (~0.5 s) only when a power is computed: probe.stats is imported without it
     from scipy import stats
 
     if n < 2 or not sd > 0:
@@ -52,6 +53,7 @@ def detectable_effect(sd: float, n: int, target: float = TARGET, alpha: float = 
     """The smallest true mean difference (> 0, in the units of ``sd``) that the paired t test over ``n`` seeds
     detects with power ``target``: where the paper gives no effect size, what a study of n seeds could have
     seen. None under two seeds or for a zero ``sd``."""
+    # scipy (~0.5 s) only when a power is computed: probe.stats is imported without it
     from scipy import optimize
 
     if n < 2 or not sd > 0:
