@@ -99,6 +99,18 @@ def arrays(n: int = N, obs_dim: int = 2, act_dim: int = 2) -> dict:
                 terminals=term, qpos=rng.random((n, 2), np.float32), qvel=rng.random((n, 2), np.float32))
 
 
+def small_carl_run(root: Path) -> dict:
+    """A small hand-made dataset (and its -val file) in ``root/data`` and one carl run trained on it for two steps
+    in ``root/runs``: ``{"data", "runs", "run"}``."""
+    data = root / "data"
+    data.mkdir()
+    np.savez(data / f"{NAME}.npz", **arrays())
+    np.savez(data / f"{NAME}-val.npz", **arrays())
+    out = root / "runs"
+    assert main(["train-ablations", "--dataset", str(data / f"{NAME}.npz"), "--out", str(out), *TRAIN_A]) == 0
+    return {"data": data / f"{NAME}.npz", "runs": out, "run": out / NAME / "carl" / "seed0"}
+
+
 def npz_with_header_rows(path: Path, rows: int) -> None:
     """An npz whose observations header claims ``rows`` rows (the data is tiny)."""
     good = arrays()

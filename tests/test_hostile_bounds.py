@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_bad_inputs import NAME, TRAIN_A, arrays, refused, snapshot
+from test_bad_inputs import NAME, TRAIN_A, arrays, refused, small_carl_run, snapshot
 
 from probe.analysis.neighbours import search as searching
 from probe.cli.main import main
@@ -105,14 +105,7 @@ def test_available_memory_is_bounded_by_the_address_space_limit(tmp_path):
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> dict:
     """A small dataset and one carl run trained on it for two steps."""
-    root = tmp_path_factory.mktemp("bounds")
-    data = root / "data"
-    data.mkdir()
-    np.savez(data / f"{NAME}.npz", **arrays())
-    np.savez(data / f"{NAME}-val.npz", **arrays())
-    out = root / "runs"
-    assert main(["train-ablations", "--dataset", str(data / f"{NAME}.npz"), "--out", str(out), *TRAIN_A]) == 0
-    return {"data": data / f"{NAME}.npz", "runs": out, "run": out / NAME / "carl" / "seed0"}
+    return small_carl_run(tmp_path_factory.mktemp("bounds"))
 
 
 def _copy_runs(trained: dict, tmp_path: Path) -> tuple[Path, Path]:

@@ -30,6 +30,16 @@ PRECIOUS = b"precious, not probe's\n"
 CHILD_TIMEOUT = 120
 
 
+def in_child(setup: str, call: str, path: Path):
+    """Run ``setup`` then ``call`` in a child Python on ``path`` (its ``sys.argv[1]``), a ProbeError printed and
+    exit 2; the process and its non-empty stderr lines."""
+    code = (setup + "import sys\nfrom probe.core.errors import ProbeError\n"
+            f"try:\n    {call}\nexcept ProbeError as e:\n    print(e, file=sys.stderr); sys.exit(2)\n")
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=CHILD_TIMEOUT)
+    return proc, [line for line in proc.stderr.splitlines() if line.strip()]
+
+
 def outside(tmp_path: Path) -> Path:
     """A file outside the output folder that a planted link points at."""
     victim = tmp_path / "elsewhere" / "precious.txt"
@@ -101,13 +111,8 @@ def test_fifo_at_the_figure_is_refused_without_blocking(tmp_path):
     folder.mkdir()
     fifo = folder / "umap.png"
     os.mkfifo(fifo)
-    code = ("import sys; sys.path.insert(0, 'tests'); from test_hostile_outputs import tiny_figure\n"
-            "from probe.core.errors import ProbeError\n"
-            "try:\n    tiny_figure(__import__('pathlib').Path(sys.argv[1]))\n"
-            "except ProbeError as e:\n    print(e, file=sys.stderr); sys.exit(2)\n")
-    proc = subprocess.run([sys.executable, "-c", code, str(fifo)], capture_output=True, text=True, cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=CHILD_TIMEOUT)
-    err = [line for line in proc.stderr.splitlines() if line.strip()]
+    proc, err = in_child("import sys; sys.path.insert(0, 'tests'); from test_hostile_outputs import tiny_figure\n",
+                         "tiny_figure(__import__('pathlib').Path(sys.argv[1]))", fifo)
     assert proc.returncode == 2 and len(err) == 1 and "umap.png is a FIFO" in err[0], (proc.returncode, err)
     assert fifo.is_fifo() and temp_leftovers(folder) == []
 
@@ -289,15 +294,10 @@ def test_a_write_past_the_file_size_limit_keeps_the_earlier_file(tmp_path):
     2 MiB atomically over an earlier file: one line naming the file, exit 2, the earlier bytes kept, no temp."""
     path = tmp_path / "checkpoint.pt"
     path.write_bytes(PRECIOUS)
-    code = ("import resource, signal, sys\n"
-            "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
-            "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))\n"
-            "from probe.core import io as pio\nfrom probe.core.errors import ProbeError\n"
-            "try:\n    pio.write_bytes_atomic(sys.argv[1], b'x' * (2 << 20))\n"
-            "except ProbeError as e:\n    print(e, file=sys.stderr); sys.exit(2)\n")
-    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, cwd=ROOT,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=CHILD_TIMEOUT)
-    err = [line for line in proc.stderr.splitlines() if line.strip()]
+    proc, err = in_child("import resource, signal, sys\nsignal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+                         "resource.setrlimit(resource.RLIMIT_FSIZE, (1 << 20, 1 << 20))\n"
+                         "from probe.core import io as pio\n", "pio.write_bytes_atomic(sys.argv[1], b'x' * (2 << 20))",
+                         path)
     assert proc.returncode == 2 and len(err) == 1, (proc.returncode, err)
     assert f"cannot write {path}: File too large" in err[0] and "kept as it was" in err[0]
     assert path.read_bytes() == PRECIOUS and temp_leftovers(tmp_path) == []

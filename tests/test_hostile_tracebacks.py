@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_bad_inputs import NAME, TRAIN_A, arrays, refused, snapshot
+from test_bad_inputs import NAME, TRAIN_A, arrays, refused, small_carl_run, snapshot
 from test_bad_inputs_npz import argv_of, good_entries, write_zip
 from test_bad_inputs_sweep_report import _trial
 
@@ -111,14 +111,7 @@ def test_cache_written_by_np_save_is_read(tmp_path):
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> dict:
     """A small dataset and one carl run trained on it for two steps."""
-    root = tmp_path_factory.mktemp("tracebacks")
-    data = root / "data"
-    data.mkdir()
-    np.savez(data / f"{NAME}.npz", **arrays())
-    np.savez(data / f"{NAME}-val.npz", **arrays())
-    out = root / "runs"
-    assert main(["train-ablations", "--dataset", str(data / f"{NAME}.npz"), "--out", str(out), *TRAIN_A]) == 0
-    return {"data": data / f"{NAME}.npz", "runs": out}
+    return small_carl_run(tmp_path_factory.mktemp("tracebacks"))
 
 
 def _resume(trained: dict, tmp_path: Path, plant) -> tuple[list[str], Path]:

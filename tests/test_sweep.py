@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from support import agent_sweep_spec
 
 from probe.core.errors import ProbeError
 from probe.experiments import report
@@ -27,22 +28,8 @@ DATASET = "pointmaze-medium-navigate-v0"
 
 def _spec(tmp_path: Path, dataset: Path, name: str, out: Path, extra_arms: str = "") -> Path:
     path = tmp_path / f"{name}.toml"
-    path.write_text(f"""
-name = "{name}"
-kind = "agent"
-env = "pointmaze"
-dataset = "{dataset}"
-seeds = "0-1"
-steps = 50
-batch_size = 32
-eval_every = 25
-eval_episodes = 1
-eval_tasks = [1]
-out = "{out}"
-compare = ["hgcbc+carl", "hgcbc"]
-agents = ["hgcbc", "hgcbc+carl"]
-{extra_arms}
-""")
+    path.write_text(agent_sweep_spec(name, dataset, out, agents=("hgcbc", "hgcbc+carl"), seeds="0-1", steps=50,
+                                     eval_every=25, extra='compare = ["hgcbc+carl", "hgcbc"]\n' + extra_arms))
     return path
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import psutil
 import pytest
 import torch
+from support import agent_sweep_spec
 
 DATASET = "pointmaze-medium-navigate-v0"
 
@@ -40,22 +41,8 @@ sys.stdin.read()
 cluster.shutdown()
 """
 
-SPEC = """
-name = "twonode"
-kind = "agent"
-env = "pointmaze"
-dataset = "{dataset}"
-seeds = "0"
-steps = 600
-batch_size = 32
-eval_every = 300
-eval_episodes = 1
-eval_tasks = [1]
-out = "{out}"
-agents = ["hgcbc", "hgcbc+carl"]
-[overrides]
-checkpoint_interval = 50
-"""
+SPEC = agent_sweep_spec("twonode", "{dataset}", "{out}", agents=("hgcbc", "hgcbc+carl"), steps=600, eval_every=300,
+                        extra="[overrides]\ncheckpoint_interval = 50\n")
 
 
 def _ours(root: Path, pids: set[int]) -> list[psutil.Process]:

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import agent_sweep_spec
 
 DATASET = "pointmaze-medium-navigate-v0"
 
@@ -29,20 +30,7 @@ def test_planted_probe_in_the_cwd_never_runs_in_a_sweep_worker(tmp_path, tiny_po
     subprocess.run([sys.executable, "-c", "import probe"], cwd=cwd, check=True, timeout=60)
     assert marker.read_text().strip().isdigit()
     marker.unlink()
-    (cwd / "spec.toml").write_text(f"""
-name = "planted"
-kind = "agent"
-env = "pointmaze"
-dataset = "{tiny_pointmaze}"
-seeds = "0"
-steps = 20
-batch_size = 32
-eval_every = 20
-eval_episodes = 1
-eval_tasks = [1]
-out = "runs"
-agents = ["hgcbc"]
-""")
+    (cwd / "spec.toml").write_text(agent_sweep_spec("planted", tiny_pointmaze, "runs", steps=20, eval_every=20))
     # -P keeps the folder off the driver's own sys.path (as the `probe` console script does)
     proc = subprocess.run([sys.executable, "-P", "-m", "probe", "sweep", "spec.toml", "--workers", "1"],
                           cwd=cwd, capture_output=True, text=True, timeout=600,
@@ -67,20 +55,7 @@ def test_a_killed_local_sweep_leaves_no_private_working_directory(tmp_path, tiny
 
     cwd = tmp_path / "folder"
     cwd.mkdir()
-    (cwd / "spec.toml").write_text(f"""
-name = "long"
-kind = "agent"
-env = "pointmaze"
-dataset = "{tiny_pointmaze}"
-seeds = "0"
-steps = 100000
-batch_size = 32
-eval_every = 100000
-eval_episodes = 1
-eval_tasks = [1]
-out = "runs"
-agents = ["hgcbc"]
-""")
+    (cwd / "spec.toml").write_text(agent_sweep_spec("long", tiny_pointmaze, "runs", steps=100000, eval_every=100000))
     proc = subprocess.Popen([sys.executable, "-P", "-m", "probe", "sweep", "spec.toml", "--workers", "1"], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
                             env=dict(os.environ, OMP_NUM_THREADS="1"))

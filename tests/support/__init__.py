@@ -67,3 +67,13 @@ def toy_data(obs_dim: int, action_dim: int) -> dict:
     import numpy as np
 
     return {"observations": np.zeros((1, obs_dim), np.float32), "actions": np.zeros((1, action_dim), np.float32)}
+
+
+def agent_sweep_spec(name: str, dataset, out, *, agents=("hgcbc",), seeds: str = "0", steps: int = 20,
+                     eval_every: int = 20, extra: str = "") -> str:
+    """The text of a small agent sweep spec on pointmaze (batch 32, one episode of task 1 per evaluation);
+    ``extra``: TOML lines after the agents (``compare``, arms, ``[overrides]``)."""
+    listed = ", ".join(f'"{a}"' for a in agents)
+    return (f'\nname = "{name}"\nkind = "agent"\nenv = "pointmaze"\ndataset = "{dataset}"\nseeds = "{seeds}"\n'
+            f"steps = {steps}\nbatch_size = 32\neval_every = {eval_every}\neval_episodes = 1\neval_tasks = [1]\n"
+            f'out = "{out}"\nagents = [{listed}]\n{extra}')
