@@ -13,9 +13,12 @@ computed with MuJoCo's kinematics on the plain humanoid model.
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    import mujoco
 
 # --- thresholds (one place) -------------------------------------------------------------
 HEAD_OFFSET = 0.19  # m, head body above the torso body along the torso's z axis
@@ -57,6 +60,8 @@ def heading_xy(qpos: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=1)
 def _humanoid_model() -> mujoco.MjModel:
+    # MuJoCo and OGBench's humanoid (~0.1 s, and GLFW): probe --help imports this module (the neighbour labels)
+    import mujoco
     import ogbench.locomaze.humanoid as oh
 
     return mujoco.MjModel.from_xml_path(oh.HumanoidEnv.xml_file)
@@ -64,6 +69,8 @@ def _humanoid_model() -> mujoco.MjModel:
 
 def com_velocity(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
     """(T, 3) whole-body centre-of-mass velocity in the world frame (m/s)."""
+    import mujoco  # not at import: probe --help imports this module (the neighbour labels)
+
     m = _humanoid_model()
     d = mujoco.MjData(m)
     qpos = np.asarray(qpos, np.float64)

@@ -36,10 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.config import defaults as config
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
+from probe.envs.ids import make_env
+from probe.envs.maze import maze_geometry
 
 KINDS = ("coverage", "imbalance")
 DOWN = np.array([0.0, -1.0])
@@ -132,9 +135,6 @@ def apply_mask(arrays: dict, keep: np.ndarray) -> dict:
 
 def x_split_of(dataset_name: str) -> float:
     """The middle of the maze's free cells along x, for the maze of ``dataset_name`` (an OGBench locomaze)."""
-    from probe.envs.ids import make_env
-    from probe.envs.maze import maze_geometry
-
     env = make_env(datasets.env_name_for(dataset_name))
     try:
         free = maze_geometry(env)["free"]
@@ -211,7 +211,6 @@ def filter_dataset(env: str | None = None, dataset: str | Path | None = None, *,
     if family not in ("pointmaze", "antmaze", "humanoidmaze"):
         raise ProbeError(f"{ref.name}: the left-half filters need a locomaze dataset "
                          "(pointmaze, antmaze, humanoidmaze)")
-    from probe.config import defaults as config
 
     chunk = chunk or config.FAMILIES[family]["k"]
     x_split = x_split_of(base_name) if x_split is None else float(x_split)

@@ -21,6 +21,7 @@ random goals).
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from probe.core.devices import to_device
 from probe.core.errors import ProbeError
@@ -103,8 +104,6 @@ class AgentBatcher:
 
     def __init__(self, data: dict, cfg: dict, device: str = "cpu", with_segments: bool = True,
                  aux_data: dict | None = None):
-        import torch
-
         self.cfg = cfg
         self.sampler = HGCSampler(data, cfg)
         self.segments = None  # segments of ``data`` at the HIQL starts

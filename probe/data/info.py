@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from probe.core.errors import ProbeError
-from probe.data import datasets
+from probe.data import behaviours, datasets
 from probe.data.filters import check_transitions
 
 
@@ -27,8 +27,6 @@ def dataset_info(target: str, env: str | None = None) -> dict:
         if info[split] is not None:
             check_transitions(info[split]["steps"], info[split]["trajectories"], info[split]["path"])
     if info["family"] == "humanoidmaze":
-        from probe.data import behaviours  # MuJoCo's humanoid model: only a humanoid file needs it
-
         raw = datasets.read_members(ref.train_path, info["family"])
         if "qpos" in raw and "qvel" in raw:
             info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])

@@ -21,6 +21,7 @@ import sys
 import threading
 
 import numpy as np
+from tqdm import tqdm
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
@@ -99,8 +100,6 @@ def run_pool(job: dict, plan: list[tuple[str, int]], runner, *, workers: int, pr
     workers = max(1, min(int(workers), len(todo)))
     bar = None
     if progress:
-        from tqdm import tqdm
-
         bar = tqdm(total=len(plan) * steps, initial=(len(plan) - len(todo)) * steps, unit=unit,
                    desc=f"{job['name']} ({workers} worker{'s' * (workers > 1)})", dynamic_ncols=True, smoothing=0.05)
     try:

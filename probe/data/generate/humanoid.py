@@ -30,8 +30,10 @@ import numpy as np
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.data.behaviours import behaviour_stats
 from probe.data.generate.episodes import LIBM, episode_path, episode_plan, episode_seed, open_work, run_pool
 from probe.data.generate.exact import unit_direction
+from probe.envs import ids as envs
 from probe.envs.maze import maze_cells
 
 GENERATOR = "probe.data.generate.humanoid (predictive-sampling MPC expert)"
@@ -73,8 +75,6 @@ def env_id_for(name: str) -> str:
 
 def make_env(env_id: str, episode_steps: int):
     """The real OGBench env, as OGBench's data generation makes it."""
-    from probe.envs import ids as envs
-
     return envs.make_env(env_id, terminate_at_goal=False, max_episode_steps=episode_steps)
 
 
@@ -97,6 +97,7 @@ def run_episode(env, planner, expert: ExpertConfig, episode_steps: int, ss: np.r
 
     ``progress``, if given, is called with the number of new steps every few steps.
     """
+    # MuJoCo's MPC (~0.1 s) only in the episode workers: planning and assembling the data need none
     from probe.data.generate.humanoid_mpc import GETUP_BELOW_HEAD, WALK_ABOVE_HEAD, WALK_ABOVE_UPRIGHT
 
     s_env, s_np, s_act, s_exp, s_plan = ss.spawn(5)
@@ -167,6 +168,7 @@ OGBENCH_KEYS = ("observations", "actions", "terminals", "qpos", "qvel")
 
 def _run_tasks(job: dict, tasks: list, on_steps) -> None:
     """Run ``tasks`` [(split, index)] of ``job`` in this process, skipping finished episodes."""
+    # MuJoCo's MPC (~0.1 s) only in the episode workers: planning and assembling the data need none
     from probe.data.generate.humanoid_mpc import MPCPlanner, PlannerConfig
 
     work = pathlib.Path(job["work"])
@@ -247,6 +249,7 @@ def generate(name: str, out_dir: pathlib.Path, options: GenerateOptions | None =
     seed, episodes, transitions = options.seed, options.episodes, options.transitions
     episode_steps, workers, partial_ok = options.episode_steps, options.workers, options.partial_ok
     planner, expert = options.planner, options.expert
+    # MuJoCo's MPC (~0.1 s) only in the episode workers: planning and assembling the data need none
     from probe.data.generate.humanoid_mpc import PlannerConfig
 
     env_id_for(name)
@@ -334,8 +337,6 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
                  f"--episode-steps {params['episode_steps']} --seed {params['seed']}"),
     )
     try:
-        from probe.data.behaviours import behaviour_stats
-
         with np.load(paths[0]) as z:
             meta["behaviour_stats"] = behaviour_stats(z["qpos"], z["qvel"], z["terminals"])
     except Exception as e:  # noqa: BLE001 - stats are informative, never block writing the data

@@ -43,6 +43,7 @@ from probe.data.generate.episodes import (
     run_pool,
 )
 from probe.data.generate.exact import unit_direction
+from probe.envs import ids as envs
 from probe.envs.maze import maze_cells
 
 DEFAULT_EPISODES = 1000  # OGBench: 1000 train episodes (+ 10% validation)
@@ -59,8 +60,6 @@ SEEDING = ("episode i of split s (0 train, 1 val): np.random.SeedSequence([seed,
 
 def make_env(name: str, episode_steps: int):
     """The OGBench env for a dataset name, set up as OGBench's generator does."""
-    from probe.envs import ids as envs
-
     return envs.make_env(datasets.env_name_for(name), terminate_at_goal=False, max_episode_steps=episode_steps)
 
 
