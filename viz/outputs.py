@@ -17,3 +17,19 @@ def prune_outputs(directory: str | Path, known: list[str], kept: list[str]) -> l
             path.unlink()
             removed.append(path)
     return removed
+
+
+def write_figure(fig, path: str | Path, dpi: float | None = None) -> dict:
+    """Save the matplotlib figure ``fig`` as a PNG at ``path`` through the one atomic writer
+    (:func:`probe.core.io.atomic_file`: savefig into its open temp file, then a rename), and close it whatever
+    happens. Returns ``{"path": ...}``."""
+    import matplotlib.pyplot as plt
+
+    from probe.core import io as pio
+
+    try:
+        with pio.atomic_file(path) as f:
+            fig.savefig(f, format="png", **({"dpi": dpi} if dpi else {}))
+    finally:
+        plt.close(fig)
+    return {"path": str(path)}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from probe.core import io as pio
+from viz.outputs import write_figure
 
 
 def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]], base_rates: dict[str, float],
@@ -32,9 +32,4 @@ def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]]
     ax.set_title(title, fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    try:
-        with pio.atomic_file(path) as f:
-            fig.savefig(f, format="png")
-    finally:
-        plt.close(fig)
-    return {"path": str(path)}
+    return write_figure(fig, path)

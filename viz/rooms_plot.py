@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probe.core import io as pio
+from viz.outputs import write_figure
 
 FLOOR_STYLES = {"greedy": ("tab:red", "-"), "random": ("grey", ":")}  # any other floor: the best constant one
 
@@ -95,9 +95,4 @@ def write_rooms_figure(path: str | Path, summary: dict, per_seed: dict, train_ro
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    try:
-        with pio.atomic_file(path) as f:
-            fig.savefig(f, format="png")
-    finally:
-        plt.close(fig)
-    return {"path": str(path)}
+    return write_figure(fig, path)
