@@ -78,9 +78,8 @@ def pytest_configure(config):
     torch.set_num_threads(1)
 
 
-# Skips that CI accepts: the CUDA tests (no GPU there), and by its reason the parametrisation of
-# test_bad_inputs.py::test_bad_checkpoint that has no agent run to apply to (not a missing tool).
-CI_ALLOWED_SKIPS = ("cuda", "agent runs: one agent trained in the fixture")
+# Skips that CI accepts: the CUDA tests (no GPU there).
+CI_ALLOWED_SKIPS = ("cuda",)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -429,8 +429,14 @@ CHECKPOINT_CASES = {
 }
 
 
-@pytest.mark.parametrize("command", ("train-ablations", "umap", "train", "eval"))
-@pytest.mark.parametrize("case", sorted(CHECKPOINT_CASES))
+# every (case, command) pair but another method's checkpoint through the agent commands: the fixture trains one
+# agent, so there is no other agent run to swap in (the method case is covered by the encoders)
+CHECKPOINT_RUNS = [(case, command) for case in sorted(CHECKPOINT_CASES)
+                   for command in ("train-ablations", "umap", "train", "eval")
+                   if not (case == "other_method" and command in ("train", "eval"))]
+
+
+@pytest.mark.parametrize("case,command", CHECKPOINT_RUNS)
 def test_bad_checkpoint(capsys, tmp_path, small, case, command):
     """Each crafted or foreign checkpoint in a run directory, through every command that reads runs; never unpickled."""
     import shutil
@@ -447,8 +453,6 @@ def test_bad_checkpoint(capsys, tmp_path, small, case, command):
                 "umap": ["umap", "--dataset", str(small["data"]), "--out", str(out), "--methods", "carl",
                          "--per-direction", "4", "--probe", "dataset", "--no-progress"]}[command]
     else:
-        if case == "other_method":
-            pytest.skip("agent runs: one agent trained in the fixture (the method case is covered by the encoders)")
         out = tmp_path / "agents"
         shutil.copytree(small["agents"], out)
         run = out / name / "hgcbc" / "seed0"
