@@ -229,3 +229,20 @@ def test_png_and_recording_explain_themselves(umap_out):
           if e == "/" + entity_path("dataset", "carl") and "Points2D:positions" in n][0]
     umap_y = rec["/" + entity_path("dataset", "carl")].get("umap_y")
     assert umap_y is not None and np.allclose([p[1] for p in ys], -np.asarray(umap_y), atol=1e-5)
+
+
+@pytest.mark.slow
+def test_umap_rrd_renders_in_rerun_headless_viewer(umap_out, tmp_path):
+    """umap.rrd opens in rerun's own viewer (headless, on Mesa's software Vulkan adapter): the screenshot is a
+    real image of the recording's views, not a blank window."""
+    import numpy as np
+    from PIL import Image
+
+    from viz.rerun_shot import rerun_screenshot
+
+    dest, _out = umap_out
+    shot = rerun_screenshot(dest / "umap.rrd", tmp_path / "umap-rerun.png", size=(1000, 700), settle_s=2.0)
+    assert shot["views"], shot
+    pixels = np.asarray(Image.open(tmp_path / "umap-rerun.png").convert("RGB"), dtype=np.int16)
+    assert pixels.shape[0] > 300 and pixels.shape[1] > 400
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50  # points, labels and panels: many colours
