@@ -13,13 +13,20 @@ from __future__ import annotations
 import io
 import json
 import os
+import pickle
+import zipfile
 from pathlib import Path
 
 import torch
 
-from probe.config import schema
+from models import METHODS
+from probe.config import limits, schema
+from probe.config.defaults import AGENTS
 from probe.core import io as pio
 from probe.core.errors import ProbeError
+from probe.core.zips import check_member_names
+from probe.data.npz_files import available_memory
+from probe.training.trainables import trainable_for
 
 CHECKPOINT_FORMAT = 2
 READABLE_FORMATS = (1, 2)  # format 1 (earlier versions) is read when the safe loader accepts it
@@ -94,11 +101,6 @@ def check_archive(f, path: Path) -> None:
     directory before anything is unpickled: every member stored uncompressed (torch inflates deflated members too,
     so a crafted file of megabytes could fill gigabytes), each member's size its stored size within the file, and
     their total within the memory available. ``f`` is left at its start."""
-    import zipfile
-
-    from probe.core.zips import check_member_names
-    from probe.data.datasets import available_memory
-
     size = os.fstat(f.fileno()).st_size
     try:
         with zipfile.ZipFile(f) as archive:
@@ -126,8 +128,6 @@ def check_archive(f, path: Path) -> None:
 
 def _safe_load(f, path: Path):
     """``torch.load`` of the open checkpoint ``f`` with the weights-only unpickler; ProbeError when it fails."""
-    import pickle
-
     try:
         return torch.load(f, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -153,10 +153,6 @@ def _check_config(cfg: dict, path: Path, weights: dict | None = None) -> None:
     """A checkpoint's config names a known method or agent, with positive integer k, stride and widths, every
     size within :data:`probe.config.limits.LIMITS`, and (``weights``: its state dict) the tensor names and
     shapes of the model it describes, built on the meta device first so that nothing is allocated."""
-    from models import METHODS
-    from probe.config import limits
-    from probe.config.defaults import AGENTS
-
     agent, method = cfg.get("agent"), cfg.get("method")
     if schema.spec_class(cfg) is schema.AgentSpec:
         if agent not in AGENTS:
@@ -206,6 +202,4 @@ def save_checkpoint(path: Path, model_state: dict, optimizer_state: dict, rng_st
 
 
 def _trainable(cfg):
-    from probe.training.trainables import trainable_for  # the trainables build models: imported when one is needed
-
     return trainable_for(cfg)

@@ -22,6 +22,7 @@ from typing import Callable
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
+from probe.envs.ids import check_xy_family
 
 DEFAULT_RUNTIME = Runtime()
 
@@ -100,6 +101,7 @@ def _load(ref: datasets.DatasetRef, log: Callable[[str], None]) -> tuple[dict, d
 
 def resolve_methods(methods: tuple[str, ...] | list[str]) -> list[str]:
     """``methods`` checked against the trained methods, repeats dropped (carl,carl is one run); empty: all four."""
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     from models import TRAINED_METHODS
 
     chosen = list(dict.fromkeys(methods or TRAINED_METHODS))
@@ -117,8 +119,8 @@ def train_ablations(options: AblationOptions, runtime: Runtime = DEFAULT_RUNTIME
     method's directory name, seed, loss kind, final losses (``wall_s``: its training seconds over all its
     sessions), ``this_run_s`` (this call's seconds for its unit) and ``directory``.
     """
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     from probe.data.segments import SegmentIndex
-    from probe.envs.ids import check_xy_family
     from probe.training.run_config import build_run_config, resolve_run_dataset
 
     methods = resolve_methods(options.methods)
@@ -142,6 +144,7 @@ def train_agents(options: AgentOptions, runtime: Runtime = DEFAULT_RUNTIME, log:
     """Train (or resume) ``options.agent`` for every seed into ``<out>/<dataset>/<arm>/seed<S>`` (the arm is the
     agent, with ``-rep<N>`` for a non-default ``rep_dim``). Returns ``{"ref", "arm", "rows"}``, a row per seed:
     ``seed``, ``directory`` and ``this_run_s``."""
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     from probe.training.loop import train
     from probe.training.run_config import agent_arm, build_run_config, resolve_run_dataset
     from probe.training.runs import run_dir
@@ -182,6 +185,7 @@ class _Plan:
 
 def _train_plan(plan: _Plan, train_data: dict, val_data: dict | None, runtime: Runtime) -> list[dict]:
     """Train every unit of ``plan`` (in this process, or in ``jobs`` spawned workers); one summary row per run."""
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     from probe.training.runs import final_losses, run_dir
 
     tasks = [(method, seed) for seed in plan.seeds for method in plan.methods]
@@ -206,6 +210,7 @@ def _train_plan(plan: _Plan, train_data: dict, val_data: dict | None, runtime: R
 
 def _worker_init(threads: int) -> None:
     """A spawn worker: dies with its parent (probe.training.runs.die_with_parent), ``threads`` torch threads."""
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     import torch
 
     from probe.training.runs import die_with_parent
@@ -218,6 +223,7 @@ def _worker_init(threads: int) -> None:
 def _train_one(method, cfg, seeds, directories, train_data, val_data, runtime: Runtime) -> float:
     """Train one method for ``seeds`` (one seed alone, several as one batched model), in this process or a
     worker, which loads the data itself; wall seconds."""
+    # torch and the models (~0.7 s) only once training starts: the options import without them
     from probe.training.loop import train
 
     if train_data is None:

@@ -6,7 +6,9 @@ import re
 from pathlib import Path
 
 from probe.config import schema
+from probe.config.defaults import AGENTS
 from probe.core.errors import ProbeError
+from probe.data import datasets
 
 
 def run_dir(out: Path, dataset_name: str, method: str, seed: int) -> Path:
@@ -18,9 +20,8 @@ def check_layout(directory: Path, cfg: dict) -> None:
     """ProbeError unless a run in ``<out>/<dataset>/<method>/seed<S>`` holds that method (or agent)
     and a run of that dataset's env family (name and observation width). Run directories
     outside that layout (a copy elsewhere) are not checked."""
+    # models (torch, ~0.7 s) only to check a run's method: run_dir and the layout import without it
     from models import METHODS
-    from probe.config.defaults import AGENTS
-    from probe.data import datasets
 
     directory = Path(directory)
     if not re.fullmatch(r"seed\d+", directory.name):

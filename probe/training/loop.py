@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from probe.config import schema
 from probe.core.devices import prepare
@@ -75,8 +76,6 @@ class _Progress:
     """The tqdm bar on a terminal, or one plain line per validation in a log file (no escape codes)."""
 
     def __init__(self, name: str, total: int, step: int, progress: bool, position: int | None):
-        from tqdm import tqdm
-
         self.name, self.total = name, total
         self.plain = progress and not sys.stderr.isatty()
         self.bar = tqdm(total=total, initial=step, desc=name, unit="step", disable=not progress or self.plain,

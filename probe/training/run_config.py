@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from probe.config import defaults as config
 from probe.config import limits, schema
@@ -27,7 +28,9 @@ from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
+from probe.data.segments import SegmentIndex
 from probe.training.runs import LEGACY_KEYS
+from probe.training.steps import autocast
 from probe.training.trainables import trainable_for
 
 
@@ -80,8 +83,6 @@ def check_run_config(cfg, target: str, ref: datasets.DatasetRef, where: str) -> 
     method, and an agent with an auxiliary objective) on the train and -val files' longest trajectories."""
     for key, value in cfg.items():
         limits.check_config_value(key, value, f"{where}: {key}")
-    from probe.data.segments import SegmentIndex
-    from probe.training.steps import autocast
 
     try:
         autocast(cfg)
@@ -100,8 +101,6 @@ def check_run_config(cfg, target: str, ref: datasets.DatasetRef, where: str) -> 
 
 def _build_on_meta(cfg, target: str, ref: datasets.DatasetRef) -> None:
     """Build the run's model as the run does (sizes from the train file's headers), on the meta device."""
-    import torch
-
     headers = datasets.npz_headers(ref.train_path)
     datasets.check_widths(headers, {}, None, ref.train_path)  # 2-D observations and actions, as the loader checks
     full = {k: v for k, v in cfg.items() if k != "seed"}  # no per-network initialisation on the meta device

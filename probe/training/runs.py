@@ -11,8 +11,13 @@ after its checkpoint, never ahead of it. The names of those three modules are im
 
 from __future__ import annotations
 
+import ctypes
+import fcntl
 import json
+import math
 import os
+import signal
+import sys
 from pathlib import Path
 
 import torch
@@ -62,8 +67,6 @@ def lock_run(directory: Path) -> Path:
     holder. Taking a lock this process holds is a no-op; the OS releases it when the process dies.
     A ``.lock`` that is a symlink or not a regular file is refused (:func:`probe.core.io.open_regular`).
     """
-    import fcntl
-
     directory = Path(directory)
     key = directory.resolve()
     if key in _HELD_LOCKS:
@@ -97,10 +100,6 @@ def release_run(directory: Path) -> None:
 def die_with_parent() -> None:
     """Ask the kernel to SIGKILL this process when its parent dies (Linux prctl PR_SET_PDEATHSIG;
     a no-op elsewhere): worker processes never outlive the command that started them."""
-    import ctypes
-    import signal
-    import sys
-
     if not sys.platform.startswith("linux"):
         return
     libc = ctypes.CDLL(None, use_errno=True)
@@ -113,8 +112,6 @@ def die_with_parent() -> None:
 def check_finite_row(row: dict, directory: Path) -> None:
     """ProbeError when a metrics row's train or val loss is not finite: the run stops before it
     checkpoints, so the last good checkpoint in ``directory`` is kept."""
-    import math
-
     bad = [k for k in ("train_loss", "val_loss") if isinstance(row.get(k), float) and not math.isfinite(row[k])]
     if bad:
         ckpt = Path(directory) / "checkpoint.pt"

@@ -15,7 +15,11 @@ from typing import Protocol
 
 import torch
 
+from models import build_method
+from models.agents import build_agent
 from probe.config.schema import AgentSpec, MethodSpec, RunSpec, spec_class
+from probe.data.segments import window_len
+from probe.training.samplers import agent_samplers, method_samplers
 
 
 class Trainable(Protocol):
@@ -50,16 +54,11 @@ class MethodTrainable:
 
     def build(self, cfg: Mapping) -> torch.nn.Module:
         """The method of ``cfg['method']``, sized to its segment window."""
-        from models import build_method
-        from probe.data.segments import window_len
-
         return build_method(cfg["method"], cfg["obs_dim"], cfg["action_dim"], cfg,
                             window_len=window_len(cfg["k"], cfg["stride"]))
 
     def samplers(self, train_data, val_data, cfgs, models, device, aux_data=None):
         """:func:`probe.training.samplers.method_samplers` (a method has no auxiliary data)."""
-        from probe.training.samplers import method_samplers
-
         return method_samplers(train_data, val_data, cfgs, models, device)
 
     def after_step(self, model):
@@ -90,8 +89,6 @@ class AgentTrainable:
 
     def samplers(self, train_data, val_data, cfgs, models, device, aux_data=None):
         """:func:`probe.training.samplers.agent_samplers`."""
-        from probe.training.samplers import agent_samplers
-
         return agent_samplers(train_data, val_data, cfgs, models, device, aux_data)
 
     def after_step(self, model):
@@ -114,9 +111,6 @@ class AgentTrainable:
 def build_agent_for(cfg: Mapping):
     """The agent of a run config (``obs_dim``, ``action_dim`` and the agent's settings), its
     auxiliary objective sized to the config's segment window (``k``, ``stride``)."""
-    from models.agents import build_agent
-    from probe.data.segments import window_len
-
     aux_window = window_len(cfg["k"], cfg["stride"]) if cfg.get("aux") else None
     return build_agent(cfg["obs_dim"], cfg["action_dim"], cfg, aux_window)
 
