@@ -177,3 +177,17 @@ def test_a_name_list_that_names_nothing_is_refused_whether_empty_or_commas(capsy
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert exit_.value.code == 2 and len(err) == 1 and "expected comma-separated method names" in err[0], err
     assert parser.parse_args(["--methods", "carl,random"]).methods == "carl,random"
+
+
+@pytest.mark.parametrize("command", [["train-ablations", "--steps", "2"], ["inputs", "umap", "--out", "x.npz"],
+                                     ["umap"]])
+@pytest.mark.parametrize("methods", ["", ",,,", " , "])
+def test_methods_naming_nothing_is_refused_by_every_command(capsys, tmp_path, command, methods):
+    """--methods "" is refused as ",,," is, by each command that takes a method list (not read as the default)."""
+    from probe.cli.main import main
+
+    capsys.readouterr()
+    assert main([*command, "--methods", methods, "--dataset", str(tmp_path / "none.npz")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert "expected comma-separated method names" in err[-1], err
+    assert not any(tmp_path.iterdir())

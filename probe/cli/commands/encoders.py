@@ -14,7 +14,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from probe.cli.commands._common import add_data_options, capped, parse_list, seed, writable_dir
-from probe.cli.option_types import named_path
+from probe.cli.option_types import name_list, named_path
 
 EXPORT_HELP = "export a probe-trained phi(s, g) as ONNX or a torch.export .pt2 (inputs s, g; dynamic batch)"
 INPUTS_HELP = ("write the (s, g) pairs probe umap or probe neighbours embeds (inputs.npz), for embedding them in "
@@ -61,7 +61,7 @@ def configure_inputs(p) -> None:
     add_force_option(p)
     p.add_argument("--runs", default="runs", metavar="DIR", type=writable_dir,
                    help="runs directory (the --out of probe umap / neighbours), where k is read from")
-    p.add_argument("--methods", default=None,
+    p.add_argument("--methods", default=None, type=name_list("method"),
                    help="as the analysis' --methods: the runs whose k is used (neighbours default: carl,random)")
     p.add_argument("--k", type=capped("k"), default=None, help="segment horizon (default: the runs' k, as the "
                    "analysis takes it)")

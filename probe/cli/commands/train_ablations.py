@@ -15,6 +15,7 @@ from probe.cli.commands._common import (
     print_table,
     seed_list,
 )
+from probe.cli.option_types import name_list
 from probe.config import defaults as config
 
 NAME = "train-ablations"
@@ -37,7 +38,7 @@ class _RenamedTau(argparse.Action):
 def configure(p) -> None:
     """Options of train-ablations."""
     add_data_options(p)
-    p.add_argument("--methods", default=None,
+    p.add_argument("--methods", default=None, type=name_list("method"),
                    help="comma-separated methods to train (default: the four trained methods: carl, "
                         "single-action-carl, multi-action-idm, single-action-idm)")
     p.add_argument("--steps", type=capped("steps"), default=None, help="gradient steps (default: the preset's)")
@@ -69,11 +70,12 @@ def run(args) -> int:
     from probe.core.runtime import Runtime
     from probe.training.launch import AblationOptions, loss_legend, train_ablations
 
+    methods = () if args.methods is None else tuple(parse_list(args.methods, "method"))  # None: the four
     options = AblationOptions(
-        env=args.env, dataset=args.dataset, methods=tuple(parse_list(args.methods, "method")) if args.methods else (),
-        seeds=tuple(args.seeds), steps=args.steps, batch_size=args.batch_size, k=args.k,
-        temperature=args.temperature, precision=args.precision, surface=args.surface, drop_xy=args.drop_xy,
-        preset=args.preset, jobs=args.jobs, vectorize=args.vectorize, out=args.out)
+        env=args.env, dataset=args.dataset, methods=methods, seeds=tuple(args.seeds), steps=args.steps,
+        batch_size=args.batch_size, k=args.k, temperature=args.temperature, precision=args.precision,
+        surface=args.surface, drop_xy=args.drop_xy, preset=args.preset, jobs=args.jobs, vectorize=args.vectorize,
+        out=args.out)
     result = train_ablations(options, Runtime(args.device, args.compile, not args.no_progress))
     rows, ref = result["rows"], result["ref"]
     print("\nwrote:")
