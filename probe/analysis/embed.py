@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from probe.core import io as pio
 from probe.data.npy_header import read_npy_header
 from probe.data.segments import SegmentIndex
+from probe.training.runs import load_method, random_encoder
 
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
@@ -40,8 +42,6 @@ def _embed_batches(model, n: int, batch, batch_size: int, progress: bool, device
     """(n, rep_dim) float32 ``model.embed(*batch(a, b))`` over consecutive row ranges [a, b),
     with a progress bar in segments/s. The output is preallocated once its width is known:
     no list of chunks plus a concatenated copy."""
-    from tqdm import tqdm
-
     model = model.to(device).eval()
     out = None
     with tqdm(total=n, desc=desc, unit="seg", unit_scale=True, disable=not progress, dynamic_ncols=True) as bar:
@@ -174,8 +174,6 @@ def run_embeddings(run_dir: Path, data: dict, dataset_sha256: str, *, progress: 
                    device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment for a trained run (its own k), cached in the run directory.
     Returns (embeddings, info, segment index); info holds the config and cache facts."""
-    from probe.training.runs import load_method
-
     run_dir = Path(run_dir)
     model, cfg = load_method(run_dir)
     index = SegmentIndex(data, cfg["k"], cfg["stride"])
@@ -192,8 +190,6 @@ def random_embeddings(cache_dir: Path, family_cfg: dict, data: dict, k: int, dat
                       device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment under the random encoder (φ at its seeded initialisation),
     cached in ``cache_dir`` (keyed by the sha256 of its parameters)."""
-    from probe.training.runs import random_encoder
-
     obs_dim = int(data["observations"].shape[1])
     action_dim = int(data["actions"].shape[1])
     cfg = dict(family_cfg, k=int(k))

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from probe.core.errors import ProbeError
 
@@ -79,8 +80,6 @@ class Encoder:
     def embed_segments(self, segments, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, object]:
         """(embeddings, info, segment index) of every segment of
         :class:`probe.analysis.encoders.inputs.Segments`: (s_t, s_{t+k}) gathered per batch."""
-        from tqdm import tqdm
-
         index, obs = segments.index, segments.observations
         starts, goals = index.starts, segments.goals
         t0 = time.perf_counter()

@@ -17,6 +17,7 @@ import numpy as np
 
 from probe.analysis.encoders.base import Encoder, check_output, file_provenance
 from probe.core.errors import ProbeError
+from probe.data.datasets import read_arrays
 
 SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
@@ -28,8 +29,6 @@ class EmbeddingsEncoder(Encoder):
 
     def __init__(self, name: str, path: str | Path, sha256: str, payload: bytes | None = None):
         """``payload``: the file's bytes, whose sha256 is ``sha256`` (read from ``path`` when not given)."""
-        from probe.data.datasets import read_arrays
-
         path = Path(path)
         arrays = read_arrays(path, ("embeddings", "inputs_sha256"), text_keys=("inputs_sha256",), data=payload)
         if "embeddings" not in arrays or "inputs_sha256" not in arrays:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.analysis.encoders.load import detect, load_encoder
 from probe.config import schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
@@ -33,6 +34,7 @@ _EXPORTER_LOGGERS = ("torch.onnx", "torch.export", "torch._export", "onnxscript"
 
 def _phi_module(model):
     """A torch module ``forward(s, g) -> φ(s, g)`` of a probe method or agent encoder."""
+    # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
     phi = getattr(model, "phi", model)
@@ -71,6 +73,7 @@ def _quiet_exporter():
 
 def _write(module, fmt: str, tmp: str, obs_dim: int) -> None:
     """Export ``module`` in ``fmt`` to ``tmp`` with a dynamic batch dimension."""
+    # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
     example = (torch.zeros(4, obs_dim), torch.zeros(4, obs_dim))
@@ -124,9 +127,10 @@ def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False)
 
     ``dest`` is checked first (:func:`check_out`): a file already there or a place inside a run directory is a
     ProbeError unless ``force``; a run's own files never are written."""
+    # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
-    from probe.analysis.encoders.load import detect, load_encoder
+    # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     from probe.training.runs import load_method
 
     if fmt not in FORMATS:

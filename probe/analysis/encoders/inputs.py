@@ -15,6 +15,8 @@ name lists (``probe_names``, ``label_names``).
 
 from __future__ import annotations
 
+import hashlib
+import io
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -23,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from probe.analysis.umap.probe_sets import DIRECTIONS
 from probe.core import io as pio
 
 CHUNK_ROWS = 1 << 16  # rows gathered and written at a time (a 2M-step humanoid file never sits in memory twice)
@@ -81,8 +84,6 @@ def once(compute: Callable[[], str]) -> Callable[[], str]:
 
 def _header(shape: tuple[int, ...], dtype) -> bytes:
     """The .npy header of an array of ``shape`` and ``dtype`` (format 1.0, C order)."""
-    import io
-
     buf = io.BytesIO()
     np.lib.format.write_array_header_1_0(buf, {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
                                                "fortran_order": False, "shape": tuple(shape)})
@@ -130,8 +131,6 @@ def write_inputs(path: str | Path, members: dict) -> str:
 
 def _sha256_of(f) -> str:
     """The hex sha256 of everything in the open binary file ``f``, read from its start."""
-    import hashlib
-
     f.flush()
     f.seek(0)
     h = hashlib.sha256()
@@ -149,8 +148,6 @@ def members_sha256(members: dict) -> str:
 
 def umap_members(sets: dict) -> dict:
     """The inputs file of ``probe umap``'s probe sets (``{name: ProbeSet}``, in the order they are embedded)."""
-    from probe.analysis.umap.probe_sets import DIRECTIONS
-
     parts = list(sets.values())
     obs_dim = parts[0].s.shape[1] if parts else 0
 

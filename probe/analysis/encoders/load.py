@@ -24,6 +24,9 @@ import zipfile
 from pathlib import Path
 
 from probe.analysis.encoders.base import Encoder
+from probe.analysis.encoders.embeddings_file import EmbeddingsEncoder
+from probe.analysis.encoders.onnx_file import OnnxEncoder
+from probe.analysis.encoders.pt2_file import Pt2Encoder
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.zips import check_member_names
@@ -123,10 +126,6 @@ def _check_file(name: str, path: Path) -> None:
 def load_encoder(name: str, path: str | Path, device: str = "cpu", trust_code: bool = False) -> Encoder:
     """The encoder ``name`` from the file ``path`` (its kind by :func:`detect`); ProbeError for a missing file, a
     file of no known kind or a malformed one, and for a ``.pt2`` unless ``trust_code`` (:data:`PT2_CODE`)."""
-    from probe.analysis.encoders.embeddings_file import EmbeddingsEncoder
-    from probe.analysis.encoders.onnx_file import OnnxEncoder
-    from probe.analysis.encoders.pt2_file import Pt2Encoder
-
     path = Path(path).expanduser()
     _check_file(name, path)
     payload = pio.read_bytes_bounded(path, ENCODER_CAP)

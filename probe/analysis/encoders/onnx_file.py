@@ -30,6 +30,7 @@ QUIET = 4  # onnxruntime's log severity "fatal": its own error lines would repea
 def external_tensor(model) -> str | None:
     """The name of the first tensor anywhere in ``model`` (every message field, walked without recursion) whose
     data lives outside the file: ``data_location`` EXTERNAL or an ``external_data`` entry; None when none does."""
+    # onnx/onnxruntime (optional, heavy) only for an .onnx encoder: encoders.load imports every encoder kind
     import onnx
 
     stack = [model]
@@ -51,6 +52,7 @@ def external_tensor(model) -> str | None:
 def parse(payload: bytes, path: Path):
     """The ``onnx.ModelProto`` of ``payload``; ProbeError when it is not an ONNX model with inputs s and g,
     or when it refers to external data."""
+    # onnx/onnxruntime (optional, heavy) only for an .onnx encoder: encoders.load imports every encoder kind
     import onnx
     from google.protobuf.message import DecodeError
 
@@ -117,6 +119,7 @@ class OnnxEncoder(Encoder):
     def probe_one(self, s: np.ndarray, g: np.ndarray) -> None:
         """Embed one pair under :data:`PROBE_SECONDS` (onnxruntime's terminate flag, set from a timer) and check
         that the output is one row no wider than :data:`MAX_OUT_WIDTH`; ProbeError otherwise."""
+        # onnx/onnxruntime (optional, heavy) only for an .onnx encoder: encoders.load imports every encoder kind
         import onnxruntime as ort
 
         options = ort.RunOptions()
@@ -150,6 +153,7 @@ class OnnxEncoder(Encoder):
 
 def _session(payload: bytes, path: Path, device: str):
     """An InferenceSession of the model bytes: CUDA first when asked for and present, else CPU."""
+    # onnx/onnxruntime (optional, heavy) only for an .onnx encoder: encoders.load imports every encoder kind
     import onnxruntime as ort
 
     providers = ["CPUExecutionProvider"]

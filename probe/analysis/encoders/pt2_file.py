@@ -23,6 +23,7 @@ import contextlib
 import io
 import json
 import os
+import pickle
 import re
 import zipfile
 from pathlib import Path
@@ -101,8 +102,7 @@ def _check_program(path: Path, text: bytes) -> None:
 
 def _check_payloads(path: Path, z: zipfile.ZipFile, root: str) -> None:
     """No weight or constant with ``use_pickle`` (or an object constant); sample inputs the safe unpickler takes."""
-    import pickle
-
+    # torch (~0.7 s) only for a .pt2 encoder: encoders.load imports every encoder kind
     import torch
 
     for member in ("data/weights/model_weights_config.json", "data/constants/model_constants_config.json"):
@@ -167,6 +167,7 @@ def _weights_only():
 
 def _check_graph(path: Path, program) -> None:
     """Every call in the loaded graph is an operator (OpOverload, packet, higher-order op) or an allowed function."""
+    # torch (~0.7 s) only for a .pt2 encoder: encoders.load imports every encoder kind
     import torch
 
     allowed = (torch._ops.OpOverload, torch._ops.OpOverloadPacket, torch._ops.HigherOrderOperator)
@@ -185,6 +186,7 @@ class Pt2Encoder(Encoder):
     kind = "pt2"
 
     def __init__(self, name: str, path: str | Path, payload: bytes, sha256: str, device: str = "cpu"):
+        # torch (~0.7 s) only for a .pt2 encoder: encoders.load imports every encoder kind
         import torch
 
         path = Path(path)
@@ -215,6 +217,7 @@ class Pt2Encoder(Encoder):
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
         """One batch through the program, on the CPU."""
+        # torch (~0.7 s) only for a .pt2 encoder: encoders.load imports every encoder kind
         import torch
 
         try:

@@ -21,6 +21,7 @@ class RandomEncoder(ModelEncoder):
     kind = "random"
 
     def __init__(self, cfg: dict, obs_dim: int, action_dim: int, seed: int = 0, cache_dir: str | Path | None = None):
+        # torch and the models (~0.7 s) only once the encoder is built: the encoder kinds import without them
         from probe.training.runs import random_encoder
 
         model, full = random_encoder(cfg, obs_dim, action_dim, seed)
@@ -30,6 +31,7 @@ class RandomEncoder(ModelEncoder):
 
     def embed_segments(self, segments, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, object]:
         """Every segment at the inputs' k, cached in ``cache_dir`` (:func:`probe.analysis.embed.random_embeddings`)."""
+        # torch and the models (~0.7 s) only once the encoder is built: the encoder kinds import without them
         from probe.analysis import embed
 
         emb, info, index = embed.random_embeddings(self.cache_dir, self.family_cfg, segments.data, segments.index.k,

@@ -24,12 +24,14 @@ class ModelEncoder(Encoder):
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
         """One batch through the model (:func:`probe.analysis.embed.embed_pairs`)."""
+        # torch and the models (~0.7 s) only once the encoder is loaded: the encoder kinds import without them
         from probe.analysis.embed import embed_pairs
 
         return embed_pairs(self.model, s, g, max(len(s), 1), device=device)
 
     def embed(self, s: np.ndarray, g: np.ndarray, batch_size: int = PAIR_BATCH, device: str = "cpu") -> np.ndarray:
         """[N, d] float32, batched exactly as probe has always embedded its own models."""
+        # torch and the models (~0.7 s) only once the encoder is loaded: the encoder kinds import without them
         from probe.analysis.embed import embed_pairs
 
         return check_output(embed_pairs(self.model, s, g, batch_size, device=device), len(s), self)
@@ -41,6 +43,7 @@ class RunEncoder(ModelEncoder):
     kind = "run"
 
     def __init__(self, run_dir: str | Path, name: str | None = None):
+        # torch and the models (~0.7 s) only once the encoder is loaded: the encoder kinds import without them
         from probe.training.runs import load_method
 
         self.run_dir = Path(run_dir)
@@ -51,6 +54,7 @@ class RunEncoder(ModelEncoder):
 
     def embed_segments(self, segments, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, object]:
         """The run's own k, its cached embeddings (:func:`probe.analysis.embed.run_embeddings`)."""
+        # torch and the models (~0.7 s) only once the encoder is loaded: the encoder kinds import without them
         from probe.analysis import embed
 
         emb, info, index = embed.run_embeddings(self.run_dir, segments.data, segments.dataset_sha256,

@@ -15,11 +15,28 @@ from typing import Callable
 
 import numpy as np
 
+from probe.analysis import projector
+from probe.analysis.encoders.inputs import segment_members, segments_for
+from probe.analysis.encoders.inputs import write_inputs as write_file
+from probe.analysis.encoders.load import load_encoders
+from probe.analysis.neighbours import labels as labelling
 from probe.analysis.neighbours import report as reporting
 from probe.analysis.neighbours import search as searching
 from probe.analysis.neighbours import study as studying
+from probe.analysis.neighbours.labels import LABELS
 from probe.analysis.neighbours.options import NeighbourOptions
+from probe.analysis.neighbours.replay import (
+    Scene,
+    humanoid_env_for,
+    load_humanoid_dataset,
+    neighbour_groups,
+    parse_reference,
+    row_of_index,
+    where,
+)
+from probe.config.limits import in_range
 from probe.core.runtime import Runtime
+from probe.data import datasets
 
 
 @dataclass
@@ -65,9 +82,6 @@ class Inputs:
 def _reference_row(reference: str, t_ref: int | None, index, seg) -> tuple[int, list[str], str]:
     """The reference's row, the labels its agreement is measured on, and its output name (``reference``: a
     behaviour label, or ``index`` with ``t_ref``)."""
-    from probe.analysis.neighbours import labels as labelling
-    from probe.analysis.neighbours.replay import row_of_index
-
     if reference == "index":
         row = row_of_index(index, t_ref)
         return row, seg.names_at(row), f"index-{t_ref}"
@@ -81,9 +95,7 @@ def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str
     encoders (``--encoder`` specs: names, files, input widths; :func:`external_encoders`) and the reference (a
     labelled segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
     the reference."""
-    from probe.analysis.neighbours import labels as labelling
-    from probe.analysis.neighbours.replay import load_humanoid_dataset, parse_reference, where
-    from probe.data import datasets
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.data.segments import SegmentIndex
 
     kind, t_ref = parse_reference(options.reference)
@@ -127,7 +139,7 @@ def external_encoders(specs: list[str] | None, methods: list[str], out: Path, re
     method's (known, listed, or a run under ``out``), input width the dataset's observations'."""
     if not specs:
         return []
-    from probe.analysis.encoders.load import load_encoders
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.training.runs import find_runs
 
     taken = list(searching.known_methods()) + list(methods) + list(find_runs(out, ref.name))
@@ -178,9 +190,6 @@ def find_neighbours(options: NeighbourOptions, runtime: Runtime | None = None,
     differences>, "summary": <markdown>, "written": <output name -> facts with path>, "json":
     <path of neighbours.json>, "groups": <the replay groups>, "env_name": <the env replaying them>}``.
     """
-    from probe.analysis.encoders.inputs import segments_for
-    from probe.analysis.neighbours.replay import Scene, humanoid_env_for, neighbour_groups
-
     runtime = runtime or Runtime(progress=False)
     log = log or (lambda _line: None)
     t_start = time.perf_counter()
@@ -225,9 +234,6 @@ def write_projector(dest: str | Path, inp: Inputs, per_method: dict, seed: int =
     """Every method's segment embeddings with each segment's row, dataset index, trajectory and behaviour labels
     (one 0/1 column per label), in TensorBoard projector format (:func:`probe.analysis.projector.write_projector`;
     a seeded subsample of 100,000 rows on larger data)."""
-    from probe.analysis import projector
-    from probe.analysis.neighbours.labels import LABELS
-
     starts = np.asarray(inp.index.starts, np.int64)
     metadata = {"segment": np.arange(len(starts)), "dataset_index": starts,
                 "trajectory": np.searchsorted(inp.traj_starts, starts, side="right") - 1,
@@ -242,10 +248,7 @@ def write_inputs(dest: str | Path, env: str = "humanoidmaze", dataset: str | Pat
     encoder, with its row (``segment``) and ``dataset_index``, into the inputs file ``dest``, written in chunks
     (:func:`probe.analysis.encoders.inputs.segment_members`). ``k`` None: the k :func:`check_inputs` takes (the
     first trained method's run of ``seed`` under ``out``, else the family's). Returns the file's facts."""
-    from probe.analysis.encoders.inputs import segment_members
-    from probe.analysis.encoders.inputs import write_inputs as write_file
-    from probe.analysis.neighbours.replay import load_humanoid_dataset
-    from probe.config.limits import in_range
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.data.segments import SegmentIndex
 
     ref, data, sha = load_humanoid_dataset(env, dataset)

@@ -6,7 +6,10 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from probe.analysis.neighbours import search as searching
+from probe.analysis.neighbours.replay import parse_reference
 from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES
+from probe.config.limits import in_range
 from probe.core.errors import ProbeError
 
 
@@ -33,10 +36,6 @@ class NeighbourOptions:
     projector: str | Path | None = None  #: a directory for every method's embeddings in TensorBoard projector format
 
     def __post_init__(self) -> None:
-        from probe.analysis.neighbours import search as searching
-        from probe.analysis.neighbours.replay import parse_reference
-        from probe.config.limits import in_range
-
         if self.fps is not None:
             in_range("fps", self.fps, "--fps")
         known = searching.known_methods()

@@ -82,6 +82,7 @@ class OracleEncoder(Encoder):
 
     def embed_segments(self, segments, progress: bool = True, device: str = "cpu") -> tuple[np.ndarray, dict, object]:
         """:func:`oracle_embeddings` of every segment at the inputs' k."""
+        # torch (~0.7 s, SegmentIndex) only when the oracle embeds: probe --help imports the search that names it
         from probe.data.segments import SegmentIndex
 
         t0 = time.perf_counter()

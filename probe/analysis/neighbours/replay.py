@@ -15,12 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.analysis.neighbours import labels as labelling
+from probe.analysis.neighbours.labels import LABELS
 from probe.analysis.neighbours.search import window_facts
+from probe.config import defaults as config
 from probe.config.limits import in_range
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
+from probe.envs.ids import make_env
+from viz.outputs import prune_outputs
 
 DEFAULT_ENV = "humanoidmaze-medium-v0"  # the env whose model replays a dataset of no humanoidmaze env
 
@@ -39,8 +44,6 @@ def load_humanoid_dataset(env: str = "humanoidmaze", dataset: str | Path | None 
 
 def parse_reference(text: str, what: str = "--reference") -> tuple[str, int | None]:
     """``index:T`` -> ("index", T); a behaviour name -> (name, None). ``what`` names the argument in errors."""
-    from probe.analysis.neighbours.labels import LABELS
-
     if text.startswith("index:"):
         try:
             t = int(text.split(":", 1)[1])
@@ -102,8 +105,6 @@ def humanoid_env_for(dataset_name: str) -> str:
 def replay_env(env_name: str = DEFAULT_ENV) -> tuple:
     """The MuJoCo model of an OGBench humanoid env (``env.unwrapped.model``) and the seconds
     between two dataset steps (MuJoCo timestep x frame skip): what the viewers draw with."""
-    from probe.envs.ids import make_env
-
     env = make_env(env_name)
     model, dt = env.unwrapped.model, float(env.unwrapped.dt)
     env.close()
@@ -113,6 +114,7 @@ def replay_env(env_name: str = DEFAULT_ENV) -> tuple:
 def serve_groups(groups: list[dict], env_name: str, port: int, seconds: float | None = None, log=print) -> None:
     """Serve replay groups live with viser on 127.0.0.1:``port`` (until Ctrl-C, or ``seconds``); ``log`` gets the
     address served on. A taken port is a ProbeError."""
+    # MuJoCo, rerun, viser and torch only when replays are made: NeighbourOptions imports this module
     from viz.viser_scene import serve_scene
 
     model, dt = replay_env(env_name)
@@ -142,8 +144,8 @@ def write_replays(out_dir: Path, stem: str, scene: Scene, timings: dict, fps: fl
     ``fps`` None plays the mp4 in real time (one frame per dataset step, 1 / dt). Files of
     ``stem`` an earlier run wrote and this one does not (the mp4 and png under ``--no-video``)
     are removed, so the directory only holds what the new json lists."""
+    # MuJoCo, rerun, viser and torch only when replays are made: NeighbourOptions imports this module
     from viz import render, rerun_humanoid, viser_scene
-    from viz.outputs import prune_outputs
 
     groups, video_rows = scene.groups, scene.video_rows
     model, dt = replay_env(scene.env_name)
@@ -173,6 +175,7 @@ def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref
     """Replay groups (one per method: the reference, then its neighbours, each centred at its
     own start over the method's own k) and the video rows (the reference and the first
     ``video_neighbours`` neighbours, captioned) of ``probe neighbours``' results."""
+    # MuJoCo, rerun, viser and torch only when replays are made: NeighbourOptions imports this module
     from viz.rerun_humanoid import REFERENCE_COLOR, neighbour_color
 
     groups, video_rows = [], []
@@ -213,8 +216,7 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
     Returns ``{"dataset" (name, source, steps, path), "t", "k", "where", "labels", "scores",
     "states", "truncated", "written" (output name -> facts with ``path``), "timings_s"}``.
     """
-    from probe.analysis.neighbours import labels as labelling
-    from probe.config import defaults as config
+    # MuJoCo, rerun, viser and torch only when replays are made: NeighbourOptions imports this module
     from probe.data.segments import SegmentIndex
     from viz import rerun_humanoid
 

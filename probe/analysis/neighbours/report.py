@@ -8,8 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from probe.analysis.neighbours import labels as labelling
+from probe.analysis.neighbours.replay import write_replays
 from probe.analysis.neighbours.search import LEAK_RULE, REFERENCE_RULE, SEARCH_RULE, full_windows, window_facts
 from probe.core import io as pio
+from viz.precision_plot import write_precision_plot as plot_curves
 
 STATISTICS = dict(interval="95 % bootstrap clustered by the references' trajectories (scipy.stats.bootstrap, "
                            "BCa, 9999 resamples, rng 0; percentile where BCa is undefined)",
@@ -68,8 +71,6 @@ def summary_markdown(inp, study: dict) -> str:
 def write_precision(out_dir: Path, results: dict, base: dict, title: str) -> dict | None:
     """``precision_at_k.png``: one curve per method and label (an earlier run's plot is removed
     when there is no curve); its facts, or None."""
-    from viz.precision_plot import write_precision_plot as plot_curves
-
     curves = {f"{m} {lab}": a["precision_at_k"] for m, r in results.items() for lab, a in r["label_agreement"].items()}
     plot = plot_curves(out_dir / "precision_at_k.png", curves, base, title=title) if curves else None
     if plot is None:
@@ -83,8 +84,6 @@ def write_outputs(inp, scene, results: dict, timings: dict, fps: float | None = 
     ``.html`` and, with its video rows, ``.mp4`` and ``.png``) and the precision@k plot of the checked inputs ``inp``
     (:class:`probe.analysis.neighbours.find.Inputs`), into its ``out_dir``; returns output name -> facts with
     path."""
-    from probe.analysis.neighbours.replay import write_replays
-
     written = write_replays(inp.out_dir, "neighbours", scene, timings, fps=fps, progress=progress)
     plot = write_precision(inp.out_dir, results, inp.base, f"precision@k, {inp.reference}: "
                                     f"{inp.dataset_line.rsplit(', ', 1)[0]}")
@@ -97,8 +96,6 @@ def neighbours_report(inp, study: dict, summary: str, bin_notes: list[str], writ
     """The content of ``neighbours.json``: dataset, reference, search settings and rules, the
     statistics' description, labels, per method results, paired differences, oracle gaps, the
     summary, the outputs and the timings."""
-    from probe.analysis.neighbours import labels as labelling
-
     seg, index, k, ref, results = inp.seg, inp.index, inp.k, inp.ref, study["results"]
     return dict(
         dataset=dict(name=ref.name, path=str(ref.train_path), source=ref.source, sha256=inp.sha, steps=int(inp.n_steps),

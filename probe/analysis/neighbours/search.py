@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.config import defaults as config
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
@@ -123,6 +124,7 @@ DEFAULT_REFERENCES = 300
 
 def known_methods() -> tuple[str, ...]:
     """Every method ``--methods`` accepts: the trained ones, random and the oracle."""
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from models import METHODS
 
     return tuple(METHODS) + EXTRA_METHODS
@@ -137,6 +139,7 @@ def trained_methods(methods: list[str]) -> list[str]:
 def _runs_under(methods: list[str], out: Path, ref, seed: int) -> dict[str, Path]:
     """``{method: its seed<S> run directory}`` found under ``out``; ProbeError naming the train
     command when one is missing."""
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from probe.training.runs import find_runs
 
     runs = find_runs(out, ref.name)
@@ -192,7 +195,7 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
 def family_config(ref) -> dict:
     """The default training config of the dataset's env family (humanoidmaze's for a family probe has no defaults
     for): the k and architecture of a search without a trained run."""
-    from probe.config import defaults as config
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from probe.data import datasets
 
     family = datasets.env_family(ref.name)
@@ -209,6 +212,7 @@ def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: 
     without (x, y) when that run was trained with ``drop_xy`` (cached apart, in ``random-drop-xy``);
     ``oracle`` is :class:`probe.analysis.neighbours.oracle.OracleEncoder`.
     """
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from models import input_mask
     from probe.analysis import embed
     from probe.analysis.encoders.random_init import RandomEncoder
@@ -261,6 +265,7 @@ def method_embeddings(methods: list[str], out: Path, ref, data: dict, sha: str, 
     notebooks): :func:`method_encoders` (``runs`` from :func:`method_runs`, the ``seed<S>`` runs under ``out``
     when None), embedded by :func:`embed_all` at the first trained run's k (the family's, :func:`family_config`,
     without one)."""
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from probe.analysis.encoders.inputs import segments_for
     from probe.data.segments import SegmentIndex
 
@@ -337,6 +342,7 @@ def search(unit: np.ndarray, space: SearchSpace, ref_row: int, k: int | None = N
     dataset index, similarity, labels, overlap with the reference, whether it is excluded as
     leaked (:data:`LEAK_RULE`), start (x, y) and, with ``k``, ``states`` in the window and
     ``truncated``), their rows, and how many overlap the reference's window."""
+    # not at import: probe --help imports this module (the neighbours command's defaults)
     from probe.analysis.neighbours.stats import leaked
 
     seg, index, qpos = space.seg, space.index, space.qpos

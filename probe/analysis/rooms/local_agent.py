@@ -15,6 +15,9 @@ from pathlib import Path
 from models.agents.local_inputs import LocalInputsHIQL
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
+from probe.data.segments import window_len
+from probe.training.loop import train
+from probe.training.runs import read_run, restored
 from probe.training.trainables import AgentTrainable
 
 __all__ = ["SUFFIX", "LocalAgentTrainable", "LocalInputsHIQL", "build_local_agent", "load_local_agent",
@@ -28,7 +31,6 @@ def build_local_agent(obs_dim: int, action_dim: int, cfg: dict) -> LocalInputsHI
     """The variant of a HIQL agent (``cfg['base']`` must be hiql), initialised per component from ``cfg['seed']``."""
     if cfg.get("base") != "hiql":
         raise ProbeError(f"--actor-inputs phi needs a HIQL agent, got {cfg.get('agent')!r}")
-    from probe.data.segments import window_len
 
     agent = LocalInputsHIQL(obs_dim, action_dim, cfg, window_len(cfg["k"], cfg["stride"]) if cfg.get("aux") else None)
     if cfg.get("seed") is not None:
@@ -49,16 +51,12 @@ def train_local_agent(agent_name: str, train_data: dict, cfg: dict, directory: P
     """Train (or resume) the variant of ``agent_name`` to ``cfg['steps']`` in the one loop
     (:func:`probe.training.loop.train`: the same samplers and streams as the agent, no validation data);
     returns the final metrics row."""
-    from probe.training.loop import train
-
     return train([dict(cfg, actor_inputs="phi")], [directory], train_data, None, runtime,
                  trainable=LocalAgentTrainable(), desc=agent_name + SUFFIX, aux_data=aux_data)[0]
 
 
 def load_local_agent(directory: Path, device: str = "cpu") -> tuple[LocalInputsHIQL, dict]:
     """A trained variant agent and its config (with ``step``) from its run directory."""
-    from probe.training.runs import read_run, restored
-
     ckpt_path, ckpt = read_run(directory)
     cfg = ckpt["config"]
     if cfg.get("actor_inputs") != "phi":

@@ -25,6 +25,9 @@ from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
 from probe.envs import rooms
+from probe.stats.intervals import t_interval
+from probe.stats.paired import differences
+from viz.rooms_plot import write_rooms_figure
 
 ACTOR_INPUTS = ("state", "phi", "both")  # state: Algorithm 2 (paper-faithful); phi: both actors through φ
 MEASURES = ("held_out_success", "held_out_solved", "train_success", "oracle_held_out_success",
@@ -33,6 +36,7 @@ MEASURES = ("held_out_success", "held_out_solved", "train_success", "oracle_held
 
 def arm_name(agent: str, actor_inputs: str) -> str:
     """The run directory name of an arm: the agent, ``-phi`` appended for the variant."""
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.analysis.rooms.local_agent import SUFFIX
 
     return agent + (SUFFIX if actor_inputs == "phi" else "")
@@ -85,6 +89,7 @@ def train_arm(arm: tuple[str, str, str], paths: dict[str, Path], seed: int, opti
               runtime: Runtime):
     """Train (or resume) one arm (``(arm, agent, actor inputs)`` of :func:`arms_for`) of one seed; returns (agent,
     saved config, run directory)."""
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.analysis.rooms.local_agent import load_local_agent, train_local_agent
     from probe.training.loop import train
     from probe.training.runs import load_agent, run_dir
@@ -114,6 +119,7 @@ def train_arm(arm: tuple[str, str, str], paths: dict[str, Path], seed: int, opti
 
 def measure_arm(agent, saved: dict, inputs: str, world: rooms.Rooms, spec: dict) -> dict:
     """Per-room success, the oracle-subgoal test and the invariance probe of one trained arm."""
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.analysis.rooms.probes import encoder_embed, invariance, oracle_subgoal_policy
 
     all_rooms = list(range(spec["rooms"]))
@@ -136,9 +142,6 @@ def measure_arm(agent, saved: dict, inputs: str, world: rooms.Rooms, spec: dict)
 def summarize_seeds(per_seed: dict[int, dict], arms: list[str], floor_names: list[str]) -> dict:
     """Per arm and measure: per-seed values, mean and 95 % t interval; per floor the same; the
     paired ``<agent>+carl − <agent>`` differences within each reading."""
-    from probe.stats.intervals import t_interval
-    from probe.stats.paired import differences
-
     def stat(values: dict) -> dict:
         vals = list(values.values())
         ci = t_interval(vals)["ci"]
@@ -207,7 +210,6 @@ def run_rooms(options: RoomsOptions, runtime: Runtime | None = None, log: Callab
     summary_path = root / f"rooms-summary{tag}.json"
     pio.write_json_atomic(summary_path, summary)
     paths_written.append(summary_path)
-    from viz.rooms_plot import write_rooms_figure
 
     figure = write_rooms_figure(root / f"rooms-summary{tag}.png", summary, per_seed, list(spec["train_rooms"]),
                                 title=f"{name}: held-out success over {len(seeds)} seed(s)")

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from probe.analysis.encoders.inputs import umap_members
+from probe.analysis.encoders.inputs import write_inputs as write_file
 from probe.analysis.umap.models import load_seeded_models, resolve_k, resolve_maze, seeded_k
 from probe.analysis.umap.options import UmapOptions
 from probe.analysis.umap.study import build_probe_sets, probe_names
+from probe.config import defaults as config
 from probe.data import datasets
+from probe.training.runs import find_runs
 
 
 def write_inputs(dest: str | Path, options: UmapOptions) -> dict:
@@ -15,11 +19,6 @@ def write_inputs(dest: str | Path, options: UmapOptions) -> dict:
     ``options``, into the inputs file ``dest`` (:func:`probe.analysis.encoders.inputs.umap_members`: ``s``, ``g``,
     ``probe``, ``label``, ``segment``, ``start_xy``). ``options.k`` None: the runs' k, as ``run_umap`` resolves it.
     Returns the file's facts (path, sha256, rows per probe, obs_dim, k)."""
-    from probe.analysis.encoders.inputs import umap_members
-    from probe.analysis.encoders.inputs import write_inputs as write_file
-    from probe.config import defaults as config
-    from probe.training.runs import find_runs
-
     ref = resolve_maze(options.env, options.dataset)
     k = options.k
     if k is None and not find_runs(Path(options.out), ref.name):

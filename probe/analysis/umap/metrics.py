@@ -7,6 +7,8 @@ written into ``metrics.json`` through :func:`rules`. Labels are direction ids 0.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 # --- metric rules (fixed before looking at any method) -------------------------------
@@ -157,6 +159,7 @@ def far_mask(start_xy: np.ndarray, min_distance: float) -> np.ndarray:
 
 def silhouette(x: np.ndarray, labels: np.ndarray, metric: str) -> float:
     """sklearn's mean silhouette by label (``metric`` cosine or euclidean)."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.metrics import silhouette_score
 
     labels = np.asarray(labels)
@@ -167,6 +170,7 @@ def silhouette(x: np.ndarray, labels: np.ndarray, metric: str) -> float:
 
 def kmeans_agreement(emb: np.ndarray, labels: np.ndarray, seed: int = 0) -> tuple[float, float]:
     """(ARI, NMI) of k-means with :data:`KMEANS_CLUSTERS` clusters on φ/‖φ‖ against ``labels``."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.cluster import KMeans
     from sklearn.metrics import adjusted_rand_score, normalized_mutual_info_score
 
@@ -176,6 +180,7 @@ def kmeans_agreement(emb: np.ndarray, labels: np.ndarray, seed: int = 0) -> tupl
 
 def hdbscan_plane(xy: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
     """(cluster count without noise, ARI with noise as one label) of sklearn's HDBSCAN in the plane."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.cluster import HDBSCAN
     from sklearn.metrics import adjusted_rand_score
 
@@ -187,6 +192,7 @@ def hdbscan_plane(xy: np.ndarray, labels: np.ndarray) -> tuple[int, float]:
 
 def knn_purity(xy: np.ndarray, labels: np.ndarray, k: int = PLANE_K) -> float:
     """Mean share of each point's ``k`` nearest neighbours (euclidean, itself excluded) with its label."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.neighbors import NearestNeighbors
 
     labels = np.asarray(labels)
@@ -198,6 +204,7 @@ def knn_purity(xy: np.ndarray, labels: np.ndarray, k: int = PLANE_K) -> float:
 
 def plane_trustworthiness(emb: np.ndarray, xy: np.ndarray, k: int = PLANE_K) -> float:
     """sklearn's trustworthiness of the 2-D plane against the embedding (cosine), ``k`` neighbours."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.manifold import trustworthiness
 
     return float(trustworthiness(_unit_rows(emb), np.asarray(xy, dtype=np.float64), n_neighbors=k, metric="cosine"))
@@ -209,6 +216,7 @@ def far_map(emb: np.ndarray, labels: np.ndarray, allowed: np.ndarray) -> float:
     ``allowed`` (n, n) bool: which pairs may be retrieved for each query (the diagonal never is).
     Queries without an allowed candidate of their label are skipped.
     """
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.metrics import average_precision_score
 
     labels = np.asarray(labels)
@@ -228,6 +236,7 @@ def held_out_cell_folds(cells: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]
     """The (train, test) row indices of ``GroupKFold(min(LEAKAGE_FOLDS, cells))`` over ``cells``: every test row's
     cell is absent from its training rows. sklearn's unshuffled GroupKFold is deterministic (groups by size,
     largest first, each to the lightest fold). Empty under 2 cells."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.model_selection import GroupKFold
 
     cells = np.asarray(cells)
@@ -239,6 +248,7 @@ def held_out_cell_folds(cells: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]
 
 def position_leakage(emb: np.ndarray, start_xy: np.ndarray, cells: np.ndarray) -> float:
     """R² of a ridge probe from φ to the start (x, y) on held-out maze cells (:func:`held_out_cell_folds`)."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.linear_model import Ridge
     from sklearn.model_selection import cross_val_score
 
@@ -255,6 +265,7 @@ def disjoint_probe(x: np.ndarray, labels: np.ndarray, cells: np.ndarray) -> tupl
     (φ or the plane) on held-out maze cells: per fold of :func:`held_out_cell_folds`, StandardScaler then multinomial
     LogisticRegression fitted on the training rows and applied to the test rows; the test rows of all folds pooled.
     (nan, nan) under 2 cells or when a training fold holds fewer than 2 directions."""
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.linear_model import LogisticRegression
     from sklearn.metrics import balanced_accuracy_score, log_loss
     from sklearn.pipeline import make_pipeline
@@ -279,8 +290,7 @@ def spectral_agreement(x: np.ndarray, labels: np.ndarray, seed: int) -> float:
     """ARI against ``labels`` of sklearn's SpectralClustering (:data:`KMEANS_CLUSTERS` clusters, the
     :data:`SPECTRAL_NEIGHBOURS`-nearest-neighbour graph, cluster_qr, ``random_state=seed``) of the rows of ``x``
     (the caller passes φ/‖φ‖ or the plane); nan with too few rows for the graph."""
-    import warnings
-
+    # scikit-learn (~0.6 s) only in this metric: captions and tables import this module for its names
     from sklearn.cluster import SpectralClustering
     from sklearn.metrics import adjusted_rand_score
 
@@ -353,8 +363,7 @@ def cluster_metrics(emb: np.ndarray, labels: np.ndarray, start_xy: np.ndarray, m
 
 def fit_umap(emb: np.ndarray, seed: int) -> np.ndarray:
     """2-D UMAP of embeddings with :data:`UMAP_PARAMS` and ``random_state=seed`` (single-threaded, exact)."""
-    import warnings
-
+    # umap-learn and numba (~2 s) only when a plane is fitted
     import umap
 
     with warnings.catch_warnings():

@@ -5,11 +5,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from models import TRAINED_METHODS
+import numpy as np
+
+from models import METHODS, TRAINED_METHODS
+from probe.analysis.embed import random_config
+from probe.analysis.encoders.load import load_encoders
+from probe.analysis.encoders.random_init import RandomEncoder
+from probe.analysis.encoders.run_dir import RunEncoder
+from probe.config import defaults as config
 from probe.config import schema
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
+from probe.training.runs import find_runs
 
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
 
@@ -28,8 +36,6 @@ def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "po
                   dataset: str | Path | None = None) -> str:
     """The command that creates a missing run (train-ablations, or probe train for an agent),
     with the training options of ``cfg`` (a run it should match) when given."""
-    from probe.config import defaults as config
-
     data = f"--dataset {dataset}" if dataset else f"--env {env}"
     if method in config.AGENTS:
         return f"probe train {data} --agent {method} --out {out}"
@@ -68,9 +74,6 @@ def default_methods(runs: dict[str, list[Path]]) -> list[str]:
 def check_methods(methods: list[str] | None, runs: dict[str, list[Path]]) -> None:
     """ProbeError for a method that is neither known (the trained methods, random, the agents)
     nor found among ``runs``, or listed twice: checked before anything is loaded or written."""
-    from models import METHODS
-    from probe.config import defaults as config
-
     if not methods:
         return
     known = list(METHODS) + list(config.AGENTS) + sorted(m for m in runs if m not in METHODS)
@@ -83,8 +86,6 @@ def check_methods(methods: list[str] | None, runs: dict[str, list[Path]]) -> Non
 
 def dataset_steps(ref: datasets.DatasetRef) -> int:
     """Transitions (steps) in the train file of ``ref`` (reads only its ``terminals``)."""
-    import numpy as np
-
     with np.load(ref.train_path) as raw:
         return int(len(raw["terminals"]))
 
@@ -104,11 +105,6 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
     architecture of the first encoder run (:func:`probe.analysis.embed.random_config`);
     ``env``/``dataset`` only word the training hints.
     """
-    from probe.analysis.embed import random_config
-    from probe.analysis.encoders.random_init import RandomEncoder
-    from probe.analysis.encoders.run_dir import RunEncoder
-    from probe.training.runs import find_runs
-
     root = Path(out) / ref.name
     runs = find_runs(Path(out), ref.name)
     check_methods(methods, runs)
@@ -144,8 +140,6 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
 
 def family_config(ref: datasets.DatasetRef) -> dict:
     """The default training config of the dataset's env family ({} for a family probe has no defaults for)."""
-    from probe.config import defaults as config
-
     family = datasets.env_family(ref.name)
     return config.config_for(family) if family in config.FAMILIES else {}
 
@@ -155,8 +149,6 @@ def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | Non
     """:func:`load_models` without any trained run: the ``--encoder`` encoders beside the random encoder of the env
     family's default config (its k is the probe horizon unless ``--k`` is given); a method that needs a trained run
     is a ProbeError."""
-    from probe.analysis.encoders.random_init import RandomEncoder
-
     methods = list(methods) if methods else ["random"]
     trained = [m for m in methods if m != "random"]
     if trained:
@@ -205,8 +197,6 @@ def load_seeded_models(ref: datasets.DatasetRef, out: str | Path, methods: list[
     """:func:`load_models` for every training seed: ``{seed: (models, chosen)}`` and the warnings
     (once each). ``run_seeds`` None: every seed found; the random encoder of seed S is seeded by S;
     the external ``encoders`` are the same in every seed."""
-    from probe.training.runs import find_runs
-
     runs = find_runs(Path(out), ref.name)
     check_methods(methods, runs)
     seeds = list(run_seeds) if run_seeds else found_seeds(runs, methods) or [0]
@@ -253,10 +243,6 @@ def external_encoders(ref: datasets.DatasetRef, out: str | Path, methods: list[s
     every method name (known, found under ``out``, or listed), before anything is embedded or written."""
     if not specs:
         return []
-    from models import METHODS
-    from probe.analysis.encoders.load import load_encoders
-    from probe.config import defaults as config
-    from probe.training.runs import find_runs
 
     taken = list(METHODS) + list(config.AGENTS) + list(find_runs(Path(out), ref.name)) + list(methods or [])
     return load_encoders(specs, taken, device)

@@ -5,12 +5,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from probe.analysis import projector
 from probe.analysis.umap import metrics as probe_metrics
 from probe.analysis.umap import probe_sets
+from probe.analysis.umap import seeds as umap_seeds
 from probe.analysis.umap.captions import ABBREVIATIONS, READING, SATURATED, figure_title, seeds_note
 from probe.analysis.umap.models import dataset_steps
 from probe.analysis.umap.options import UmapOptions
 from probe.data import datasets
+from probe.stats.intervals import CONFIDENCE
+from viz.figures import umap_figure
+from viz.rerun_umap import write_umap_recording
 
 CONFIG_KEYS = ("k", "temperature", "batch_size", "steps", "interior", "seed", "lr")  # of each run, into metrics.json
 
@@ -69,10 +76,6 @@ def saturated_metrics(panels: dict) -> dict[str, list[str]]:
 def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple], result: dict,
                   k: int) -> tuple[Path, Path]:
     """``umap.png`` (a panel per method and probe) and ``umap.rrd`` (the same points) in ``dest``."""
-    from probe.analysis.umap import seeds as umap_seeds
-    from viz.figures import umap_figure
-    from viz.rerun_umap import write_umap_recording
-
     methods, which = list(models), list(result["probes"])
     png, rrd = dest / "umap.png", dest / "umap.rrd"
     title = figure_title(ref, models, k, dataset_steps(ref))
@@ -95,10 +98,6 @@ def write_figures(dest: Path, ref: datasets.DatasetRef, models: dict[str, tuple]
 def write_projector(dest: str | Path, models: dict, result: dict, seed: int = 0) -> dict:
     """The drawn cell's embeddings of every method (both probe sets, in the inputs file's row order) with their
     probe, direction and segment, in TensorBoard projector format (:func:`probe.analysis.projector.write_projector`)."""
-    import numpy as np
-
-    from probe.analysis import projector
-
     which = list(result["probes"])
     tensors = {m: np.concatenate([result["panels"][(p, m)]["emb"] for p in which]) for m in models}
     sets = result["probes"]
@@ -110,9 +109,6 @@ def write_projector(dest: str | Path, models: dict, result: dict, seed: int = 0)
 
 def seed_rules() -> dict:
     """The aggregation rules over seeds (pre-registered, ``studies/u1-umap-seeds/preregistration.md``)."""
-    from probe.analysis.umap import seeds as umap_seeds
-    from probe.stats.intervals import CONFIDENCE
-
     return {"aggregation": "per (method, probe, training seed) the mean over UMAP seeds; mean and sd (ddof 1) over "
                            "training seeds of those; sd_cells over every cell",
             "paired": f"reference minus method per training seed, two-sided {CONFIDENCE:.0%} Student t "

@@ -5,12 +5,17 @@ one embedding per training seed and method, scored with every UMAP/k-means seed
 
 from __future__ import annotations
 
+from tqdm import tqdm
+
+from probe.analysis.encoders.inputs import umap_pairs
 from probe.analysis.umap import metrics as probe_metrics
 from probe.analysis.umap import probe_sets
+from probe.analysis.umap import seeds as umap_seeds
 from probe.analysis.umap.options import UmapOptions
 from probe.core.runtime import Runtime
 from probe.data import datasets
 from probe.envs.maze import Maze
+from probe.stats.verdicts import reference_reading
 
 
 def probe_names(probe: str) -> list[str]:
@@ -21,6 +26,7 @@ def probe_names(probe: str) -> list[str]:
 def build_probe_sets(ref: datasets.DatasetRef, k: int, per_direction: int, seed: int,
                      which: list[str] | tuple[str, ...] = probe_sets.PROBES) -> tuple[dict, Maze]:
     """The probe sets named in ``which`` on the dataset of ``ref`` ({name: ProbeSet}) and its maze."""
+    # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.data.segments import SegmentIndex
 
     data = datasets.load_dataset(ref.train_path)
@@ -41,10 +47,6 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
     lowest training seed, UMAP seed ``seed``: ``emb``, ``xy`` (UMAP), ``labels``, ``segment``, ``start_xy``,
     ``metrics``) and ``cells[(probe, method)][run_seed][umap_seed]`` every cell's metrics.
     """
-    from tqdm import tqdm
-
-    from probe.analysis.encoders.inputs import umap_pairs
-
     runtime = runtime or Runtime(progress=False)
     device, which, seed = runtime.device, probe_names(options.probe), options.seed
     sets, maze = build_probe_sets(ref, k, options.per_direction, seed, which)
@@ -80,9 +82,6 @@ def seeded_study(ref: datasets.DatasetRef, per_seed: dict[int, tuple[dict, dict]
 def seed_summary(result: dict, methods: list[str], reference: str | None) -> dict:
     """``{"summary": {probe: {method: mean ± sd per metric}}, "paired": {probe: {method: reference − method}}}``
     from a :func:`seeded_study`'s cells (:mod:`probe.analysis.umap.seeds`)."""
-    from probe.analysis.umap import seeds as umap_seeds
-    from probe.stats.verdicts import reference_reading
-
     keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
     summary, pairs = {}, {}
     for probe in result["probes"]:

@@ -4,6 +4,7 @@ paired difference to the reference."""
 from __future__ import annotations
 
 from probe.analysis.umap import metrics as probe_metrics
+from probe.analysis.umap import seeds as umap_seeds
 
 
 def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
@@ -18,8 +19,6 @@ def table_rows(models: dict[str, tuple], result: dict) -> list[dict]:
 def summary_rows(summary: dict, paired: dict, reference: str | None) -> list[dict]:
     """One row per method and probe: seeds, every metric as mean ± sd, and the study's primary
     metric's paired difference to the reference with its 95 % t interval."""
-    from probe.analysis.umap import seeds as umap_seeds
-
     keys = probe_metrics.METRICS + probe_metrics.SEPARATION_METRICS
     primary = umap_seeds.STUDY_PRIMARY
     rows = []
@@ -34,8 +33,6 @@ def summary_rows(summary: dict, paired: dict, reference: str | None) -> list[dic
 
 def _mean_sd(key: str, entry: dict) -> str:
     """A summary cell: counts (HDBSCAN's clusters) with one decimal, a whole count alone as an integer."""
-    from probe.analysis.umap import seeds as umap_seeds
-
     if key != "hdbscan_clusters":
         return umap_seeds.mean_sd_text(entry)
     if entry.get("sd") is None and entry.get("mean") is not None and float(entry["mean"]).is_integer():
