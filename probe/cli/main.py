@@ -18,6 +18,8 @@ import os
 import pkgutil
 import sys
 
+import probe.cli.commands
+from probe.cli.commands._common import OneLineParser
 from probe.core.errors import ProbeError
 
 THREAD_RULE = {"OMP_WAIT_POLICY": "PASSIVE"}
@@ -61,8 +63,6 @@ def _name_too_long(exc: OSError) -> int:
 
 
 def _command_modules():
-    import probe.cli.commands
-
     for info in sorted(pkgutil.iter_modules(probe.cli.commands.__path__), key=lambda m: m.name):
         if not info.name.startswith("_"):
             yield importlib.import_module(f"probe.cli.commands.{info.name}")
@@ -84,8 +84,6 @@ class HelpFormatter(argparse.HelpFormatter):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser, with every sub-command registered."""
-    from probe.cli.commands._common import OneLineParser
-
     parser = OneLineParser(
         prog="probe",
         description="Representation analysis and probing for offline goal-conditioned RL (CARL and its ablations).",

@@ -9,6 +9,8 @@ import argparse
 import math
 
 from probe.config.limits import LIMITS, MAX_SEED  # noqa: F401  (re-exported for the commands)
+from probe.core.errors import ProbeError
+from probe.core.io import check_writable_dir
 
 MAX_COUNT = LIMITS["count"].high  # a step, batch or episode count beyond this is a typo
 
@@ -163,9 +165,6 @@ def named_path(text: str) -> str:
 
 def writable_dir(text: str) -> str:
     """An argparse type for output directories: one that is, or can be made, writable."""
-    from probe.core.errors import ProbeError
-    from probe.core.io import check_writable_dir
-
     named_path(text)
     try:
         check_writable_dir(text, "directory")
@@ -177,8 +176,8 @@ def writable_dir(text: str) -> str:
 def device(text: str) -> str:
     """An argparse type for ``--device``: auto, cpu or cuda, resolved by :func:`probe.core.devices.resolve_device`
     (``auto`` becomes cuda or cpu; ``cuda`` without CUDA is a usage error)."""
+    # not at import: probe --help imports this module, and the device check loads torch
     from probe.core.devices import resolve_device
-    from probe.core.errors import ProbeError
 
     try:
         return resolve_device(text)
@@ -209,6 +208,7 @@ def add_encoder_option(p: argparse.ArgumentParser) -> None:
 
 def encoders_of(args) -> list:
     """The :class:`probe.analysis.encoders.load.EncoderSpec` list of ``--encoder`` and ``--trust-code``."""
+    # not at import: probe --help imports this module, and the encoder kinds load torch
     from probe.analysis.encoders.load import encoder_specs
 
     return encoder_specs(args.encoder, args.trust_code)

@@ -26,6 +26,7 @@ from probe.cli.option_types import (  # noqa: F401  (the commands import these f
     seed_list,
     writable_dir,
 )
+from probe.core.errors import ProbeError
 
 RUN_SECONDS_LEGEND = ("wall_s: the run's training time over all its sessions (its training steps); this_run_s: this "
                       "command's time for it, with loading, model set-up, validation and checkpoints (so larger "
@@ -52,8 +53,6 @@ def parse_list(text: str, what: str) -> list[str]:
     """Comma-separated list, whitespace stripped, empty items dropped."""
     items = [x.strip() for x in text.split(",") if x.strip()]
     if not items:
-        from probe.core.errors import ProbeError
-
         raise ProbeError(f"empty {what} list")
     return items
 

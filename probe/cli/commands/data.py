@@ -7,6 +7,9 @@ from pathlib import Path
 
 from probe.cli.commands._common import int_at_least, positive_int, seed, writable_dir
 
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
+
 percent = int_at_least(0, 100)
 NAME = "data"
 HELP = "generate OGBench-format datasets offline (pointmaze oracle, humanoid MPC) or describe one"

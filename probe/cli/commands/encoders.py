@@ -16,6 +16,9 @@ from types import SimpleNamespace
 from probe.cli.commands._common import add_data_options, capped, parse_list, seed, writable_dir
 from probe.cli.option_types import name_list, named_path
 
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
+
 EXPORT_HELP = "export a probe-trained phi(s, g) as ONNX or a torch.export .pt2 (inputs s, g; dynamic batch)"
 INPUTS_HELP = ("write the (s, g) pairs probe umap or probe neighbours embeds (inputs.npz), for embedding them in "
                "your own code (the embeddings route of --encoder)")

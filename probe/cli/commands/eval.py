@@ -8,6 +8,10 @@ from pathlib import Path
 
 from probe.cli.commands._common import capped, int_list, nonneg_int, positive_int, print_table, seed, writable_dir
 from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "eval"
 HELP = "evaluate a trained agent on its env's five evaluation tasks (success per task and overall)"
@@ -40,7 +44,6 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Evaluate, write eval.json, print the table."""
-    from probe.core.runtime import Runtime
     from probe.evaluation.evaluate import EvalOptions, evaluate_run
 
     run_dir = Path(args.run_dir)

@@ -4,6 +4,8 @@ centred humanoid replays (rerun, viser, mp4) and label agreement (paper Q4);
 
 from __future__ import annotations
 
+from probe.analysis.neighbours.labels import LABELS
+from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES, MIN_BINS_PER_TOP, PAPER_BIN
 from probe.cli.commands._common import (
     add_data_options,
     add_run_options,
@@ -17,6 +19,11 @@ from probe.cli.commands._common import (
     writable_dir,
 )
 from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
+from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "neighbours"
 HELP = "nearest neighbours of a reference segment (backward-walk, stand-up, ... or index:T): replays + label agreement"
@@ -36,9 +43,6 @@ def references_count(text: str) -> int | None:
 
 def configure(p) -> None:
     """Options of neighbours."""
-    from probe.analysis.neighbours.labels import LABELS
-    from probe.analysis.neighbours.search import DEFAULT_BIN, DEFAULT_REFERENCES, MIN_BINS_PER_TOP, PAPER_BIN
-
     add_data_options(p, default_env="humanoidmaze")
     p.add_argument("--reference", required=True, metavar="NAME|index:T",
                    help=f"a behaviour ({', '.join(LABELS)}): the segment that fits it best; or index:T, the "
@@ -78,7 +82,6 @@ def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
     from probe.analysis.neighbours.find import find_neighbours
     from probe.analysis.neighbours.options import NeighbourOptions
-    from probe.core.runtime import Runtime
 
     if args.serve is not None:
         _refuse_taken_port(args.serve)
@@ -124,8 +127,6 @@ def _refuse_taken_port(port: int, host: str = "127.0.0.1") -> None:
     """ProbeError before any work when ``port`` cannot be bound on ``host`` (serving checks again: it may be
     taken meanwhile)."""
     import socket
-
-    from probe.core.errors import ProbeError
 
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as viser binds: a closed port's TIME_WAIT is free

@@ -6,6 +6,10 @@ import sys
 
 from probe.cli.commands._common import writable_dir
 from probe.cli.option_types import named_path
+from probe.core.errors import ProbeError
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "report"
 HELP = "report.md, report.json and curves.png from finished trials: mean ± 95-percent CI over seeds, paired differences"
@@ -24,7 +28,6 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Write the report; print its summary and verdict."""
-    from probe.core.errors import ProbeError
     from probe.experiments.report import report_markdown, write_report
     from probe.experiments.sweep_spec import load_spec
 

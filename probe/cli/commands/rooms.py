@@ -10,6 +10,11 @@ from __future__ import annotations
 
 from probe.cli.commands._common import capped, device, parse_list, print_table, seed, writable_dir
 from probe.config import defaults as config
+from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "rooms"
 HELP = "train HIQL and HIQL+CARL in the training rooms, evaluate zero-shot in every room; print rooms solved"
@@ -39,8 +44,6 @@ def configure(p) -> None:
 def run(args) -> int:
     """Run every seed and arm; print the written paths and the table."""
     from probe.analysis.rooms.study import RoomsOptions, run_rooms
-    from probe.core.errors import ProbeError
-    from probe.core.runtime import Runtime
     from probe.envs.rooms import SOLVED_AT
     from probe.experiments.sweep_spec import parse_seeds
 

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from probe.cli.commands._common import device, positive_int, print_table, writable_dir
 
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
+
 NAME = "sweep"
 HELP = "run a grid of trials (agents or methods x seeds) from a TOML spec on Ray; resumable, skips finished trials"
 

@@ -12,6 +12,11 @@ from probe.cli.commands._common import (
     seed_list,
 )
 from probe.config import defaults as config
+from probe.core.errors import ProbeError
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "train"
 HELP = "train HIQL, HIQL+CARL, HGCBC, HGCBC+CARL or HIQL+<ablation> on one dataset (resumable)"
@@ -42,8 +47,6 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Train one agent and seed (or --seeds); print the final losses."""
-    from probe.core.errors import ProbeError
-    from probe.core.runtime import Runtime
     from probe.training.launch import AgentOptions, train_agents
     from probe.training.runs import final_losses
 

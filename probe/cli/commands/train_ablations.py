@@ -17,6 +17,10 @@ from probe.cli.commands._common import (
 )
 from probe.cli.option_types import name_list
 from probe.config import defaults as config
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "train-ablations"
 HELP = "train CARL, Single-Action CARL, Multi-Action IDM and Single-Action IDM (resumable)"
@@ -67,7 +71,6 @@ def configure(p) -> None:
 
 def run(args) -> int:
     """Train every requested method and seed; print final losses."""
-    from probe.core.runtime import Runtime
     from probe.training.launch import AblationOptions, loss_legend, train_ablations
 
     methods = () if args.methods is None else tuple(parse_list(args.methods, "method"))  # None: the four

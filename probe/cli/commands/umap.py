@@ -18,6 +18,10 @@ from probe.cli.commands._common import (
     writable_dir,
 )
 from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of, name_list
+from probe.core.runtime import Runtime
+
+# The library is imported inside the functions below, not here: probe --help imports every command module,
+# and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "umap"
 HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
@@ -57,7 +61,6 @@ def run(args) -> int:
     from probe.analysis.umap.metrics import METRICS, SEPARATION_METRICS
     from probe.analysis.umap.options import UmapOptions
     from probe.analysis.umap.run import run_umap
-    from probe.core.runtime import Runtime
     from probe.experiments.sweep_spec import parse_seeds
 
     options = UmapOptions(
