@@ -15,10 +15,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
+from probe.envs import ids as envs
+from probe.envs.maze import maze_geometry
+from probe.evaluation import subgoal_decode
+from probe.training.runs import load_agent
+from viz.eval_video import DEFAULT_EVERY, EvalVideo
+from viz.rerun_eval import write_eval_recording
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,8 +58,6 @@ class EvalOptions:
 
 def make_env(env_name: str):
     """An OGBench evaluation env by id (``pointmaze-medium-v0``; see :func:`probe.data.datasets.env_name_for`)."""
-    from probe.envs import ids as envs
-
     return envs.make_env(env_name)
 
 
@@ -107,8 +112,6 @@ def evaluate(agent, env_name: str, options: EvalOptions | None = None, runtime: 
     ``observer(task_id, episode)``, if given, returns each episode's ``on_step`` callback for
     :func:`run_episode` (or None), as :class:`viz.eval_video.EvalVideo` does.
     """
-    from tqdm import tqdm
-
     options = options or EvalOptions()
     runtime = runtime or Runtime()
     episodes, seed, temperature, record = options.episodes, options.seed, options.temperature, options.record
@@ -174,9 +177,6 @@ def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Run
     checked, the decoding dataset included, before the first episode runs. ``runtime``: its progress bar
     (default: shown).
     """
-    from probe.evaluation import subgoal_decode
-    from probe.training.runs import load_agent
-
     options = options or EvalOptions()
     record, video, video_every = options.record, options.video, options.video_every
     decode_every = subgoal_decode.DEFAULT_EVERY if options.decode_every is None else int(options.decode_every)
@@ -197,8 +197,6 @@ def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Run
                                                   obs_dim=cfg["obs_dim"])
     recorder = None
     if video:
-        from viz.eval_video import DEFAULT_EVERY, EvalVideo
-
         recorder = EvalVideo(run_dir / "eval_video.mp4", video, DEFAULT_EVERY if video_every is None else video_every)
     try:
         with torch.no_grad():
@@ -223,9 +221,6 @@ def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Run
 
 def _write_recording(run_dir: Path, env_name: str, result: dict, decoded: list[dict], decode_every: int,
                      candidates: int, decode_s: float) -> None:
-    from probe.envs.maze import maze_geometry
-    from viz.rerun_eval import write_eval_recording
-
     recorded = result.pop("recorded")
     write_trajectories(run_dir / "eval_trajectories.npz", recorded)
     env = make_env(env_name)

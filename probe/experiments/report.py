@@ -37,6 +37,8 @@ from probe.stats import aggregates, verdicts
 from probe.stats.intervals import CONFIDENCE, t_interval
 from probe.stats.paired import paired_difference
 from probe.stats.power import design_power, power_sentence
+from viz.profile_plot import performance_profile
+from viz.report_plots import learning_curves
 
 
 def find_trials(dirs: list[str | Path], skipped: list[dict] | None = None) -> list[dict]:
@@ -444,9 +446,6 @@ def write_report(dirs: list[str | Path], out: str | Path, compare: tuple[str, st
     """Find the trials, compute the report, write ``report.md``, ``report.json`` and ``curves.png`` into ``out``
     (and ``profile.png``, the performance profile, when the evaluations name tasks); the report's ``skipped``
     lists the malformed trials left out; ``paper_seeds``: the seeds of the paper's table."""
-    from viz.profile_plot import performance_profile
-    from viz.report_plots import learning_curves
-
     skipped: list[dict] = []
     rep = build_report(find_trials(dirs, skipped), compare, paper, planned, skipped, paper_seeds)
     out = Path(out)
