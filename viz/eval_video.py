@@ -66,11 +66,13 @@ class EvalVideo:
         return on_step
 
     def _render(self, env) -> np.ndarray:
+        # MuJoCo's renderer only when a frame is drawn: evaluate imports this module for every run
         import mujoco
 
         u = env.unwrapped
         if self._renderer is None or self._model is not u.model:
             self._close_renderer()
+            # MuJoCo's renderer only when a frame is drawn: evaluate imports this module for every run
             from viz.render import ensure_offscreen_gl
 
             ensure_offscreen_gl()
@@ -88,8 +90,10 @@ class EvalVideo:
         return r.render().copy()
 
     def _append(self, frame: np.ndarray, caption: str) -> None:
+        # imageio-ffmpeg only when a video is written: evaluate imports this module for every run
         import imageio.v2 as imageio
 
+        # MuJoCo's renderer only when a frame is drawn: evaluate imports this module for every run
         from viz.render import add_caption
 
         if self._writer is None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,7 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     ``caption`` is wrapped under it. Written atomically (:func:`probe.core.io.atomic_file`: a ``path`` that is a
     symlink, a FIFO or a directory is a ProbeError, and left as it is). Returns the number of panels drawn.
     """
-    import textwrap
-
+    # matplotlib (~0.3 s) only when a figure is drawn: rerun_umap imports this module for its names
     from matplotlib.figure import Figure  # no pyplot: works under any backend, or none
     from matplotlib.lines import Line2D
 

@@ -57,6 +57,7 @@ async def _call(ws, call_id: int, method: str, params: dict) -> dict:
 async def _shoot(socket_url: str, size: tuple[int, int], wait: float) -> bytes:
     """Set the page's viewport to ``size`` (headless windows have a minimum width and browser chrome),
     let it render ``wait`` s, and return its PNG."""
+    # websockets only for a browser screenshot (tests, docs)
     import websockets
 
     async with websockets.connect(socket_url, max_size=None) as ws:

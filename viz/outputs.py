@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from probe.core import io as pio
+
 
 def prune_outputs(directory: str | Path, known: list[str], kept: list[str]) -> list[Path]:
     """Remove the files named in ``known`` (a command's possible outputs) that the run which
@@ -23,9 +25,8 @@ def write_figure(fig, path: str | Path, dpi: float | None = None) -> dict:
     """Save the matplotlib figure ``fig`` as a PNG at ``path`` through the one atomic writer
     (:func:`probe.core.io.atomic_file`: savefig into its open temp file, then a rename), and close it whatever
     happens. Returns ``{"path": ...}``."""
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     import matplotlib.pyplot as plt
-
-    from probe.core import io as pio
 
     try:
         with pio.atomic_file(path) as f:

@@ -12,6 +12,7 @@ def write_precision_plot(path: str | Path, curves: dict[str, list[float | None]]
                          title: str = "") -> dict:
     """``curves``: ``"<method> <label>"`` -> precision@k for k = 1..top (None where undefined).
     Writes the PNG atomically; returns {"path"}."""
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     import matplotlib
 
     matplotlib.use("Agg")

@@ -14,6 +14,7 @@ def performance_profile(rep: dict, path: str | Path, title: str = "") -> Path:
     """Draw ``rep["aggregates"]["profile"]`` (one step curve and band per arm, its IQM in the legend) into the PNG
     ``path``, written atomically. Every text is drawn as written: arm names come from a sweep spec, and
     matplotlib's mathtext would parse a name holding ``$``, so math parsing and TeX are off."""
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     import matplotlib
 
     with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
@@ -21,6 +22,7 @@ def performance_profile(rep: dict, path: str | Path, title: str = "") -> Path:
 
 
 def _performance_profile(rep: dict, path: Path, title: str) -> Path:
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     from matplotlib.figure import Figure
 
     agg = rep["aggregates"]

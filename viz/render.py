@@ -16,10 +16,14 @@ from __future__ import annotations
 
 import functools
 import os
+import platform
+import textwrap
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from mujoco.rendering.classic import gl_context
+from tqdm import tqdm
 
 from probe.core.io import atomic_file, atomic_path, check_regular
 
@@ -30,6 +34,7 @@ CAMERA = dict(lookat=(0.0, 0.0, 0.6), distance=3.4, azimuth=135.0, elevation=-20
 @functools.lru_cache(maxsize=1)
 def humanoid_model() -> mujoco.MjModel:
     """OGBench's plain humanoid model (floor and lights, no walls)."""
+    # OGBench's humanoid (gymnasium, ~0.3 s) only when the model is built
     import ogbench.locomaze.humanoid as oh
 
     return mujoco.MjModel.from_xml_path(oh.HumanoidEnv.xml_file)
@@ -40,16 +45,13 @@ def ensure_offscreen_gl() -> None:
     display. MuJoCo picks its GL backend once, when ``mujoco`` is first imported; a process that
     imported it before setting ``MUJOCO_GL`` (pytest collecting modules before a fixture sets
     it, for instance) would otherwise try GLFW and fail without a display."""
-    import platform
-
-    from mujoco.rendering.classic import gl_context
-
     want = os.environ.get("MUJOCO_GL", "").lower().strip()
     if want not in ("egl", "") or platform.system() != "Linux" or (want == "" and os.environ.get("DISPLAY")):
         return
     current = getattr(gl_context, "GLContext", None)
     if current is not None and current.__module__.startswith("mujoco.egl"):
         return
+    # EGL only when wanted: importing it needs libEGL
     from mujoco.egl import GLContext
 
     gl_context.GLContext = GLContext
@@ -101,6 +103,7 @@ class TileRenderer:
 
 def add_caption(img: np.ndarray, text: str) -> np.ndarray:
     """``img`` with ``text`` (one or more lines) drawn white on black at its top left."""
+    # Pillow only for captions
     from PIL import Image, ImageDraw
 
     im = Image.fromarray(img)
@@ -116,8 +119,6 @@ BANNER = 16  # pixels per line of the title strip above the grid (a multiple of 
 def banner(width: int, text: str) -> np.ndarray:
     """(height, width, 3) strip with ``text`` white on black, wrapped to the width (about 7 px a
     character), :data:`BANNER` pixels per line: the title above a grid."""
-    import textwrap
-
     lines = textwrap.wrap(text, max(width // 7, 10)) or [""]
     return add_caption(np.zeros((BANNER * len(lines), width, 3), np.uint8), "\n".join(lines))
 
@@ -152,8 +153,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
     """Render the grid to an H.264 mp4 (through a temp file and a rename); optionally save one
     frame as a PNG; ``progress`` shows a bar over the frames; ``title`` is drawn above the grid
     on every frame (:func:`grid_frames`). Returns facts (frames, size, fps, title)."""
+    # imageio-ffmpeg only when an mp4 is written
     import imageio.v2 as imageio
-    from tqdm import tqdm
 
     path = Path(path)
     n, shape = 0, None

@@ -16,6 +16,7 @@ def learning_curves(rep: dict, path: str | Path, title: str = "") -> Path:
 
     Every text is drawn as written: the arm names and the title come from a sweep spec, and matplotlib's mathtext
     would parse a name holding ``$`` (``a$\\undefinedcmd{$`` fails to render), so math parsing and TeX are off."""
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     import matplotlib
 
     with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
@@ -23,6 +24,7 @@ def learning_curves(rep: dict, path: str | Path, title: str = "") -> Path:
 
 
 def _learning_curves(rep: dict, path: str | Path, title: str) -> Path:
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 4.2))

@@ -46,6 +46,7 @@ def _xyz(xy: np.ndarray, z: float) -> np.ndarray:
 
 
 def _log_maze(rec, maze: dict) -> None:
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     u, h = maze["unit"], maze["wall_height"]
@@ -58,6 +59,7 @@ def _log_maze(rec, maze: dict) -> None:
 
 
 def _log_episode(rec, ep: dict, decoded: dict | None, unit: float) -> str:
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     ent = episode_entity(ep["task_id"], ep["episode"], ep["success"])
@@ -104,6 +106,7 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
     the :func:`probe.evaluation.subgoal_decode.decode_subgoals` of episode i (None: no subgoals drawn).
     Returns facts: ``path`` and the episode ``entities``.
     """
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
     import rerun.blueprint as rrb
 

@@ -28,10 +28,12 @@ rerun quaternions are xyzw, MuJoCo's wxyz.
 
 from __future__ import annotations
 
+import colorsys
 from pathlib import Path
 
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
 from probe.core.errors import ProbeError
 from viz.figures import fixed
@@ -50,7 +52,6 @@ def neighbour_color(rank: int) -> tuple[int, int, int]:
     """Colour of the neighbour of 0-based ``rank``: blue, yellow, red, then golden-ratio hues."""
     if rank < len(TOP_COLORS):
         return TOP_COLORS[rank]
-    import colorsys
 
     h = (0.12 + 0.618034 * rank) % 1.0
     r, g, b = colorsys.hsv_to_rgb(h, 0.65, 0.9)
@@ -308,6 +309,7 @@ def _any_value(v):
 def log_humanoid(rec, path: str, kin: HumanoidKinematics, qpos: np.ndarray, color, dt: float,
                  info: dict | None = None) -> int:
     """Log one humanoid at entity ``path``: static shapes, per-frame poses; returns frames."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     pos, quat = kin.poses(qpos)
@@ -356,6 +358,7 @@ def write_rrd(path: str | Path, groups: list[dict], dt: float, model: mujoco.MjM
 
 
 def _floor(rec, path: str, centre, half_x: float, half_y: float | None = None) -> None:
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     half_y = half_x if half_y is None else half_y
@@ -373,6 +376,7 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
     ``overlay_boxes[name]`` (:func:`overlay_boxes`: the box the overlay's humanoids fill over the
     replay, and their geoms) frames that overlay's camera side-on (:func:`fit_eye`); without it the
     camera is rerun's own."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun.blueprint as rrb
 
     overlays, grids = [], []
@@ -420,8 +424,8 @@ def overlay_boxes(groups: list[dict], kin: HumanoidKinematics) -> dict:
 
 def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, summary: str | None,
                 progress: bool = False, active_tab: int = 0) -> dict:
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
-    from tqdm import tqdm
 
     # the blueprint first: a viewer opens on the layout at once, while the data streams in
     rec.send_blueprint(replay_blueprint(groups, bool(summary), dt, active_tab, overlay_boxes(groups, kin)))

@@ -45,6 +45,7 @@ def select_tab(blueprint: dict, view_prefix: str) -> bool:
 @contextlib.contextmanager
 def headless_viewer(size: tuple[int, int] = SIZE, executable: str | None = None):
     """A headless rerun viewer on 127.0.0.1 (a free port), as a connected ``ViewerClient``; stopped on exit."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     from rerun.experimental import ViewerClient
 
     port = free_port()

@@ -18,11 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from viz.figures import SHORT, fixed
 from viz.rrd_file import atomic_recording
 
 
 def entity_path(probe: str, method: str) -> str:
     """Entity path of one UMAP panel, each part escaped as rerun does (``hiql+carl`` -> ``hiql\\+carl``)."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     return f"umap/{rr.escape_entity_path_part(probe)}/{rr.escape_entity_path_part(method)}"
@@ -32,8 +34,6 @@ def metrics_markdown(panels: dict, methods: list[str], probes: list[str], title:
                      primary: str | None = None) -> str:
     """The recording's text panel: title, caption (abbreviations) and a metrics table, a row per
     panel (the panels' names hold only method and probe), ``primary``'s column starred."""
-    from viz.figures import SHORT, fixed
-
     keys = list(SHORT)
     lines = ([f"**{title}**", ""] if title else []) + ([caption, ""] if caption else [])  # a heading fills the panel
     lines += ["| method | probe | " + " | ".join(SHORT[k] + ("\\*" if k == primary else "") for k in keys) + " |",
@@ -62,9 +62,11 @@ def log_legend(rec, directions: tuple[str, ...], colors: tuple[tuple[int, int, i
     clear of the swatch, in the class colour lightened to WCAG's 4.5:1 on rerun's dark label box
     (:func:`viz.rerun_humanoid.label_color`); returns the view showing it, bounded to the column
     (rerun's auto-fit would zoom in on one swatch)."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
     import rerun.blueprint as rrb
 
+    # MuJoCo (viz.rerun_humanoid) only for the legend's colours
     from viz.rerun_humanoid import label_color
 
     n = len(directions)
@@ -94,6 +96,7 @@ def write_umap_recording(path: str | Path, panels: dict, methods: list[str], pro
     ``panels[(probe, method)]`` holds ``xy`` (n, 2), ``labels`` (n,), ``segment`` (n,)
     dataset index of each start, ``start_xy`` (n, 2) and optionally ``metrics``.
     """
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
     import rerun.blueprint as rrb
 

@@ -49,6 +49,7 @@ def per_room_means(per_seed: dict, arms: list[str]) -> tuple[list[int], np.ndarr
 def write_rooms_figure(path: str | Path, summary: dict, per_seed: dict, train_rooms: list[int],
                        title: str = "") -> dict:
     """Write the two-panel PNG of a ``probe rooms`` summary atomically; returns {"path"}."""
+    # matplotlib (~0.3 s) only when the figure is drawn: the report and study modules import this one at start
     import matplotlib
 
     matplotlib.use("Agg")

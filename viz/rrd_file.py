@@ -16,6 +16,7 @@ def atomic_recording(path: str | Path, application_id: str, recording_id: str | 
     if the block raises, the temp file is removed and an existing ``path`` is untouched.
     No viewer is started.
     """
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     with atomic_path(path) as tmp:

@@ -25,12 +25,15 @@ from __future__ import annotations
 import base64
 import contextlib
 import io
+import time
 from html import escape as html_escape
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from probe.core import io as pio
+from probe.core.errors import ProbeError
 from viz.rerun_humanoid import (
     LABEL_LINE,
     OVERLAY_HUMANOIDS,
@@ -76,6 +79,7 @@ def scene_html(scene_bytes: bytes, dark_mode: bool = False, hint: str = VIEW_HIN
     """A standalone HTML page playing a serialized scene (what viser's ``as_html`` builds,
     from bytes already serialized: the serializer can only serialize once), with ``hint`` in a
     corner of the page."""
+    # viser (optional, heavy) only when a scene is written or served
     import viser
 
     client = Path(viser.__file__).parent / "client" / "build" / "index.html"
@@ -273,8 +277,8 @@ def write_viser(viser_path: str | Path, html_path: str | Path | None, groups: li
     """Record the groups' humanoids, posed on the env's MuJoCo ``model`` (overlay and grid per
     group, :func:`build_scene`), into a ``.viser`` file (and an ``.html`` page); ``progress`` shows a
     bar over the frames. Returns facts (frames, duration, bytes, cell width per group)."""
+    # viser (optional, heavy) only when a scene is written or served
     import viser
-    from tqdm import tqdm
 
     kin = HumanoidKinematics(model)
     with contextlib.redirect_stdout(io.StringIO()):  # the server's banner: nobody opens it
@@ -308,11 +312,8 @@ def serve_scene(groups: list[dict], dt: float, *, model, host: str = "127.0.0.1"
     grid, both) and a slider for the neighbour (0: the top three; r: only neighbour r beside the
     reference, in the overlay). ``log`` gets the address once it is served; a ``port`` that is taken
     is a ProbeError (viser would quietly move to the next free one)."""
-    import time
-
+    # viser (optional, heavy) only when a scene is written or served
     import viser
-
-    from probe.core.errors import ProbeError
 
     with contextlib.redirect_stdout(io.StringIO()):  # viser's banner names the URL; ``log`` gets it
         server = viser.ViserServer(host=host, port=port, verbose=False)
