@@ -34,6 +34,15 @@ from probe.training.checkpoints import (  # noqa: F401 (re-exported: the format'
     load_checkpoint,
     save_checkpoint,
 )
+from probe.training.discovery import (  # noqa: F401 (re-exported: finding and loading runs)
+    find_runs,
+    load_agent,
+    load_encoder,
+    load_method,
+    random_encoder,
+    read_run,
+    restored,
+)
 from probe.training.layout import check_layout, run_dir  # noqa: F401 (re-exported)
 from probe.training.trainables import build_agent_for  # noqa: F401 (re-exported)
 
@@ -217,13 +226,3 @@ def final_losses(directory: Path) -> dict:
     step = rows[-1]["step"] if rows else 0
     wall = rows[-1].get("wall_s") if rows else None
     return {"step": step, "train_loss": train, "val_loss": val, "wall_s": wall}
-
-
-def __getattr__(name: str):
-    """The discovery names (:mod:`probe.training.discovery`: find_runs, load_method, ...) read from here too;
-    imported on first use, because discovery builds on this module."""
-    from probe.training import discovery
-
-    if name in discovery.__all__:
-        return getattr(discovery, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
