@@ -67,8 +67,9 @@ def test_sweep_resumes_after_a_kill_and_isolates_a_failure(tmp_path, tiny_pointm
     # trials run at the sweep's own priority, not at Ray's default worker niceness of 15
     record = json.loads((full / DATASET / "hgcbc" / "seed0" / "trial.json").read_text())
     assert record["niceness"] == os.nice(0), record
-    from probe.core.devices import cpu_model
+    from probe.core.devices import cpu_flags, cpu_model
     assert record["machine"] == cpu_model() and record["machine"].endswith(f"{os.cpu_count()} cores")
+    assert record["cpu_flags"] == cpu_flags() and isinstance(record["code"]["dirty"], bool)
     # killed mid-way, then rerun
     killed = tmp_path / "killed"
     spec_killed = _spec(tmp_path, tiny_pointmaze, "killed", killed)
@@ -342,3 +343,21 @@ def test_arms_keeps_a_subset_with_the_same_trial_keys(tmp_path, tiny_pointmaze):
     assert "2 trials, 0 already finished, 2 to run: hgcbc/seed0, hgcbc/seed1" in listed.stdout
     refused = subprocess.run(cli + ["--arms", "nosuch"], capture_output=True, text=True, timeout=300)
     assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+
+
+def test_a_trial_records_its_cpu_flags_and_whether_its_tree_was_dirty(tmp_path):
+    """code_version names the commit and whether tracked files differ from it; cpu_flags the SIMD flags the
+    kernels depend on (a subset of the CPU's own, in a fixed order)."""
+    import subprocess
+
+    from probe.core.devices import SIMD_FLAGS, cpu_flags
+    from probe.experiments.sweep import code_version
+
+    flags = cpu_flags()
+    assert flags == [f for f in SIMD_FLAGS if f in flags]
+    cpuinfo = Path("/proc/cpuinfo").read_text()
+    assert all(f" {f}" in cpuinfo for f in flags)
+    code = code_version()
+    changed = subprocess.run(["git", "-C", code["root"], "status", "--porcelain", "--untracked-files=no"],
+                             capture_output=True, text=True).stdout.strip()
+    assert code["commit"] and code["dirty"] == bool(changed)

@@ -79,6 +79,22 @@ def to_device(array: np.ndarray, device):
     return tensor.to(device)
 
 
+SIMD_FLAGS = ("avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "avx512_bf16", "amx_bf16", "amx_tile")
+
+
+def cpu_flags() -> list[str]:
+    """The SIMD flags of :data:`SIMD_FLAGS` this CPU has (``/proc/cpuinfo``; empty elsewhere): which kernels
+    MKL, oneDNN and numpy pick depends on them, and with the kernels the last bits of a CPU run."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                have = set(line.split(":", 1)[1].split())
+                return [f for f in SIMD_FLAGS if f in have]
+    except OSError:
+        pass
+    return []
+
+
 def cpu_model() -> str:
     """The CPU's model name (``/proc/cpuinfo`` on Linux, else :func:`platform.processor`) and its core count.
 

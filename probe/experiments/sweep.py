@@ -208,7 +208,8 @@ def _finish(trial: Trial, directory: Path, key: dict, ref: datasets.DatasetRef, 
            "final": {k: final.get(k) for k in ("overall_success", "val_loss", "train_loss") if k in final},
            "train_wall_s": rows[-1].get("wall_s") if rows else None,
            "this_run_s": round(seconds, 2), "resumed_from_step": started, "run_dir": str(directory),
-           "code": code_version(), "niceness": os.nice(0), "machine": devices.cpu_model()}
+           "code": code_version(), "niceness": os.nice(0), "machine": devices.cpu_model(),
+           "cpu_flags": devices.cpu_flags()}
     pio.write_json_atomic(directory / "trial.json", out)
     if results is not None:
         copy_small_files(directory, Path(results) / trial.arm.name / f"seed{trial.seed}")
@@ -220,12 +221,18 @@ def code_version() -> dict:
     import subprocess
 
     root = probe_root()
-    try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                                timeout=10).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        commit = None
-    return {"root": str(root), "commit": commit}
+
+    def git(*args: str) -> str | None:
+        try:
+            return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                                  timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return None
+
+    commit = git("rev-parse", "HEAD") or None
+    # tracked files changed since that commit: a trial of a dirty tree did not run the commit it names
+    changed = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"root": str(root), "commit": commit, "dirty": bool(changed) if changed is not None else None}
 
 
 def copy_small_files(directory: Path, dest: Path) -> None:
