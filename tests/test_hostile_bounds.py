@@ -29,9 +29,11 @@ from probe.training.runs import load_checkpoint
 
 ROOT = Path(__file__).resolve().parent.parent
 MiB = 1 << 20
-# The child's code: run ``main`` (or ``load_checkpoint``) and write its peak RSS in KiB to argv[1] at exit.
-_PEAK = ("import atexit, resource, sys; atexit.register(lambda: open(sys.argv[1], 'w').write(str(resource.getrusage("
-         "resource.RUSAGE_SELF).ru_maxrss)))\n")
+# The child's code: run ``main`` (or ``load_checkpoint``) and write its peak RSS in KiB to argv[1] at exit. The peak is
+# VmHWM, the high-water mark of the child's own address space: ru_maxrss would also count the pages the child shared
+# with the (large) test process between fork and exec.
+_PEAK = ("import atexit, sys; atexit.register(lambda: open(sys.argv[1], 'w').write(next(line.split()[1] for line in "
+         "open('/proc/self/status') if line.startswith('VmHWM'))))\n")
 _CLI = _PEAK + "from probe.cli.main import main; sys.exit(main(sys.argv[2:]))"
 _LOAD = _PEAK + ("from probe.core.errors import ProbeError; from probe.training.runs import load_checkpoint\n"
                  "try:\n    load_checkpoint(sys.argv[2])\nexcept ProbeError as exc:\n"
