@@ -14,8 +14,11 @@ from __future__ import annotations
 import argparse
 import asyncio
 import base64
+import contextlib
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -82,16 +85,21 @@ def html_screenshot(page: str | Path, png: str | Path, wait: float = 25.0, size:
     if binary is None:
         raise ProbeError("no chromium on PATH (Debian: apt-get install chromium)")
     port = free_port()
-    with tempfile.TemporaryDirectory(prefix="probe-chromium-") as profile:
+    # Chromium's helper processes (renderer, GPU, crash handler) outlive its main one for a moment and keep writing
+    # to the profile: they run in a session of their own, all of which is stopped, and a profile file still being
+    # written at the end does not fail the screenshot.
+    with tempfile.TemporaryDirectory(prefix="probe-chromium-", ignore_cleanup_errors=True) as profile:
         proc = subprocess.Popen([binary, "--headless", "--no-sandbox", "--disable-dev-shm-usage",
                                  "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
                                  "--remote-debugging-address=127.0.0.1", f"--remote-debugging-port={port}",
                                  f"--window-size={size[0]},{size[1]}", page.resolve().as_uri()],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             data = asyncio.run(_shoot(_page_socket(port, time.monotonic() + 30), size, wait))
         finally:
             stop(proc)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)  # the helpers left in its session
     write_bytes_atomic(Path(png), data)
     return {"png": str(png), "bytes": len(data)}
 
