@@ -4,17 +4,10 @@ object (a frozen dataclass such as UmapOptions) or a Runtime waiting to be writt
 from __future__ import annotations
 
 import ast
-import warnings
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 MAX_PARAMETERS = 8  # self and cls not counted; *args and **kwargs count one each
-# "path::qualified.name" of training functions still over the limit while their refactor lands; only
-# probe/training/ may be listed, and an entry whose function is back under the limit must be removed
-PENDING: frozenset[str] = frozenset()
-PENDING_FOLDER = "probe/training/"
 
 
 def parameter_count(fn: ast.FunctionDef | ast.AsyncFunctionDef, method: bool) -> int:
@@ -64,21 +57,8 @@ def test_counting_rules():
     assert dict(public_functions(tree)) == {"f": 5, "C.m": 1, "C.k": 2, "C.s": 3}
 
 
-def test_pending_names_only_training_functions():
-    """The waiver is for the training refactor alone."""
-    assert all(entry.startswith(PENDING_FOLDER) for entry in PENDING), sorted(PENDING)
-
-
 def test_no_public_function_takes_more_than_eight_parameters():
-    """Every public function and method of probe/ takes at most MAX_PARAMETERS parameters; the PENDING ones are
-    reported and skipped while they are over, and must leave PENDING once they are not."""
+    """Every public function and method of probe/ takes at most MAX_PARAMETERS parameters."""
     found = over_the_limit()
-    failing = {name: n for name, n in found.items() if name not in PENDING}
-    assert not failing, ("public functions over the limit of "
-                         f"{MAX_PARAMETERS} parameters (make an option object or pass a Runtime): {failing}")
-    back_under = sorted(PENDING - set(found))
-    assert not back_under, f"no longer over the limit, remove from PENDING: {back_under}"
-    waived = {name: found[name] for name in sorted(PENDING)}
-    if waived:
-        warnings.warn(f"pending training refactor, over {MAX_PARAMETERS} parameters: {waived}", stacklevel=1)
-        pytest.skip(f"{len(waived)} training function(s) over the limit are pending: {', '.join(waived)}")
+    assert not found, ("public functions over the limit of "
+                       f"{MAX_PARAMETERS} parameters (make an option object or pass a Runtime): {found}")
