@@ -125,3 +125,19 @@ def test_episode_plan_interleaves_validation():
     assert len(plan) == 33 and plan.count(("val", 0)) == 1
     assert plan.index(("val", 0)) == 10 and plan[-1] == ("val", 2)
     assert sorted(i for s, i in plan if s == "train") == list(range(30))
+
+
+def test_a_resumed_generation_removes_the_temp_file_of_a_killed_write(tmp_path):
+    """A worker killed between its temp file and the rename leaves ``.<episode>.<hex>.tmp``; the resumed run
+    (same parameters) removes it, and a run with other parameters is refused with the work dir untouched."""
+    from probe.data.generate.episodes import open_work
+
+    work = tmp_path / f"{NAME}.work"
+    open_work(work, {"seed": 5})
+    stale = work / ".train_00001.npz.bc978989b9e0.tmp"
+    stale.write_bytes(b"half an episode")
+    with pytest.raises(ProbeError, match="different parameters"):
+        open_work(work, {"seed": 6})
+    assert stale.exists()
+    open_work(work, {"seed": 5})
+    assert not stale.exists() and (work / "params.json").exists()

@@ -139,7 +139,8 @@ def main() -> int:
              f"oracle passes at q >= {R['ORACLE_MIN_Q']}"]
     for cid, r in readings.items():
         lines.append(f"{cid} {r['name']}")
-        lines.append(f"   random {', '.join(f'{v:+.3f}' for v in r['random'])} (q {', '.join(f'{q:.3f}' for q in r['random_q'])})"
+        randoms = ", ".join(f"{v:+.3f}" for v in r["random"])
+        lines.append(f"   random {randoms} (q {', '.join(f'{q:.3f}' for q in r['random_q'])})"
                      f"; oracle {r['oracle']:+.3f} (q {r['oracle_q']:.3f}); onehot, reported {r['onehot']:+.3f} "
                      f"(q {r['onehot_q']:.3f}) -> {r['reading']}")
     for cid in ("C3", "C4"):

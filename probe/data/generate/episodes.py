@@ -68,8 +68,9 @@ def default_workers() -> int:
 
 
 def open_work(work: pathlib.Path, params: dict) -> None:
-    """Create the work dir for a run with ``params``, or check that the one there holds the same run;
-    ProbeError (nothing written) if it holds a run with other parameters."""
+    """Create the work dir for a run with ``params``, or check that the one there holds the same run and remove
+    the temp files of an episode whose write was killed (the episode itself is run again); ProbeError (nothing
+    written) if it holds a run with other parameters."""
     work.mkdir(parents=True, exist_ok=True)
     params_path = work / "params.json"
     if params_path.exists():
@@ -78,6 +79,9 @@ def open_work(work: pathlib.Path, params: dict) -> None:
             diff = sorted(k for k in set(old) | set(params) if old.get(k) != params.get(k))
             raise ProbeError(f"{work} holds a run with different parameters ({', '.join(diff)}); "
                              "use another --out or delete it")
+        for stale in work.glob(".*.tmp"):  # the atomic writer's temp name: killed between its write and rename
+            if stale.is_symlink() or stale.is_file():
+                stale.unlink(missing_ok=True)
     else:
         pio.write_json_atomic(params_path, params)
 
