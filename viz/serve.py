@@ -230,6 +230,18 @@ def rerun_binary() -> str:
     return str(exe if exe.exists() else Path(sys.executable).with_name("rerun"))
 
 
+def check_port_free(port: int, option: str = "--serve") -> None:
+    """ProbeError naming ``option`` before any work when ``port`` cannot be bound on 127.0.0.1 (the server checks
+    again when it binds: the port may be taken meanwhile)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as viser binds: a closed port's TIME_WAIT is free
+        try:
+            s.bind((HOST, port))
+        except OSError as exc:
+            raise ProbeError(f"{option} {port}: port {port} on {HOST} is taken or not allowed "
+                             f"({exc.strerror or exc}); pick a free port (nothing ran)") from None
+
+
 def free_port() -> int:
     """A TCP port free on 127.0.0.1 now."""
     with socket.socket() as s:

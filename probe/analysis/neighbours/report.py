@@ -123,3 +123,25 @@ def write_report(out_dir: Path, report: dict) -> Path:
     path = out_dir / "neighbours.json"
     pio.write_json_atomic(path, report)
     return path
+
+
+def difference_rows(comparisons: dict) -> list[dict]:
+    """The paired differences of agreement as table rows (label, comparison, difference, its 95 % interval, the
+    references and trajectories it rests on)."""
+    return [dict(label=lab, comparison=f"{c['a']} - {c['b']}", difference=c["difference"], ci_low=c["ci95"][0],
+                 ci_high=c["ci95"][1], references=c["references"], trajectories=c["trajectories"])
+            for lab, cs in comparisons.items() for c in cs]
+
+
+def result_notes(report: dict, agreement: bool) -> list[str]:
+    """The lines printed after the tables: with ``agreement`` (the reference has a label), each method's share of
+    the random-to-oracle gap; then the truncated windows and the timings."""
+    lines = [f"{m}: share of the random -> oracle gap closed on {lab}: "
+             + (f"{g['fraction']} [{g['ci95'][0]}, {g['ci95'][1]}]" if g["fraction"] is not None else g["note"])
+             for lab, gaps in report["oracle_gap"].items() for m, g in gaps.items()] if agreement else []
+    truncated = report["search"]["truncated_neighbours"]
+    if any(truncated.values()):
+        lines.append("truncated windows (past their trajectory's end; marked in the captions, json and viewers): "
+                     + ", ".join(f"{m} {c}" for m, c in truncated.items()) + "; --full-windows leaves them out")
+    lines.append("\ntimings (s): " + ", ".join(f"{k} {v}" for k, v in report["timings_s"].items()))
+    return lines

@@ -19,7 +19,6 @@ from probe.cli.commands._common import (
     writable_dir,
 )
 from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
-from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 
 # The library is imported inside the functions below, not here: probe --help imports every command module,
@@ -82,9 +81,11 @@ def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
     from probe.analysis.neighbours.find import find_neighbours
     from probe.analysis.neighbours.options import NeighbourOptions
+    from probe.analysis.neighbours.report import difference_rows, result_notes
+    from viz.serve import check_port_free
 
     if args.serve is not None:
-        _refuse_taken_port(args.serve)
+        check_port_free(args.serve)
     options = NeighbourOptions(
         args.reference, env=args.env, dataset=args.dataset, methods=parse_list(args.methods, "method"), top=args.top,
         bin_option=args.bin, references=args.references, seed=args.seed, out=args.out, video=not args.no_video,
@@ -97,41 +98,17 @@ def run(args) -> int:
     print()
     if r["table"]:
         print_table(r["table"], list(r["table"][0].keys()), legend=AGREEMENT_LEGEND)
-        rows = [dict(label=lab, comparison=f"{c['a']} - {c['b']}", difference=c["difference"], ci_low=c["ci95"][0],
-                     ci_high=c["ci95"][1], references=c["references"], trajectories=c["trajectories"])
-                for lab, cs in r["comparisons"].items() for c in cs]
+        rows = difference_rows(r["comparisons"])
         if rows:
             print("\npaired differences of agreement (leaked neighbours excluded; 95 % bootstrap over trajectories):")
             print_table(rows, list(rows[0].keys()), legend=DIFFERENCE_LEGEND)
-        for lab, gaps in r["report"]["oracle_gap"].items():
-            for m, g in gaps.items():
-                print(f"{m}: share of the random -> oracle gap closed on {lab}: "
-                      + (f"{g['fraction']} [{g['ci95'][0]}, {g['ci95'][1]}]" if g["fraction"] is not None
-                         else g["note"]))
     else:
         print(f"the reference carries no label: no agreement to report (labels: {r['report']['labels']['counts']})")
-    truncated = r["report"]["search"]["truncated_neighbours"]
-    if any(truncated.values()):
-        print("truncated windows (past their trajectory's end; marked in the captions, json and viewers): "
-              + ", ".join(f"{m} {c}" for m, c in truncated.items()) + "; --full-windows leaves them out")
-    print("\ntimings (s): " + ", ".join(f"{k2} {v}" for k2, v in r["report"]["timings_s"].items()))
+    for line in result_notes(r["report"], agreement=bool(r["table"])):
+        print(line)
     if args.serve is not None:
         from probe.analysis.neighbours.replay import serve_groups
 
         print()
         serve_groups(r["groups"], r["env_name"], port=args.serve, log=print)
     return 0
-
-
-def _refuse_taken_port(port: int, host: str = "127.0.0.1") -> None:
-    """ProbeError before any work when ``port`` cannot be bound on ``host`` (serving checks again: it may be
-    taken meanwhile)."""
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as viser binds: a closed port's TIME_WAIT is free
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            raise ProbeError(f"--serve {port}: port {port} on {host} is taken or not allowed ({exc.strerror or exc}); "
-                             "pick a free port (nothing ran)") from None
