@@ -174,10 +174,6 @@ class RunSpec(Mapping):
         merged.update(changes)
         return type(self).from_json(merged, f"{self.get('method') or self.family} config")
 
-    def without(self, *keys: str) -> RunSpec:
-        """A copy without ``keys``."""
-        return type(self).from_json({k: v for k, v in self.items() if k not in keys})
-
     def to_json(self) -> dict:
         """The present keys as plain JSON values (tuples as lists), in their order: what config.json holds."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in self.items()}

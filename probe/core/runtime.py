@@ -26,3 +26,6 @@ class Runtime:
     def quiet(self) -> Runtime:
         """This runtime without progress bars."""
         return dataclasses.replace(self, progress=False)
+
+
+DEFAULT_RUNTIME = Runtime()  # the library's default: the CPU, no compile, progress bars

@@ -20,11 +20,9 @@ from pathlib import Path
 from typing import Callable
 
 from probe.core.errors import ProbeError
-from probe.core.runtime import Runtime
+from probe.core.runtime import DEFAULT_RUNTIME, Runtime
 from probe.data import datasets
 from probe.envs.ids import check_xy_family
-
-DEFAULT_RUNTIME = Runtime()
 
 
 @dataclasses.dataclass(frozen=True)

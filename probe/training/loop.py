@@ -28,7 +28,7 @@ from tqdm import tqdm
 from probe.config import schema
 from probe.core.devices import prepare
 from probe.core.errors import ProbeError
-from probe.core.runtime import Runtime
+from probe.core.runtime import DEFAULT_RUNTIME, Runtime
 from probe.training.runs import check_finite_row, release_run, resume_run, save_run
 from probe.training.seed_stack import StackedStep
 from probe.training.steps import PRECISIONS, PlainStep, autocast, make_optimizer, validation_loss, window_means
@@ -37,7 +37,6 @@ from probe.training.trainables import Trainable, trainable_for
 __all__ = ["PRECISIONS", "TRAIN_LOG_INTERVAL", "VAL_SEED_OFFSET", "autocast", "make_optimizer", "train",
            "validation_loss", "window_means"]
 
-DEFAULT_RUNTIME = Runtime()
 TRAIN_LOG_INTERVAL = 50  # steps between train-loss records in metrics.jsonl
 VAL_SEED_OFFSET = 10_000  # the validation batches are drawn with seed + this (fixed for the whole run)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from models.agents.local_inputs import LocalInputsHIQL
 from probe.core.errors import ProbeError
-from probe.core.runtime import Runtime
+from probe.core.runtime import DEFAULT_RUNTIME, Runtime
 from probe.data.segments import window_len
 from probe.training.loop import train
 from probe.training.runs import read_run, restored
@@ -22,7 +22,6 @@ from probe.training.trainables import AgentTrainable
 
 __all__ = ["SUFFIX", "LocalAgentTrainable", "LocalInputsHIQL", "build_local_agent", "load_local_agent",
            "train_local_agent"]
-DEFAULT_RUNTIME = Runtime()
 
 SUFFIX = "-phi"  # run directory name of a variant arm: <agent>-phi
 
