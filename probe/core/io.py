@@ -38,25 +38,29 @@ _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCH
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
-def _refuse_irregular(path: Path, mode: int) -> None:
-    """ProbeError unless ``mode`` (of an lstat or fstat) is a regular file's."""
+OUT_ADVICE = "remove it or use another --out"  # what to do about an output place that is not a regular file
+
+
+def _refuse_irregular(path: Path, mode: int, advice: str = OUT_ADVICE) -> None:
+    """ProbeError unless ``mode`` (of an lstat or fstat) is a regular file's; ``advice`` ends the message."""
     if stat.S_ISLNK(mode):
         raise ProbeError(f"{path} is a symlink; probe reads and writes only regular files there (remove it)")
     if not stat.S_ISREG(mode):
         kind = next((name for test, name in _KINDS if test(mode)), "not a file")
-        raise ProbeError(f"{path} is {kind}, not a regular file; remove it or use another --out")
+        raise ProbeError(f"{path} is {kind}, not a regular file; {advice}")
 
 
-def check_regular(path: str | Path) -> bool:
+def check_regular(path: str | Path, advice: str = OUT_ADVICE) -> bool:
     """Whether ``path`` exists (False when nothing is there, a dangling symlink counting as there): a ProbeError
-    when it is a symlink or not a regular file (a FIFO, a device such as /dev/zero, a directory). Nothing is opened."""
+    when it is a symlink or not a regular file (a FIFO, a device such as /dev/zero, a directory), ending in
+    ``advice`` (an output's by default; a reader names its own option). Nothing is opened."""
     try:
         st = os.lstat(path)
     except FileNotFoundError:
         return False
     except OSError as exc:
         raise ProbeError(f"cannot read {path}: {exc.strerror or exc}") from None
-    _refuse_irregular(Path(path), st.st_mode)
+    _refuse_irregular(Path(path), st.st_mode, advice)
     return True
 
 

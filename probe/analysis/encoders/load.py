@@ -19,7 +19,6 @@ import hashlib
 import io
 import os
 import re
-import stat
 import zipfile
 from pathlib import Path
 
@@ -108,26 +107,12 @@ def detect(path: Path, payload: bytes) -> str:
     return "onnx"
 
 
-def _check_file(name: str, path: Path) -> None:
-    """ProbeError naming ``--encoder`` unless ``path`` is a regular file (a symlink, FIFO, device or directory is
-    refused before it is opened, so that nothing blocks or reads through a link)."""
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        raise ProbeError(f"--encoder {name}={path}: no such file") from None
-    except OSError as exc:
-        raise ProbeError(f"--encoder {name}={path}: cannot read it ({exc.strerror or exc})") from None
-    if not stat.S_ISREG(mode):
-        kind = next((what for test, what in ((stat.S_ISLNK, "a symlink"), (stat.S_ISDIR, "a directory"),
-                                             (stat.S_ISFIFO, "a FIFO")) if test(mode)), "not a regular file")
-        raise ProbeError(f"--encoder {name}={path} is {kind}; give the path of the model or embeddings file itself")
-
-
 def load_encoder(name: str, path: str | Path, device: str = "cpu", trust_code: bool = False) -> Encoder:
     """The encoder ``name`` from the file ``path`` (its kind by :func:`detect`); ProbeError for a missing file, a
     file of no known kind or a malformed one, and for a ``.pt2`` unless ``trust_code`` (:data:`PT2_CODE`)."""
     path = Path(path).expanduser()
-    _check_file(name, path)
+    if not pio.check_regular(path, advice=f"give --encoder {name} the model or embeddings file itself"):
+        raise ProbeError(f"--encoder {name}={path}: no such file")
     payload = pio.read_bytes_bounded(path, ENCODER_CAP)
     sha = hashlib.sha256(payload).hexdigest()
     fmt = detect(path, payload)
