@@ -70,6 +70,29 @@ CPU_BUDGET = {
 DEFAULT_CPU_BUDGET = dict(steps=3000, batch_size=256)
 PRESETS = ("cpu", "paper")
 
+# OGBench's visual suite: the same envs rendered as 64×64×3 uint8 frames (``visual-<family>-...``). A visual
+# family trains its state twin's k, stride and τ with OGBench's visual settings on top (:data:`VISUAL`).
+VISUAL_PREFIX = "visual-"
+VISUAL_FAMILIES = tuple(VISUAL_PREFIX + f for f in ("humanoidmaze", "antmaze", "cube", "scene", "puzzle"))
+
+
+def dataset_family(name: str) -> str:
+    """The env family of an OGBench dataset or env name: its first word (``pointmaze``, ``humanoidmaze``, ...), or
+    ``visual-<first word>`` for a visual one (``visual-cube-single-play-v0`` -> ``visual-cube``)."""
+    if name.startswith(VISUAL_PREFIX):
+        return VISUAL_PREFIX + name[len(VISUAL_PREFIX):].split("-")[0]
+    return name.split("-")[0]
+
+
+def is_visual(family_or_name: str) -> bool:
+    """Whether a family or dataset name is of OGBench's visual suite (image observations)."""
+    return family_or_name.startswith(VISUAL_PREFIX)
+
+
+def base_family(family: str) -> str:
+    """The state family of a visual family (``visual-humanoidmaze`` -> ``humanoidmaze``); others as they are."""
+    return family.removeprefix(VISUAL_PREFIX)
+
 
 def _check_preset(preset: str) -> None:
     if preset not in PRESETS:
@@ -156,7 +179,7 @@ def family_group(family: str) -> str:
 
 def discount_for(dataset_name: str) -> float:
     """0.995 for {antmaze, pointmaze}-giant and humanoidmaze, else 0.99 (paper table, OGBench scripts)."""
-    family = dataset_name.split("-")[0]
+    family = base_family(dataset_family(dataset_name))
     if family == "humanoidmaze" or (family in LOCOMOTION and "-giant-" in dataset_name):
         return 0.995
     return 0.99
