@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from models import input_mask
-from models.encoders import MLP, ActionEncoder, StateGoalEncoder
+from models.encoders import MLP, ActionEncoder, state_goal_encoder
 
 TRAINED_METHODS = ("carl", "single-action-carl", "multi-action-idm", "single-action-idm")
 METHODS = TRAINED_METHODS + ("random",)
@@ -61,8 +61,7 @@ class Method(nn.Module):
         self.idm_reduction = cfg.get("idm_reduction", "mean")
         if self.idm_reduction not in IDM_REDUCTIONS:
             raise ValueError(f"idm_reduction must be one of {IDM_REDUCTIONS}, got {self.idm_reduction!r}")
-        self.phi = input_mask.install(StateGoalEncoder(obs_dim, tuple(cfg["phi_hidden"]), cfg["rep_dim"],
-                                                    cfg["layer_norm"]), cfg)
+        self.phi = input_mask.install(state_goal_encoder(obs_dim, cfg), cfg)
         if name == "random":
             self.psi = self.head = None
         elif self.contrastive:

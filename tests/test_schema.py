@@ -14,6 +14,7 @@ from probe.core.errors import ProbeError
 DATASETS = {"pointmaze": "pointmaze-medium-navigate-v0", "antmaze": "antmaze-medium-navigate-v0",
             "humanoidmaze": "humanoidmaze-medium-navigate-v0", "cube": "cube-single-play-v0",
             "scene": "scene-play-v0", "puzzle": "puzzle-3x3-play-v0"}
+DATASETS.update({"visual-" + family: "visual-" + name for family, name in DATASETS.items()})
 
 
 def shipped_presets():

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from probe.core.errors import ProbeError
 
+# OGBench's visual suite: the same envs rendered as 64×64×3 uint8 frames (``visual-<family>-...``).
+VISUAL_PREFIX = "visual-"
+
 # What the encoder methods (train-ablations) and the hierarchical agents (probe train) share.
 SHARED = dict(
     lr=3e-4,  # Adam learning rate (paper: 0.0003)
@@ -53,6 +56,17 @@ FAMILIES = {
     "scene": dict(k=10, stride=1, temperature=0.05),
     "puzzle": dict(k=10, stride=1, temperature=0.05),
 }
+# A visual family takes its state twin's k, stride and τ (the paper's table has one row per family; its k sweep
+# picks k = 10 for cube-single, the manipulation default) with OGBench's visual settings on top.
+FAMILIES.update({VISUAL_PREFIX + name: dict(FAMILIES[name]) for name in
+                 ("humanoidmaze", "antmaze", "cube", "scene", "puzzle")})
+VISUAL = dict(
+    encoder="impala_small",  # OGBench impls/hyperparameters.sh: every visual HIQL row has --agent.encoder=impala_small
+    batch_size=256,  # OGBench impls/hyperparameters.sh: --agent.batch_size=256 on every visual row
+    p_aug=0.0,  # OGBench: no augmentation on the visual mazes (p_aug unset)
+)
+# OGBench impls/hyperparameters.sh: --agent.p_aug=0.5 on visual cube, scene and puzzle.
+VISUAL_P_AUG = {VISUAL_PREFIX + name: 0.5 for name in ("cube", "scene", "puzzle")}
 
 # CPU default budget per family (steps, batch size); see bench/RESULTS.md for the measurement.
 # pointmaze: measured (bench/budget_curves.py over 20k-step validation curves, 2026-12-12):
@@ -67,12 +81,11 @@ CPU_BUDGET = {
     "antmaze": dict(steps=17000, batch_size=256),
     "humanoidmaze": dict(steps=3000, batch_size=256),
 }
+# Every other family, the visual ones included, takes humanoidmaze's budget (not measured for them; a visual
+# method's step costs about 0.4 s of one core at batch 256, bench/RESULTS.md).
 DEFAULT_CPU_BUDGET = dict(steps=3000, batch_size=256)
 PRESETS = ("cpu", "paper")
 
-# OGBench's visual suite: the same envs rendered as 64×64×3 uint8 frames (``visual-<family>-...``). A visual
-# family trains its state twin's k, stride and τ with OGBench's visual settings on top (:data:`VISUAL`).
-VISUAL_PREFIX = "visual-"
 VISUAL_FAMILIES = tuple(VISUAL_PREFIX + f for f in ("humanoidmaze", "antmaze", "cube", "scene", "puzzle"))
 
 
@@ -105,10 +118,17 @@ def config_for(family: str, preset: str = "cpu") -> dict:
         raise ProbeError(f"unknown env family {family!r} (known: {', '.join(FAMILIES)})")
     _check_preset(preset)
     cfg = dict(COMMON, **FAMILIES[family])
+    if is_visual(family):
+        cfg.update(visual_settings(family))
     if preset == "cpu":
         cfg.update(CPU_BUDGET.get(family, DEFAULT_CPU_BUDGET))
     cfg["preset"] = preset
     return cfg
+
+
+def visual_settings(family: str) -> dict:
+    """OGBench's visual settings of a visual family (:data:`VISUAL`, with its ``p_aug``)."""
+    return dict(VISUAL, p_aug=VISUAL_P_AUG.get(family, VISUAL["p_aug"]))
 
 
 # ---------------------------------------------------------------------------------------
@@ -202,7 +222,7 @@ def agent_config(agent: str, dataset_name: str, preset: str = "cpu") -> dict:
     if agent not in AGENTS:
         raise ProbeError(f"unknown agent {agent!r} (known: {', '.join(AGENTS)})")
     _check_preset(preset)
-    family = dataset_name.split("-")[0]
+    family = dataset_family(dataset_name)
     if family not in FAMILIES:
         raise ProbeError(f"unknown env family {family!r} of dataset {dataset_name!r} (known: {', '.join(FAMILIES)})")
     fam = FAMILIES[family]
@@ -211,11 +231,14 @@ def agent_config(agent: str, dataset_name: str, preset: str = "cpu") -> dict:
                subgoal_steps=fam["k"],
                discount=discount_for(dataset_name), agent=agent, base=base, aux=aux,
                rep_dim=AUX_REP_DIM if aux else PLAIN_REP_DIM,
-               lambda_aux=LAMBDA_AUX[aux][family_group(family)] if aux else 0.0)
+               lambda_aux=LAMBDA_AUX[aux][family_group(base_family(family))] if aux else 0.0)
     if base == "hgcbc":
         cfg["low_actor_rep_grad"] = True  # no value function: φ learns from the low-level BC loss
     else:
         cfg.update(DATASET_TYPE_OVERRIDES.get(dataset_type(dataset_name), {}))
+    if is_visual(family):
+        cfg.update(visual_settings(family))
+        cfg["low_actor_rep_grad"] = True  # OGBench impls/hyperparameters.sh: every visual HIQL row sets it
     cfg["phi_hidden"] = cfg["value_hidden"]  # φ is the value network's encoder; for probe umap/neighbours
     if preset == "cpu":
         cfg.update(AGENT_CPU_BUDGET)

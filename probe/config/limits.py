@@ -36,7 +36,7 @@ LIMITS = {
     "rep_dim": Limit(1, 4_096, int, "the paper's representations have 10 or 100 dimensions"),
     "width": Limit(1, 4_096, int, "the paper's layers are 256-512 wide; a 4,096^2 layer is 64 MiB"),
     "layers": Limit(1, 16, int, "the paper's networks have 2-3 hidden layers"),
-    "obs_dim": Limit(1, 100_000, int, "OGBench's widest state observation has 69 entries"),
+    "obs_dim": Limit(1, 100_000, int, "OGBench's widest state observation has 69 entries, its frames 64·64·3 = 12,288"),
     "action_dim": Limit(1, 10_000, int, "OGBench's widest action has 21 entries"),
     "seed": Limit(0, MAX_SEED, int, "seeds reach numpy, torch and the envs (val batches draw with seed + 10,000)"),
     "seeds": Limit(1, 10_000, int, "a study has 5-8 seeds; each seed is a run"),
@@ -50,6 +50,7 @@ LIMITS = {
     "temperature": Limit(1e-3, 1e3, float, "the paper's tau is 0.05-0.1; at 1e-30 the logits overflow (loss ~1e29)"),
     "lr": Limit(1e-9, 1.0, float, "the paper's learning rate is 3e-4"),
     "actor_temperature": Limit(0.0, 1e3, float, "0 is the deterministic actor; the scale is the actor's std"),
+    "probability": Limit(0.0, 1.0, float, "a probability"),
     "fps": Limit(0.1, 1_000.0, float, "a replay plays in real time at 1 / dt (25-100 frames per second); ffmpeg "
                                       "fails on rates such as 1e-300 or 1e300"),
 }

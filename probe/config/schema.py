@@ -109,7 +109,15 @@ class RunSpec(Mapping):
     seed: int = spec_field("int", "seed of the weights and the batch sampler", identity=True, quantity="seed")
     method: str = spec_field("str", "the trained method or agent (the run directory's name without its arm suffix)",
                              identity=True)
-    obs_dim: int = spec_field("int", "observation width, from the dataset", quantity="obs_dim")
+    obs_dim: int = spec_field("int", "observation width, from the dataset (H·W·C for image frames)",
+                              quantity="obs_dim")
+    obs_shape: tuple = spec_field("widths", "[H, W, C] of the image frames, from the dataset (visual runs only)",
+                                  identity=True)
+    encoder: str = spec_field("str", "the image trunk of φ (visual runs only): an Impala variant of OGBench",
+                              cite="OGBench impls/hyperparameters.sh: --agent.encoder=impala_small", identity=True)
+    p_aug: float = spec_field("float", "probability of a batch's random-crop augmentation (visual runs only)",
+                              cite="OGBench impls/hyperparameters.sh: p_aug 0.5 for manipulation, none for mazes",
+                              identity=True, quantity="probability")
     action_dim: int = spec_field("int", "action width, from the dataset", quantity="action_dim")
     torch_threads: int = spec_field("int", "torch threads of the last session (config.json only: CPU results are "
                                            "bit-identical at one thread count)")

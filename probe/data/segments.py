@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from probe.core.devices import to_device
 from probe.core.errors import ProbeError
 from probe.data.datasets import dataset_bounds
+from probe.data.observations import gather, obs_tensor
 
 
 def window_len(k: int, stride: int) -> int:
@@ -29,8 +29,8 @@ def window_len(k: int, stride: int) -> int:
 
 
 def rows(tensor: torch.Tensor, indices) -> torch.Tensor:
-    """Rows of ``tensor`` at integer ``indices`` (a numpy array), on the tensor's device."""
-    return tensor[to_device(np.asarray(indices, dtype=np.int64), tensor.device)]  # no host sync on CUDA
+    """Rows of ``tensor`` at integer ``indices`` (a numpy array), on the tensor's device (no host sync on CUDA)."""
+    return gather(tensor, indices, tensor.device)
 
 
 class SegmentIndex:
@@ -93,14 +93,15 @@ class SegmentBatcher:
 
     def __init__(self, data: dict, index: SegmentIndex, device: str = "cpu"):
         self.index = index
-        self.obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
+        self.obs = obs_tensor(data["observations"], device)  # uint8 frames stay uint8 (and on the CPU)
         self.actions = torch.as_tensor(data["actions"], dtype=torch.float32, device=device)
         self.device = device
 
     def gather(self, t: np.ndarray, g: np.ndarray, single: bool = False) -> dict:
-        """Batch dict: ``s`` (B, obs), ``g`` (B, obs), ``a`` (B, window * act) flattened."""
+        """Batch dict: ``s`` (B, obs), ``g`` (B, obs), ``a`` (B, window * act) flattened; frames ``s``, ``g`` as
+        uint8 (B, H, W, C)."""
         a = rows(self.actions, self.index.action_indices(t, single)).flatten(1)
-        return {"s": rows(self.obs, t), "g": rows(self.obs, g), "a": a}
+        return {"s": gather(self.obs, t, self.device), "g": gather(self.obs, g, self.device), "a": a}
 
     def sample(self, rng: np.random.Generator, batch_size: int, single: bool = False, interior: bool = True) -> dict:
         """Sample and gather one training batch (its own uniform starts)."""

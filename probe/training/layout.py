@@ -37,7 +37,7 @@ def check_layout(directory: Path, cfg: dict) -> None:
         if run_family in datasets.FAMILY_WIDTHS and run_family != family:
             raise ProbeError(f"{directory} holds a run trained on {cfg.get('dataset')!r} ({run_family}), not a "
                              f"{family} run; remove it or train it again")
-        width = datasets.FAMILY_WIDTHS[family]["observations"]
-        if cfg.get("obs_dim") != width:
+        width = datasets.FAMILY_WIDTHS[family].get("observations")  # none for frames: their shape is the data's
+        if width is not None and cfg.get("obs_dim") != width:
             raise ProbeError(f"{directory}: its run has observation width {cfg.get('obs_dim')}, but {family} "
                              f"expects {width}; remove it or train it again")

@@ -29,6 +29,7 @@ from probe.config import schema
 from probe.core.devices import prepare
 from probe.core.errors import ProbeError
 from probe.core.runtime import DEFAULT_RUNTIME, Runtime
+from probe.data.observations import observation_sizes
 from probe.training.runs import check_finite_row, release_run, resume_run, save_run
 from probe.training.seed_stack import StackedStep
 from probe.training.steps import PRECISIONS, PlainStep, autocast, make_optimizer, validation_loss, window_means
@@ -217,7 +218,7 @@ def _sized(cfg, train_data: dict) -> schema.RunSpec:
     sizes (appended, in the order config.json has always had them)."""
     sized = dict(cfg)
     sized["method"] = schema.run_name(sized)  # an agent's is its name (appended, as it has always been)
-    sized.update(obs_dim=int(train_data["observations"].shape[1]), action_dim=int(train_data["actions"].shape[1]))
+    sized.update(observation_sizes(train_data["observations"].shape), action_dim=int(train_data["actions"].shape[1]))
     return schema.from_json(sized, f"the {sized.get('method')} run config")
 
 

@@ -28,6 +28,7 @@ from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
 from probe.data.generate import resolve_or_generate
+from probe.data.observations import observation_sizes
 from probe.data.segments import SegmentIndex
 from probe.training.runs import LEGACY_KEYS
 from probe.training.steps import autocast
@@ -104,7 +105,7 @@ def _build_on_meta(cfg, target: str, ref: datasets.DatasetRef) -> None:
     headers = datasets.npz_headers(ref.train_path)
     datasets.check_widths(headers, {}, None, ref.train_path)  # 2-D observations and actions, as the loader checks
     full = {k: v for k, v in cfg.items() if k != "seed"}  # no per-network initialisation on the meta device
-    full.update(obs_dim=int(headers["observations"][0][1]), action_dim=int(headers["actions"][0][1]), method=target)
+    full.update(observation_sizes(headers["observations"][0]), action_dim=int(headers["actions"][0][1]), method=target)
     try:
         with torch.device("meta"):
             trainable_for(cfg).build(full)

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from probe.core.errors import ProbeError
+from probe.data.augment import maybe_augment
 from probe.data.goal_sampling import AgentBatcher, aux_stream
 from probe.data.segments import SegmentBatcher, SegmentIndex
 
@@ -40,10 +41,16 @@ def method_samplers(train_data: dict, val_data: dict | None, cfgs: list, models:
     val = _validation_sampler(lambda: SegmentBatcher(val_data, SegmentIndex(val_data, cfg["k"], cfg["stride"]),
                                                      device), val_data)
 
-    def segments(source):
-        return lambda i, rng, step=None: source.sample(rng, batch_size, single=single, interior=cfg["interior"])
+    p_aug = cfg.get("p_aug") or 0.0
 
-    return segments(batcher), segments(val) if val is not None else None
+    def segments(source, augment):
+        def sample(i, rng, step=None):
+            batch = source.sample(rng, batch_size, single=single, interior=cfg["interior"])
+            return maybe_augment(batch, rng, p_aug) if augment else batch
+        return sample
+
+    # validation batches are not augmented (OGBench: ``not evaluation``, impls/utils/datasets.py:246)
+    return segments(batcher, True), segments(val, False) if val is not None else None
 
 
 def agent_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: list, device: str = "cpu",
