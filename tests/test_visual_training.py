@@ -118,3 +118,19 @@ def test_visual_seeds_vectorise_and_bf16_trains(tmp_path):
     train([dict(c0, precision="bf16")], [tmp_path / "bf16"], data, val, QUIET)
     rows = (tmp_path / "bf16" / "metrics.jsonl").read_text().splitlines()
     assert len(rows) >= 2 and all("nan" not in r.lower() for r in rows)
+
+
+def test_every_segment_of_frames_embeds_like_one_pair_at_a_time(tmp_path):
+    from probe.analysis.embed import embed_pairs, embed_segments, random_embeddings, segment_goals
+
+    data = _frames_data()
+    train([_visual_cfg("carl", 2)], [tmp_path / "run"], data, None, QUIET)
+    model, cfg = load_method(tmp_path / "run")
+    index = SegmentIndex(data, cfg["k"], cfg["stride"])
+    emb = embed_segments(model, data, index, batch_size=7, progress=False)
+    goals = segment_goals(index)
+    one = embed_pairs(model, data["observations"][index.starts[:5]], data["observations"][goals[:5]])
+    np.testing.assert_allclose(emb[:5], one, rtol=1e-5, atol=1e-6)
+    rand, info, _ = random_embeddings(tmp_path / "random", dict(config.config_for("visual-cube"), **{
+        k: cfg[k] for k in ("phi_hidden", "rep_dim", "encoder")}), data, 4, "0" * 64, progress=False)
+    assert rand.shape == (len(index), 8) and info["method"] == "random"

@@ -22,14 +22,17 @@ from tqdm import tqdm
 
 from probe.core import io as pio
 from probe.data.npy_header import read_npy_header
+from probe.data.observations import gather, is_image_array, obs_tensor, observation_sizes, pairs_tensor
 from probe.data.segments import SegmentIndex
 from probe.training.runs import load_method, random_encoder
 
 CACHE_FORMAT = 1
 EMBED_BATCH = 8192  # segments per forward pass
+# frame pairs per forward pass: the Impala trunk's first activations are 64·64·16 floats per pair (128 MiB at 512)
+IMAGE_EMBED_BATCH = 512
 # What the random baseline copies from the trained run beside it (probe umap, probe neighbours).
 ARCHITECTURE_KEYS = ("k", "stride", "temperature", "phi_hidden", "psi_hidden", "head_hidden", "rep_dim", "layer_norm",
-                     "drop_xy")
+                     "drop_xy", "encoder", "obs_shape")
 
 
 def segment_goals(index: SegmentIndex) -> np.ndarray:
@@ -61,13 +64,15 @@ def embed_segments(model, data: dict, index: SegmentIndex, batch_size: int = EMB
                    progress: bool = True, device: str = "cpu", desc: str = "embed") -> np.ndarray:
     """(len(index), rep_dim) float32 φ(s_t, s_{t+k}) for every segment, batched (states gathered
     per batch on ``device``), with a progress bar in segments/s."""
-    obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
+    obs = obs_tensor(data["observations"], device)  # frames stay uint8 on the CPU; a batch of rows moves
     starts = index.starts
     goals = np.asarray(segment_goals(index), np.int64)
+    if is_image_array(data["observations"]):
+        batch_size = min(batch_size, IMAGE_EMBED_BATCH)
 
     def batch(a: int, b: int):
         """States and goals of rows a..b-1, as tensors on the device."""
-        return (obs[torch.from_numpy(starts[a:b]).to(device)], obs[torch.from_numpy(goals[a:b]).to(device)])
+        return gather(obs, starts[a:b], device), gather(obs, goals[a:b], device)
 
     return _embed_batches(model, len(starts), batch, batch_size, progress, device, desc)
 
@@ -76,10 +81,12 @@ def embed_pairs(model, s: np.ndarray, g: np.ndarray, batch_size: int = EMBED_BAT
                 device: str = "cpu", desc: str = "embed") -> np.ndarray:
     """(n, rep_dim) float32 φ(s, g) for arrays of states and goals (n, obs_dim), batched."""
 
+    if is_image_array(s):
+        batch_size = min(batch_size, IMAGE_EMBED_BATCH)
+
     def batch(a: int, b: int):
-        """States and goals of rows a..b-1, as tensors on the device."""
-        return (torch.as_tensor(s[a:b], dtype=torch.float32, device=device),
-                torch.as_tensor(g[a:b], dtype=torch.float32, device=device))
+        """States and goals of rows a..b-1, as tensors on the device (frames as uint8)."""
+        return pairs_tensor(s[a:b], device), pairs_tensor(g[a:b], device)
 
     return _embed_batches(model, len(s), batch, batch_size, progress, device, desc)
 
@@ -190,10 +197,10 @@ def random_embeddings(cache_dir: Path, family_cfg: dict, data: dict, k: int, dat
                       device: str = "cpu") -> tuple[np.ndarray, dict, SegmentIndex]:
     """Embeddings of every segment under the random encoder (φ at its seeded initialisation),
     cached in ``cache_dir`` (keyed by the sha256 of its parameters)."""
-    obs_dim = int(data["observations"].shape[1])
+    sizes = observation_sizes(data["observations"].shape)
     action_dim = int(data["actions"].shape[1])
-    cfg = dict(family_cfg, k=int(k))
-    model, cfg = random_encoder(cfg, obs_dim, action_dim, seed)
+    cfg = dict(family_cfg, k=int(k), **{key: v for key, v in sizes.items() if key != "obs_dim"})
+    model, cfg = random_encoder(cfg, sizes["obs_dim"], action_dim, seed)
     stride = cfg["stride"] if k % cfg["stride"] == 0 else 1
     index = SegmentIndex(data, int(k), stride)
     key = {"encoder": "random", "seed": int(seed), "params_sha256": params_sha256(model),
