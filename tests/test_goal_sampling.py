@@ -231,8 +231,8 @@ def test_agent_auxiliary_window_matches_the_batches(agent):
 
 
 def test_unknown_env_family_is_refused():
-    with pytest.raises(ProbeError, match="unknown env family 'visual'"):
-        config.agent_config("hiql", "visual-antmaze-medium-navigate-v0")
+    with pytest.raises(ProbeError, match="unknown env family 'visual-antsoccer'"):
+        config.agent_config("hiql", "visual-antsoccer-arena-navigate-v0")
     with pytest.raises(ProbeError, match="unknown env family"):
         config.config_for("antsoccer")
 

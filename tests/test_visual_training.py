@@ -134,3 +134,34 @@ def test_every_segment_of_frames_embeds_like_one_pair_at_a_time(tmp_path):
     rand, info, _ = random_embeddings(tmp_path / "random", dict(config.config_for("visual-cube"), **{
         k: cfg[k] for k in ("phi_hidden", "rep_dim", "encoder")}), data, 4, "0" * 64, progress=False)
     assert rand.shape == (len(index), 8) and info["method"] == "random"
+
+
+def _visual_agent_cfg(agent: str, steps: int) -> dict:
+    cfg = config.agent_config(agent, "visual-cube-single-play-v0")
+    cfg.update(steps=steps, batch_size=8, k=4, subgoal_steps=4, seed=2, eval_interval=2, checkpoint_interval=2,
+               eval_batches=1, actor_hidden=(16,), value_hidden=(16,), psi_hidden=(16,), head_hidden=(16,),
+               encoder="impala_debug", dataset="tiny-visual", dataset_sha256="0" * 64)
+    return cfg
+
+
+@pytest.mark.parametrize("agent", ["hiql", "hiql+carl"])
+def test_visual_hiql_has_ogbenchs_five_trunks_trains_resumes_and_acts(tmp_path, agent):
+    from models.impala import ImpalaEncoder
+    from probe.training.runs import load_agent
+
+    data, val = _frames_data(), _frames_data(seed=1)
+    full, parts = tmp_path / "full", tmp_path / "parts"
+    train([_visual_agent_cfg(agent, 4)], [full], data, val, QUIET)
+    train([_visual_agent_cfg(agent, 2)], [parts], data, val, QUIET)
+    train([_visual_agent_cfg(agent, 4)], [parts], data, val, QUIET)
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(parts / "checkpoint.pt")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    model, cfg = load_agent(full)
+    trunks = {name for name, m in model.named_modules() if isinstance(m, ImpalaEncoder)}
+    # φ's, the value's and its target's state encoders, the low actor's and the high actor's (OGBench hiql.py)
+    assert trunks >= {"goal_rep.trunk", "value.state_encoder", "target_value.state_encoder", "low_state",
+                      "high_actor.encoder"}
+    s = torch.from_numpy(data["observations"][:3])
+    actions, z = model.act(s, s)
+    assert actions.shape == (3, 5) and z.shape == (3, cfg["rep_dim"])
+    assert model.encoder.embed(s, s).shape == (3, cfg["rep_dim"])

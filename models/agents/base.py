@@ -14,7 +14,15 @@ import hashlib
 import torch
 from torch import nn
 
-from models.agents.common import GaussianActor, GoalRep, length_normalize, ogbench_init
+from models.agents.common import (
+    GaussianActor,
+    GoalRep,
+    features,
+    goal_rep_for,
+    image_trunk,
+    length_normalize,
+    ogbench_init,
+)
 from models.objectives import build_method
 
 
@@ -40,9 +48,12 @@ class HierarchicalAgent(nn.Module):
         self.cfg = dict(cfg)
         self.obs_dim, self.action_dim = obs_dim, action_dim
         rep = int(cfg["rep_dim"])
-        self.goal_rep = GoalRep(obs_dim, tuple(cfg["value_hidden"]), rep, cfg["layer_norm"])
-        self.high_actor = GaussianActor(2 * obs_dim, tuple(cfg["actor_hidden"]), rep)
-        self.low_actor = GaussianActor(obs_dim + rep, tuple(cfg["actor_hidden"]), action_dim)
+        self.goal_rep = goal_rep_for(obs_dim, cfg, rep)
+        # frames: OGBench's visual HIQL gives the high actor a trunk on [s; g] and the low actor one on s
+        self.high_actor = GaussianActor(2 * obs_dim, tuple(cfg["actor_hidden"]), rep, encoder=image_trunk(cfg, 2))
+        self.low_state = image_trunk(cfg, 1)
+        width = obs_dim if self.low_state is None else self.low_state.out_dim
+        self.low_actor = GaussianActor(width + rep, tuple(cfg["actor_hidden"]), action_dim)
         self.aux_name = cfg.get("aux")
         self.lambda_aux = float(cfg.get("lambda_aux", 0.0)) if self.aux_name else 0.0
         self.aux = None
@@ -63,6 +74,8 @@ class HierarchicalAgent(nn.Module):
         """The separately initialised networks, by name (the auxiliary objective's own heads
         without the shared φ). Subclasses add theirs (HIQL: the value heads)."""
         parts = {"goal_rep": self.goal_rep, "high_actor": self.high_actor, "low_actor": self.low_actor}
+        if self.low_state is not None:
+            parts["low_state"] = self.low_state
         if self.aux is not None:
             parts.update({f"aux_{n}": m for n, m in self.aux.named_children() if n != "phi" and m is not None})
         return parts
@@ -150,8 +163,9 @@ class HierarchicalAgent(nn.Module):
         return torch.cat([obs, goal], dim=-1)
 
     def low_actor_input(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """What π^ℓ reads for state ``obs`` and subgoal representation ``z``: [s; z] (paper Algorithm 2)."""
-        return torch.cat([obs, z], dim=-1)
+        """What π^ℓ reads for state ``obs`` and subgoal representation ``z``: [s; z] (paper Algorithm 2); for frames
+        [Impala(s); z] (OGBench's ``GCEncoder(state_encoder=encoder_module(), ...)``)."""
+        return torch.cat([features(self.low_state, obs), z], dim=-1)
 
     def high_actor_bc(self, batch: dict, weights: torch.Tensor | None) -> tuple[torch.Tensor, dict]:
         """-mean(w · log π^h(φ(s, s_target) | high_actor_input(s, g))); the target φ gets no gradient."""

@@ -19,12 +19,14 @@ import torch
 from torch import nn
 
 from models.encoders import MLP
+from models.impala import ImpalaEncoder, build_impala
 
 
 def ogbench_init(module: nn.Module) -> None:
-    """Glorot-uniform weights and zero biases for every linear layer; flax's LayerNorm epsilon (1e-6)."""
+    """Glorot-uniform weights and zero biases for every linear and convolutional layer (the Impala trunk's convs
+    start Glorot-uniform too, ``impls/utils/encoders.py``); flax's LayerNorm epsilon (1e-6)."""
     for m in module.modules():
-        if isinstance(m, nn.Linear):
+        if isinstance(m, (nn.Linear, nn.Conv2d)):
             nn.init.xavier_uniform_(m.weight)
             nn.init.zeros_(m.bias)
         elif isinstance(m, nn.LayerNorm):
@@ -53,24 +55,67 @@ class GoalRep(nn.Module):
         return self(s, g)
 
 
-class ValueHeads(nn.Module):
-    """Two value heads V_1, V_2 on [s; z] (OGBench's ensemble of two)."""
+def image_trunk(cfg, frames: int) -> ImpalaEncoder | None:
+    """The Impala trunk of a visual agent's config (``encoder``) on ``frames`` frames stacked on the channel axis
+    (1: a state encoder, 2: [s; g]); None for a state agent."""
+    if not cfg.get("encoder"):
+        return None
+    h, w, c = (int(v) for v in cfg["obs_shape"])
+    return build_impala(cfg["encoder"], (h, w, frames * c))
 
-    def __init__(self, obs_dim: int, rep_dim: int, hidden: tuple[int, ...], layer_norm: bool = True):
+
+class ImageGoalRep(GoalRep):
+    """φ(s, g) = LengthNormalize(MLP(Impala([s; g]))) on uint8 frames stacked on the channel axis: OGBench's
+    visual ``goal_rep_def`` (``impls/agents/hiql.py``: ``[encoder_module(), MLP(...), LengthNormalize()]``)."""
+
+    def __init__(self, cfg, hidden: tuple[int, ...], rep_dim: int, layer_norm: bool = True):
+        nn.Module.__init__(self)
+        self.trunk = image_trunk(cfg, 2)
+        self.net = MLP(self.trunk.out_dim, hidden, rep_dim, layer_norm)
+
+    def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """Length-normalised representation of each frame pair, uint8 (B, H, W, C) each → (B, rep_dim)."""
+        return length_normalize(self.net(self.trunk(torch.cat([s, g], dim=-1))))
+
+
+def goal_rep_for(obs_dim: int, cfg, rep_dim: int) -> GoalRep:
+    """φ of an agent's config: :class:`ImageGoalRep` for a visual one, else :class:`GoalRep` on states."""
+    hidden = tuple(cfg["value_hidden"])
+    if cfg.get("encoder"):
+        return ImageGoalRep(cfg, hidden, rep_dim, cfg["layer_norm"])
+    return GoalRep(obs_dim, hidden, rep_dim, cfg["layer_norm"])
+
+
+def features(encoder: nn.Module | None, x: torch.Tensor) -> torch.Tensor:
+    """``encoder(x)``, or ``x`` itself for a state network (no encoder)."""
+    return x if encoder is None else encoder(x)
+
+
+class ValueHeads(nn.Module):
+    """Two value heads V_1, V_2 on [s; z] (OGBench's ensemble of two); for frames on [Impala(s); z], the state
+    encoder part of the value network (OGBench's ``GCEncoder(state_encoder=encoder_module(), ...)``)."""
+
+    def __init__(self, obs_dim: int, rep_dim: int, hidden: tuple[int, ...], layer_norm: bool = True,
+                 state_encoder: ImpalaEncoder | None = None):
         super().__init__()
-        self.heads = nn.ModuleList([MLP(obs_dim + rep_dim, hidden, 1, layer_norm) for _ in range(2)])
+        self.state_encoder = state_encoder
+        width = obs_dim if state_encoder is None else state_encoder.out_dim
+        self.heads = nn.ModuleList([MLP(width + rep_dim, hidden, 1, layer_norm) for _ in range(2)])
 
     def forward(self, s: torch.Tensor, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(V_1, V_2), each (B,)."""
-        x = torch.cat([s, z], dim=-1)
+        x = torch.cat([features(self.state_encoder, s), z], dim=-1)
         return self.heads[0](x).squeeze(-1), self.heads[1](x).squeeze(-1)
 
 
 class GaussianActor(nn.Module):
     """π(· | x) = N(mean(x), I) with OGBench's GCActor layout (constant unit std)."""
 
-    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, final_scale: float = 1e-2):
+    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, final_scale: float = 1e-2,
+                 encoder: ImpalaEncoder | None = None):
         super().__init__()
+        self.encoder = encoder  # a visual high-level actor's trunk on [s; g] (OGBench: GCEncoder(concat_encoder=...))
+        in_dim = in_dim if encoder is None else encoder.out_dim
         layers: list[nn.Module] = []
         d = in_dim
         for h in hidden:
@@ -87,7 +132,7 @@ class GaussianActor(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Mean of the action distribution, (B, out_dim)."""
-        return self.mean(self.body(x))
+        return self.mean(self.body(features(self.encoder, x)))
 
     @staticmethod
     def log_prob(mean: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,7 @@ import copy
 import torch
 
 from models.agents.base import HierarchicalAgent
-from models.agents.common import ValueHeads, awr_weights, expectile_loss, ogbench_init, soft_update
+from models.agents.common import ValueHeads, awr_weights, expectile_loss, image_trunk, ogbench_init, soft_update
 
 
 class HIQL(HierarchicalAgent):
@@ -25,7 +25,8 @@ class HIQL(HierarchicalAgent):
 
     def __init__(self, obs_dim: int, action_dim: int, cfg: dict, window_len: int | None = None):
         super().__init__(obs_dim, action_dim, cfg, window_len)
-        self.value = ValueHeads(obs_dim, int(cfg["rep_dim"]), tuple(cfg["value_hidden"]), cfg["layer_norm"])
+        self.value = ValueHeads(obs_dim, int(cfg["rep_dim"]), tuple(cfg["value_hidden"]), cfg["layer_norm"],
+                                state_encoder=image_trunk(cfg, 1))
         ogbench_init(self.value)
         self.target_value = copy.deepcopy(self.value)
         self.target_value.requires_grad_(False)

@@ -26,6 +26,7 @@ import torch
 from probe.core.devices import to_device
 from probe.core.errors import ProbeError
 from probe.data.datasets import dataset_bounds
+from probe.data.observations import gather, obs_tensor
 from probe.data.segments import SegmentBatcher, SegmentIndex, rows
 
 
@@ -114,16 +115,14 @@ class AgentBatcher:
                 self.aux_batcher = SegmentBatcher(aux_data, SegmentIndex(aux_data, cfg["k"], cfg["stride"]), device)
             self.obs, self.actions = self.segments.obs, self.segments.actions
         else:
-            self.obs = torch.as_tensor(data["observations"], dtype=torch.float32, device=device)
+            self.obs = obs_tensor(data["observations"], device)  # frames stay uint8 (and on the CPU)
             self.actions = torch.as_tensor(data["actions"], dtype=torch.float32, device=device)
         self.device = device
 
     def gather(self, idx: dict) -> dict:
-        """Tensors for the index arrays of :meth:`HGCSampler.sample`."""
-        batch = {"observations": rows(self.obs, idx["t"]), "next_observations": rows(self.obs, idx["next"]),
-                 "actions": rows(self.actions, idx["t"])}
-        batch.update({key: rows(self.obs, idx[key])
-                      for key in ("value_goals", "low_goals", "high_goals", "high_targets")})
+        """Tensors for the index arrays of :meth:`HGCSampler.sample` (frames as uint8 batches on the device)."""
+        batch = {key: gather(self.obs, idx[name], self.device) for key, name in FRAME_KEYS.items()}
+        batch["actions"] = rows(self.actions, idx["t"])
         batch.update({key: to_device(np.asarray(idx[key], dtype=np.float32), self.device)
                       for key in ("rewards", "masks")})
         return batch
@@ -154,6 +153,9 @@ class AgentBatcher:
         return batch
 
 
+# The batch's observation entries and the index each is gathered at (the order of the batch dict's keys).
+FRAME_KEYS = {"observations": "t", "next_observations": "next", "value_goals": "value_goals",
+              "low_goals": "low_goals", "high_goals": "high_goals", "high_targets": "high_targets"}
 AUX_STREAM = 0xA0C  # spawn key of the auxiliary sampler's stream (any constant other runs do not use)
 
 

@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 from probe.core.errors import ProbeError
 from probe.data.augment import maybe_augment
-from probe.data.goal_sampling import AgentBatcher, aux_stream
+from probe.data.goal_sampling import FRAME_KEYS, AgentBatcher, aux_stream
 from probe.data.segments import SegmentBatcher, SegmentIndex
 
 
@@ -67,11 +67,16 @@ def agent_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: 
     val = _validation_sampler(lambda: AgentBatcher(val_data, cfg, device, with_segments=aux), val_data)
     seeds = [c["seed"] for c in cfgs]
 
+    p_aug = cfg.get("p_aug") or 0.0
+
     def sample_batch(i, rng, step):
         # the auxiliary segments come from their own stream (common random numbers): an agent
         # with an auxiliary objective sees the same HIQL batches as the agent without it
-        return batcher.sample(rng, batch_size, aux=aux, single=single,
-                              aux_rng=aux_stream(seeds[i], step) if aux else None)
+        batch = batcher.sample(rng, batch_size, aux=aux, single=single,
+                               aux_rng=aux_stream(seeds[i], step) if aux else None)
+        # OGBench crops the observations and every goal of a sample at one offset (impls/utils/datasets.py:246-248)
+        return maybe_augment(batch, rng, p_aug, tuple(k for k in (*FRAME_KEYS, "aux_goals", "aux_observations")
+                                                      if k in batch))
 
     def sample_val(i, rng):
         return val.sample(rng, batch_size, aux=aux, single=single)
