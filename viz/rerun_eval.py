@@ -58,12 +58,34 @@ def _log_maze(rec, maze: dict) -> None:
                                      colors=[FLOOR_COLOR], fill_mode=solid), static=True)
 
 
+def _is_frames(states) -> bool:
+    return getattr(states, "dtype", None) == np.uint8 and getattr(states, "ndim", 0) == 4
+
+
+def _log_frames(rec, ent: str, frames: np.ndarray) -> None:
+    """What a visual agent saw: its uint8 frames (T+1, H, W, C) as one image per step on the ``step`` timeline."""
+    import rerun as rr
+
+    for t, frame in enumerate(frames):
+        rec.set_time("step", sequence=t)
+        rec.log(f"{ent}/frame", rr.Image(frame))
+    rec.reset_time()
+
+
 def _log_episode(rec, ep: dict, decoded: dict | None, unit: float) -> str:
     # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
 
     ent = episode_entity(ep["task_id"], ep["episode"], ep["success"])
-    xy = np.asarray(ep["states"], np.float32)[:, :2]
+    frames = ep["states"] if _is_frames(ep["states"]) else None
+    if frames is not None:
+        _log_frames(rec, ent, frames)
+        if ep.get("xy") is None:  # no maze (manipulation): the frames are the whole episode
+            rec.log(ent, rr.AnyValues(task_id=int(ep["task_id"]), episode=int(ep["episode"]),
+                                      success=float(ep["success"]), length=len(frames) - 1), static=True)
+            return ent
+    xy = np.asarray(ep["xy"] if frames is not None else ep["states"], np.float32)[:, :2]
+    goal_xy = ep["goal_xy"] if frames is not None else np.asarray(ep["goal"])[:2]
     T = len(xy)
     color = SUCCESS_COLOR if ep["success"] > 0.5 else FAILURE_COLOR
     outcome = "success" if ep["success"] > 0.5 else "failure"
@@ -73,7 +95,7 @@ def _log_episode(rec, ep: dict, decoded: dict | None, unit: float) -> str:
                                            labels=[f"task {ep['task_id']} ep {ep['episode']}: {outcome}"]), static=True)
     rec.log(f"{ent}/start", rr.Points3D(_xyz(xy[:1], MARKER_Z), colors=[START_COLOR], radii=[0.1 * unit],
                                         labels=["start"]), static=True)
-    rec.log(f"{ent}/goal", rr.Points3D(_xyz(np.asarray(ep["goal"])[:2], MARKER_Z), colors=[GOAL_COLOR],
+    rec.log(f"{ent}/goal", rr.Points3D(_xyz(goal_xy, MARKER_Z), colors=[GOAL_COLOR],
                                        radii=[0.1 * unit], labels=["goal"]), static=True)
     steps = rr.TimeColumn("step", sequence=np.arange(T))
     rec.send_columns(f"{ent}/agent", indexes=[steps],
@@ -100,7 +122,7 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
                          application_id: str = "probe_eval") -> dict:
     """Save an .rrd of evaluation episodes on the maze (through a temp file and a rename).
 
-    ``maze`` from :func:`probe.envs.maze.maze_geometry`; ``episodes`` as
+    ``maze`` from :func:`probe.envs.maze.maze_geometry` (None: a manipulation env, frames only); ``episodes`` as
     ``probe.evaluation.evaluate.evaluate(record=True)`` returns them (``states``, ``goal``, ``task_id``,
     ``episode``, ``success``); ``decoded[i]``
     the :func:`probe.evaluation.subgoal_decode.decode_subgoals` of episode i (None: no subgoals drawn).
@@ -112,6 +134,11 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
 
     path = Path(path)
     with atomic_recording(path, application_id) as rec:
+        if maze is None:  # a manipulation env's episodes: their frames, one image view
+            entities = [_log_episode(rec, ep, dec, 1.0) for ep, dec in zip(episodes, decoded)]
+            rec.send_blueprint(rrb.Blueprint(rrb.Spatial2DView(origin="/episodes", name="what the agent saw"),
+                                             rrb.TimePanel(state="expanded"), collapse_panels=True))
+            return {"path": str(path), "entities": entities}
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         _log_maze(rec, maze)
         entities = [_log_episode(rec, ep, dec, maze["unit"]) for ep, dec in zip(episodes, decoded)]
@@ -120,8 +147,12 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
         eye = rrb.EyeControls3D(position=(centre[0], centre[1], 1.3 * span),
                                 look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0))
         tasks = sorted({int(ep["task_id"]) for ep in episodes})
-        views = [rrb.Spatial3DView(origin="/", contents=["/maze/**", f"/episodes/task{t}/**"], name=f"task {t}",
+        views = [rrb.Spatial3DView(origin="/", contents=["/maze/**", f"/episodes/task{t}/**",
+                                                         f"- /episodes/task{t}/**/frame"], name=f"task {t}",
                                    eye_controls=eye) for t in tasks]
+        if any(_is_frames(ep["states"]) for ep in episodes):  # beside the maze, what the agent saw
+            views = [rrb.Horizontal(view, rrb.Spatial2DView(origin=f"/episodes/task{t}", name=f"task {t}: frames"))
+                     for view, t in zip(views, tasks)]
         layout = rrb.Tabs(*views) if len(views) > 1 else (views[0] if views else rrb.Spatial3DView(origin="/"))
         rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded"), collapse_panels=True))
     return {"path": str(path), "entities": entities}

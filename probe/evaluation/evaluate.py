@@ -20,6 +20,7 @@ from tqdm import tqdm
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
+from probe.data.observations import is_image_array, pairs_tensor
 from probe.envs import ids as envs
 from probe.envs.maze import maze_geometry
 from probe.evaluation import subgoal_decode
@@ -42,6 +43,7 @@ class EvalOptions:
     decode_candidates: int | None = None  #: with record: waypoints of the run's dataset to decode among (None: 2000)
     video: int = 0  #: an mp4 of the first N episodes (0: none)
     video_every: int | None = None  #: with video: a frame every K steps (None: 4)
+    max_steps: int | None = None  #: end an episode after N steps, a failure unless it succeeded (None: the env's limit)
 
     def __post_init__(self) -> None:
         if self.video < 0:
@@ -52,6 +54,8 @@ class EvalOptions:
             raise ProbeError(f"--decode-every must be at least 1, got {self.decode_every}")
         if self.decode_candidates is not None and self.decode_candidates < 1:
             raise ProbeError(f"--decode-candidates must be at least 1, got {self.decode_candidates}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ProbeError(f"--max-steps must be at least 1, got {self.max_steps}")
         if self.episodes < 1:
             raise ProbeError(f"--episodes must be at least 1, got {self.episodes}")
 
@@ -67,11 +71,12 @@ def episode_seed(seed: int, task_id: int, episode: int) -> int:
 
 
 def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, record: bool = False,
-                generator: torch.Generator | None = None, on_step=None) -> dict:
+                generator: torch.Generator | None = None, on_step=None, max_steps: int | None = None) -> dict:
     """One evaluation episode; returns success, length and (with ``record``) the states and subgoals.
 
     ``on_step(env, t, done, info)``, if given, is called after the reset (t = 0) and after every
-    step t (a video recorder renders the env there).
+    step t (a video recorder renders the env there). ``max_steps``: the episode ends after that many steps
+    (before the env's own time limit).
     """
     # OGBench's maze reset draws its start noise from the global np.random and its warm-up actions from
     # the action space: seed both for a reproducible episode, then give the global state back.
@@ -82,25 +87,36 @@ def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, r
         obs, info = env.reset(seed=seed, options=dict(task_id=task_id, render_goal=False))
     finally:
         np.random.set_state(state)
-    goal = torch.as_tensor(np.asarray(info["goal"]), dtype=torch.float32)[None]
+    goal = pairs_tensor(np.asarray(info["goal"])[None])  # a visual env's goal is its rendered frame
     done, length = False, 0
-    states, subgoals = [obs], []
+    states, subgoals, xy = [obs], [], [agent_xy(env)]
     if on_step is not None:
         on_step(env, 0, False, info)
     while not done:
-        action, z = agent.act(torch.as_tensor(obs, dtype=torch.float32)[None], goal, temperature, generator)
+        action, z = agent.act(pairs_tensor(np.asarray(obs)[None]), goal, temperature, generator)
         obs, _reward, terminated, truncated, info = env.step(action[0].numpy().astype(np.float64))
-        done = bool(terminated or truncated)
         length += 1
+        done = bool(terminated or truncated) or (max_steps is not None and length >= max_steps)
         if on_step is not None:
             on_step(env, length, done, info)
         if record:
             states.append(obs)
             subgoals.append(z[0].numpy())
+            xy.append(agent_xy(env))
     out = {"success": float(info.get("success", 0.0)), "length": length}
     if record:
         out.update(states=np.asarray(states), subgoals=np.asarray(subgoals), goal=np.asarray(goal[0]))
+        if is_image_array(out["states"]):  # what the agent saw, and where it was (a frame has no x, y)
+            maze = xy[0] is not None
+            out.update(xy=np.asarray(xy, np.float32) if maze else None,
+                       goal_xy=np.asarray(env.unwrapped.cur_goal_xy, np.float32) if maze else None)
     return out
+
+
+def agent_xy(env) -> np.ndarray | None:
+    """The agent's (x, y) in a maze env (None in the others): a visual episode's positions for its recording."""
+    get_xy = getattr(env.unwrapped, "get_xy", None)
+    return np.asarray(get_xy(), np.float32) if get_xy is not None else None
 
 
 def evaluate(agent, env_name: str, options: EvalOptions | None = None, runtime: Runtime | None = None,
@@ -132,7 +148,7 @@ def evaluate(agent, env_name: str, options: EvalOptions | None = None, runtime: 
             for ep in range(episodes):
                 on_step = observer(task_id, ep) if observer is not None else None
                 res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), temperature, record, generator,
-                                  on_step)
+                                  on_step, options.max_steps)
                 results.append(res)
                 if record:
                     recorded.append(dict(res, task_id=task_id, episode=ep))
@@ -160,8 +176,10 @@ def write_trajectories(path: Path, recorded: list[dict]) -> None:
               "episode": np.array([r["episode"] for r in recorded]),
               "success": np.array([r["success"] for r in recorded]), "goal": np.stack([r["goal"] for r in recorded])}
     for i, r in enumerate(recorded):
-        arrays[f"states_{i}"] = r["states"].astype(np.float32)
+        arrays[f"states_{i}"] = r["states"] if is_image_array(r["states"]) else r["states"].astype(np.float32)
         arrays[f"subgoals_{i}"] = r["subgoals"].astype(np.float32)
+        if r.get("xy") is not None and r["xy"].ndim == 2:
+            arrays[f"xy_{i}"] = r["xy"]
     pio.write_npz_atomic(path, arrays)
 
 
@@ -192,7 +210,7 @@ def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Run
         raise ProbeError(f"{run_dir} has no OGBench env to evaluate in "
                          "(a `probe rooms` run is evaluated by probe rooms)")
     waypoints = None
-    if record:
+    if record and not cfg.get("encoder"):  # subgoals decode among state waypoints; a visual run records frames
         waypoints = subgoal_decode.load_waypoints(cfg.get("dataset_path"), decode_candidates, seed=0,
                                                   obs_dim=cfg["obs_dim"])
     recorder = None
@@ -203,10 +221,12 @@ def evaluate_run(run_dir: Path, options: EvalOptions | None = None, runtime: Run
             result = evaluate(agent, cfg["env_name"], options, runtime, recorder)
             t0 = time.perf_counter()
             decoded = [subgoal_decode.decode_subgoals(agent.encoder, r["states"], r["subgoals"], waypoints,
-                                                      decode_every) for r in result.get("recorded", [])]
+                                                      decode_every) if waypoints is not None else None
+                       for r in result.get("recorded", [])]
             decode_s = time.perf_counter() - t0
         if record:
-            _write_recording(run_dir, cfg["env_name"], result, decoded, decode_every, len(waypoints), decode_s)
+            _write_recording(run_dir, cfg["env_name"], result, decoded, decode_every,
+                             0 if waypoints is None else len(waypoints), decode_s)
         if recorder is not None:
             result["video"] = dict(recorder.close(), render_s=round(recorder.seconds, 3))
     except BaseException:
@@ -225,11 +245,11 @@ def _write_recording(run_dir: Path, env_name: str, result: dict, decoded: list[d
     write_trajectories(run_dir / "eval_trajectories.npz", recorded)
     env = make_env(env_name)
     try:
-        maze = maze_geometry(env)
+        maze = maze_geometry(env) if hasattr(env.unwrapped, "maze_map") else None  # manipulation: frames only
     finally:
         env.close()
     t0 = time.perf_counter()
     write_eval_recording(run_dir / "eval.rrd", maze, recorded, decoded)
     result["recording"] = {"decode_every": decode_every, "candidates": int(candidates),
-                           "decoded_steps": int(sum(len(d["steps"]) for d in decoded)),
+                           "decoded_steps": int(sum(len(d["steps"]) for d in decoded if d is not None)),
                            "decode_s": round(decode_s, 3), "rrd_s": round(time.perf_counter() - t0, 3)}

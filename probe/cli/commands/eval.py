@@ -39,6 +39,9 @@ def configure(p) -> None:
                    help="also write eval_video.mp4 of the first N episodes (offscreen, top-down; default 0: none)")
     p.add_argument("--video-every", type=positive_int, default=None, metavar="K",
                    help="with --video: a frame every K steps (default 4)")
+    p.add_argument("--max-steps", type=positive_int, default=None, metavar="N",
+                   help="end each episode after N steps (default: the env's time limit; a visual step renders a "
+                        "frame, 30-150 ms on a CPU)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
@@ -52,7 +55,7 @@ def run(args) -> int:
     # --video, --video-every and the decoding options are checked by EvalOptions before any episode runs
     options = EvalOptions(episodes=args.episodes, tasks=args.tasks, seed=args.seed, temperature=args.temperature,
                           record=args.record, decode_every=args.decode_every, decode_candidates=args.decode_candidates,
-                          video=args.video, video_every=args.video_every)
+                          video=args.video, video_every=args.video_every, max_steps=args.max_steps)
     result = evaluate_run(run_dir, options, Runtime(progress=not args.no_progress))
     written = [run_dir / "eval.json"]
     if args.record:
