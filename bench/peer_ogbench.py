@@ -74,12 +74,12 @@ def ensure_venv(venv: Path) -> Path:
     return python
 
 
-def prepare_dataset(work: Path) -> tuple[Path, Path]:
-    """(a copy of the default pointmaze dataset for probe, its compact arrays for OGBench), in ``work``.
+def prepare_dataset(work: Path, env: str = "pointmaze") -> tuple[Path, Path]:
+    """(a copy of the default dataset of ``env`` for probe, its compact arrays for OGBench), in ``work``.
 
-    probe's cache is only read. probe loads its copy with OGBench's own loader
-    (``ogbench.load_dataset(compact_dataset=True)``); the arrays handed to OGBench's side are that
-    loader's output, so both sides train on the same compact dataset.
+    probe's cache is only read. probe loads its copy with its loader (OGBench's ``load_dataset(compact_dataset=True)``
+    for states; for frames probe's own, which gives the same arrays with the frames memory-mapped); the arrays
+    handed to OGBench's side are that loader's output, so both sides train on the same compact dataset.
     """
     import shutil
 
@@ -88,12 +88,12 @@ def prepare_dataset(work: Path) -> tuple[Path, Path]:
     sys.path.insert(0, str(ROOT))
     from probe.data import datasets
 
-    ref = datasets.resolve_dataset("pointmaze")
+    ref = datasets.resolve_dataset(env)
     raw = work / ref.train_path.name
     shutil.copyfile(ref.train_path, raw)
     if ref.val_path:
         shutil.copyfile(ref.val_path, work / ref.val_path.name)
-    data = datasets.load_dataset(ref.train_path)
+    data = datasets.load_dataset(ref.train_path, datasets.family_of(ref, env))
     compact = work / "ogbench-compact.npz"
     np.savez(compact, **{k: np.asarray(data[k]) for k in ("observations", "actions", "terminals", "valids")})
     return raw, compact
@@ -115,7 +115,12 @@ def pin(threads: int) -> None:
     os.sched_setaffinity(0, set(cpus[:max(1, threads)]))
 
 
-def jax_worker(impls: str, data_path: str, batch_size: int, steps: int, threads: int) -> None:
+# OGBench's visual-humanoidmaze HIQL row (impls/hyperparameters.sh): impala_small, discount 0.995, subgoal steps 100,
+# low actor gradient into φ (batch 256 there; the batch is the table's).
+VISUAL_CONFIG = {"encoder": "impala_small", "discount": 0.995, "subgoal_steps": 100, "low_actor_rep_grad": True}
+
+
+def jax_worker(impls: str, data_path: str, batch_size: int, steps: int, threads: int, visual: bool = False) -> None:
     """Runs in the peer venv: OGBench's HIQL updates on the dataset; prints steps/s."""
     import numpy as np
 
@@ -130,6 +135,8 @@ def jax_worker(impls: str, data_path: str, batch_size: int, steps: int, threads:
     config.actor_hidden_dims = SIZES["actor_hidden"]
     config.value_hidden_dims = SIZES["value_hidden"]
     config.rep_dim = SIZES["rep_dim"]
+    for key, value in (VISUAL_CONFIG.items() if visual else ()):
+        config[key] = value
     arrays = dict(np.load(data_path))
     dataset = HGCDataset(Dataset.create(**arrays), config)
     example = dataset.sample(1)
@@ -144,10 +151,12 @@ def jax_worker(impls: str, data_path: str, batch_size: int, steps: int, threads:
     print(f"{steps / (time.perf_counter() - t0):.4f}", flush=True)
 
 
-def run_jax(python: Path, impls: Path, data: Path, batch_size: int, steps: int, threads: int) -> float:
+def run_jax(python: Path, impls: Path, data: Path, batch_size: int, steps: int, threads: int,
+            visual: bool = False) -> float:
     """Steps/s of one OGBench round."""
     out = subprocess.run([str(python), __file__, "--jax-worker", str(impls), "--data", str(data),
-                          "--batch-size", str(batch_size), "--steps", str(steps), "--threads", str(threads)],
+                          "--batch-size", str(batch_size), "--steps", str(steps), "--threads", str(threads),
+                          *(["--env", "visual-humanoidmaze"] if visual else [])],
                          env=thread_env(threads), capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"OGBench round failed:\n{out.stderr[-3000:]}")
@@ -180,13 +189,17 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=50, help="timed OGBench updates per round (probe: steps 50..100)")
     p.add_argument("--batch-sizes", default="256,1024")
     p.add_argument("--threads", default="1,2")
+    p.add_argument("--env", default="pointmaze", choices=("pointmaze", "visual-humanoidmaze"),
+                   help="the dataset both sides train on: pointmaze (states) or visual-humanoidmaze (OGBench's "
+                        "impala_small HIQL on probe's rendered frames: `probe data generate visual-humanoidmaze`)")
     p.add_argument("--write-results", action="store_true", help="append the table to bench/RESULTS.md")
     p.add_argument("--jax-worker", default=None, help=argparse.SUPPRESS)
     p.add_argument("--data", default=None, help=argparse.SUPPRESS)
     p.add_argument("--batch-size", type=int, default=256, help=argparse.SUPPRESS)
     args = p.parse_args()
+    visual = args.env.startswith("visual-")
     if args.jax_worker:
-        jax_worker(args.jax_worker, args.data, args.batch_size, args.steps, int(args.threads))
+        jax_worker(args.jax_worker, args.data, args.batch_size, args.steps, int(args.threads), visual)
         return
     if not args.checkout:
         p.error("the path of an OGBench source checkout is required")
@@ -196,15 +209,17 @@ def main() -> None:
     python = ensure_venv(args.venv)
     versions = subprocess.run([str(python), "-c", "import jax, flax; print(jax.__version__, flax.__version__)"],
                               capture_output=True, text=True, check=True).stdout.split()
-    lines = [f"OGBench HIQL (jax {versions[0]}, flax {versions[1]}) vs probe train --agent hiql, pointmaze-medium "
-             f"(probe's generated dataset), MLPs 512x3, rep_dim 10, {os.cpu_count()} cores, "
+    what = ("visual-humanoidmaze-medium (probe's frames of its humanoid sample), impala_small trunks, discount 0.995, "
+            "subgoal steps 100" if visual else "pointmaze-medium (probe's generated dataset)")
+    lines = [f"OGBench HIQL (jax {versions[0]}, flax {versions[1]}) vs probe train --agent hiql, {what}, "
+             f"MLPs 512x3, rep_dim 10, {os.cpu_count()} cores, "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; medians of {args.rounds} alternating rounds", "",
              cpu_line(), "",
              "| threads | batch | OGBench steps/s | probe steps/s | probe / OGBench | load (1-min) per round |",
              "|---|---|---|---|---|---|"]
     print(lines[0], flush=True)
     with tempfile.TemporaryDirectory(prefix="peer-data-") as work:
-        raw, compact = prepare_dataset(Path(work))
+        raw, compact = prepare_dataset(Path(work), args.env)
         for threads in [int(t) for t in args.threads.split(",")]:
             for batch in [int(b) for b in args.batch_sizes.split(",")]:
                 jax_rates, probe_rates, loads = [], [], []
@@ -213,7 +228,7 @@ def main() -> None:
                     for side in order:
                         loads.append(f"{os.getloadavg()[0]:.1f}")
                         if side == "jax":
-                            jax_rates.append(run_jax(python, impls, compact, batch, args.steps, threads))
+                            jax_rates.append(run_jax(python, impls, compact, batch, args.steps, threads, visual))
                         else:
                             probe_rates.append(run_probe(raw, batch, threads))
                         print(f"  threads {threads} batch {batch} round {r} {side}: "
