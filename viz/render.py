@@ -123,28 +123,56 @@ def banner(width: int, text: str) -> np.ndarray:
     return add_caption(np.zeros((BANNER * len(lines), width, 3), np.uint8), "\n".join(lines))
 
 
+FRAME_SCALE = 3  # a dataset frame (64 x 64) is drawn 3x (192 x 192) in the panel beside its tile
+
+
+def frame_panel(frame: np.ndarray, height: int, scale: int = FRAME_SCALE) -> np.ndarray:
+    """(height, W * scale, 3) uint8: a dataset frame (a visual dataset's image of the state the tile shows),
+    upscaled ``scale`` times (nearest pixel), centred in height on black under a ``dataset frame`` caption."""
+    f = np.repeat(np.repeat(np.asarray(frame, np.uint8), scale, axis=0), scale, axis=1)[:height]
+    panel = np.zeros((height, f.shape[1], 3), np.uint8)
+    top = (height - f.shape[0]) // 2
+    panel[top:top + f.shape[0]] = f
+    return add_caption(panel, "dataset frame") if top >= 14 else panel
+
+
+def cell_tile(renderer: TileRenderer, cell: dict, t: int, first: bool) -> np.ndarray:
+    """The tile of one grid cell at frame ``t``: the humanoid (its last pose held past its window, captioned so)
+    and, when the cell has ``frames``, the dataset frame of the same state beside it (:func:`frame_panel`)."""
+    n = len(cell["qpos"])
+    tile = renderer.render(cell["qpos"][min(t, n - 1)], cell["color"],
+                           cell.get("caption", "") + (f"\nframe {t}" if first else "")
+                           + ("\nwindow ended: last pose held" if t >= n else ""))
+    frames = cell.get("frames")
+    if frames is None:
+        return tile
+    return np.concatenate([tile, frame_panel(frames[min(t, len(frames) - 1)], tile.shape[0])], axis=1)
+
+
 def grid_frames(rows: list[list[dict]], tile: tuple[int, int] = TILE, title: str | None = None):
-    """Yield (H, W, 3) frames of a grid: ``rows[r][c]`` = {"qpos": (T, nq), "color", "caption"}.
-    Shorter replays hold their last pose, captioned so; the video lasts as long as the longest.
-    ``title`` (e.g. the dataset's name, source and size) is drawn in a strip above the grid."""
+    """Yield (H, W, 3) frames of a grid: ``rows[r][c]`` = {"qpos": (T, nq), "color", "caption"} and, for a
+    visual dataset, ``"frames"`` (uint8 (T, h, w, 3), the dataset's images of those states), drawn beside the
+    humanoid (:func:`cell_tile`). Shorter replays hold their last pose, captioned so; the video lasts as long as
+    the longest. ``title`` (e.g. the dataset's name, source and size) is drawn in a strip above the grid."""
     r = TileRenderer(*tile)
     try:
-        ncols = max(len(row) for row in rows)
+        width = max(sum(cell_width(c, tile) for c in row) for row in rows)  # a shorter row is padded with black
         T = max(len(c["qpos"]) for row in rows for c in row)
-        blank = np.zeros((tile[1], tile[0], 3), np.uint8)
-        strip = banner(ncols * tile[0], title) if title else None
+        strip = banner(width, title) if title else None
         for t in range(T):
             lines = []
             for row in rows:
-                tiles = [r.render(c["qpos"][min(t, len(c["qpos"]) - 1)], c["color"],
-                                  c.get("caption", "") + (f"\nframe {t}" if j == 0 else "")
-                                  + ("\nwindow ended: last pose held" if t >= len(c["qpos"]) else ""))
-                         for j, c in enumerate(row)]
-                tiles += [blank] * (ncols - len(tiles))
-                lines.append(np.concatenate(tiles, axis=1))
+                line = np.concatenate([cell_tile(r, c, t, j == 0) for j, c in enumerate(row)], axis=1)
+                lines.append(np.pad(line, ((0, 0), (0, width - line.shape[1]), (0, 0))))
             yield np.concatenate(([strip] if strip is not None else []) + lines, axis=0)
     finally:
         r.close()
+
+
+def cell_width(cell: dict, tile: tuple[int, int] = TILE) -> int:
+    """Pixels a cell of :func:`grid_frames` takes across: the tile, plus its frame panel when it has frames."""
+    frames = cell.get("frames")
+    return tile[0] + (0 if frames is None else int(np.shape(frames)[2]) * FRAME_SCALE)
 
 
 def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[int, int] = TILE,
@@ -152,7 +180,8 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
               title: str | None = None) -> dict:
     """Render the grid to an H.264 mp4 (through a temp file and a rename); optionally save one
     frame as a PNG; ``progress`` shows a bar over the frames; ``title`` is drawn above the grid
-    on every frame (:func:`grid_frames`). Returns facts (frames, size, fps, title)."""
+    on every frame (:func:`grid_frames`). Returns facts (frames, size, fps, title, and the size of a dataset
+    frame as drawn in the panels, ``frame_panel``, None without frames)."""
     # imageio-ffmpeg only when an mp4 is written
     import imageio.v2 as imageio
 
@@ -175,5 +204,7 @@ def write_mp4(path: str | Path, rows: list[list[dict]], fps: float, tile: tuple[
                 n, shape = n + 1, frame.shape
         finally:
             writer.close()
+    panel = next((list(np.shape(c["frames"])[1:3]) for row in rows for c in row if c.get("frames") is not None), None)
     return {"path": str(path), "frames": n, "size": [int(shape[1]), int(shape[0])] if shape else None,
-            "fps": float(fps), "title": title}
+            "fps": float(fps), "title": title,
+            "frame_panel": None if panel is None else [panel[1] * FRAME_SCALE, panel[0] * FRAME_SCALE]}

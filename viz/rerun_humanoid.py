@@ -18,8 +18,9 @@ reference first, every replay centred at its own start. Each group is drawn twic
 
 Entities: ``/<group>/<view>/<slot>`` (per-humanoid data as AnyValues; in the grid also its
 cell's Transform3D), ``.../capsules`` (Capsules3D), ``.../spheres`` (Ellipsoids3D),
-``/<group>/grid/<slot>/label`` (a labelled point), ``/<group>/<view>/floor`` and a
-``/summary`` text document. The blueprint opens on the overlays, with the grids one tab away.
+``/<group>/grid/<slot>/label`` (a labelled point), ``/<group>/<view>/floor``, a
+``/summary`` text document and, for a visual dataset, ``/<group>/frames/<slot>/image``: the frames of each
+segment (:mod:`viz.rerun_frames`). The blueprint opens on the overlays, with the grids one tab away.
 
 rerun capsules run from their origin along +z; MuJoCo's are centred on the geom frame, so
 each capsule's translation is the geom position minus half its length along its z axis.
@@ -349,7 +350,11 @@ def write_rrd(path: str | Path, groups: list[dict], dt: float, model: mujoco.MjM
     of the blueprint (``active_tab`` 0, the overlays, opens). ``progress`` shows a bar over the
     humanoids logged.
 
-    Returns facts: entity paths of the humanoids, frames (the longest replay), cell width per group."""
+    A humanoid's ``"frames"`` (uint8 (T, H, W, 3): a visual dataset's images of its states) are logged as images
+    beside it (:mod:`viz.rerun_frames`).
+
+    Returns facts: entity paths of the humanoids, frames (the longest replay), cell width per group and the image
+    entities of the frames."""
     path = Path(path)
     kin = HumanoidKinematics(model)
     with atomic_recording(path, app_id, recording_id=f"{app_id}-{path.parent.name}") as rec:
@@ -371,7 +376,9 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
     """The blueprint of a replay recording: per group an overlay view (the reference and its top
     three), and, for groups of more than one humanoid, a grid view; the overlays share the
     first tab (open), each grid has a tab of its own, the summary text below; the frame timeline plays in real time
-    (1 / dt frames per second), looping. ``active_tab`` picks the tab that opens (0: the
+    (1 / dt frames per second), looping. Groups whose humanoids carry frames (a visual dataset's images,
+    :mod:`viz.rerun_frames`) show the overlay's frames under its overlay and every frame in a tab of their own,
+    after the grids. ``active_tab`` picks the tab that opens (0: the
     overlays; 1: the first method's grid). Every view's name starts with the method's title.
     ``overlay_boxes[name]`` (:func:`overlay_boxes`: the box the overlay's humanoids fill over the
     replay, and their geoms) frames that overlay's camera side-on (:func:`fit_eye`); without it the
@@ -379,35 +386,62 @@ def replay_blueprint(groups: list[dict], summary: bool, dt: float, active_tab: i
     # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun.blueprint as rrb
 
-    overlays, grids = [], []
+    from viz import rerun_frames
+
+    overlays, grids, panels = [], [], []
     for group in groups:
-        g, hs = group["name"], group["humanoids"]
-        title = group.get("title", g)
-        box, eye = (overlay_boxes or {}).get(g), {}
-        if box is not None:
-            position, target = fit_eye(box["lo"], box["hi"], RERUN_FOV_Y, OVERLAY_VIEW_ASPECT, box["points"],
-                                       box["pad"])
-            eye = dict(eye_controls=rrb.archetypes.EyeControls3D(position=tuple(position), look_target=tuple(target),
-                                                                  eye_up=(0, 0, 1)))
-        if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
-            overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay", name=title, **eye))
-            continue
-        overlays.append(rrb.Spatial3DView(origin=f"/{g}/overlay",
-                                          name=f"{title}: reference + top {min(OVERLAY_HUMANOIDS, len(hs)) - 1} "
-                                               "(grey; blue, yellow, red)", **eye))
-        cell, centres = grid_cells(hs)
-        grids.append(rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{title}: grid, all {len(hs) - 1} neighbours",
-                                       eye_controls=rrb.archetypes.EyeControls3D(
-                                           **grid_eye(centres, cell, label_band(hs)), eye_up=(0, 0, 1))))
+        framed = rerun_frames.has_frames(group)
+        view = _overlay_view(group, (overlay_boxes or {}).get(group["name"]), framed)
+        overlays.append(rrb.Vertical(view, rerun_frames.overlay_view(group, OVERLAY_HUMANOIDS),
+                                     row_shares=[OVERLAY_FRAMES_SHARE[0], OVERLAY_FRAMES_SHARE[1]])
+                        if framed else view)
+        if len(group["humanoids"]) >= 2:
+            grids.append(_grid_view(group))
+            if framed:
+                panels.append(rerun_frames.panel_view(group))
     layout = rrb.Horizontal(*overlays, name="overlay (paper figure)")
     if grids:  # one tab per method's grid: a whole window for its cells
-        layout = rrb.Tabs(layout, *grids, active_tab=active_tab, name="views")
+        layout = rrb.Tabs(layout, *grids, *panels, active_tab=active_tab, name="views")
     if summary:
         layout = rrb.Vertical(layout, rrb.TextDocumentView(origin="/summary", name="summary"), row_shares=[6, 1])
     # the time panel collapsed to its playback bar: the views get the height
     return rrb.Blueprint(layout, rrb.TimePanel(state="collapsed", timeline="frame", play_state="playing",
                                                loop_mode="all", fps=1.0 / dt),
                          rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+
+
+OVERLAY_FRAMES_SHARE = (3, 1)  # heights of an overlay view and of its frames under it, with frames
+
+
+def _overlay_view(group: dict, box: dict | None, framed: bool):
+    """One group's overlay view, its camera framed on ``box`` (:func:`overlay_boxes`; rerun's own without), in a
+    view the frames below (``framed``) leave shorter."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
+    import rerun.blueprint as rrb
+
+    g, hs = group["name"], group["humanoids"]
+    title, eye = group.get("title", g), {}
+    if box is not None:
+        aspect = OVERLAY_VIEW_ASPECT * (sum(OVERLAY_FRAMES_SHARE) / OVERLAY_FRAMES_SHARE[0] if framed else 1.0)
+        position, target = fit_eye(box["lo"], box["hi"], RERUN_FOV_Y, aspect, box["points"], box["pad"])
+        eye = dict(eye_controls=rrb.archetypes.EyeControls3D(position=tuple(position), look_target=tuple(target),
+                                                              eye_up=(0, 0, 1)))
+    if len(hs) < 2:  # a single replay (probe replay): the overlay is all there is
+        return rrb.Spatial3DView(origin=f"/{g}/overlay", name=title, **eye)
+    return rrb.Spatial3DView(origin=f"/{g}/overlay", name=f"{title}: reference + top "
+                             f"{min(OVERLAY_HUMANOIDS, len(hs)) - 1} (grey; blue, yellow, red)", **eye)
+
+
+def _grid_view(group: dict):
+    """One group's grid view, its camera above the whole grid (:func:`grid_eye`)."""
+    # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
+    import rerun.blueprint as rrb
+
+    g, hs = group["name"], group["humanoids"]
+    cell, centres = grid_cells(hs)
+    return rrb.Spatial3DView(origin=f"/{g}/grid", name=f"{group.get('title', g)}: grid, all {len(hs) - 1} neighbours",
+                             eye_controls=rrb.archetypes.EyeControls3D(**grid_eye(centres, cell, label_band(hs)),
+                                                                       eye_up=(0, 0, 1)))
 
 
 def overlay_boxes(groups: list[dict], kin: HumanoidKinematics) -> dict:
@@ -426,6 +460,8 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
                 progress: bool = False, active_tab: int = 0) -> dict:
     # rerun (~0.3 s) only when a recording is written: this module is imported on paths that write none
     import rerun as rr
+
+    from viz import rerun_frames
 
     # the blueprint first: a viewer opens on the layout at once, while the data streams in
     rec.send_blueprint(replay_blueprint(groups, bool(summary), dt, active_tab, overlay_boxes(groups, kin)))
@@ -471,5 +507,9 @@ def _log_groups(rec, groups: list[dict], kin: HumanoidKinematics, dt: float, sum
             frames = max(frames, log_humanoid(rec, ent, kin, shifted, h["color"], dt, h.get("info")))
             entities.append(ent)
             bar.update()
+    images = []
+    for group in groups:  # the frames last: the 3-D views a viewer opens on fill in first
+        if rerun_frames.has_frames(group):
+            images += rerun_frames.log_panel(rec, group, dt, label_color)
     bar.close()
-    return {"entities": entities, "frames": int(frames), "cell_m": cells}
+    return {"entities": entities, "frames": int(frames), "cell_m": cells, "images": images}

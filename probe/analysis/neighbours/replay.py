@@ -93,11 +93,27 @@ def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
     return segment_qpos(data["qpos"], int(t), int(min(t + k, index.end_of[t])))
 
 
+def has_images(data: dict) -> bool:
+    """Whether a dataset's observations are image frames (a visual dataset's uint8 [N, H, W, C])."""
+    obs = data["observations"]
+    return obs.dtype == np.uint8 and obs.ndim == 4
+
+
+def window_frames(data: dict, index, t: int, k: int) -> np.ndarray | None:
+    """The images of the k-step segment at t, one per state its replay shows (:func:`window_qpos`): uint8
+    (states, H, W, C) rows of a visual dataset's observations (read from a memory map as they are needed);
+    None for a state dataset."""
+    if not has_images(data):
+        return None
+    return np.array(data["observations"][int(t):int(min(t + k, index.end_of[t])) + 1], np.uint8)
+
+
 def humanoid_env_for(dataset_name: str) -> str:
-    """OGBench env id whose model replays a dataset (its own humanoidmaze env, else the default)."""
-    if datasets.env_family(dataset_name) == "humanoidmaze" and dataset_name.endswith("-v0") \
-            and dataset_name.count("-") >= 3:
-        return datasets.env_name_for(dataset_name)
+    """OGBench env id whose model replays a dataset (its own humanoidmaze env, that of its state twin for a visual
+    dataset, else the default)."""
+    name = dataset_name.removeprefix(config.VISUAL_PREFIX)
+    if datasets.env_family(name) == "humanoidmaze" and name.endswith("-v0") and name.count("-") >= 3:
+        return datasets.env_name_for(name)
     return DEFAULT_ENV
 
 
@@ -174,23 +190,27 @@ def neighbour_groups(results: dict, ks: dict[str, int], data: dict, index, t_ref
                      loc: dict, video_neighbours: int) -> tuple[list[dict], list[list[dict]]]:
     """Replay groups (one per method: the reference, then its neighbours, each centred at its
     own start over the method's own k) and the video rows (the reference and the first
-    ``video_neighbours`` neighbours, captioned) of ``probe neighbours``' results."""
+    ``video_neighbours`` neighbours, captioned) of ``probe neighbours``' results. On a visual dataset each
+    humanoid and video cell carries its segment's images as ``frames`` (:func:`window_frames`), which the
+    recording and the mp4 show beside it."""
     # MuJoCo, rerun, viser and torch only when replays are made: NeighbourOptions imports this module
     from viz.rerun_humanoid import REFERENCE_COLOR, neighbour_color
 
     groups, video_rows = [], []
     for m, res in results.items():
         humans = [dict(slot="reference", qpos=window_qpos(data, index, t_ref, ks[m]), color=REFERENCE_COLOR,
+                       frames=window_frames(data, index, t_ref, ks[m]),
                        info=dict(role="reference", dataset_index=t_ref, labels=ref_labels, start_xy=loc["start_xy"],
                                  **window_facts(index, t_ref, ks[m])))]
         for n in res["neighbours"]:
             humans.append(dict(slot=f"n{n['rank']:02d}", qpos=window_qpos(data, index, n["dataset_index"], ks[m]),
                                color=neighbour_color(n["rank"] - 1),
+                               frames=window_frames(data, index, n["dataset_index"], ks[m]),
                                info=dict(role="neighbour", rank=n["rank"], dataset_index=n["dataset_index"],
                                          similarity=n["similarity"], labels=n["labels"], start_xy=n["start_xy"],
                                          **window_facts(index, n["dataset_index"], ks[m]))))
         groups.append(dict(name=m, title=m, humanoids=humans))
-        video_rows.append([dict(qpos=h["qpos"], color=h["color"], caption=caption(m, h["info"]))
+        video_rows.append([dict(qpos=h["qpos"], color=h["color"], caption=caption(m, h["info"]), frames=h["frames"])
                            for h in humans[:1 + video_neighbours]])
     return groups, video_rows
 
