@@ -16,10 +16,12 @@ from typing import Callable
 import numpy as np
 
 from probe.analysis import projector
+from probe.analysis.encoders.base import Encoder
 from probe.analysis.encoders.inputs import segment_members, segments_for
 from probe.analysis.encoders.inputs import write_inputs as write_file
 from probe.analysis.encoders.load import load_encoders
 from probe.analysis.neighbours import labels as labelling
+from probe.analysis.neighbours import pairing
 from probe.analysis.neighbours import report as reporting
 from probe.analysis.neighbours import search as searching
 from probe.analysis.neighbours import study as studying
@@ -35,6 +37,7 @@ from probe.analysis.neighbours.replay import (
     where,
 )
 from probe.config.limits import in_range
+from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
 
@@ -72,6 +75,7 @@ class Inputs:
     base: dict  # share of all segments carrying each label
     timings: dict = field(default_factory=dict)
     encoders: list = field(default_factory=list)  # the external encoders (--encoder), loaded and checked
+    state: object = None  # probe.analysis.neighbours.pairing.StatePairing of --state-run, or None
 
     @property
     def n_steps(self) -> int:
@@ -88,11 +92,14 @@ def _reference_row(reference: str, t_ref: int | None, index, seg) -> tuple[int, 
     return labelling.best_of_label(seg, reference), [reference], reference
 
 
-def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str], None]) -> Inputs:
+def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str], None],
+                 loaded: tuple | None = None) -> Inputs:
     """Check every input of :func:`find_neighbours` that can be refused, before anything is
     written: the options (:class:`probe.analysis.neighbours.options.NeighbourOptions` checked them when built), the
-    dataset (humanoid qpos), the trained runs (:func:`probe.analysis.neighbours.search.method_runs`), the external
-    encoders (``--encoder`` specs: names, files, input widths; :func:`external_encoders`) and the reference (a
+    dataset (humanoid qpos; ``loaded``, (ref, data, sha256), when the caller has loaded it), the trained runs
+    (:func:`probe.analysis.neighbours.search.method_runs`), the external
+    encoders (``--encoder`` specs: names, files, input widths; :func:`external_encoders`), the state pairing
+    (``--state-run``: :func:`probe.analysis.neighbours.pairing.check_state_pairing`) and the reference (a
     labelled segment, or a segment start); ProbeError naming the first problem. Logs the dataset and
     the reference."""
     # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
@@ -101,15 +108,16 @@ def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str
     kind, t_ref = parse_reference(options.reference)
     methods, seed, top = list(options.methods), options.seed, options.top
     out, timings, t0 = Path(options.out), {}, time.perf_counter()
-    ref, data, sha = load_humanoid_dataset(options.env, options.dataset)
+    ref, data, sha = loaded or load_humanoid_dataset(options.env, options.dataset)
     family_cfg = searching.family_config(ref)
     timings["load_s"] = round(time.perf_counter() - t0, 2)
     n_steps = len(data["observations"])
     log(f"dataset {ref.name} ({ref.source}): {n_steps} steps from {ref.train_path}")
     found = searching.method_runs(methods, out, ref, sha, seed, options.runs)
     externals = external_encoders(options.encoders, methods, out, ref, data, runtime.device)
-    trained = [m for m in methods if m in found]
-    k = int(found[trained[0]][1].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
+    state = pairing.check_state_pairing(options.state_runs, options.state_dataset, (ref, data, sha),
+                                        methods + [e.name for e in externals], seed, log)
+    k = first_k(methods, found, state, family_cfg)
     index = SegmentIndex(data, k, 1)  # segment starts and goals do not depend on the action stride
     t0 = time.perf_counter()
     seg = labelling.label_segments(data, index)
@@ -130,22 +138,41 @@ def check_inputs(options: NeighbourOptions, runtime: Runtime, log: Callable[[str
                   f"{ref.train_path}", runs=found, k=k, index=index, seg=seg, ref_row=ref_row, t_ref=t_ref, loc=loc,
                   target_labels=target_labels, bin_size=bin_size, bins=searching.n_bins(len(index), bin_size),
                   traj_starts=datasets.dataset_bounds(data)[0], base=seg.base_rates(), timings=timings,
-                  encoders=externals)
+                  encoders=externals, state=state)
 
 
-def external_encoders(specs: list[str] | None, methods: list[str], out: Path, ref, data: dict,
+def first_k(methods: list[str], runs: dict, state, family_cfg: dict) -> int:
+    """The k of the labels and bins: the first trained method's, else the first state run's (``state``, a
+    :class:`probe.analysis.neighbours.pairing.StatePairing` or None), else the family's."""
+    trained = [runs[m][1] for m in methods if m in runs] + [cfg for _, cfg in (state.runs.values() if state else [])]
+    return int(trained[0].get("k", family_cfg["k"])) if trained else int(family_cfg["k"])
+
+
+def observation_width(data: dict) -> int:
+    """The width of one observation: its columns, or H·W·C for image frames."""
+    return int(np.prod(data["observations"].shape[1:]))
+
+
+def external_encoders(specs: list | None, methods: list[str], out: Path, ref, data: dict,
                       device: str = "cpu") -> list:
-    """The ``--encoder`` encoders (:func:`probe.analysis.encoders.load.load_encoders`): names other than every
-    method's (known, listed, or a run under ``out``), input width the dataset's observations'."""
+    """The ``--encoder`` encoders (:func:`probe.analysis.encoders.load.load_encoders`; an
+    :class:`probe.analysis.encoders.base.Encoder` given as it is, e.g. a notebook's own φ): names other than every
+    method's (known, listed, or a run under ``out``) and each other's, input width the dataset's observations'
+    (:func:`observation_width`)."""
     if not specs:
         return []
     # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
     from probe.training.runs import find_runs
 
     taken = list(searching.known_methods()) + list(methods) + list(find_runs(out, ref.name))
-    encoders = load_encoders(specs, taken, device)
+    built = [e for e in specs if isinstance(e, Encoder)]
+    names = [e.name for e in built]
+    for name in names:
+        if name in taken or names.count(name) > 1:
+            raise ProbeError(f"encoder {name!r} takes a method's or another encoder's name; give it its own")
+    encoders = load_encoders([e for e in specs if not isinstance(e, Encoder)], taken + names, device) + built
     for enc in encoders:
-        enc.check_width(int(data["observations"].shape[1]), ref.name)
+        enc.check_width(observation_width(data), ref.name)
     return encoders
 
 
@@ -163,7 +190,7 @@ def _search_notes(inp: Inputs, ks: dict[str, int], log: Callable[[str], None]) -
 
 
 def find_neighbours(options: NeighbourOptions, runtime: Runtime | None = None,
-                    log: Callable[[str], None] | None = None) -> dict:
+                    log: Callable[[str], None] | None = None, loaded: tuple | None = None) -> dict:
     """``probe neighbours`` as a function: embed, label, search, agreement, replays, neighbours.json.
 
     ``options`` (:class:`probe.analysis.neighbours.options.NeighbourOptions`): ``reference`` is a behaviour name
@@ -172,7 +199,13 @@ def find_neighbours(options: NeighbourOptions, runtime: Runtime | None = None,
     (``{method: run directory}``) when given, else their ``seed<S>`` runs under ``out``;
     ``encoders``: ``--encoder NAME=PATH`` specs, searched like the methods (at the labels' k); ``projector``: a
     directory for every method's embeddings in TensorBoard projector format (:func:`write_projector`).
-    ``runtime``: the device and progress bars (default: cpu, no bars).
+    ``runtime``: the device and progress bars (default: cpu, no bars). ``loaded``: (ref, data, sha256) of a
+    dataset the caller has loaded (a notebook's), searched instead of resolving ``env``/``dataset``.
+    On a visual dataset (uint8 frames) each method's φ embeds the frames, gathered per batch; the labels,
+    replays and statistics come from its qpos as on the state dataset, and the replays show each segment's
+    frames beside its humanoid. ``state_runs`` (``{visual method: run trained on the state twin}``) searches
+    those runs over the state dataset's segments (the same rows) as ``state-<method>`` and pairs each with its
+    visual method (:mod:`probe.analysis.neighbours.pairing`).
     Label agreement is measured over many references
     (:func:`probe.analysis.neighbours.search.pick_references`, up to ``references``; None: all)
     with leaked neighbours excluded (:data:`probe.analysis.neighbours.search.LEAK_RULE`), 95 %
@@ -193,12 +226,16 @@ def find_neighbours(options: NeighbourOptions, runtime: Runtime | None = None,
     runtime = runtime or Runtime(progress=False)
     log = log or (lambda _line: None)
     t_start = time.perf_counter()
-    inp = check_inputs(options, runtime, log)
+    inp = check_inputs(options, runtime, log, loaded)
     timings = inp.timings
     encs = searching.method_encoders(inp.methods, inp.out, inp.ref, inp.data, inp.family_cfg, inp.seed, inp.runs,
                                      inp.encoders)
     per_method, emb_t = searching.embed_all(encs, segments_for(inp.data, inp.index, inp.sha), runtime)
     timings.update(emb_t)
+    if inp.state is not None:
+        state_methods, state_t = pairing.embed_state(inp.state, inp.index, runtime)
+        per_method.update(state_methods)
+        timings.update(state_t)
     ks = {m: v[1]["k"] for m, v in per_method.items()}
     bin_notes = _search_notes(inp, ks, log)
 
@@ -260,4 +297,4 @@ def write_inputs(dest: str | Path, env: str = "humanoidmaze", dataset: str | Pat
     index = SegmentIndex(data, in_range("k", k, "--k"), 1)
     dataset_sha = write_file(dest, segment_members(data, index))
     return {"path": str(dest), "sha256": dataset_sha, "rows": {"segments": len(index)},
-            "obs_dim": int(data["observations"].shape[1]), "k": int(k), "dataset": ref.name}
+            "obs_dim": observation_width(data), "k": int(k), "dataset": ref.name}

@@ -32,8 +32,10 @@ class NeighbourOptions:
     fps: float | None = None  #: mp4 frame rate (None: real time, one frame per dataset step)
     dest: str | Path | None = None  #: output directory (None: <out>/<dataset>/neighbours/<reference>[-seed<S>])
     runs: dict[str, str | Path] | None = None  #: {method: run directory} of the trained methods (None: under out)
-    encoders: tuple | list | None = None  #: external encoders (EncoderSpec of --encoder NAME=PATH), searched too
+    encoders: tuple | list | None = None  #: external encoders (EncoderSpec of --encoder NAME=PATH, or an Encoder)
     projector: str | Path | None = None  #: a directory for every method's embeddings in TensorBoard projector format
+    state_runs: dict[str, str | Path] | None = None  #: {visual method or encoder: a run trained on the state twin}
+    state_dataset: str | Path | None = None  #: the state runs' dataset (None: the visual dataset's state twin)
 
     def __post_init__(self) -> None:
         if self.fps is not None:
@@ -56,3 +58,5 @@ class NeighbourOptions:
             if bin_size < 1:
                 raise ProbeError(f"--bin must be at least 1, got {bin_size}")
         parse_reference(self.reference)
+        if self.state_dataset is not None and not self.state_runs:
+            raise ProbeError("--state-dataset names the dataset of --state-run's runs: give --state-run too")

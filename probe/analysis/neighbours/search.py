@@ -193,13 +193,14 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
 
 
 def family_config(ref) -> dict:
-    """The default training config of the dataset's env family (humanoidmaze's for a family probe has no defaults
-    for): the k and architecture of a search without a trained run."""
-    # not at import: probe --help imports this module (the neighbours command's defaults)
-    from probe.data import datasets
-
-    family = datasets.env_family(ref.name)
-    return config.config_for(family if family in config.FAMILIES else "humanoidmaze")
+    """The default training config of the dataset's env family (:func:`probe.config.defaults.dataset_family`;
+    a visual family probe has no defaults for takes its state family's k; humanoidmaze's for any other): the k
+    and architecture of a search without a trained run."""
+    family = config.dataset_family(ref.name)
+    for name in (family, config.base_family(family)):
+        if name in config.FAMILIES:
+            return config.config_for(name)
+    return config.config_for("humanoidmaze")
 
 
 def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: dict, seed: int,
@@ -231,7 +232,10 @@ def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: 
             if masked:
                 cfg["drop_xy"] = True
             cache = out / ref.name / ("random-drop-xy" if masked else "random") / f"seed{seed}"
-            enc = RandomEncoder(cfg, int(data["observations"].shape[1]), int(data["actions"].shape[1]), seed, cache)
+            obs = data["observations"]
+            if obs.ndim == 4:  # image frames: φ's trunk reads their shape
+                cfg["obs_shape"] = [int(d) for d in obs.shape[1:]]
+            enc = RandomEncoder(cfg, int(np.prod(obs.shape[1:])), int(data["actions"].shape[1]), seed, cache)
             enc.drop_xy = masked
             out_list.append(enc)
         elif m == "oracle":

@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 
 from probe.analysis.neighbours import stats as ns
+from probe.analysis.neighbours.pairing import state_pairs
 from probe.analysis.neighbours.search import EXTRA_METHODS, pick_references
 from probe.stats import clustered
 
@@ -91,12 +92,15 @@ def label_statistics(seg, label: str, refs: np.ndarray, neighbour_rows: np.ndarr
     return entry, per_ref
 
 
-def comparisons(per_ref: dict[str, np.ndarray], clusters: np.ndarray) -> list[dict]:
+def comparisons(per_ref: dict[str, np.ndarray], clusters: np.ndarray,
+                extra: list[tuple[str, str]] | tuple = ()) -> list[dict]:
     """Paired differences of per-reference agreement (clustered bootstrap): every method −
-    random, and CARL − each other trained method (the ablations)."""
+    random, CARL − each other trained method (the ablations), then the ``extra`` pairs (a visual
+    method − its state run, :func:`probe.analysis.neighbours.pairing.state_pairs`), each pair once."""
     pairs = [(m, "random") for m in per_ref if m != "random" and "random" in per_ref]
     if "carl" in per_ref:
         pairs += [("carl", m) for m in per_ref if m not in ("carl", "random") + EXTRA_METHODS]
+    pairs += [p for p in extra if p not in pairs and p[0] in per_ref and p[1] in per_ref]
     out = []
     for a, b in pairs:
         d = clustered.paired_difference(per_ref[a], per_ref[b], clusters)
@@ -129,7 +133,8 @@ def label_study(seg, found: dict[str, dict], infos: dict[str, dict], refs: dict[
     """The statistics of every method and label: ``results`` (per method its run info,
     neighbours, label agreement and leaked counts: neighbours.json's ``methods``), ``table``
     (one row per method and label), ``comparisons`` (paired differences) and ``oracle_gap``,
-    by label. ``found`` is each method's :func:`probe.analysis.neighbours.search.search_method`."""
+    by label. ``found`` is each method's :func:`probe.analysis.neighbours.search.search_method`; a state run's
+    info (``state_of``) pairs it with its visual method (:func:`probe.analysis.neighbours.pairing.state_pairs`)."""
     results, table, per_ref = {}, [], {lab: {} for lab in refs}
     for m, f in found.items():
         agree = {}
@@ -142,6 +147,7 @@ def label_study(seg, found: dict[str, dict], infos: dict[str, dict], refs: dict[
         results[m] = dict(run=infos[m], neighbours=f["neighbours"], label_agreement=agree,
                           overlapping_neighbours=f["overlapping"],
                           excluded_neighbours=sum(n["excluded"] for n in f["neighbours"]))
-    diffs = {lab: comparisons(per_ref[lab], clusters[lab]) for lab in refs}
+    extra = state_pairs(infos)
+    diffs = {lab: comparisons(per_ref[lab], clusters[lab], extra) for lab in refs}
     gaps = {lab: oracle_gaps(per_ref[lab], clusters[lab], diffs[lab]) for lab in refs}
     return dict(results=results, table=table, comparisons=diffs, oracle_gap=gaps)

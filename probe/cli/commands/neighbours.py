@@ -19,6 +19,7 @@ from probe.cli.commands._common import (
     writable_dir,
 )
 from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
+from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 
 # The library is imported inside the functions below, not here: probe --help imports every command module,
@@ -73,8 +74,23 @@ def configure(p) -> None:
     p.add_argument("--serve", type=port, default=None, metavar="PORT",
                    help="after writing, serve the scene live with viser on 127.0.0.1:PORT, with a GUI to pick the "
                         "method, the view and the neighbour (Ctrl-C stops)")
+    p.add_argument("--state-run", action="append", default=None, metavar="[METHOD=]DIR", type=state_run,
+                   help="a run trained on the state twin of a visual dataset (the same segments, e.g. "
+                        "humanoidmaze-medium-navigate-v0 for visual-humanoidmaze-medium-navigate-v0), searched as "
+                        "state-METHOD and paired with the visual METHOD (default carl): paired differences of "
+                        "agreement, visual - state, over the same references; repeatable")
+    p.add_argument("--state-dataset", default=None, metavar="PATH",
+                   help="the state runs' dataset (default: the visual dataset's state twin, resolved as --env)")
     add_projector_option(p)
     add_run_options(p)
+
+
+def state_run(text: str) -> tuple[str, str]:
+    """``--state-run [METHOD=]DIR``: (the visual method it pairs with, default carl; the run directory)."""
+    method, sep, path = text.partition("=") if "=" in text else ("carl", "", text)
+    if sep and (not method or not path):
+        raise ValueError(text)
+    return method, path
 
 
 def run(args) -> int:
@@ -86,11 +102,15 @@ def run(args) -> int:
 
     if args.serve is not None:
         check_port_free(args.serve)
+    paired = [m for m, _ in args.state_run or []]
+    if len(set(paired)) != len(paired):
+        raise ProbeError(f"--state-run pairs {max(paired, key=paired.count)!r} twice; give each method one state run")
     options = NeighbourOptions(
         args.reference, env=args.env, dataset=args.dataset, methods=parse_list(args.methods, "method"), top=args.top,
         bin_option=args.bin, references=args.references, seed=args.seed, out=args.out, video=not args.no_video,
         full_windows_only=args.full_windows, fps=args.fps, dest=args.dest, encoders=encoders_of(args),
-        projector=args.projector)
+        projector=args.projector, state_runs=dict(args.state_run) if args.state_run else None,
+        state_dataset=args.state_dataset)
     r = find_neighbours(options, Runtime(args.device, progress=not args.no_progress), log=print)
     print("\nwrote:")
     for v in list(r["written"].values()) + [{"path": str(r["json"])}]:
