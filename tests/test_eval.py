@@ -32,12 +32,12 @@ def test_one_episode_end_to_end_in_pointmaze():
     cfg.update(actor_hidden=(16,), value_hidden=(16,))
     torch.manual_seed(0)
     agent = build_agent(2, 2, cfg)
-    res = run_episode(agent, env, task_id=1, seed=0, record=True)
+    res = run_episode(agent, env, task_id=1, seed=0, options=EvalOptions(record=True))
     assert res["length"] == 1000 and res["success"] == 0.0  # task 1 crosses the maze: no untrained luck
     assert res["states"].shape == (1001, 2) and res["subgoals"].shape == (1000, 10)
     np.testing.assert_allclose(np.linalg.norm(res["subgoals"], axis=1), np.sqrt(10), rtol=1e-5)
     np.testing.assert_allclose(res["goal"], env.unwrapped.task_infos[0]["goal_xy"], atol=1.0)
-    again = run_episode(agent, env, task_id=1, seed=0, record=True)
+    again = run_episode(agent, env, task_id=1, seed=0, options=EvalOptions(record=True))
     np.testing.assert_array_equal(again["states"], res["states"])  # seeded reset, deterministic policy
 
 

@@ -70,14 +70,16 @@ def episode_seed(seed: int, task_id: int, episode: int) -> int:
     return int(seed) * 1_000_003 + int(task_id) * 10_007 + int(episode)
 
 
-def run_episode(agent, env, task_id: int, seed: int, temperature: float = 0.0, record: bool = False,
-                generator: torch.Generator | None = None, on_step=None, max_steps: int | None = None) -> dict:
-    """One evaluation episode; returns success, length and (with ``record``) the states and subgoals.
+def run_episode(agent, env, task_id: int, seed: int, options: EvalOptions | None = None,
+                generator: torch.Generator | None = None, on_step=None) -> dict:
+    """One evaluation episode; returns success, length and (with ``options.record``) the states and subgoals.
 
-    ``on_step(env, t, done, info)``, if given, is called after the reset (t = 0) and after every
-    step t (a video recorder renders the env there). ``max_steps``: the episode ends after that many steps
-    (before the env's own time limit).
+    ``options``: the actors' ``temperature``, ``record`` and ``max_steps`` (the episode ends after that many steps,
+    before the env's own time limit); default :class:`EvalOptions`. ``on_step(env, t, done, info)``, if given, is
+    called after the reset (t = 0) and after every step t (a video recorder renders the env there).
     """
+    options = options or EvalOptions()
+    temperature, record, max_steps = options.temperature, options.record, options.max_steps
     # OGBench's maze reset draws its start noise from the global np.random and its warm-up actions from
     # the action space: seed both for a reproducible episode, then give the global state back.
     state = np.random.get_state()
@@ -147,8 +149,7 @@ def evaluate(agent, env_name: str, options: EvalOptions | None = None, runtime: 
             results = []
             for ep in range(episodes):
                 on_step = observer(task_id, ep) if observer is not None else None
-                res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), temperature, record, generator,
-                                  on_step, options.max_steps)
+                res = run_episode(agent, env, task_id, episode_seed(seed, task_id, ep), options, generator, on_step)
                 results.append(res)
                 if record:
                     recorded.append(dict(res, task_id=task_id, episode=ep))

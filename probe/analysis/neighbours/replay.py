@@ -24,6 +24,7 @@ from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
+from probe.data.observations import is_image_array
 from probe.envs.ids import make_env
 from viz.outputs import prune_outputs
 
@@ -95,8 +96,7 @@ def window_qpos(data: dict, index, t: int, k: int) -> np.ndarray:
 
 def has_images(data: dict) -> bool:
     """Whether a dataset's observations are image frames (a visual dataset's uint8 [N, H, W, C])."""
-    obs = data["observations"]
-    return obs.dtype == np.uint8 and obs.ndim == 4
+    return is_image_array(data["observations"])
 
 
 def window_frames(data: dict, index, t: int, k: int) -> np.ndarray | None:

@@ -194,13 +194,10 @@ def method_runs(methods: list[str], out: Path, ref, sha: str, seed: int,
 
 def family_config(ref) -> dict:
     """The default training config of the dataset's env family (:func:`probe.config.defaults.dataset_family`;
-    a visual family probe has no defaults for takes its state family's k; humanoidmaze's for any other): the k
-    and architecture of a search without a trained run."""
+    humanoidmaze's for a family probe has no defaults for): the k and architecture of a search without a trained
+    run."""
     family = config.dataset_family(ref.name)
-    for name in (family, config.base_family(family)):
-        if name in config.FAMILIES:
-            return config.config_for(name)
-    return config.config_for("humanoidmaze")
+    return config.config_for(family if family in config.FAMILIES else "humanoidmaze")
 
 
 def method_encoders(methods: list[str], out: Path, ref, data: dict, family_cfg: dict, seed: int,
