@@ -145,3 +145,72 @@ def test_s_readers_reproduce_the_committed_readings(study):
     assert TWO_ARM.verdict(d["t_ci"], d["paper_effect"], d["a"], d["b"], report["budget"]["label"]) == d["verdict"]
     assert d["verdict"].endswith("at 0.5 % of the paper's steps (5,000 x 256 against 1,000,000 x 1,024; "
                                  "0.12 % of its samples)")
+
+
+V1 = study_module("v1-visual-neighbours", "rule")
+
+
+def _v1_entry(t95, boot95, t_abl=None, boot_abl=None, per_seed=(0.01, 0.02)) -> dict:
+    """One difference of a planted V1 summary: its per-seed means and both intervals at both levels."""
+    return {"per_seed": list(per_seed), "95": {"t": t95, "pooled": boot95},
+            "ablation": {"t": t_abl or t95, "pooled": boot_abl or boot95}}
+
+
+def _v1_summary(seeds=tuple(range(8)), random=(0.20,) * 8, oracle=0.85, ceiling_low=0.6, **diffs) -> dict:
+    return {"seeds": list(seeds), "base_rate": 0.2, "agreement": {"random": {"per_seed": list(random)},
+                                                                  "oracle": {"estimate": oracle}},
+            "differences": {"oracle-random": _v1_entry([0.6, 0.7], [ceiling_low, 0.7]), **diffs}}
+
+
+def test_v1_compare_every_branch():
+    """V1's reading of A − B: a direction only where both intervals exclude 0 on the same side, the same words
+    for either side; δ's size, equivalence inside (−δ, δ), disagreement, uninformative, degenerate, missing."""
+    c = V1.compare
+    assert c([0.01, 0.05], [0.02, 0.04], [0.01, 0.03], "a", "b", 0.03) == "a above b"
+    assert c([0.04, 0.09], [0.035, 0.08], [0.05, 0.07], "a", "b", 0.03) == "a above b, by δ = 0.03 or more"
+    assert c([-0.05, -0.01], [-0.04, -0.02], [-0.01, -0.03], "a", "b", 0.03) == "a below b"
+    assert c([-0.09, -0.04], [-0.08, -0.03], [-0.05, -0.07], "a", "b", 0.03) == "a below b, by δ = 0.03 or more"
+    assert c([-0.02, 0.02], [-0.01, 0.025], [0.01, -0.01], "a", "b", 0.03) == "no difference of δ = 0.03's size"
+    assert c([0.01, 0.05], [-0.01, 0.04], [0.01, 0.03], "a", "b", 0.03).startswith("not resolved")
+    assert c([-0.02, 0.08], [-0.01, 0.07], [0.01, 0.03], "a", "b", 0.03) == "uninformative"
+    assert c([0.02, 0.02], [0.02, 0.02], [0.02, 0.02], "a", "b", 0.03).startswith("degenerate")
+    assert c([None, None], [0.0, 0.1], [0.02], "a", "b", 0.03) == "no interval"
+    assert c([0.01, 0.05], [0.02, 0.04], [0.01, None], "a", "b", 0.03) == "no interval"
+
+
+def test_v1_floor_gate_every_branch():
+    """Random fails when q <= 0.5 on every seed (U3's margin); the ceiling is oracle − random's lower bound > 0;
+    U3's oracle margin (q >= 0.9) is read beside the gate and does not gate."""
+    g = V1.floor_gate([0.2] * 8, 0.85, 0.6, 0.2)
+    assert g["valid"] and g["reading"].startswith("valid") and not g["u3_oracle_passes"]
+    assert abs(g["oracle_q"] - 0.8125) < 1e-12 and g["random_q"] == [0.0] * 8
+    assert V1.floor_gate([0.2] * 8, 0.95, 0.6, 0.2)["u3_oracle_passes"]
+    assert V1.floor_gate([0.2] * 7 + [0.61], 0.85, 0.6, 0.2)["reading"] == "not valid: random passes it"
+    assert V1.floor_gate([0.2] * 7 + [None], 0.85, 0.6, 0.2)["valid"] is False
+    assert V1.floor_gate([0.2] * 8, 0.85, -0.01, 0.2)["reading"] == "not valid: no ceiling above random"
+    assert V1.floor_gate([0.7] * 8, 0.85, None, 0.2)["reading"].startswith("not valid: random passes it and")
+    assert V1.headroom(0.5, 0.0) == 0.5 and V1.floor_gate([0.5] * 8, 0.85, 0.1, 0.0)["valid"]  # q = 0.5 fails
+
+
+def test_v1_study_verdicts_gate_levels_and_interim():
+    """The primary reads the 95 % intervals, the ablations their Bonferroni intervals; a failed floor turns every
+    verdict into 'no verdict'; fewer than 8 seeds is interim; every verdict carries the budget."""
+    up, down, wide = [0.01, 0.05], [-0.05, -0.01], [-0.02, 0.08]
+    s = _v1_summary(**{"carl-random": _v1_entry(up, up),
+                       "carl-single-action-carl": _v1_entry(up, up, wide, wide),
+                       "carl-multi-action-idm": _v1_entry(down, down, per_seed=(-0.01, -0.03)),
+                       "visual-carl-state-carl": _v1_entry(down, down, per_seed=(-0.01, -0.02))})
+    v = V1.study_verdicts(s)
+    assert v["carl-random"]["verdict"].startswith("supported: carl above random, at 0.2 % of the paper's steps")
+    assert v["carl-single-action-carl"]["verdict"].startswith("uninformative: uninformative")
+    assert v["carl-multi-action-idm"]["verdict"].startswith("contradicted: carl below multi-action-idm")
+    assert v["carl-single-action-idm"]["verdict"] == "no verdict: not run"
+    assert v["visual-carl-state-carl"]["verdict"].startswith("secondary, no hypothesis: visual carl below state carl")
+    assert all(x["verdict"].endswith("(500,000 x 256)") for k, x in v.items() if k != "floor" and "not run" not in
+               x["verdict"])
+    gated = V1.study_verdicts(dict(s, agreement={"random": {"per_seed": [0.9] * 8}, "oracle": {"estimate": 0.95}}))
+    assert gated["carl-random"]["verdict"].startswith("no verdict: agreement is not valid: random passes it")
+    assert gated["carl-random"]["reading"] == "carl above random"
+    interim = V1.study_verdicts(dict(s, seeds=[0, 1, 2]))
+    assert interim["interim"].startswith("interim") and "carl-random" not in interim
+    assert V1.ABLATION_CONFIDENCE == 1 - 0.05 / 3 and V1.STEP == 2000 and V1.SEEDS == tuple(range(8))
