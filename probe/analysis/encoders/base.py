@@ -1,4 +1,4 @@
-"""The encoder interface: embed (s, g) batches to [N, d] float32, with name, widths and provenance.
+"""The encoder interface: embed (s, g) batches to [N, d] float32, with name, input layout, widths and provenance.
 
 :class:`Encoder` is what every analysis calls. :meth:`Encoder.embed_pairs` embeds the pairs an
 analysis hands it (:class:`probe.analysis.encoders.inputs.Pairs`, e.g. one probe set of ``probe
@@ -6,7 +6,9 @@ umap``), :meth:`Encoder.embed_segments` every segment (s_t, s_{t+k}) of a datase
 neighbours``). A subclass implements :meth:`Encoder.forward` (one batch), or overrides those two
 (the run directory's cache, the embeddings file's rows). Every output is checked
 (:func:`check_output`): 2-D, one row per input, its width, finite; a bad one is a ProbeError of
-one line naming the encoder and its file.
+one line naming the encoder and its file. An image encoder (``image``: inputs uint8 [N, 64, 64, 3],
+:mod:`probe.analysis.encoders.layout`) gets uint8 batches of :data:`IMAGE_BATCH` pairs, gathered per
+batch: a whole image array is never converted to float.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from probe.analysis.encoders import layout
+from probe.analysis.encoders.layout import IMAGE_BATCH
 from probe.core.errors import ProbeError
 
 PAIR_BATCH = 4096  # probe pairs per forward pass (probe umap)
@@ -24,11 +28,13 @@ SEGMENT_BATCH = 8192  # segments per forward pass (probe neighbours)
 
 
 class Encoder:
-    """φ(s, g) from one source: ``name``, ``in_dim`` (obs_dim of s and of g), ``out_dim`` (d; None until
-    known), ``provenance`` ({kind, path, sha256}) and ``config`` (the run's config for probe's own runs;
-    ``{"step": None}`` for a file)."""
+    """φ(s, g) from one source: ``name``, ``in_dim`` (obs_dim of s and of g; None for images), ``out_dim`` (d; None
+    until known), ``provenance`` ({kind, path, sha256}), ``config`` (the run's config for probe's own runs;
+    ``{"step": None}`` for a file) and ``image``: whether s and g are images uint8 [N, 64, 64, 3] (False: states
+    float32 [N, obs_dim]; None: unknown, an embeddings file)."""
 
     kind = "encoder"
+    image: bool | None = False
     hand_made = False  #: a hand-made feature map (the oracle), timed as a whole rather than by its embed call
 
     def __init__(self, name: str, in_dim: int | None, out_dim: int | None, provenance: dict,
@@ -51,6 +57,19 @@ class Encoder:
         where = self.provenance.get("path")
         return f"encoder {self.name!r}" + (f" ({self.provenance.get('kind')} {where})" if where else "")
 
+    def check_observations(self, observations, what: str) -> None:
+        """ProbeError when the encoder cannot embed the dataset ``what``'s ``observations`` (its layout, images of
+        another size, states of another width: :func:`probe.analysis.encoders.layout.check_observations`)."""
+        layout.check_observations(self, observations, what)
+
+    def batch_size(self, states: int) -> int:
+        """Pairs per forward pass: ``states`` for a state encoder, :data:`IMAGE_BATCH` for an image encoder."""
+        return IMAGE_BATCH if self.image else states
+
+    def as_batch(self, x) -> np.ndarray:
+        """One batch of s or g as :meth:`forward` takes it (uint8 images, else float32)."""
+        return layout.as_batch(x, self.image, self.describe())
+
     def check_width(self, obs_dim: int, what: str) -> None:
         """ProbeError when the encoder's input width is not ``obs_dim`` (the env's observation width)."""
         if self.in_dim is not None and int(self.in_dim) != int(obs_dim):
@@ -62,12 +81,13 @@ class Encoder:
         raise NotImplementedError
 
     def embed(self, s: np.ndarray, g: np.ndarray, batch_size: int = PAIR_BATCH, device: str = "cpu") -> np.ndarray:
-        """[N, d] float32 of ``s`` and ``g`` ([N, obs_dim] each), in batches of ``batch_size``, every batch checked."""
-        s, g = np.asarray(s, np.float32), np.asarray(g, np.float32)
+        """[N, d] float32 of ``s`` and ``g`` ([N, obs_dim] each, or images [N, 64, 64, 3]), in batches of
+        ``batch_size`` (:data:`IMAGE_BATCH` at most for images), each converted and checked on its own."""
+        batch_size = min(batch_size, self.batch_size(batch_size))
         out = None
         for a in range(0, len(s), batch_size):
             b = min(a + batch_size, len(s))
-            z = check_output(self.forward(s[a:b], g[a:b], device), b - a, self)
+            z = check_output(self.forward(self.as_batch(s[a:b]), self.as_batch(g[a:b]), device), b - a, self)
             if out is None:
                 out = np.empty((len(s), z.shape[1]), np.float32)
             out[a:b] = z
@@ -82,14 +102,15 @@ class Encoder:
         :class:`probe.analysis.encoders.inputs.Segments`: (s_t, s_{t+k}) gathered per batch."""
         index, obs = segments.index, segments.observations
         starts, goals = index.starts, segments.goals
+        step = self.batch_size(SEGMENT_BATCH)
         t0 = time.perf_counter()
         out = None
         with tqdm(total=len(starts), desc=f"embed {self.name}", unit="seg", unit_scale=True, disable=not progress,
                   dynamic_ncols=True) as bar:
-            for a in range(0, len(starts), SEGMENT_BATCH):
-                b = min(a + SEGMENT_BATCH, len(starts))
-                z = check_output(self.forward(np.asarray(obs[starts[a:b]], np.float32),
-                                              np.asarray(obs[goals[a:b]], np.float32), device), b - a, self)
+            for a in range(0, len(starts), step):
+                b = min(a + step, len(starts))
+                z = check_output(self.forward(self.as_batch(obs[starts[a:b]]), self.as_batch(obs[goals[a:b]]),
+                                              device), b - a, self)
                 if out is None:
                     out = np.empty((len(starts), z.shape[1]), np.float32)
                 out[a:b] = z

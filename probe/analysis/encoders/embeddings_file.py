@@ -26,6 +26,7 @@ class EmbeddingsEncoder(Encoder):
     """The rows of an embeddings file, for the inputs whose sha256 it names."""
 
     kind = "embeddings"
+    image = None  # no layout of its own: the inputs file it names (states or images) decides
 
     def __init__(self, name: str, path: str | Path, sha256: str, payload: bytes | None = None):
         """``payload``: the file's bytes, whose sha256 is ``sha256`` (read from ``path`` when not given)."""

@@ -1,7 +1,8 @@
 """``probe export``: a probe-trained φ(s, g) as an ONNX model or a ``torch.export`` program.
 
-Both take inputs ``s`` and ``g`` (float32 [N, obs_dim], the batch dimension dynamic) and give
-φ(s, g) [N, d]. The file is written atomically and read back through the loader users' files go
+Both take inputs ``s`` and ``g`` (float32 [N, obs_dim], or uint8 [N, 64, 64, 3] for a visual run's CNN
+φ, whose config's ``obs_shape`` says so; the batch dimension dynamic) and give φ(s, g) [N, d].
+The file is written atomically and read back through the loader users' files go
 through (:func:`probe.analysis.encoders.load.load_encoder`), and its output is compared with the
 run's own on a batch of the run's inputs width, so a file that would not give the run's
 embeddings is never left behind.
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.analysis.encoders import layout
 from probe.analysis.encoders.load import detect, load_encoder
 from probe.config import schema
 from probe.core import io as pio
@@ -37,7 +39,9 @@ def _phi_module(model):
     # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
-    phi = getattr(model, "phi", model)
+    phi = getattr(model, "phi", None)
+    if not isinstance(phi, torch.nn.Module):  # a module with embed(s, g) only, or φ itself
+        phi = model
 
     class Phi(torch.nn.Module):
         """φ(s, g) of a probe run, as one module for the exporters."""
@@ -47,7 +51,9 @@ def _phi_module(model):
             self.phi = phi
 
         def forward(self, s, g):
-            """φ(s, g)."""
+            """φ(s, g): the module's ``embed`` where φ is not a module of its own, else its call."""
+            if self.phi is model and hasattr(model, "embed"):
+                return self.phi.embed(s, g)
             return self.phi(s, g)
 
     return Phi().eval()
@@ -71,12 +77,12 @@ def _quiet_exporter():
             logger.setLevel(level)
 
 
-def _write(module, fmt: str, tmp: str, obs_dim: int) -> None:
-    """Export ``module`` in ``fmt`` to ``tmp`` with a dynamic batch dimension."""
+def _write(module, fmt: str, tmp: str, shape: tuple[int, ...], dtype) -> None:
+    """Export ``module`` in ``fmt`` to ``tmp``: inputs s, g of rows ``shape`` and ``dtype``, the batch dynamic."""
     # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
-    example = (torch.zeros(4, obs_dim), torch.zeros(4, obs_dim))
+    example = tuple(torch.zeros(4, *shape, dtype=torch.from_numpy(np.zeros(0, dtype)).dtype) for _ in range(2))
     batch = torch.export.Dim("batch")
     shapes = ({0: batch}, {0: batch})
     with torch.no_grad(), _quiet_exporter():
@@ -121,15 +127,66 @@ def check_out(dest: str | Path, force: bool = False, runs: tuple[str | Path, ...
     return dest
 
 
-def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False) -> dict:
-    """Export the φ of the run directory ``run`` as ``fmt`` (onnx or pt2) to ``dest``; returns the facts
-    (path, sha256, obs_dim, rep_dim, the largest difference to the run's own output on a check batch).
+def input_shape(model, cfg: dict) -> tuple[int, ...]:
+    """The shape of one row of s (and of g) that φ takes: the config's ``obs_shape`` when it is a frame
+    ([64, 64, 3]: a visual run), else the model's own ``obs_shape`` attribute when it has one, else
+    ``(obs_dim,)``; ProbeError for an image shape other than the image contract's."""
+    shape = cfg.get("obs_shape") or getattr(model, "obs_shape", None) or (cfg.get("obs_dim"),)
+    shape = tuple(int(d) for d in shape)
+    if len(shape) == 3 and shape != layout.IMAGE_SHAPE:
+        raise ProbeError(f"the run's frames are {list(shape)}; probe's image encoders take {layout.IMAGE_CONTRACT}")
+    if len(shape) not in (1, 3):
+        raise ProbeError(f"the run's observations have shape {list(shape)}; probe exports states [obs_dim] or "
+                         "frames [64, 64, 3]")
+    return shape
 
-    ``dest`` is checked first (:func:`check_out`): a file already there or a place inside a run directory is a
-    ProbeError unless ``force``; a run's own files never are written."""
+
+def check_pairs(shape: tuple[int, ...], rows: int = CHECK_ROWS) -> tuple[np.ndarray, np.ndarray]:
+    """``rows`` check pairs of rows of ``shape``, seeded: standard normal float32 states, or uniform uint8 frames."""
+    rng = np.random.default_rng(0)
+    if len(shape) == 3:
+        return tuple(rng.integers(0, 256, size=(rows, *shape), dtype=np.uint8) for _ in range(2))
+    return tuple(rng.normal(size=(rows, *shape)).astype(np.float32) for _ in range(2))
+
+
+def export_module(model, fmt: str, dest: str | Path, shape: tuple[int, ...], name: str) -> dict:
+    """Export φ of ``model`` (a probe method or agent, or any module with ``phi(s, g)``, ``embed(s, g)`` or
+    ``forward(s, g)``) whose rows have ``shape`` (:func:`input_shape`) as ``fmt`` to ``dest``, written atomically
+    and kept only when, read back through :func:`probe.analysis.encoders.load.load_encoder`, it gives φ's own output
+    on :data:`CHECK_ROWS` pairs within :data:`TOLERANCE`; returns the facts (path, sha256, input shape and dtype,
+    rep_dim, the largest difference). ``dest`` is not checked here (:func:`check_out`)."""
     # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     import torch
 
+    if fmt not in FORMATS:
+        raise ProbeError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    module = _phi_module(model)
+    s, g = check_pairs(shape)
+    with torch.no_grad():
+        want = module(torch.from_numpy(s), torch.from_numpy(g)).float().numpy()
+    with pio.atomic_path(Path(dest), suffix=f".{fmt}") as tmp:
+        _write(module, fmt, str(tmp), shape, s.dtype)
+        payload = pio.read_bytes_bounded(tmp, pio.READ_CAPS["checkpoint"])
+        if detect(Path(dest), payload) != fmt:
+            raise ProbeError(f"the exported {fmt} file is not recognised as {fmt}; nothing written")
+        # the temp file is the program torch.export just wrote here, so running it is running probe's own code
+        got = load_encoder(name, tmp, trust_code=True).embed(s, g)
+        diff = float(np.abs(got - want).max())
+        if not diff <= TOLERANCE:
+            raise ProbeError(f"the exported {fmt} φ differs from the run's by {diff:.3g} (> {TOLERANCE}); nothing "
+                             "written")
+    return {"path": str(dest), "format": fmt, "sha256": pio.sha256_file(dest), "input_shape": list(shape),
+            "input_dtype": s.dtype.name, "obs_dim": int(np.prod(shape)), "rep_dim": int(want.shape[1]),
+            "max_abs_diff": diff, "check_rows": CHECK_ROWS}
+
+
+def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False) -> dict:
+    """Export the φ of the run directory ``run`` as ``fmt`` (onnx or pt2) to ``dest`` (:func:`export_module`);
+    returns the facts (path, sha256, input shape, rep_dim, the largest difference to the run's own output on a
+    check batch, the method and step).
+
+    ``dest`` is checked first (:func:`check_out`): a file already there or a place inside a run directory is a
+    ProbeError unless ``force``; a run's own files never are written."""
     # torch (~0.7 s) only to export: probe encoders inputs imports this module (check_out) without it
     from probe.training.runs import load_method
 
@@ -137,23 +194,5 @@ def export_run(run: str | Path, fmt: str, dest: str | Path, force: bool = False)
         raise ProbeError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     dest = check_out(dest, force, runs=(Path(run),))
     model, cfg = load_method(Path(run))
-    obs_dim = int(cfg["obs_dim"])
-    module = _phi_module(model)
-    rng = np.random.default_rng(0)
-    s, g = (rng.normal(size=(CHECK_ROWS, obs_dim)).astype(np.float32) for _ in range(2))
-    with torch.no_grad():
-        want = module(torch.from_numpy(s), torch.from_numpy(g)).numpy()
-    with pio.atomic_path(dest, suffix=f".{fmt}") as tmp:
-        _write(module, fmt, str(tmp), obs_dim)
-        payload = pio.read_bytes_bounded(tmp, pio.READ_CAPS["checkpoint"])
-        if detect(dest, payload) != fmt:
-            raise ProbeError(f"the exported {fmt} file is not recognised as {fmt}; nothing written")
-        # the temp file is the program torch.export just wrote here, so running it is running probe's own code
-        got = load_encoder(schema.run_name(cfg), tmp, trust_code=True).embed(s, g)
-        diff = float(np.abs(got - want).max())
-        if not diff <= TOLERANCE:
-            raise ProbeError(f"the exported {fmt} φ differs from the run's by {diff:.3g} (> {TOLERANCE}); nothing "
-                             "written")
-    return {"path": str(dest), "format": fmt, "sha256": pio.sha256_file(dest), "obs_dim": obs_dim,
-            "rep_dim": int(want.shape[1]), "method": schema.run_name(cfg), "step": cfg.get("step"),
-            "max_abs_diff": diff, "check_rows": CHECK_ROWS}
+    facts = export_module(model, fmt, dest, input_shape(model, cfg), schema.run_name(cfg))
+    return {**facts, "method": schema.run_name(cfg), "step": cfg.get("step")}

@@ -8,7 +8,8 @@ must name (:mod:`probe.analysis.encoders.embeddings_file`).
 An inputs file is an npz of stored (uncompressed) members with fixed zip timestamps, written in
 row chunks (:func:`write_inputs`), so that the same inputs always give the same bytes and so the
 same sha256: the analysis recomputes it by writing the file again into a temporary directory.
-Members: ``s`` and ``g`` (float32 [N, obs_dim]) and per-row facts (``probe umap``: ``probe``,
+Members: ``s`` and ``g`` (float32 [N, obs_dim], or for a visual dataset its frames as they are
+stored, uint8 [N, 64, 64, 3]: never converted to float) and per-row facts (``probe umap``: ``probe``,
 ``label``, ``segment``, ``start_xy``; ``probe neighbours``: ``segment``, ``dataset_index``), plus
 name lists (``probe_names``, ``label_names``).
 """
@@ -25,10 +26,12 @@ from typing import Callable
 
 import numpy as np
 
+from probe.analysis.encoders.layout import image_observations
 from probe.analysis.umap.probe_sets import DIRECTIONS
 from probe.core import io as pio
 
 CHUNK_ROWS = 1 << 16  # rows gathered and written at a time (a 2M-step humanoid file never sits in memory twice)
+CHUNK_BYTES = 32 << 20  # and at most this many bytes a chunk: 2,730 frames of 64 x 64 x 3
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # every member's timestamp: the bytes depend on the inputs only
 
 
@@ -100,8 +103,8 @@ def _write_npz(f, members: dict[str, tuple[tuple[int, ...], np.dtype, Callable]]
             info.external_attr = 0o644 << 16
             with z.open(info, "w", force_zip64=True) as m:
                 m.write(_header(shape, dtype))
-                for chunk in chunks():
-                    m.write(np.ascontiguousarray(chunk, dtype=dtype).tobytes())
+                for chunk in chunks():  # the chunk's own buffer, as bytes: no copy of it
+                    m.write(np.ascontiguousarray(chunk, dtype=dtype).reshape(-1).view(np.uint8).data)
 
 
 def whole(array) -> tuple[tuple[int, ...], np.dtype, Callable]:
@@ -110,15 +113,25 @@ def whole(array) -> tuple[tuple[int, ...], np.dtype, Callable]:
     return array.shape, array.dtype, lambda: iter([array])
 
 
+def chunk_rows(row_shape: tuple[int, ...], dtype) -> int:
+    """Rows per chunk of a member whose rows have ``row_shape`` and ``dtype``: :data:`CHUNK_ROWS`, fewer where a
+    chunk would pass :data:`CHUNK_BYTES`."""
+    row_bytes = int(np.prod(row_shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+    return max(1, min(CHUNK_ROWS, CHUNK_BYTES // max(row_bytes, 1)))
+
+
 def gathered(source: np.ndarray, rows: np.ndarray) -> tuple[tuple[int, ...], np.dtype, Callable]:
-    """A member ``source[rows]`` as float32, gathered :data:`CHUNK_ROWS` rows at a time."""
+    """A member ``source[rows]``, gathered a chunk (:func:`chunk_rows`) at a time: float32 for states, uint8 as
+    stored for images (a uint8 source of rank 4)."""
     shape = (len(rows),) + tuple(source.shape[1:])
+    dtype = np.dtype(np.uint8) if image_observations(source) else np.dtype(np.float32)
+    step = chunk_rows(shape[1:], dtype)
 
     def chunks():
-        for a in range(0, len(rows), CHUNK_ROWS):
-            yield np.asarray(source[rows[a:a + CHUNK_ROWS]], np.float32)
+        for a in range(0, len(rows), step):
+            yield np.asarray(source[rows[a:a + step]], dtype)
 
-    return shape, np.dtype(np.float32), chunks
+    return shape, dtype, chunks
 
 
 def write_inputs(path: str | Path, members: dict) -> str:
@@ -139,6 +152,15 @@ def _sha256_of(f) -> str:
     return h.hexdigest()
 
 
+def stored_layout(path: str | Path, member: str = "s") -> tuple[str, tuple[int, ...]]:
+    """(dtype name, shape) of ``member`` of an inputs file, read from its .npy header (its rows are not read)."""
+    with zipfile.ZipFile(path) as z, z.open(f"{member}.npy") as f:
+        version = np.lib.format.read_magic(f)
+        read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, _, dtype = read(f)
+    return np.dtype(dtype).name, tuple(int(d) for d in shape)
+
+
 def members_sha256(members: dict) -> str:
     """The sha256 the inputs file of ``members`` has, written into a temporary directory and removed."""
     with tempfile.TemporaryFile(prefix="probe-inputs-") as f:
@@ -149,19 +171,20 @@ def members_sha256(members: dict) -> str:
 def umap_members(sets: dict) -> dict:
     """The inputs file of ``probe umap``'s probe sets (``{name: ProbeSet}``, in the order they are embedded)."""
     parts = list(sets.values())
-    obs_dim = parts[0].s.shape[1] if parts else 0
+    row = tuple(parts[0].s.shape[1:]) if parts else (0,)
+    obs = np.uint8 if parts and image_observations(parts[0].s) else np.float32  # images stay uint8
 
-    def cat(key: str, dtype, width: int | None = None) -> np.ndarray:
-        empty = np.zeros((0, width) if width is not None else (0,), dtype)
+    def cat(key: str, dtype, shape: tuple[int, ...] = ()) -> np.ndarray:
+        empty = np.zeros((0, *shape), dtype)
         return np.concatenate([np.asarray(getattr(p, key), dtype) for p in parts]) if parts else empty
 
-    s, g = cat("s", np.float32, obs_dim), cat("g", np.float32, obs_dim)
+    s, g = cat("s", obs, row), cat("g", obs, row)
     probe = np.concatenate([np.full(len(p), i, np.int64) for i, p in enumerate(parts)]) if parts else np.zeros(0)
     return {"s": whole(s), "g": whole(g), "probe": whole(probe.astype(np.int64)),
             "probe_names": whole(np.array(list(sets), dtype="U16")),
             "label": whole(cat("labels", np.int64)), "label_names": whole(np.array(DIRECTIONS, dtype="U8")),
             "segment": whole(cat("start_index", np.int64)),
-            "start_xy": whole(s[:, :2].astype(np.float32))}
+            "start_xy": whole(cat("start_xy", np.float32, (2,)))}
 
 
 def umap_pairs(sets: dict) -> dict[str, Pairs]:

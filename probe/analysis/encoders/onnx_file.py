@@ -1,6 +1,8 @@
 """Source 3: an ONNX model of φ(s, g), run on onnxruntime (CPU, or CUDA when the provider is there).
 
-The model's inputs are named ``s`` and ``g`` (float32 [N, obs_dim]); its first output is [N, d].
+The model's inputs are named ``s`` and ``g``, float32 [N, obs_dim] or, for an image encoder, uint8
+[N, 64, 64, 3] (the graph inputs' declared type and shape decide: :func:`input_layout`); its first
+output is [N, d].
 The file is parsed as an ONNX protobuf first (:func:`parse`): a file that is not one is refused,
 and so is one in which any tensor (an initializer, a sparse initializer's values or indices, any
 node attribute, in subgraphs, functions and training graphs too) lives in external data, which
@@ -8,7 +10,8 @@ onnxruntime would read from files beside the model or the working directory. No 
 is ever registered, so loading and running it runs no user code: ONNX holds no pickle, and
 onnxruntime runs only its own kernels. A graph can still ask for unbounded work (a ``Loop`` of
 10^15 iterations) or memory (an ``Expand`` to a huge width), so the model first embeds one pair
-under a time limit (:data:`PROBE_SECONDS`) and its output width is capped before any batch runs.
+under a time limit (:data:`PROBE_SECONDS`) and its output width is capped before any batch runs
+(an image encoder: one image pair).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.analysis.encoders import layout
 from probe.analysis.encoders.base import Encoder, file_provenance
 from probe.core.errors import ProbeError
 
@@ -67,7 +71,7 @@ def parse(payload: bytes, path: Path):
     names = [i.name for i in model.graph.input]
     if sorted(n for n in names if n in INPUT_NAMES) != sorted(INPUT_NAMES):
         raise ProbeError(f"{path}: the ONNX model's inputs are {names}; probe feeds two, named s and g "
-                         "(float32 [N, obs_dim])")
+                         f"({layout.STATE_CONTRACT}, or {layout.IMAGE_CONTRACT} for images)")
     name = external_tensor(model)
     if name is not None:
         raise ProbeError(f"{path}: the ONNX model keeps tensor {name[:60]!r} in an external data file, which "
@@ -86,6 +90,22 @@ def _rank(value_info) -> int | None:
     return len(shape.shape.dim) if shape.HasField("shape") else None
 
 
+def input_layout(value_info, path: Path) -> bool:
+    """Whether a graph input is an image input (uint8 [N, 64, 64, 3]) or a state input, by its declared element type
+    and shape (:func:`probe.analysis.encoders.layout.classify`); ProbeError for another layout."""
+    # onnx/onnxruntime (optional, heavy) only for an .onnx encoder: encoders.load imports every encoder kind
+    import onnx
+
+    tensor = value_info.type.tensor_type
+    try:
+        dtype = onnx.helper.tensor_dtype_to_np_dtype(tensor.elem_type) if tensor.elem_type else None
+    except (KeyError, ValueError, TypeError):
+        dtype = None
+    shape = [int(d.dim_value) if d.HasField("dim_value") else None for d in tensor.shape.dim] \
+        if tensor.HasField("shape") else None
+    return layout.classify(dtype, shape, f"{path}: the ONNX model's input {value_info.name}")
+
+
 class OnnxEncoder(Encoder):
     """An ONNX φ(s, g) on an onnxruntime InferenceSession."""
 
@@ -95,23 +115,21 @@ class OnnxEncoder(Encoder):
         path = Path(path)
         model = parse(payload, path)
         inputs = {i.name: i for i in model.graph.input}
-        widths = {_width(inputs[n]) for n in INPUT_NAMES} - {None}
-        for n in INPUT_NAMES:
-            if _rank(inputs[n]) not in (None, 2):
-                raise ProbeError(f"{path}: the ONNX model's input {n} has rank {_rank(inputs[n])}; probe feeds "
-                                 "[N, obs_dim]")
+        image = layout.pair_layout({n: input_layout(inputs[n], path) for n in INPUT_NAMES}, str(path))
+        widths = set() if image else {_width(inputs[n]) for n in INPUT_NAMES} - {None}
         if len(widths) > 1:
             raise ProbeError(f"{path}: the ONNX model's inputs s and g have different widths {sorted(widths)}")
         out = model.graph.output[0]
         if _rank(out) not in (None, 2):
             raise ProbeError(f"{path}: the ONNX model's output {out.name} has rank {_rank(out)}; expected [N, d]")
         super().__init__(name, next(iter(widths), None), _width(out), file_provenance("onnx", path, sha256))
+        self.image = image
         self.session = _session(payload, path, device)
         self.device = device
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
-        """One batch through the session (its first output); the first call embeds one pair first
-        (:meth:`probe_one`)."""
+        """One batch (:meth:`as_batch`'d) through the session (its first output); the first call embeds one pair
+        first (:meth:`probe_one`)."""
         if not getattr(self, "_probed", False) and len(s):
             self.probe_one(s[:1], g[:1])
         return self._run(s, g)
@@ -143,11 +161,12 @@ class OnnxEncoder(Encoder):
 
     def _run(self, s: np.ndarray, g: np.ndarray, options=None) -> np.ndarray:
         try:
-            return self.session.run(None, {"s": np.ascontiguousarray(s, np.float32),
-                                           "g": np.ascontiguousarray(g, np.float32)}, options)[0]
+            return self.session.run(None, {"s": self.as_batch(s), "g": self.as_batch(g)}, options)[0]
+        except ProbeError:
+            raise
         except Exception as exc:  # onnxruntime raises its own types for shape and type errors
             first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-            raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs of width {s.shape[1]}: "
+            raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs {layout.pair_shape(s)}: "
                              f"{first}") from None
 
 

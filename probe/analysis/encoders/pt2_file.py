@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe.analysis.encoders import layout
 from probe.analysis.encoders.base import Encoder, file_provenance
 from probe.core.errors import ProbeError
 from probe.core.zips import check_member_names
@@ -180,6 +181,29 @@ def _check_graph(path: Path, program) -> None:
             raise ProbeError(f"{path}: the program has a {node.op} node; probe loads graphs of operators only")
 
 
+def _input_layout(path: Path, program, names: set[str]) -> tuple[bool, set[int]]:
+    """(image, state widths) of the program's user inputs ``names``, by each placeholder's example value (its dtype
+    and shape, :func:`probe.analysis.encoders.layout.classify`); ProbeError for another layout or two widths."""
+    layouts, widths = {}, set()
+    for node in program.graph.nodes:
+        if node.op == "placeholder" and node.name in names:
+            val = node.meta.get("val")
+            shape = getattr(val, "shape", None)
+            dims = None if shape is None else [d if isinstance(d, int) else None for d in shape]
+            dtype = getattr(val, "dtype", None)
+            try:
+                np_dtype = None if dtype is None else np.dtype(str(dtype).removeprefix("torch."))
+            except TypeError:  # bfloat16 and the like: not uint8, so not an image input
+                np_dtype = np.float32
+            layouts[node.name] = layout.classify(np_dtype, dims, f"{path}: the program's input {node.name}")
+            if dims is not None and len(dims) == 2 and dims[1] is not None:
+                widths.add(int(dims[1]))
+    image = layout.pair_layout(layouts, str(path)) if layouts else False
+    if len(widths) > 1:
+        raise ProbeError(f"{path}: the program's inputs have different widths {sorted(widths)}")
+    return image, widths
+
+
 class Pt2Encoder(Encoder):
     """A ``torch.export`` program of φ(s, g): two inputs (s, g), one [N, d] output."""
 
@@ -201,32 +225,24 @@ class Pt2Encoder(Encoder):
         specs = [s for s in program.graph_signature.input_specs if s.kind.name == "USER_INPUT"]
         if len(specs) != 2:
             raise ProbeError(f"{path}: the program takes {len(specs)} inputs; probe feeds two, s and g")
-        widths = set()
-        for node in program.graph.nodes:
-            if node.op == "placeholder" and node.name in {s.arg.name for s in specs}:
-                shape = getattr(node.meta.get("val"), "shape", None)
-                if shape is not None and len(shape) != 2:
-                    raise ProbeError(f"{path}: the program's input {node.name} has rank {len(shape)}; probe feeds "
-                                     "[N, obs_dim]")
-                if shape is not None and isinstance(shape[1], int):
-                    widths.add(int(shape[1]))
-        if len(widths) > 1:
-            raise ProbeError(f"{path}: the program's inputs have different widths {sorted(widths)}")
+        image, widths = _input_layout(path, program, {s.arg.name for s in specs})
         super().__init__(name, next(iter(widths), None), None, file_provenance("pt2", path, sha256))
+        self.image = image
         self.module = program.module()
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
-        """One batch through the program, on the CPU."""
+        """One batch (:meth:`as_batch`'d: uint8 images or float32 states) through the program, on the CPU."""
         # torch (~0.7 s) only for a .pt2 encoder: encoders.load imports every encoder kind
         import torch
 
         try:
             with torch.no_grad():
-                out = self.module(torch.from_numpy(np.ascontiguousarray(s, np.float32)),
-                                  torch.from_numpy(np.ascontiguousarray(g, np.float32)))
+                out = self.module(torch.from_numpy(self.as_batch(s)), torch.from_numpy(self.as_batch(g)))
+        except ProbeError:
+            raise
         except Exception as exc:  # a guard on the input shapes, or the program's own failure
             first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-            raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs of width {s.shape[1]}: "
+            raise ProbeError(f"{self.describe()} failed on a batch of {len(s)} pairs {layout.pair_shape(s)}: "
                              f"{first}") from None
         if isinstance(out, (tuple, list)):
             out = out[0] if len(out) else None

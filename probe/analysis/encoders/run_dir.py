@@ -16,11 +16,13 @@ from probe.config import schema
 
 
 class ModelEncoder(Encoder):
-    """An encoder that is a probe model with ``embed(s, g)`` (a :class:`models.Method` or an agent's φ)."""
+    """An encoder that is a probe model with ``embed(s, g)`` (a :class:`models.Method` or an agent's φ); an image
+    encoder when its config has a 3-D ``obs_shape`` (a visual run: frames [64, 64, 3])."""
 
     def __init__(self, name: str, model, config: dict, provenance: dict):
-        super().__init__(name, config.get("obs_dim"), config.get("rep_dim"), provenance, config)
-        self.model = model
+        image = len(config.get("obs_shape") or ()) == 3
+        super().__init__(name, None if image else config.get("obs_dim"), config.get("rep_dim"), provenance, config)
+        self.model, self.image = model, image
 
     def forward(self, s: np.ndarray, g: np.ndarray, device: str) -> np.ndarray:
         """One batch through the model (:func:`probe.analysis.embed.embed_pairs`)."""
@@ -34,6 +36,7 @@ class ModelEncoder(Encoder):
         # torch and the models (~0.7 s) only once the encoder is loaded: the encoder kinds import without them
         from probe.analysis.embed import embed_pairs
 
+        batch_size = min(batch_size, self.batch_size(batch_size))  # images: IMAGE_BATCH pairs at a time
         return check_output(embed_pairs(self.model, s, g, batch_size, device=device), len(s), self)
 
 

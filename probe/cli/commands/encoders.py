@@ -48,8 +48,9 @@ def run_export(args) -> int:
     from probe.analysis.encoders.export import export_run
 
     r = export_run(args.run, args.format, args.out, force=args.force)
+    dims = ", ".join(["N", *map(str, r["input_shape"])])
     print(f"wrote {r['path']} ({r['format']}, sha256 {r['sha256']}): phi(s, g) of {r['method']} at step {r['step']}, "
-          f"inputs s, g float32 [N, {r['obs_dim']}], output [N, {r['rep_dim']}]")
+          f"inputs s, g {r['input_dtype']} [{dims}], output [N, {r['rep_dim']}]")
     print(f"checked: read back through probe's loader, max |difference| to the run's own phi on {r['check_rows']} "
           f"pairs {r['max_abs_diff']:.3g}")
     return 0
@@ -98,9 +99,12 @@ def run_inputs(args) -> int:
         env = args.env or "humanoidmaze"
         r = write_inputs(args.out, env=env, dataset=args.dataset, out=args.runs,
                          methods=methods or ["carl", "random"], seed=args.seed, k=args.k)
+    from probe.analysis.encoders.inputs import stored_layout
+
     rows = ", ".join(f"{name} {n}" for name, n in r["rows"].items())
+    dtype, shape = stored_layout(r["path"])
     print(f"wrote {r['path']}: {sum(r['rows'].values())} (s, g) pairs ({rows}) of {r['dataset']}, k = {r['k']}, "
-          f"s and g float32 [N, {r['obs_dim']}]")
+          f"s and g {dtype} [{', '.join(['N', *map(str, shape[1:])])}]")
     print(f"sha256 {r['sha256']}")
     print("embed row i of s and g to row i of `embeddings` ([N, d] float32) and save "
           f"np.savez('embeddings.npz', embeddings=emb, inputs_sha256='{r['sha256']}'); then "
