@@ -71,7 +71,11 @@ class Encoder:
         return layout.as_batch(x, self.image, self.describe())
 
     def check_width(self, obs_dim: int, what: str) -> None:
-        """ProbeError when the encoder's input width is not ``obs_dim`` (the env's observation width)."""
+        """ProbeError when the encoder's input width is not ``obs_dim`` (a state dataset's observation width), or when
+        it is an image encoder (a visual dataset is checked by :meth:`check_observations`)."""
+        if self.image:
+            raise ProbeError(f"{self.describe()} is an image encoder (s, g {layout.IMAGE_CONTRACT}), but {what} has "
+                             f"state observations of width {obs_dim}; use its visual dataset or a state encoder")
         if self.in_dim is not None and int(self.in_dim) != int(obs_dim):
             raise ProbeError(f"{self.describe()} takes s and g of width {self.in_dim}, but the observations of "
                              f"{what} have width {obs_dim}")

@@ -100,11 +100,7 @@ def check_observations(encoder, observations, what: str) -> None:
         raise ProbeError(f"{encoder.describe()} is a state encoder (s, g {STATE_CONTRACT}), but {what} is a visual "
                          f"dataset (observations {IMAGE_CONTRACT}); give an image encoder, inputs s and g "
                          f"{IMAGE_CONTRACT} (docs/encoders.md)")
-    if encoder.image and not image:
-        raise ProbeError(f"{encoder.describe()} is an image encoder (s, g {IMAGE_CONTRACT}), but {what} has state "
-                         f"observations ({np.asarray(observations[:0]).dtype} {_dims(observations.shape)}); use its "
-                         "visual dataset or a state encoder")
     if image and tuple(observations.shape[1:]) != IMAGE_SHAPE:
         raise ProbeError(f"{what} has images {_dims(observations.shape)}; image encoders take {IMAGE_CONTRACT}")
-    if not image:
+    if not image:  # a state dataset: an image encoder is refused there, a state encoder of another width too
         encoder.check_width(int(observations.shape[1]), what)

@@ -39,7 +39,9 @@ FIXED_MEMBERS = {"archive_format", "archive_version", "byteorder", ".data/versio
                  "models/model.json", "data/weights/model_weights_config.json",
                  "data/constants/model_constants_config.json", "data/sample_inputs/model.pt"}
 RAW_MEMBERS = re.compile(r"^data/(weights/weight_|constants/tensor_)\d+$")
-OP_TARGET = re.compile(r"^torch\.ops(\.(?!_)[A-Za-z0-9_]+){2,3}$")
+# torch.ops.<namespace>.<op>[.<overload>]; private ops (aten._to_copy, aten._native_batch_norm_legit_no_training:
+# a CNN's uint8 -> float and eval-mode batch norm) are operators too, a dunder attribute never is
+OP_TARGET = re.compile(r"^torch\.ops(\.(?!__)[A-Za-z0-9_]+){2,3}$")
 OPERATOR_TARGETS = {f"_operator.{n}" for n in ("add", "sub", "mul", "truediv", "floordiv", "mod", "pow", "neg",
                                                 "pos", "abs", "getitem", "eq", "ne", "lt", "le", "gt", "ge",
                                                 "and_", "or_", "not_", "invert")} | \
