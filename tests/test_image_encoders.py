@@ -182,6 +182,9 @@ def test_the_layouts_of_encoder_and_dataset_must_match(cnn_onnx, tmp_path, visua
                                          "visual dataset"):
         state.check_observations(data["observations"], "visual-humanoidmaze-medium-navigate-v0")
     state.check_observations(np.zeros((10, 69), np.float32), "humanoidmaze-medium-navigate-v0")
+    state.check_observations(((10, 69), np.dtype(np.float32)), "humanoidmaze-medium-navigate-v0")  # an npz header
+    with pytest.raises(ProbeError, match="is a state encoder"):
+        state.check_observations(((300, 64, 64, 3), np.dtype(np.uint8)), "visual-humanoidmaze-medium-navigate-v0")
     with pytest.raises(ProbeError, match="takes images uint8"):  # float frames handed to it: refused, not cast
         image.embed(np.zeros((2, 64, 64, 3), np.float32), np.zeros((2, 64, 64, 3), np.float32))
 

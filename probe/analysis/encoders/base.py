@@ -58,8 +58,9 @@ class Encoder:
         return f"encoder {self.name!r}" + (f" ({self.provenance.get('kind')} {where})" if where else "")
 
     def check_observations(self, observations, what: str) -> None:
-        """ProbeError when the encoder cannot embed the dataset ``what``'s ``observations`` (its layout, images of
-        another size, states of another width: :func:`probe.analysis.encoders.layout.check_observations`)."""
+        """ProbeError when the encoder cannot embed the dataset ``what``'s ``observations`` (the array, or its npz
+        header's ``(shape, dtype)``): its layout, images of another size, states of another width
+        (:func:`probe.analysis.encoders.layout.check_observations`)."""
         layout.check_observations(self, observations, what)
 
     def batch_size(self, states: int) -> int:

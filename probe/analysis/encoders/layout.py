@@ -91,16 +91,18 @@ def as_batch(x, image: bool | None, who: str) -> np.ndarray:
 
 def check_observations(encoder, observations, what: str) -> None:
     """ProbeError when ``encoder`` (an :class:`probe.analysis.encoders.base.Encoder`) cannot embed ``observations``
-    (the dataset ``what``'s): an image encoder on states, a state encoder on images, images that are not
-    64 x 64 x 3, or a state encoder of another width."""
-    image = image_observations(observations)
+    (the dataset ``what``'s: the array, or its ``(shape, dtype)`` as an npz header gives them): an image encoder on
+    states, a state encoder on images, images that are not 64 x 64 x 3, or a state encoder of another width."""
+    shape, dtype = observations if isinstance(observations, tuple) else (observations.shape, observations.dtype)
+    shape = tuple(int(d) for d in shape)
+    image = np.dtype(dtype) == np.uint8 and len(shape) == 4
     if encoder.image is None:
         return  # an embeddings file: the sha256 of its inputs file decides
     if image and not encoder.image:
         raise ProbeError(f"{encoder.describe()} is a state encoder (s, g {STATE_CONTRACT}), but {what} is a visual "
                          f"dataset (observations {IMAGE_CONTRACT}); give an image encoder, inputs s and g "
                          f"{IMAGE_CONTRACT} (docs/encoders.md)")
-    if image and tuple(observations.shape[1:]) != IMAGE_SHAPE:
-        raise ProbeError(f"{what} has images {_dims(observations.shape)}; image encoders take {IMAGE_CONTRACT}")
+    if image and shape[1:] != IMAGE_SHAPE:
+        raise ProbeError(f"{what} has images {_dims(shape)}; image encoders take {IMAGE_CONTRACT}")
     if not image:  # a state dataset: an image encoder is refused there, a state encoder of another width too
-        encoder.check_width(int(observations.shape[1]), what)
+        encoder.check_width(shape[1] if len(shape) > 1 else 1, what)
