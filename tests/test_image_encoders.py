@@ -239,3 +239,45 @@ def test_export_of_a_cnn_phi_round_trips(tmp_path, fmt):
     assert enc.image is True
     with pytest.raises(ProbeError, match="frames are \\[32, 32, 3\\]"):
         input_shape(model, {"obs_shape": [32, 32, 3]})
+
+
+def image_graph(*nodes, initializers=()):
+    """An ONNX image φ by hand: inputs s, g uint8 [N, 64, 64, 3], ``x`` = Flatten(Cast(s)) [N, 12288] float, then
+    ``nodes`` ending in ``phi``."""
+    from onnx import TensorProto, helper
+
+    head = [helper.make_node("Cast", ["s"], ["f"], to=TensorProto.FLOAT), helper.make_node("Flatten", ["f"], ["x"])]
+    graph = helper.make_graph(head + list(nodes), "phi",
+                              [helper.make_tensor_value_info(n, TensorProto.UINT8, ["N", 64, 64, 3]) for n in "sg"],
+                              [helper.make_tensor_value_info("phi", TensorProto.FLOAT, None)],
+                              initializer=list(initializers))
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], ir_version=9)
+
+
+def test_the_hardening_holds_for_image_encoders(tmp_path, monkeypatch):
+    """One image pair is probed first, under the timer and the width cap; external data is refused."""
+    from onnx import TensorProto, helper
+
+    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
+    wide = image_graph(helper.make_node("ReduceSum", ["x", "axes"], ["one"], keepdims=1),
+                       helper.make_node("Constant", [], ["shape"],
+                                        value=helper.make_tensor("w", TensorProto.INT64, [2], [1, 10**7])),
+                       helper.make_node("Expand", ["one", "shape"], ["phi"]), initializers=[axes])
+    (tmp_path / "wide.onnx").write_bytes(wide.SerializeToString())
+    enc = load_encoder("wide", tmp_path / "wide.onnx")
+    assert enc.image is True
+    rows = []
+    run = enc._run
+    monkeypatch.setattr(enc, "_run", lambda s, g, options=None: rows.append(len(s)) or run(s, g, options))
+    with pytest.raises(ProbeError, match="width 10000000, more than the 65536"):
+        enc.embed(frames(300), frames(300, 1))
+    assert rows == [1]  # one image pair, never a batch of 256
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [12288, 4], np.zeros(12288 * 4, np.float32))
+    weight.ClearField("float_data")
+    weight.data_location = TensorProto.EXTERNAL
+    entry = weight.external_data.add()
+    entry.key, entry.value = "location", "weights.bin"
+    outside = image_graph(helper.make_node("MatMul", ["x", "w"], ["phi"]), initializers=[weight])
+    (tmp_path / "outside.onnx").write_bytes(outside.SerializeToString())
+    with pytest.raises(ProbeError, match="in an external data file, which probe never opens"):
+        load_encoder("outside", tmp_path / "outside.onnx")
