@@ -14,7 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from probe.core.errors import ProbeError
-from probe.data.goal_sampling import AgentBatcher, aux_stream
+from probe.data.augment import maybe_augment
+from probe.data.goal_sampling import FRAME_KEYS, AgentBatcher, aux_stream
 from probe.data.segments import SegmentBatcher, SegmentIndex
 
 
@@ -40,10 +41,16 @@ def method_samplers(train_data: dict, val_data: dict | None, cfgs: list, models:
     val = _validation_sampler(lambda: SegmentBatcher(val_data, SegmentIndex(val_data, cfg["k"], cfg["stride"]),
                                                      device), val_data)
 
-    def segments(source):
-        return lambda i, rng, step=None: source.sample(rng, batch_size, single=single, interior=cfg["interior"])
+    p_aug = cfg.get("p_aug") or 0.0
 
-    return segments(batcher), segments(val) if val is not None else None
+    def segments(source, augment):
+        def sample(i, rng, step=None):
+            batch = source.sample(rng, batch_size, single=single, interior=cfg["interior"])
+            return maybe_augment(batch, rng, p_aug) if augment else batch
+        return sample
+
+    # validation batches are not augmented (OGBench: ``not evaluation``, impls/utils/datasets.py:246)
+    return segments(batcher, True), segments(val, False) if val is not None else None
 
 
 def agent_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: list, device: str = "cpu",
@@ -60,11 +67,16 @@ def agent_samplers(train_data: dict, val_data: dict | None, cfgs: list, models: 
     val = _validation_sampler(lambda: AgentBatcher(val_data, cfg, device, with_segments=aux), val_data)
     seeds = [c["seed"] for c in cfgs]
 
+    p_aug = cfg.get("p_aug") or 0.0
+
     def sample_batch(i, rng, step):
         # the auxiliary segments come from their own stream (common random numbers): an agent
         # with an auxiliary objective sees the same HIQL batches as the agent without it
-        return batcher.sample(rng, batch_size, aux=aux, single=single,
-                              aux_rng=aux_stream(seeds[i], step) if aux else None)
+        batch = batcher.sample(rng, batch_size, aux=aux, single=single,
+                               aux_rng=aux_stream(seeds[i], step) if aux else None)
+        # OGBench crops the observations and every goal of a sample at one offset (impls/utils/datasets.py:246-248)
+        return maybe_augment(batch, rng, p_aug, tuple(k for k in (*FRAME_KEYS, "aux_goals", "aux_observations")
+                                                      if k in batch))
 
     def sample_val(i, rng):
         return val.sample(rng, batch_size, aux=aux, single=single)
