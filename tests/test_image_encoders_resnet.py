@@ -118,8 +118,8 @@ def test_the_exported_resnet18_is_an_image_encoder_that_embeds_visual_segments(r
 def visual_file(folder: Path) -> Path:
     """The tiny visual dataset as OGBench's files (stored members, val beside it)."""
     path = folder / f"{VISUAL}.npz"
-    np.savez(path, **tiny_visual_data())
-    np.savez(folder / f"{VISUAL}-val.npz", **tiny_visual_data(1, 50))
+    np.savez(path, **tiny_visual_data(3, 150))  # 450 frames: trajectories longer than the family k (100)
+    np.savez(folder / f"{VISUAL}-val.npz", **tiny_visual_data(1, 120))
     return path
 
 
@@ -135,6 +135,28 @@ def visual_datasets_load(path: Path) -> str | None:
     except (ProbeError, KeyError, ValueError) as exc:
         return str(exc).splitlines()[0][:200]
     return None
+
+
+def test_neighbours_searches_with_the_resnet18_on_a_visual_dataset(resnet_onnx, tmp_path):
+    """The search of probe neighbours (its library entry, handed the dataset loaded) with the ONNX file as an
+    --encoder spec, beside the qpos oracle."""
+    from probe.analysis.encoders.load import EncoderSpec
+    from probe.analysis.neighbours.find import find_neighbours
+    from probe.analysis.neighbours.options import NeighbourOptions
+    from probe.core import io as pio
+    from probe.data.resolve import DatasetRef
+
+    path = visual_file(tmp_path)
+    data = dict(np.load(path, allow_pickle=False))
+    loaded = (DatasetRef(VISUAL, path, None, "user"), data, pio.sha256_file(path))
+    spec = EncoderSpec("resnet18", str(resnet_onnx))
+    options = NeighbourOptions("index:0", methods=["oracle"], encoders=[spec], top=5, references=3,
+                               out=tmp_path / "runs", dest=tmp_path / "nb", video=False)
+    r = find_neighbours(options, loaded=loaded)
+    method = r["report"]["methods"]["resnet18"]
+    sims = [n["similarity"] for n in method["neighbours"]]
+    assert 1 <= len(sims) <= 5 and sims == sorted(sims, reverse=True)  # top 5, less the leaked ones excluded
+    assert method["run"]["encoder"]["kind"] == "onnx" and method["run"]["segments_per_s"] > 0
 
 
 def test_probe_neighbours_probes_the_resnet18_on_a_visual_dataset(resnet_onnx, tmp_path):
