@@ -26,9 +26,9 @@ from typing import Callable
 
 import numpy as np
 
-from probe.analysis.encoders.layout import image_observations
 from probe.analysis.umap.probe_sets import DIRECTIONS
 from probe.core import io as pio
+from probe.data.observations import is_image_array
 
 CHUNK_ROWS = 1 << 16  # rows gathered and written at a time (a 2M-step humanoid file never sits in memory twice)
 CHUNK_BYTES = 32 << 20  # and at most this many bytes a chunk: 2,730 frames of 64 x 64 x 3
@@ -124,7 +124,7 @@ def gathered(source: np.ndarray, rows: np.ndarray) -> tuple[tuple[int, ...], np.
     """A member ``source[rows]``, gathered a chunk (:func:`chunk_rows`) at a time: float32 for states, uint8 as
     stored for images (a uint8 source of rank 4)."""
     shape = (len(rows),) + tuple(source.shape[1:])
-    dtype = np.dtype(np.uint8) if image_observations(source) else np.dtype(np.float32)
+    dtype = np.dtype(np.uint8) if is_image_array(source) else np.dtype(np.float32)
     step = chunk_rows(shape[1:], dtype)
 
     def chunks():
@@ -172,7 +172,7 @@ def umap_members(sets: dict) -> dict:
     """The inputs file of ``probe umap``'s probe sets (``{name: ProbeSet}``, in the order they are embedded)."""
     parts = list(sets.values())
     row = tuple(parts[0].s.shape[1:]) if parts else (0,)
-    obs = np.uint8 if parts and image_observations(parts[0].s) else np.float32  # images stay uint8
+    obs = np.uint8 if parts and is_image_array(parts[0].s) else np.float32  # images stay uint8
 
     def cat(key: str, dtype, shape: tuple[int, ...] = ()) -> np.ndarray:
         empty = np.zeros((0, *shape), dtype)

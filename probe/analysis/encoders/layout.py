@@ -15,17 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from probe.core.errors import ProbeError
+from probe.data.observations import is_image_array
 
 IMAGE_SHAPE = (64, 64, 3)  # OGBench's visual frames: 64 x 64 RGB, channel-last
 IMAGE_CONTRACT = "uint8 [N, 64, 64, 3] (NHWC)"
 STATE_CONTRACT = "float32 [N, obs_dim]"
 IMAGE_BATCH = 256  # image pairs per forward pass: a CNN's activations, not the frames, bound the memory
-
-
-def image_observations(arr) -> bool:
-    """Whether a dataset's ``observations`` are images: uint8 of rank 4 (the test of
-    ``probe.data.observations.is_image_array``)."""
-    return getattr(arr, "dtype", None) == np.uint8 and getattr(arr, "ndim", 0) == 4
 
 
 def _dims(shape) -> str:
@@ -82,8 +77,8 @@ def as_batch(x, image: bool | None, who: str) -> np.ndarray:
     """One batch as the encoder takes it: uint8 [n, 64, 64, 3] for an image encoder (ProbeError for anything else),
     float32 otherwise; ``image`` None (layout unknown) keeps uint8 images uint8."""
     x = np.asarray(x)
-    if image or (image is None and image_observations(x)):
-        if not image_observations(x) or tuple(x.shape[1:]) != IMAGE_SHAPE:
+    if image or (image is None and is_image_array(x)):
+        if not is_image_array(x) or tuple(x.shape[1:]) != IMAGE_SHAPE:
             raise ProbeError(f"{who} takes images {IMAGE_CONTRACT}, but was given {x.dtype} {_dims(x.shape)}")
         return np.ascontiguousarray(x)
     return np.ascontiguousarray(x, np.float32)

@@ -40,6 +40,7 @@ from probe.config.limits import in_range
 from probe.core.errors import ProbeError
 from probe.core.runtime import Runtime
 from probe.data import datasets
+from probe.data.observations import observation_sizes
 
 
 @dataclass
@@ -150,15 +151,15 @@ def first_k(methods: list[str], runs: dict, state, family_cfg: dict) -> int:
 
 def observation_width(data: dict) -> int:
     """The width of one observation: its columns, or H·W·C for image frames."""
-    return int(np.prod(data["observations"].shape[1:]))
+    return observation_sizes(data["observations"].shape)["obs_dim"]
 
 
 def external_encoders(specs: list | None, methods: list[str], out: Path, ref, data: dict,
                       device: str = "cpu") -> list:
     """The ``--encoder`` encoders (:func:`probe.analysis.encoders.load.load_encoders`; an
     :class:`probe.analysis.encoders.base.Encoder` given as it is, e.g. a notebook's own φ): names other than every
-    method's (known, listed, or a run under ``out``) and each other's, input width the dataset's observations'
-    (:func:`observation_width`)."""
+    method's (known, listed, or a run under ``out``) and each other's, inputs of the dataset's observations' layout
+    and width (:meth:`probe.analysis.encoders.base.Encoder.check_observations`)."""
     if not specs:
         return []
     # torch (~0.7 s) only on this path: the command imports this module and refuses bad options before torch loads
@@ -172,7 +173,7 @@ def external_encoders(specs: list | None, methods: list[str], out: Path, ref, da
             raise ProbeError(f"encoder {name!r} takes a method's or another encoder's name; give it its own")
     encoders = load_encoders([e for e in specs if not isinstance(e, Encoder)], taken + names, device) + built
     for enc in encoders:
-        enc.check_width(observation_width(data), ref.name)
+        enc.check_observations(data["observations"], ref.name)
     return encoders
 
 

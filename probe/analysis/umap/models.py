@@ -133,7 +133,7 @@ def load_models(ref: datasets.DatasetRef, out: str | Path, methods: list[str] | 
                                          ref_cfg["action_dim"], seed)
     ordered = {m: models[m] for m in methods if m in models}
     for enc in encoders or []:
-        enc.check_width(ref_cfg["obs_dim"], ref.name)
+        enc.check_observations(datasets.npz_headers(ref.train_path)["observations"], ref.name)
         ordered[enc.name] = enc
     return ordered, chosen, warnings
 
@@ -159,7 +159,7 @@ def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | Non
     headers = datasets.npz_headers(ref.train_path)
     obs_dim, action_dim = int(headers["observations"][0][1]), int(headers["actions"][0][1])
     for enc in encoders:
-        enc.check_width(obs_dim, ref.name)
+        enc.check_observations(headers["observations"], ref.name)
     models = {"random": RandomEncoder(dict(family_cfg), obs_dim, action_dim, seed)} if "random" in methods else {}
     models.update({enc.name: enc for enc in encoders})
     note = (f"no trained runs for {ref.name} under {root}: probing the --encoder encoders"
