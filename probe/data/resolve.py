@@ -16,7 +16,7 @@ import os
 import re
 from pathlib import Path
 
-from probe.config.defaults import FAMILIES
+from probe.config.defaults import FAMILIES, VISUAL_FAMILIES, base_family, dataset_family, is_visual
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data.npz_files import check_regular_file
@@ -27,15 +27,23 @@ ENV_ALIASES = {
     "pointmaze": "pointmaze-medium-navigate-v0",
     "antmaze": "antmaze-medium-navigate-v0",
     "humanoidmaze": "humanoidmaze-medium-navigate-v0",
+    "visual-antmaze": "visual-antmaze-medium-navigate-v0",
+    "visual-humanoidmaze": "visual-humanoidmaze-medium-navigate-v0",
 }
 SAMPLES_DIR = Path(__file__).parent / "samples"
 # Known widths per env family (the same for every maze size); other families read the
-# OGBench env's observation and action spaces.
+# OGBench env's observation and action spaces. A visual maze keeps its state twin's actions, qpos and qvel
+# (:func:`expected_widths`); its observations are frames (:data:`FRAME_SHAPE`), not columns.
 FAMILY_WIDTHS = {
     "pointmaze": {"observations": 2, "actions": 2, "qpos": 2, "qvel": 2},
     "antmaze": {"observations": 29, "actions": 8, "qpos": 15, "qvel": 14},
     "humanoidmaze": {"observations": 69, "actions": 21, "qpos": 28, "qvel": 27},
 }
+
+
+FRAME_SHAPE = (64, 64, 3)  # OGBench's visual observations: one uint8 64x64 RGB frame per step, channel-last
+# The env families whose names probe reads: the state families of --env's short names and OGBench's visual suite.
+NAMED_FAMILIES = tuple(dict.fromkeys([dataset_family(n) for n in ENV_ALIASES.values()] + list(VISUAL_FAMILIES)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,9 +128,8 @@ def ogbench_dir() -> Path:
 def canonical_name(env_or_name: str) -> str:
     """Map ``--env`` short names to OGBench dataset names; validate the name's shape."""
     name = ENV_ALIASES.get(env_or_name, env_or_name)
-    family = name.split("-")[0]
-    known = {n.split("-")[0] for n in ENV_ALIASES.values()}
-    if family not in known or not name.endswith("-v0") or name.count("-") < 3:
+    family = dataset_family(name) if isinstance(name, str) else None
+    if family not in NAMED_FAMILIES or not name.endswith("-v0") or name.count("-") < 3:
         raise ProbeError(
             f"unknown env or dataset {env_or_name!r}: use one of {sorted(ENV_ALIASES)} "
             f"or an OGBench dataset name such as {ENV_ALIASES['pointmaze']!r}"
@@ -131,8 +138,9 @@ def canonical_name(env_or_name: str) -> str:
 
 
 def env_family(name: str) -> str:
-    """First word of an OGBench dataset or env name (``pointmaze``, ``humanoidmaze``, ...)."""
-    return name.split("-")[0]
+    """The env family of an OGBench dataset or env name (``pointmaze``, ``humanoidmaze``, ``visual-cube``, ...):
+    :func:`probe.config.defaults.dataset_family`."""
+    return dataset_family(name)
 
 
 def env_name_for(dataset_name: str) -> str:
@@ -160,7 +168,7 @@ def find_dataset(env_or_name: str | None = None, dataset_path: str | Path | None
     for directory, source in ((ogbench_dir(), "official"), (data_dir(), "generated"), (SAMPLES_DIR, "sample")):
         path = directory / f"{name}.npz"
         if path.exists():
-            if source == "sample" and env_family(name) != "humanoidmaze":
+            if source == "sample" and env_family(name) not in SAMPLE_FAMILIES:
                 continue
             val = val_path_for(path)
             return DatasetRef(name, path, val if val.exists() else None, source)
@@ -172,26 +180,38 @@ def find_dataset(env_or_name: str | None = None, dataset_path: str | Path | None
 GENERATABLE = {
     "pointmaze": ("pointmaze-medium-navigate-v0",),
     "humanoidmaze": ("humanoidmaze-medium-navigate-v0",),
+    "visual-humanoidmaze": ("visual-humanoidmaze-medium-navigate-v0",),
 }
+SAMPLE_FAMILIES = ("humanoidmaze",)  # the families whose shipped sample (probe/data/samples) a name may resolve to
 
 
 def can_generate(name: str) -> bool:
     """Whether probe has a generator for this dataset name."""
-    return name in GENERATABLE.get(name.split("-")[0], ())
+    return name in GENERATABLE.get(env_family(name), ())
 
 
 def family_of(ref: DatasetRef, env_or_name: str | None) -> str:
     """The env family of a dataset: its name's, or for a file with a name of its own, ``--env``'s."""
     family = env_family(ref.name)
-    return family if family in FAMILIES else env_family(canonical_name(env_or_name or "pointmaze"))
+    return family if is_known_family(family) else env_family(canonical_name(env_or_name or "pointmaze"))
+
+
+def is_known_family(family: str) -> bool:
+    """Whether ``family`` is one probe has a config for, or one of OGBench's visual families."""
+    return family in FAMILIES or family in VISUAL_FAMILIES
 
 
 def expected_widths(family: str, name: str | None = None) -> dict[str, int]:
     """Widths (columns) of observations and actions (and humanoid/ant qpos, qvel) for an env family.
 
     Maze families have fixed widths; for the others the OGBench env of ``name`` is built and
-    its spaces read (empty when the name is not an OGBench dataset name).
+    its spaces read (empty when the name is not an OGBench dataset name). A visual family has its state twin's
+    widths but observations, which are frames (checked by :func:`probe.data.frames.check_observation_layout`);
+    its actions are read from the state twin's env, which renders nothing.
     """
+    if is_visual(family):
+        state = expected_widths(base_family(family), name and name.removeprefix("visual-"))
+        return {key: width for key, width in state.items() if key != "observations"}
     if family in FAMILY_WIDTHS:
         return dict(FAMILY_WIDTHS[family])
     if not name:
