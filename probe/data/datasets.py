@@ -1,7 +1,8 @@
 """Load and validate OGBench-format datasets.
 
-Loading always goes through ``ogbench.load_dataset(path, compact_dataset=True,
-add_info=True)``, followed by :func:`validate`.
+Loading goes through ``ogbench.load_dataset(path, compact_dataset=True, add_info=True)`` for state files and
+through :func:`probe.data.visual_loader.load_compact` (the same dict, frames memory-mapped) for image files,
+followed by :func:`validate`.
 
 Where a dataset is found is :mod:`probe.data.resolve`'s job; the npz's entries are read and checked before
 anything is allocated by :mod:`probe.data.npz_files` (:func:`~probe.data.npz_files.npz_entries`, the one reader of
@@ -25,6 +26,7 @@ import numpy as np
 
 from probe.core.errors import ProbeError
 from probe.core.io import sha256_file
+from probe.data.frame_checks import check_observation_layout, is_frame_header
 from probe.data.npz_files import (  # noqa: F401 (re-exported)
     DEFLATE_MAX_RATIO,
     MAX_ROWS,
@@ -131,8 +133,11 @@ def check_pair(ref: DatasetRef) -> None:
 
 
 def check_widths(headers: dict, widths: dict[str, int], family: str | None, path: str | Path) -> None:
-    """ProbeError when a member's width (columns) differs from the env family's expected width, or when a
-    value member is not 2-D or ``terminals`` not 1-D."""
+    """ProbeError when observations are not what ``family`` reads (:mod:`probe.data.frame_checks`: frames for a
+    visual family, states for the others, either for None), a member's width (columns) differs from the env
+    family's expected width, or when another value member is not 2-D or ``terminals`` not 1-D."""
+    if "observations" in headers:
+        check_observation_layout(*headers["observations"], family, path)
     for key, width in widths.items():
         if key not in headers:
             continue
@@ -141,7 +146,7 @@ def check_widths(headers: dict, widths: dict[str, int], family: str | None, path
         if found != width:
             raise ProbeError(f"{path}: {key} has shape {shape}, but {family} expects (steps, {width})")
     for key in VALUE_KEYS:
-        if key in headers and len(headers[key][0]) != 2:
+        if key in headers and len(headers[key][0]) != 2 and not (key == "observations" and is_image(headers[key])):
             raise ProbeError(f"{path}: {key} must be 2-D (steps, dim), got shape {headers[key][0]}")
     if "terminals" in headers and len(headers["terminals"][0]) != 1:
         raise ProbeError(f"{path}: terminals must be 1-D, got shape {headers['terminals'][0]}")
@@ -169,36 +174,59 @@ def read_members(path: str | Path, family: str | None = None) -> dict:
     path = Path(path)
     headers = npz_headers(path)
     check_widths(headers, expected_widths(family, path.name.removesuffix(".npz")) if family else {}, family, path)
-    arrays = read_checked(path, headers)
+    frames = is_image(headers["observations"])
+    arrays = read_checked(path, tuple(k for k in headers if not (frames and k == "observations")))
+    if frames:  # memory-mapped, never read whole (a 1M-frame file is 12.3 GB)
+        from probe.data.mapped_frames import map_frames
+
+        arrays = {"observations": map_frames(path), **arrays}
     check_terminals(arrays["terminals"], str(path))
     check_values(arrays, str(path))
     return arrays
 
 
 def load_dataset(path: str | Path, family: str | None = None) -> dict:
-    """Load one OGBench ``.npz`` with OGBench's loader (compact, with qpos/qvel) and validate it.
+    """Load one OGBench ``.npz`` with OGBench's loader (compact, with qpos/qvel) and validate it; an image file
+    (uint8 frames) with :func:`probe.data.visual_loader.load_compact`, its frames memory-mapped.
 
     The headers are checked first (:func:`npz_headers`; with ``family``, also the widths),
     then the raw terminals (:func:`check_terminals`), then the values (:func:`validate`).
     """
-    import ogbench  # gymnasium and the MuJoCo envs (~0.3 s): only loading needs it, not resolving or checking
-
     path = Path(path)
     headers = npz_headers(path)
     check_widths(headers, expected_widths(family, path.name.removesuffix(".npz")) if family else {}, family, path)
     check_terminals(read_checked(path, ("terminals",))["terminals"], str(path))
     try:
-        data = ogbench.load_dataset(str(path), compact_dataset=True, add_info=True)
+        data = _load_compact(path, is_image(headers["observations"]))
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
         raise ProbeError(f"{path}: not a readable npz ({type(exc).__name__}: {exc})") from None
     validate(data, str(path))
     return data
 
 
+def _load_compact(path: Path, frames: bool) -> dict:
+    """OGBench's compact dataset dict of ``path``: probe's memory-mapping loader for frames, OGBench's otherwise."""
+    if frames:
+        from probe.data.visual_loader import load_compact
+
+        return load_compact(path)
+    import ogbench  # gymnasium and the MuJoCo envs (~0.3 s): only loading needs it, not resolving or checking
+
+    return ogbench.load_dataset(str(path), compact_dataset=True, add_info=True)
+
+
+def is_image(header_or_array) -> bool:
+    """Whether a ``(shape, dtype)`` header or an array is OGBench's frames (uint8 ``(steps, 64, 64, 3)``)."""
+    if isinstance(header_or_array, tuple):
+        return is_frame_header(*header_or_array)
+    return is_frame_header(header_or_array.shape, header_or_array.dtype)
+
+
 def check_values(data: dict, where: str) -> None:
-    """ProbeError when observations, actions, qpos or qvel are not 2-D real numbers, finite and within ``MAX_ABS``."""
+    """ProbeError when observations, actions, qpos or qvel are not 2-D real numbers, finite and within ``MAX_ABS``
+    (frames, uint8 in 0-255 by their dtype, are not read: a 12 GB map would be paged in whole)."""
     for key in VALUE_KEYS:
-        if key not in data:
+        if key not in data or (key == "observations" and is_image(data[key])):
             continue
         arr = data[key]
         if arr.ndim != 2:
@@ -280,4 +308,7 @@ def describe(ref: DatasetRef, env_or_name: str | None = None) -> dict:
             "ignored": ignored,
             "sha256": sha256_file(path),
         }
+        if is_image(headers["observations"]):
+            shape, dtype = headers["observations"]
+            out[split]["frames"] = {"shape": list(shape[1:]), "dtype": str(dtype), "layout": "NHWC (channel-last)"}
     return out

@@ -9,7 +9,11 @@ claiming absurd sizes, declared data bytes other than the member's stored size (
 ``DEFLATE_MAX_RATIO`` times its compressed size), and arrays that do not fit in the available memory. Dtype
 policy: observations, actions, qpos and qvel must be float32 or float64 in the machine's byte order; bool,
 integer, float16 or byte-swapped arrays are refused, not converted (a converted uint8 image or a float16 state
-would train silently on something else than the file says). :func:`read_checked` then reads the checked members
+would train silently on something else than the file says). The one exception is a 4-D uint8 ``observations``
+member, an image dataset's frames, which :mod:`probe.data.frame_checks` then checks against the family (uint8
+``(steps, 64, 64, 3)`` for a visual family only); frames are memory-mapped, not loaded
+(:mod:`probe.data.mapped_frames`), so they do not count against the available memory. :func:`read_checked` then
+reads the checked members
 (:mod:`probe.data.datasets` checks widths, terminals and values on top).
 """
 
@@ -27,6 +31,7 @@ import psutil
 
 from probe.core.errors import ProbeError
 from probe.core.zips import check_member_names
+from probe.data.frame_checks import is_frame_header
 from probe.data.npy_header import read_npy_header
 
 REQUIRED_KEYS = ("observations", "actions", "terminals")
@@ -38,6 +43,7 @@ READ_KEYS = REQUIRED_KEYS + ("qpos", "qvel", "button_states")
 # whose size claims more is corrupt or crafted. Other zip compressions (bzip2, lzma) have no such bound.
 DEFLATE_MAX_RATIO = 1032
 MEMORY_FACTOR = 2  # a member in memory twice: the raw array and OGBench's float32 copy or compact arrays
+FRAMES_KEY = "observations"  # the member that may hold frames (memory-mapped: not counted against the memory)
 
 
 def check_regular_file(path: Path, what: str = "dataset") -> None:
@@ -91,11 +97,11 @@ def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: 
         with zipfile.ZipFile(path if data is None else io.BytesIO(data)) as z:
             check_member_names(path, z)
             infos = z.infolist()
-            chosen = {key: _entry_for(path, infos, key) for key in keys}
+            chosen = {key: entry_for(path, infos, key) for key in keys}
             for key, info in chosen.items():
                 if info is not None:
                     headers[key], nbytes = _member_header(path, z, info, key, size, key in text_keys)
-                    total += nbytes
+                    total += 0 if key == FRAMES_KEY and is_frame_header(*headers[key]) else nbytes
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, NotImplementedError) as exc:
         raise ProbeError(f"{path}: not a readable npz (truncated or corrupt: {type(exc).__name__}: "
                          f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
@@ -107,7 +113,7 @@ def npz_entries(path: str | Path, keys: tuple[str, ...] = READ_KEYS, text_keys: 
     return headers, [i.filename for i in infos if i.filename not in used]
 
 
-def _entry_for(path: Path, infos: list, key: str):
+def entry_for(path: Path, infos: list, key: str):
     """The zip entry ``np.load`` reads for ``key`` (None when absent); ProbeError when two entries could be it."""
     matches = [i for i in infos if i.filename in (key, key + ".npy")]
     if len(matches) > 1:
@@ -215,9 +221,11 @@ def _check_member(path: Path, key: str, shape: tuple[int, ...], dtype: np.dtype)
     if not dtype.isnative:
         raise ProbeError(f"{path}: {key} has byte-swapped dtype {dtype.str}; probe reads the machine's byte order "
                          f"(save it with arr.astype(arr.dtype.newbyteorder('=')))")
-    if key in VALUE_KEYS and not (np.issubdtype(dtype, np.floating) and dtype.itemsize in (4, 8)):
+    frames = key == FRAMES_KEY and dtype == np.uint8 and len(shape) == 4  # an image dataset's (frame_checks')
+    if key in VALUE_KEYS and not frames and not (np.issubdtype(dtype, np.floating) and dtype.itemsize in (4, 8)):
         raise ProbeError(f"{path}: {key} has dtype {dtype}; probe reads float32 or float64 {key} "
-                         "(convert them, e.g. arr.astype(np.float32))")
+                         "(convert them, e.g. arr.astype(np.float32))"
+                         + ("; or uint8 frames (steps, 64, 64, 3) for a visual family" * (key == FRAMES_KEY)))
     if any(dim < 0 for dim in shape):
         raise ProbeError(f"{path}: {key}'s header claims a negative size {shape}; corrupt file?")
     if shape and shape[0] > MAX_ROWS:

@@ -33,7 +33,7 @@ ENV_ALIASES = {
 SAMPLES_DIR = Path(__file__).parent / "samples"
 # Known widths per env family (the same for every maze size); other families read the
 # OGBench env's observation and action spaces. A visual maze keeps its state twin's actions, qpos and qvel
-# (:func:`expected_widths`); its observations are frames (:data:`FRAME_SHAPE`), not columns.
+# (:func:`expected_widths`); its observations are frames (:data:`probe.data.frame_checks.FRAME_SHAPE`), not columns.
 FAMILY_WIDTHS = {
     "pointmaze": {"observations": 2, "actions": 2, "qpos": 2, "qvel": 2},
     "antmaze": {"observations": 29, "actions": 8, "qpos": 15, "qvel": 14},
@@ -41,7 +41,6 @@ FAMILY_WIDTHS = {
 }
 
 
-FRAME_SHAPE = (64, 64, 3)  # OGBench's visual observations: one uint8 64x64 RGB frame per step, channel-last
 # The env families whose names probe reads: the state families of --env's short names and OGBench's visual suite.
 NAMED_FAMILIES = tuple(dict.fromkeys([dataset_family(n) for n in ENV_ALIASES.values()] + list(VISUAL_FAMILIES)))
 

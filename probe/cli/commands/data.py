@@ -121,6 +121,9 @@ def _print_info(info: dict) -> None:
         shapes = ", ".join(f"{k} {tuple(v)}" for k, v in s["shapes"].items())
         print(f"{split:<9} {s['path']}")
         print(f"          {s['steps']} steps, {s['trajectories']} trajectories; {shapes}")
+        if s.get("frames"):
+            f = s["frames"]
+            print(f"          frames {tuple(f['shape'])} {f['dtype']}, {f['layout']}")
         print(f"          sha256 {s['sha256']}")
         if s["ignored"]:
             print(f"          ignored (not read): {', '.join(s['ignored'])}")
