@@ -21,7 +21,8 @@ def configure(p) -> None:
     g = sub.add_parser("generate", help="generate a dataset (train, -val and metadata files)")
     g.add_argument("name", help="dataset name or env short name, e.g. pointmaze-medium-navigate-v0 or pointmaze")
     g.add_argument("--episodes", type=positive_int, default=None,
-                   help="train episodes (pointmaze default 1000; +10%% val)")
+                   help="train episodes (pointmaze default 1000; +10%% val; a visual dataset: the source's first N "
+                        "trajectories)")
     g.add_argument("--transitions", type=positive_int, default=None, help="train transitions (humanoid generator)")
     g.add_argument("--episode-steps", type=positive_int, default=None,
                    help="steps per episode (default: the generator's)")
@@ -29,6 +30,9 @@ def configure(p) -> None:
                    help="worker processes; the bytes do not depend on it (pointmaze default: the CPU cores, "
                         "humanoid default 1)")
     g.add_argument("--seed", type=seed, default=0, help="random seed")
+    g.add_argument("--source", default=None, metavar="PATH",
+                   help="the state dataset a visual dataset is rendered from, beside its -val.npz "
+                        "(default: probe's shipped humanoid sample)")
     g.add_argument("--out", default=None, metavar="DIR", type=writable_dir,
                    help="output directory (default: $PROBE_DATA or ~/.cache/probe/data)")
     g.add_argument("--force", action="store_true",
@@ -67,7 +71,7 @@ def run(args) -> int:
         name = datasets.canonical_name(args.name)
         out = Path(args.out).expanduser() if args.out else datasets.data_dir()
         paths = generate.run_generator(name, out, seed=args.seed, episodes=args.episodes, transitions=args.transitions,
-                                       episode_steps=args.episode_steps, workers=args.workers,
+                                       episode_steps=args.episode_steps, workers=args.workers, source=args.source,
                                        progress=not args.no_progress, force=args.force)
         print("wrote:")
         for path in paths:

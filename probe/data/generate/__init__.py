@@ -22,6 +22,7 @@ from probe.data.datasets import can_generate
 GENERATORS = {
     "pointmaze": "probe.data.generate.pointmaze",
     "humanoidmaze": "probe.data.generate.humanoid",
+    "visual-humanoidmaze": "probe.data.generate.visual_maze",
 }
 
 
@@ -44,13 +45,15 @@ def run_generator(name: str, out_dir: Path, *, force: bool = False, **options) -
     if not can_generate(name):
         supported = sorted(n for names in datasets.GENERATABLE.values() for n in names)
         raise ProbeError(f"probe cannot generate {name!r}; it can generate {supported}")
-    module = importlib.import_module(GENERATORS[name.split("-")[0]])
+    module = importlib.import_module(GENERATORS[datasets.env_family(name)])
     defaults = dict(seed=0, episodes=None, transitions=None, episode_steps=None, workers=None)
-    defaults.update(options)
+    defaults.update({key: value for key, value in options.items() if not (key == "source" and value is None)})
+    if "source" in defaults and not getattr(module, "TAKES_SOURCE", False):
+        raise ProbeError(f"--source applies to a rendered (visual) dataset, not to {name}")
     if not force:
         check_default_name(name, Path(out_dir), module.changed_options(
             seed=defaults["seed"], episodes=defaults["episodes"], transitions=defaults["transitions"],
-            episode_steps=defaults["episode_steps"]))
+            episode_steps=defaults["episode_steps"], source=defaults.get("source")))
     return module.generate(name, Path(out_dir), **defaults)
 
 

@@ -87,24 +87,27 @@ def open_work(work: pathlib.Path, params: dict) -> None:
 
 
 def run_pool(job: dict, plan: list[tuple[str, int]], runner, *, workers: int, progress: bool,
-             unit: str = "step", baseline_libm: bool = True) -> None:
+             unit: str = "step", baseline_libm: bool = True, lengths: dict | None = None) -> None:
     """Run the episodes of ``plan`` that are not yet in ``job["work"]``.
 
     ``runner(job, tasks, on_steps)`` is a module-level function that runs ``tasks`` [(split, index)],
     writes each episode to :func:`episode_path` and calls ``on_steps(n)`` as it goes; ``job`` is
     JSON. ``workers`` worker processes with glibc's baseline libm take every ``workers``-th task;
     with ``baseline_libm=False`` and one worker the runner runs in this process, under this
-    process' libm (the tests of the pool itself). One progress bar counts the steps of all of them.
+    process' libm (the tests of the pool itself). One progress bar counts the steps of all of them:
+    ``job["episode_steps"]`` per episode, or ``lengths[(split, index)]`` when episodes differ in length.
     """
     work = pathlib.Path(job["work"])
     todo = [t for t in plan if not episode_path(work, *t).exists()]
     if not todo:
         return
-    steps = job["episode_steps"]
+    def steps(tasks):
+        return sum(lengths[t] for t in tasks) if lengths is not None else len(tasks) * job["episode_steps"]
+
     workers = max(1, min(int(workers), len(todo)))
     bar = None
     if progress:
-        bar = tqdm(total=len(plan) * steps, initial=(len(plan) - len(todo)) * steps, unit=unit,
+        bar = tqdm(total=steps(plan), initial=steps(plan) - steps(todo), unit=unit,
                    desc=f"{job['name']} ({workers} worker{'s' * (workers > 1)})", dynamic_ncols=True, smoothing=0.05)
     try:
         if workers == 1 and not baseline_libm:
