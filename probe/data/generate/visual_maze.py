@@ -117,7 +117,7 @@ def _render_tasks(job: dict, tasks: list, on_steps) -> None:
         if path.exists():
             continue
         if split not in states:
-            with np.load(job["source"][split]["path"]) as z:
+            with np.load(job["source_paths"][split]) as z:
                 states[split] = (z["qpos"], z["qvel"])
         start, stop = job["bounds"][split][index]
         qpos, qvel = states[split]
@@ -152,11 +152,11 @@ def generate(name: str, out_dir: pathlib.Path, *, source=None, episodes: int | N
     env_id = datasets.env_name_for(name)
     make_visual_env(env_id).close()  # a missing GL backend is one line here, before anything is written
     params = dict(name=name, generator_version=GENERATOR_VERSION, env_id=env_id, bounds=bounds, episodes=episodes,
-                  source={split: dict(path=str(path.resolve()), sha256=pio.sha256_file(path))
-                          for split, path in zip(("train", "val"), paths)})
+                  source_sha256={split: pio.sha256_file(path) for split, path in zip(("train", "val"), paths)})
     work = pathlib.Path(out_dir) / f"{name}.work"
-    open_work(work, params)
-    job = dict(params, work=str(work), episode_steps=None)
+    open_work(work, params)  # the source by its bytes, not its path: the same run resumes from another checkout
+    job = dict(params, work=str(work), episode_steps=None,
+               source_paths={split: str(path.resolve()) for split, path in zip(("train", "val"), paths)})
     plan = episode_plan(len(bounds["train"]), len(bounds["val"]))
     lengths = {(s, i): bounds[s][i][1] - bounds[s][i][0] for s, i in plan}
     t_start = time.time()
@@ -166,6 +166,8 @@ def generate(name: str, out_dir: pathlib.Path, *, source=None, episodes: int | N
                  source_generator=source_meta.get("generator"),
                  command=f"probe data generate {name}" + (f" --source {source}" if source else "")
                  + (f" --episodes {episodes}" if episodes is not None else ""))
+    facts["rendered_from"] = {split: dict(path=job["source_paths"][split], sha256=params["source_sha256"][split])
+                              for split in ("train", "val")}
     return assemble(name, pathlib.Path(out_dir), work, params, sources, facts)
 
 
@@ -189,14 +191,14 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
         sha[path.name] = pio.sha256_file(path)
         counts[split] = dict(episodes=len(bounds), transitions=rows)
         render_wall += sum(_episode_wall(work, split, i) for i in range(len(bounds)))
-    source_name = pathlib.Path(params["source"]["train"]["path"]).name
+    source_name = pathlib.Path(facts["rendered_from"]["train"]["path"]).name
     frames = sum(c["transitions"] for c in counts.values())
     meta = dict(
         generator=GENERATOR, generator_version=GENERATOR_VERSION, source="generated", name=name,
         env_id=params["env_id"],
         note=f"frames rendered by probe from {source_name} ({facts['source_generator'] or 'a user file'}), "
              "not OGBench's dataset",
-        rendered_from=params["source"], params=params, sha256=sha, counts=counts,
+        rendered_from=facts["rendered_from"], params=params, sha256=sha, counts=counts,
         transitions=counts["train"]["transitions"], mujoco_version=mujoco.__version__,
         gl_backend=facts["gl_backend"], gl_renderer=sorted(renderers), libm=LIBM, workers=facts["workers"],
         wall_time_s=round(facts["wall_time_s"], 1),
