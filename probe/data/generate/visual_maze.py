@@ -70,7 +70,8 @@ def _refuse_state_options(seed, transitions, episode_steps) -> None:
     given = [flag for flag, value, default in (("--seed", seed, 0), ("--transitions", transitions, None),
                                                ("--episode-steps", episode_steps, None)) if value != default]
     if given:
-        raise ProbeError(f"{', '.join(given)} do not apply to a rendered dataset: its steps are the source's "
+        verb = "does" if len(given) == 1 else "do"
+        raise ProbeError(f"{', '.join(given)} {verb} not apply to a rendered dataset: its steps are the source's "
                          "(--source PATH, --episodes N for its first N trajectories)")
 
 
