@@ -146,20 +146,27 @@ def test_load_dataset_maps_the_frames_and_validates(tmp_path, monkeypatch):
     assert (tmp_path / "cache" / "frames-cache").is_dir()
 
 
-def test_only_small_arrays_are_resident(tmp_path):
-    """A 1,500-frame (18 MB) file loads with its frames mapped, not read: resident memory grows by less than the
-    frames, for a stored and for a deflated member (inflated in chunks of CHUNK_BYTES)."""
-    import psutil
+def test_only_small_arrays_are_resident(tmp_path, monkeypatch):
+    """A 1,500-frame (18 MB) file loads with its frames mapped, not read: the memory allocated while loading (numpy's
+    and zipfile's allocations, traced) stays far below the frames' size, for a stored and for a deflated member
+    (inflated in chunks of CHUNK_BYTES, 1 MB here)."""
+    import tracemalloc
 
+    from probe.data import mapped_frames
+
+    monkeypatch.setattr(mapped_frames, "CHUNK_BYTES", 1 << 20)
     n = 1500
     frames = np.broadcast_to(np.arange(64, dtype=np.uint8)[None, :, None, None], (n, 64, 64, 3))
     for compressed in (False, True):
         path = write(tmp_path / f"d{compressed}", VISUAL, visual_arrays(n, np.ascontiguousarray(frames)), compressed)
-        before = psutil.Process().memory_info().rss
-        data = load_compact(path, tmp_path / "cache")
-        grown = psutil.Process().memory_info().rss - before
-        assert grown < frames.nbytes / 2, (compressed, grown, frames.nbytes)
-        assert data["observations"][-1, 5, 0, 0] == 5  # the last frame reads back
+        tracemalloc.start()
+        try:
+            data = load_compact(path, tmp_path / "cache")
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert peak < frames.nbytes / 4, (compressed, peak, frames.nbytes)
+        assert isinstance(data["observations"], np.memmap) and data["observations"][-1, 5, 0, 0] == 5
 
 
 @pytest.mark.parametrize("edit, expect", [

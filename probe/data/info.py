@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from probe.config.defaults import base_family
 from probe.core.errors import ProbeError
 from probe.data import behaviours, datasets
 from probe.data.filters import check_transitions
@@ -12,7 +13,8 @@ from probe.data.filters import check_transitions
 def dataset_info(target: str, env: str | None = None) -> dict:
     """The facts of the dataset ``target`` (a name, an env short name or a path to an .npz; ``env`` names the
     family of a file named outside every family): :func:`probe.data.datasets.describe`'s, each file checked
-    to hold a transition, and ``behaviour`` statistics for a humanoid file with ``qpos`` and ``qvel``."""
+    to hold a transition, and ``behaviour`` statistics for a humanoid file (state or visual) with ``qpos`` and
+    ``qvel``."""
     if target.endswith(".npz") or Path(target).expanduser().exists():
         ref = datasets.find_dataset(dataset_path=target)
     else:
@@ -26,7 +28,7 @@ def dataset_info(target: str, env: str | None = None) -> dict:
     for split in ("train", "val"):  # describe's checks are the loader's; a run also needs a transition
         if info[split] is not None:
             check_transitions(info[split]["steps"], info[split]["trajectories"], info[split]["path"])
-    if info["family"] == "humanoidmaze":
+    if base_family(info["family"]) == "humanoidmaze":  # a visual humanoid's qpos and qvel are its state twin's
         raw = datasets.read_members(ref.train_path, info["family"])
         if "qpos" in raw and "qvel" in raw:
             info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])
