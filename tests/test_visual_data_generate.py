@@ -113,7 +113,8 @@ def test_no_gl_backend_is_one_line_naming_mujoco_gl_and_the_package(tmp_path, gl
     (["--seed", "3"], "--seed does not apply to a rendered dataset"),
     (["--episode-steps", "10"], "--episode-steps does not apply"),
     (["--source", "/nonexistent/x.npz"], "source dataset /nonexistent/x.npz not found"),
-], ids=["seed", "episode_steps", "missing_source"])
+    (["--episodes", "31", "--force"], "--episodes 31: the source has 30 train trajectories"),
+], ids=["seed", "episode_steps", "missing_source", "too_many_episodes"])
 def test_options_that_do_not_apply_are_refused(capsys, tmp_path, argv, expect):
     refused(capsys, ["data", "generate", NAME, "--out", str(tmp_path / "out"), *argv], expect, tmp_path)
     assert not (tmp_path / "out").exists()

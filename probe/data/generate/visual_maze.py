@@ -96,6 +96,8 @@ def _plan(sources: dict, episodes: int | None) -> dict:
     ones in proportion (at least one)."""
     train = _bounds(sources["train"]["terminals"], None)
     val = _bounds(sources["val"]["terminals"], None)
+    if episodes is not None and episodes > len(train):
+        raise ProbeError(f"--episodes {episodes}: the source has {len(train)} train trajectories")
     if episodes is not None:
         val = val[:max(1, min(len(val), math.ceil(episodes * len(val) / len(train))))]
         train = train[:episodes]
