@@ -42,12 +42,19 @@ def generate(source: Path, out: Path, *extra: str) -> list[Path]:
 
 
 @pytest.mark.slow
-def test_rendering_is_the_same_bytes_over_workers_and_resumes(tmp_path, capsys):
+def test_rendering_is_the_same_bytes_over_workers_and_resumes(tmp_path, capsys, monkeypatch):
     source = small_source(tmp_path / "src")
     one = generate(source, tmp_path / "one", "--workers", "1")
     two = generate(source, tmp_path / "two", "--workers", "2")
     shas = [pio.sha256_file(p) for p in one]
     assert shas == [pio.sha256_file(p) for p in two]
+    meta = pio.read_json_bounded(tmp_path / "one" / f"{NAME}.meta.json")
+    if meta["gl_renderer"].startswith("llvmpipe"):  # an SSE-width llvmpipe (a CPU without AVX) renders the same
+        monkeypatch.setenv("LP_NATIVE_VECTOR_WIDTH", "128")
+        three = generate(source, tmp_path / "three")
+        assert [pio.sha256_file(p) for p in three] == shas
+        assert "128 bits" in pio.read_json_bounded(tmp_path / "three" / f"{NAME}.meta.json")["gl_renderer"]
+        monkeypatch.delenv("LP_NATIVE_VECTOR_WIDTH")
     for path, src in zip(one, (source, datasets.val_path_for(source))):
         with np.load(path) as ours, np.load(src) as theirs:
             for key in KEPT:  # the source's bytes: behaviour labels, replays and segment indices align
@@ -55,9 +62,8 @@ def test_rendering_is_the_same_bytes_over_workers_and_resumes(tmp_path, capsys):
             frames = ours["observations"]
             assert frames.shape == (len(theirs["terminals"]), 64, 64, 3) and frames.dtype == np.uint8
             assert len({f.tobytes() for f in frames}) == len(frames)  # every state its own frame
-    meta = pio.read_json_bounded(tmp_path / "one" / f"{NAME}.meta.json")
     assert meta["sha256"] == {one[0].name: shas[0], one[1].name: shas[1]}
-    assert meta["gl_backend"] == os.environ.get("MUJOCO_GL", "glfw") and meta["gl_renderer"][0] != "unknown"
+    assert meta["gl_backend"] == os.environ.get("MUJOCO_GL", "glfw") and meta["gl_renderer"] != "unknown"
     assert meta["rendered_from"]["train"]["sha256"] == pio.sha256_file(source)
     # resumed: the finished episodes are kept (not rendered again), a missing one is rendered, the same bytes
     work = tmp_path / "one" / f"{NAME}.work"
@@ -68,6 +74,11 @@ def test_rendering_is_the_same_bytes_over_workers_and_resumes(tmp_path, capsys):
     generate(source, tmp_path / "one")
     assert [pio.sha256_file(p) for p in one] == shas
     assert {p.name: p.stat().st_mtime_ns for p in work.glob("train_*.npz")} == kept
+    # episodes of two renderers (a run resumed on another machine) are refused, not mixed
+    episode = dict(np.load(work / "val_00000.npz"))
+    np.savez_compressed(work / "val_00000.npz", **dict(episode, gl_renderer=np.array("softpipe")))
+    refused(capsys, ["data", "generate", NAME, "--source", str(source), "--out", str(tmp_path / "one")],
+            "rendered by 2 renderers", tmp_path / "one" / one[0].name)
     # the file is a visual dataset: its frames memory-mapped, data info names them
     data = datasets.load_dataset(one[0], "visual-humanoidmaze")
     assert isinstance(data["observations"], np.memmap)

@@ -180,11 +180,17 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
     the metadata."""
     import mujoco
 
-    written, sha, counts, renderers, render_wall = [], {}, {}, set(), 0.0
+    episodes = [(s, i) for s in ("train", "val") for i in range(len(params["bounds"][s]))]
+    renderers = {str(_episode_field(work, s, i, "gl_renderer")) for s, i in episodes}
+    if len(renderers) > 1:  # a run resumed on another machine: its frames are not one renderer's
+        raise ProbeError(f"{work}: its episodes were rendered by {len(renderers)} renderers ({'; '.join(renderers)}); "
+                         "delete it and render again on one machine")
+    render_wall = sum(float(_episode_field(work, s, i, "wall_time_s")) for s, i in episodes)
+    written, sha, counts = [], {}, {}
     for split, suffix in (("train", ""), ("val", "-val")):
         bounds = params["bounds"][split]
         rows = bounds[-1][1]  # the first trajectories: rows 0 .. the last one's stop
-        members = {"observations": ((rows, *FRAME_SHAPE), np.uint8, _frames(work, split, len(bounds), renderers))}
+        members = {"observations": ((rows, *FRAME_SHAPE), np.uint8, _frames(work, split, len(bounds)))}
         for key in SOURCE_KEYS:
             arr = sources[split][key][:rows]
             members[key] = (arr.shape, arr.dtype, [arr])
@@ -193,7 +199,6 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
         written.append(path)
         sha[path.name] = pio.sha256_file(path)
         counts[split] = dict(episodes=len(bounds), transitions=rows)
-        render_wall += sum(_episode_wall(work, split, i) for i in range(len(bounds)))
     source_name = pathlib.Path(facts["rendered_from"]["train"]["path"]).name
     frames = sum(c["transitions"] for c in counts.values())
     meta = dict(
@@ -203,7 +208,7 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
              "not OGBench's dataset",
         rendered_from=facts["rendered_from"], params=params, sha256=sha, counts=counts,
         transitions=counts["train"]["transitions"], mujoco_version=mujoco.__version__,
-        gl_backend=facts["gl_backend"], gl_renderer=sorted(renderers), libm=LIBM, workers=facts["workers"],
+        gl_backend=facts["gl_backend"], gl_renderer=renderers.pop(), libm=LIBM, workers=facts["workers"],
         wall_time_s=round(facts["wall_time_s"], 1),
         render_ms_per_frame=round(1000 * render_wall / max(1, frames), 2), command=facts["command"],
     )
@@ -212,14 +217,13 @@ def assemble(name: str, out_dir: pathlib.Path, work: pathlib.Path, params: dict,
     return written + [meta_path]
 
 
-def _frames(work: pathlib.Path, split: str, count: int, renderers: set):
+def _frames(work: pathlib.Path, split: str, count: int):
     """The rendered frames of ``split``'s episodes in order, one episode in memory at a time."""
     for index in range(count):
-        with np.load(episode_path(work, split, index)) as z:
-            renderers.add(str(z["gl_renderer"]))
-            yield z["observations"]
+        yield _episode_field(work, split, index, "observations")
 
 
-def _episode_wall(work: pathlib.Path, split: str, index: int) -> float:
+def _episode_field(work: pathlib.Path, split: str, index: int, key: str) -> np.ndarray:
+    """One member of a finished episode's file."""
     with np.load(episode_path(work, split, index)) as z:
-        return float(z["wall_time_s"])
+        return z[key]
