@@ -11,6 +11,7 @@ from probe.analysis.umap.options import UmapOptions
 from probe.analysis.umap.study import build_probe_sets, probe_names
 from probe.config import defaults as config
 from probe.data import datasets
+from probe.data.observations import observation_sizes
 from probe.training.runs import find_runs
 
 
@@ -20,6 +21,7 @@ def write_inputs(dest: str | Path, options: UmapOptions) -> dict:
     ``probe``, ``label``, ``segment``, ``start_xy``). ``options.k`` None: the runs' k, as ``run_umap`` resolves it.
     Returns the file's facts (path, sha256, rows per probe, obs_dim, k)."""
     ref = resolve_maze(options.env, options.dataset)
+    which = probe_names(options.probe, datasets.env_family(ref.name))  # the fixed probe on frames: refused first
     k = options.k
     if k is None and not find_runs(Path(options.out), ref.name):
         k = int(config.config_for(datasets.env_family(ref.name))["k"])  # the k external_only probes with
@@ -27,8 +29,8 @@ def write_inputs(dest: str | Path, options: UmapOptions) -> dict:
         k = seeded_k(load_seeded_models(ref, options.out, options.methods, options.seeds, options.env,
                                         options.dataset)[0])
     k = resolve_k({}, k)
-    sets, _maze = build_probe_sets(ref, k, options.per_direction, options.seed, probe_names(options.probe))
+    sets, _maze = build_probe_sets(ref, k, options.per_direction, options.seed, which)
     members = umap_members(sets)
     sha = write_file(dest, members)
     return {"path": str(dest), "sha256": sha, "rows": {name: len(p) for name, p in sets.items()},
-            "obs_dim": int(members["s"][0][1]), "k": k, "dataset": ref.name}
+            "obs_dim": observation_sizes(members["s"][0])["obs_dim"], "k": k, "dataset": ref.name}

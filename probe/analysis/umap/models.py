@@ -20,16 +20,24 @@ from probe.data import datasets
 from probe.training.runs import find_runs
 
 MAZE_FAMILIES = ("pointmaze", "antmaze")  # observations start with (x, y)
+# Frames: the agent's (x, y) is qpos[:, :2] (OGBench locomaze's ant and humanoid get_xy, which its success test reads)
+QPOS_FAMILIES = ("visual-antmaze", "visual-humanoidmaze")
 
 
 def resolve_maze(env: str, dataset: str | Path | None) -> datasets.DatasetRef:
     """The dataset of ``env`` / ``dataset`` (:func:`probe.data.datasets.resolve_dataset`); ProbeError unless it is a
-    maze whose observations start with (x, y) (:data:`MAZE_FAMILIES`)."""
+    maze with positions: observations that start with (x, y) (:data:`MAZE_FAMILIES`) or frames with the agent's
+    (x, y) in qpos (:data:`QPOS_FAMILIES`)."""
     ref = datasets.resolve_dataset(env, dataset)
-    if datasets.env_family(ref.name) not in MAZE_FAMILIES:
-        raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) "
-                         f"({', '.join(MAZE_FAMILIES)}); got {ref.name}")
-    return ref
+    family = datasets.env_family(ref.name)
+    if family in MAZE_FAMILIES + QPOS_FAMILIES:
+        return ref
+    known = ", ".join(MAZE_FAMILIES + QPOS_FAMILIES)
+    if config.is_visual(family):
+        raise ProbeError(f"probe umap labels pairs by the agent's (x, y) displacement, and {family} has no agent "
+                         f"position to read (its frames and qpos are a manipulation scene's); it runs on {known}")
+    raise ProbeError(f"probe umap needs a maze env whose observations start with (x, y) or a visual maze "
+                     f"({known}); got {ref.name}")
 
 
 def train_command(method: str, cfg: dict | None, out: str | Path, env: str = "pointmaze",
@@ -156,11 +164,16 @@ def external_only(ref: datasets.DatasetRef, root: Path, methods: list[str] | Non
                          f"list only random in --methods to probe the --encoder encoders alone")
     family = datasets.env_family(ref.name)
     family_cfg = family_config(ref)
+    # torch (~0.7 s) with the observations' sizes: this path builds a torch encoder anyway
+    from probe.data.observations import observation_sizes
+
     headers = datasets.npz_headers(ref.train_path)
-    obs_dim, action_dim = int(headers["observations"][0][1]), int(headers["actions"][0][1])
+    sizes = observation_sizes(headers["observations"][0])  # a frame's obs_dim is H·W·C, with its obs_shape
+    action_dim = int(headers["actions"][0][1])
     for enc in encoders:
         enc.check_observations(headers["observations"], ref.name)
-    models = {"random": RandomEncoder(dict(family_cfg), obs_dim, action_dim, seed)} if "random" in methods else {}
+    models = ({"random": RandomEncoder(dict(family_cfg, **sizes), sizes["obs_dim"], action_dim, seed)}
+              if "random" in methods else {})
     models.update({enc.name: enc for enc in encoders})
     note = (f"no trained runs for {ref.name} under {root}: probing the --encoder encoders"
             + (" and random" if "random" in models else "") + f" with the {family} defaults (k {family_cfg.get('k')})")

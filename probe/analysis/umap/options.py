@@ -13,11 +13,11 @@ class UmapOptions:
     """The options of :func:`probe.analysis.umap.run.run_umap` (and of ``probe inputs umap``); ranges checked when
     built, each as a one-line ProbeError."""
 
-    env: str = "pointmaze"  #: env short name or OGBench dataset name (a maze whose observations start with (x, y))
+    env: str = "pointmaze"  #: env short name or OGBench dataset name (a maze with positions: x, y in obs or qpos)
     dataset: str | Path | None = None  #: an OGBench-format .npz instead of the resolved dataset
     out: str | Path = "runs"  #: runs directory the trained methods are found in
     methods: tuple[str, ...] | list[str] | None = None  #: methods to embed (None: trained four, others found, random)
-    probe: str = "both"  #: probe set(s): dataset, fixed or both
+    probe: str | None = None  #: probe set(s): dataset, fixed or both (None: both; the dataset probe on a visual maze)
     per_direction: int = 500  #: probe pairs per cardinal direction (at least 2)
     seed: int = 0  #: seed of the probe sampling and the first UMAP/k-means seed
     run_seed: int | None = None  #: one training seed of the runs (None: every seed found, or run_seeds)
@@ -30,6 +30,8 @@ class UmapOptions:
     projector: str | Path | None = None  #: a directory for the drawn cell's embeddings in TensorBoard projector format
 
     def __post_init__(self) -> None:
+        if self.probe not in (None, "dataset", "fixed", "both"):
+            raise ProbeError(f"--probe must be dataset, fixed or both, got {self.probe!r}")
         if self.per_direction < 2:
             raise ProbeError(f"--per-direction must be at least 2, got {self.per_direction}")
         if self.umap_seeds < 1:

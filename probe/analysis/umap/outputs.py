@@ -29,7 +29,8 @@ def report(ref: datasets.DatasetRef, options: UmapOptions, models: dict[str, tup
     record = {
         "dataset": {"name": ref.name, "path": str(ref.train_path), "source": ref.source, "steps": dataset_steps(ref)},
         "runs_dir": str(options.out), "k": k, "seed": options.seed, "per_direction_requested": options.per_direction,
-        "rules": {**probe_sets.rules(), **probe_metrics.rules()},
+        "positions": result["positions"],  # where the (x, y) of the directions were read
+        "rules": {**probe_sets.rules(result["positions"]), **probe_metrics.rules()},
         "probes": {name: {"n": len(p), **p.info} for name, p in result["probes"].items()},
         "methods": {},
         "warnings": warnings,

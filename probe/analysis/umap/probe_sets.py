@@ -8,7 +8,9 @@ are written into
 ``metrics.json`` through :func:`rules`.
 
 Conventions: positions are the first two observation coordinates (pointmaze's
-observation is exactly (x, y)); north is +y, east is +x. Maze cells as :mod:`probe.envs.maze`.
+observation is exactly (x, y); antmaze's starts with qpos, whose first two are (x, y)), or given
+per dataset row (``positions``: a visual maze's frames hold no coordinates, its qpos[:, :2] does);
+north is +y, east is +x. Maze cells as :mod:`probe.envs.maze`.
 """
 
 from __future__ import annotations
@@ -33,11 +35,18 @@ CLEARANCE_FRAC = 0.1  # fixed probe: ... and 0.1 maze cells to each side of it
 FIXED_CANDIDATE_CAP = 200_000  # fixed probe: starts drawn (seeded) from at most this many dataset states
 
 
-def rules() -> dict:
-    """The probe rules, as written into ``metrics.json`` (before the metric rules)."""
+# Where positions are read (metrics.json "positions"), with the words of the rule: a state maze's observations
+# start with (x, y); a visual maze's frames hold no coordinates, and its qpos[:, :2] is the agent's (x, y)
+POSITION_RULES = {"observations[:, :2]": "first two observation coordinates (x, y)",
+                  "qpos[:, :2]": "qpos[:, :2], the agent's (x, y) (OGBench locomaze's get_xy)"}
+
+
+def rules(positions: str = "observations[:, :2]") -> dict:
+    """The probe rules, as written into ``metrics.json`` (before the metric rules); ``positions``: where the
+    positions are read (a key of :data:`POSITION_RULES`)."""
     return {
         "directions": {d: v.tolist() for d, v in zip(DIRECTIONS, DIRECTION_VECTORS)},
-        "position": "first two observation coordinates (x, y); N = +y, E = +x",
+        "position": f"{POSITION_RULES[positions]}; N = +y, E = +x",
         "dataset_probe": {
             "pair": "(s_t, s_{t+k}), k of the runs, only full windows (t + k within the trajectory)",
             "max_angle_deg": MAX_ANGLE_DEG,
@@ -70,6 +79,7 @@ class ProbeSet:
     start_index: np.ndarray  # (n,) dataset index of the start state
     goal_index: np.ndarray  # (n,) dataset index of the goal state, -1 for constructed goals
     info: dict  # thresholds used and counts
+    positions: tuple[np.ndarray, np.ndarray] | None = None  # (start, goal) (n, 2) each; None: s[:, :2], g[:, :2]
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -77,17 +87,17 @@ class ProbeSet:
     @property
     def start_xy(self) -> np.ndarray:
         """Start positions (n, 2)."""
-        return self.s[:, :2]
+        return self.s[:, :2] if self.positions is None else self.positions[0]
 
     @property
     def goal_xy(self) -> np.ndarray:
         """Goal positions (n, 2)."""
-        return self.g[:, :2]
+        return self.g[:, :2] if self.positions is None else self.positions[1]
 
     @property
     def displacement(self) -> np.ndarray:
         """Goal minus start position (n, 2)."""
-        return self.g[:, :2] - self.s[:, :2]
+        return self.goal_xy - self.start_xy
 
 
 def direction_of(delta: np.ndarray, max_angle_deg: float = MAX_ANGLE_DEG) -> np.ndarray:
@@ -136,27 +146,29 @@ def _balance(per_dir: list[np.ndarray], per_direction: int) -> tuple[int, list[s
 
 
 def dataset_probe(obs: np.ndarray, starts: np.ndarray, end_of: np.ndarray, k: int, maze: Maze,
-                  per_direction: int, rng: np.random.Generator) -> ProbeSet:
+                  per_direction: int, rng: np.random.Generator, positions: np.ndarray | None = None) -> ProbeSet:
     """Real k-step pairs (s_t, s_{t+k}) moving along a cardinal direction.
 
     ``starts`` are segment starts and ``end_of[t]`` the inclusive end of t's trajectory
     (:class:`probe.data.segments.SegmentIndex`). Only full windows count (t + k <= end). A
     pair is kept when its displacement is within :data:`MAX_ANGLE_DEG` of a direction and at
     least :data:`MIN_LENGTH_FRAC` times the median displacement length of all full windows.
+    ``positions`` (N, 2): the (x, y) of every dataset row (None: ``obs[:, :2]``), for observations that are
+    not coordinates (frames [N, 64, 64, 3], of which only the chosen pairs' rows are read).
     """
     max_angle_deg, min_length_frac = MAX_ANGLE_DEG, MIN_LENGTH_FRAC
-    obs = np.asarray(obs)
+    xy = np.asarray(obs)[:, :2] if positions is None else np.asarray(positions)
     starts = np.asarray(starts, dtype=np.int64)
     full = starts[starts + k <= np.asarray(end_of)[starts]]
     if len(full) == 0:
         raise ProbeError(f"no full {k}-step window in the dataset")
-    delta = obs[full + k, :2].astype(np.float64) - obs[full, :2].astype(np.float64)
+    delta = xy[full + k].astype(np.float64) - xy[full].astype(np.float64)
     length = np.linalg.norm(delta, axis=1)
     median_all = float(np.median(length))
     min_length = min_length_frac * median_all
     direction = direction_of(delta, max_angle_deg)
     keep = (direction >= 0) & (length >= min_length)
-    cells = maze.cell_id(obs[full, :2])
+    cells = maze.cell_id(xy[full])
     per_dir = [full[keep & (direction == d)] for d in range(4)]
     n, warnings = _balance(per_dir, per_direction)
     chosen, labels = [], []
@@ -170,7 +182,8 @@ def dataset_probe(obs: np.ndarray, starts: np.ndarray, end_of: np.ndarray, k: in
     info = {"k": int(k), "candidates_per_direction": dict(zip(DIRECTIONS, map(int, map(len, per_dir)))),
             "per_direction": int(n), "median_length_all_windows": median_all, "min_length": float(min_length),
             "max_angle_deg": float(max_angle_deg), "full_windows": int(len(full)), "warnings": warnings}
-    probe = ProbeSet("dataset", obs[t].copy(), obs[t + k].copy(), lab, t, t + k, info)
+    pair_xy = None if positions is None else (xy[t].astype(np.float64), xy[t + k].astype(np.float64))
+    probe = ProbeSet("dataset", np.array(obs[t]), np.array(obs[t + k]), lab, t, t + k, info, pair_xy)
     info["median_length"] = float(np.median(np.linalg.norm(probe.displacement, axis=1)))
     info["start_cells"] = int(len(np.unique(maze.cell_id(probe.start_xy))))
     return probe

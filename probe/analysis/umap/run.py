@@ -1,7 +1,8 @@
 """The paper's cluster figure (Q3) as a library: :func:`run_umap`, the one entry point (``probe umap`` and
 notebooks/umap.ipynb call it).
 
-It builds the cardinal-direction probe sets (:mod:`probe.analysis.umap.probe_sets`), embeds them with φ of every
+It builds the cardinal-direction probe sets (:mod:`probe.analysis.umap.probe_sets`; on a visual maze the dataset
+probe of frame pairs, its positions the agent's qpos[:, :2]), embeds them with φ of every
 trained method found under the runs directory plus the random encoder (:mod:`probe.analysis.umap.models`), fits a
 2-D UMAP per method and probe and scores them (:mod:`probe.analysis.umap.study`,
 :mod:`probe.analysis.umap.metrics`), and writes ``umap.png``, ``umap.rrd`` and ``metrics.json``
@@ -25,10 +26,11 @@ from probe.analysis.umap import models as loading
 from probe.analysis.umap import outputs
 from probe.analysis.umap.captions import seed_span
 from probe.analysis.umap.options import UmapOptions
-from probe.analysis.umap.study import probe_warnings, seed_summary, seeded_study
+from probe.analysis.umap.study import probe_names, probe_warnings, seed_summary, seeded_study
 from probe.analysis.umap.tables import summary_rows, table_rows
 from probe.core import io as pio
 from probe.core.runtime import Runtime
+from probe.data import datasets
 
 
 def run_umap(options: UmapOptions, runtime: Runtime | None = None, log: Callable[[str], None] | None = None) -> dict:
@@ -49,6 +51,7 @@ def run_umap(options: UmapOptions, runtime: Runtime | None = None, log: Callable
     log = log or (lambda _line: None)
     start = time.perf_counter()
     ref = loading.resolve_maze(options.env, options.dataset)
+    probe_names(options.probe, datasets.env_family(ref.name))  # the fixed probe on frames: refused before any load
     log(f"dataset {ref.name} ({ref.source}): {loading.dataset_steps(ref)} steps from {ref.train_path}")
     externals = loading.external_encoders(ref, options.out, options.methods, options.encoders, runtime.device)
     per_seed, warnings = loading.load_seeded_models(ref, options.out, options.methods, options.seeds, options.env,

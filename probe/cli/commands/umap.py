@@ -24,7 +24,8 @@ from probe.core.runtime import Runtime
 # and the library loads torch, scikit-learn, umap, rerun or MuJoCo.
 
 NAME = "umap"
-HELP = "UMAP of cardinal-direction probe pairs per method (pointmaze): umap.png, umap.rrd, metrics.json"
+HELP = ("UMAP of cardinal-direction probe pairs per method (pointmaze, antmaze, the visual mazes): umap.png, umap.rrd, "
+        "metrics.json")
 
 
 def configure(p) -> None:
@@ -34,7 +35,9 @@ def configure(p) -> None:
                    help="comma-separated methods (default: the four trained methods, any other method found "
                         "in the runs directory, and random)")
     add_encoder_option(p)
-    p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="which probe set(s)")
+    p.add_argument("--probe", default=None, choices=["dataset", "fixed", "both"],
+                   help="which probe set(s) (default: both; dataset on a visual maze, where no goal frame can be "
+                        "constructed for the fixed probe)")
     p.add_argument("--per-direction", type=capped("per_direction"), default=500,
                    help="probe pairs per cardinal direction")
     p.add_argument("--seed", type=seed, default=0, help="seed of the probe sampling, UMAP and the random encoder")
