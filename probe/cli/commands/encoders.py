@@ -71,7 +71,8 @@ def configure_inputs(p) -> None:
                    "analysis takes it)")
     p.add_argument("--seed", type=seed, default=0, help="as the analysis' --seed (umap: the probe sampling; "
                    "neighbours: the runs' seed)")
-    p.add_argument("--probe", default="both", choices=["dataset", "fixed", "both"], help="umap: which probe set(s)")
+    p.add_argument("--probe", default=None, choices=["dataset", "fixed", "both"],
+                   help="umap: which probe set(s) (default: both; the dataset probe on a visual maze)")
     p.add_argument("--per-direction", type=capped("per_direction"), default=500,
                    help="umap: probe pairs per cardinal direction")
     p.add_argument("--run-seeds", default=None, metavar="LIST", help="umap: training seeds whose runs give k")
