@@ -12,8 +12,8 @@ from probe.cli.main import main
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets, npz_files
+from probe.data.frames.loader import load_compact
 from probe.data.info import dataset_info
-from probe.data.visual_loader import load_compact
 
 
 @pytest.mark.parametrize("given, name, family", [
@@ -152,7 +152,7 @@ def test_only_small_arrays_are_resident(tmp_path, monkeypatch):
     (inflated in chunks of CHUNK_BYTES, 1 MB here)."""
     import tracemalloc
 
-    from probe.data import mapped_frames
+    from probe.data.frames import mapped as mapped_frames
 
     monkeypatch.setattr(mapped_frames, "CHUNK_BYTES", 1 << 20)
     n = 1500

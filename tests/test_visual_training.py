@@ -8,7 +8,7 @@ from models import build_method
 from models.encoders import ImageStateGoalEncoder
 from probe.config import defaults as config
 from probe.core.runtime import Runtime
-from probe.data.augment import maybe_augment, random_crop
+from probe.data.frames.augment import maybe_augment, random_crop
 from probe.data.observations import obs_tensor, observation_sizes
 from probe.data.segments import SegmentBatcher, SegmentIndex
 from probe.training.loop import train

@@ -1,7 +1,7 @@
 """Load and validate OGBench-format datasets.
 
 Loading goes through ``ogbench.load_dataset(path, compact_dataset=True, add_info=True)`` for state files and
-through :func:`probe.data.visual_loader.load_compact` (the same dict, frames memory-mapped) for image files,
+through :func:`probe.data.frames.loader.load_compact` (the same dict, frames memory-mapped) for image files,
 followed by :func:`validate`.
 
 Where a dataset is found is :mod:`probe.data.resolve`'s job; the npz's entries are read and checked before
@@ -26,7 +26,7 @@ import numpy as np
 
 from probe.core.errors import ProbeError
 from probe.core.io import sha256_file
-from probe.data.frame_checks import check_observation_layout, is_frame_header
+from probe.data.frames.checks import check_observation_layout, is_frame_header
 from probe.data.npz_files import (  # noqa: F401 (re-exported)
     DEFLATE_MAX_RATIO,
     MAX_ROWS,
@@ -133,7 +133,7 @@ def check_pair(ref: DatasetRef) -> None:
 
 
 def check_widths(headers: dict, widths: dict[str, int], family: str | None, path: str | Path) -> None:
-    """ProbeError when observations are not what ``family`` reads (:mod:`probe.data.frame_checks`: frames for a
+    """ProbeError when observations are not what ``family`` reads (:mod:`probe.data.frames.checks`: frames for a
     visual family, states for the others, either for None), a member's width (columns) differs from the env
     family's expected width, or when another value member is not 2-D or ``terminals`` not 1-D."""
     if "observations" in headers:
@@ -177,7 +177,7 @@ def read_members(path: str | Path, family: str | None = None) -> dict:
     frames = is_image(headers["observations"])
     arrays = read_checked(path, tuple(k for k in headers if not (frames and k == "observations")))
     if frames:  # memory-mapped, never read whole (a 1M-frame file is 12.3 GB)
-        from probe.data.mapped_frames import map_frames
+        from probe.data.frames.mapped import map_frames
 
         arrays = {"observations": map_frames(path), **arrays}
     check_terminals(arrays["terminals"], str(path))
@@ -187,7 +187,7 @@ def read_members(path: str | Path, family: str | None = None) -> dict:
 
 def load_dataset(path: str | Path, family: str | None = None) -> dict:
     """Load one OGBench ``.npz`` with OGBench's loader (compact, with qpos/qvel) and validate it; an image file
-    (uint8 frames) with :func:`probe.data.visual_loader.load_compact`, its frames memory-mapped.
+    (uint8 frames) with :func:`probe.data.frames.loader.load_compact`, its frames memory-mapped.
 
     The headers are checked first (:func:`npz_headers`; with ``family``, also the widths),
     then the raw terminals (:func:`check_terminals`), then the values (:func:`validate`).
@@ -207,7 +207,7 @@ def load_dataset(path: str | Path, family: str | None = None) -> dict:
 def _load_compact(path: Path, frames: bool) -> dict:
     """OGBench's compact dataset dict of ``path``: probe's memory-mapping loader for frames, OGBench's otherwise."""
     if frames:
-        from probe.data.visual_loader import load_compact
+        from probe.data.frames.loader import load_compact
 
         return load_compact(path)
     import ogbench  # gymnasium and the MuJoCo envs (~0.3 s): only loading needs it, not resolving or checking

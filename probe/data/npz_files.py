@@ -10,9 +10,9 @@ claiming absurd sizes, declared data bytes other than the member's stored size (
 policy: observations, actions, qpos and qvel must be float32 or float64 in the machine's byte order; bool,
 integer, float16 or byte-swapped arrays are refused, not converted (a converted uint8 image or a float16 state
 would train silently on something else than the file says). The one exception is a 4-D uint8 ``observations``
-member, an image dataset's frames, which :mod:`probe.data.frame_checks` then checks against the family (uint8
+member, an image dataset's frames, which :mod:`probe.data.frames.checks` then checks against the family (uint8
 ``(steps, 64, 64, 3)`` for a visual family only); frames are memory-mapped, not loaded
-(:mod:`probe.data.mapped_frames`), so they do not count against the available memory. :func:`read_checked` then
+(:mod:`probe.data.frames.mapped`), so they do not count against the available memory. :func:`read_checked` then
 reads the checked members
 (:mod:`probe.data.datasets` checks widths, terminals and values on top).
 """
@@ -31,7 +31,7 @@ import psutil
 
 from probe.core.errors import ProbeError
 from probe.core.zips import check_member_names
-from probe.data.frame_checks import is_frame_header
+from probe.data.frames.checks import is_frame_header
 from probe.data.npy_header import read_npy_header
 
 REQUIRED_KEYS = ("observations", "actions", "terminals")
@@ -221,7 +221,7 @@ def _check_member(path: Path, key: str, shape: tuple[int, ...], dtype: np.dtype)
     if not dtype.isnative:
         raise ProbeError(f"{path}: {key} has byte-swapped dtype {dtype.str}; probe reads the machine's byte order "
                          f"(save it with arr.astype(arr.dtype.newbyteorder('=')))")
-    frames = key == FRAMES_KEY and dtype == np.uint8 and len(shape) == 4  # an image dataset's (frame_checks')
+    frames = key == FRAMES_KEY and dtype == np.uint8 and len(shape) == 4  # probe.data.frames.checks judges frames
     if key in VALUE_KEYS and not frames and not (np.issubdtype(dtype, np.floating) and dtype.itemsize in (4, 8)):
         raise ProbeError(f"{path}: {key} has dtype {dtype}; probe reads float32 or float64 {key} "
                          "(convert them, e.g. arr.astype(np.float32))"

@@ -33,7 +33,7 @@ ENV_ALIASES = {
 SAMPLES_DIR = Path(__file__).parent / "samples"
 # Known widths per env family (the same for every maze size); other families read the
 # OGBench env's observation and action spaces. A visual maze keeps its state twin's actions, qpos and qvel
-# (:func:`expected_widths`); its observations are frames (:data:`probe.data.frame_checks.FRAME_SHAPE`), not columns.
+# (:func:`expected_widths`); its observations are frames (:data:`probe.data.frames.checks.FRAME_SHAPE`), not columns.
 FAMILY_WIDTHS = {
     "pointmaze": {"observations": 2, "actions": 2, "qpos": 2, "qvel": 2},
     "antmaze": {"observations": 29, "actions": 8, "qpos": 15, "qvel": 14},

@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from probe.core.errors import ProbeError
-from probe.data.augment import maybe_augment
+from probe.data.frames.augment import maybe_augment
 from probe.data.goal_sampling import FRAME_KEYS, AgentBatcher, aux_stream
 from probe.data.segments import SegmentBatcher, SegmentIndex
 

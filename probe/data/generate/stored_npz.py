@@ -1,7 +1,7 @@
 """An uncompressed npz written member by member, in chunks: ``np.savez``'s bytes without the arrays in memory.
 
 ``np.savez`` stores each member uncompressed (``ZIP_STORED``, zip64, the 1980 timestamp zipfile gives a name), so
-:mod:`probe.data.mapped_frames` maps it in place; but it takes whole arrays. :func:`write_stored_npz` writes the
+:mod:`probe.data.frames.mapped` maps it in place; but it takes whole arrays. :func:`write_stored_npz` writes the
 same bytes from chunks (an episode's frames at a time), through probe.core.io's atomic writer.
 """
 

@@ -17,6 +17,7 @@ bytes. A frame is a pure function of the source state and the renderer; the meta
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 import time
@@ -27,7 +28,7 @@ from probe.config.defaults import base_family
 from probe.core import io as pio
 from probe.core.errors import ProbeError
 from probe.data import datasets
-from probe.data.frame_checks import FRAME_SHAPE
+from probe.data.frames.checks import FRAME_SHAPE
 from probe.data.generate.episodes import LIBM, episode_path, episode_plan, open_work, run_pool
 from probe.data.generate.stored_npz import write_stored_npz
 
@@ -138,15 +139,30 @@ def _render_tasks(job: dict, tasks: list, on_steps) -> None:
 # --- the job -----------------------------------------------------------------------------
 
 
-def generate(name: str, out_dir: pathlib.Path, *, source=None, episodes: int | None = None, workers: int | None = None,
-             progress: bool = True, seed: int = 0, transitions: int | None = None, episode_steps: int | None = None,
-             **_unused) -> list[pathlib.Path]:
-    """Render ``<out_dir>/<name>.npz``, ``<name>-val.npz`` and ``<name>.meta.json`` from ``source`` (module
-    docstring); ``episodes``: the first N source trajectories (and val in proportion); ``workers``: processes (1
-    by default; the bytes do not depend on it). Returns the written paths."""
+@dataclasses.dataclass(frozen=True)
+class RenderOptions:
+    """What :func:`generate` renders (``probe data generate visual-humanoidmaze-...``); None: the default. ``seed``,
+    ``transitions`` and ``episode_steps`` are the state generators' and are refused unless at their defaults."""
+
+    source: str | pathlib.Path | None = None  #: the state dataset rendered (None: the shipped sample)
+    episodes: int | None = None  #: the source's first N trajectories, val in proportion (None: all)
+    workers: int | None = None  #: worker processes; the bytes do not depend on it (None: 1)
+    seed: int = 0  #: refused unless 0: a rendering has no randomness
+    transitions: int | None = None  #: refused: the steps are the source's
+    episode_steps: int | None = None  #: refused: the steps are the source's
+
+
+def generate(name: str, out_dir: pathlib.Path, options: RenderOptions | None = None, *, progress: bool = True,
+             **fields) -> list[pathlib.Path]:
+    """Render ``<out_dir>/<name>.npz``, ``<name>-val.npz`` and ``<name>.meta.json`` from the source (module
+    docstring), with ``options`` (:class:`RenderOptions`) or its fields as keywords, as
+    :func:`probe.data.generate.run_generator` passes them (other keywords are ignored). Returns the written paths."""
     from probe.envs.rendering import gl_backend, make_visual_env
 
-    _refuse_state_options(seed, transitions, episode_steps)
+    known = {f.name for f in dataclasses.fields(RenderOptions)}
+    options = options or RenderOptions(**{k: v for k, v in fields.items() if k in known})
+    source, episodes, workers = options.source, options.episodes, options.workers
+    _refuse_state_options(options.seed, options.transitions, options.episode_steps)
     workers = int(workers or 1)
     family = base_family(datasets.env_family(name))
     paths = source_paths(name, source)

@@ -4,7 +4,7 @@
 ogbench/utils.py) reads every member whole (``file[k][...].astype(dtype, copy=False)``, lines 33-40; qpos, qvel and
 button_states, lines 42-48): 12.3 GB for a 1M-frame file. :func:`load_compact` returns the same dict, key for key,
 dtype for dtype and value for value, but with ``observations`` the read-only memory map of
-:func:`probe.data.mapped_frames.map_frames` (uint8 already, so OGBench's ``astype(np.uint8, copy=False)`` is that
+:func:`probe.data.frames.mapped.map_frames` (uint8 already, so OGBench's ``astype(np.uint8, copy=False)`` is that
 array itself). Actions and terminals become float32 as there; ``valids`` and the rewritten ``terminals`` are
 OGBench's compact format (lines 60-73): ``valids = 1 - terminals``, and ``terminals`` is 1 on each trajectory's last
 two states.
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probe.data.mapped_frames import map_frames
+from probe.data.frames.mapped import map_frames
 from probe.data.npz_files import FRAMES_KEY, npz_headers, read_checked
 
 INFO_KEYS = ("qpos", "qvel", "button_states")  # OGBench's add_info keys, in its order
