@@ -147,11 +147,14 @@ def write_eval_recording(path: str | Path, maze: dict, episodes: list[dict], dec
         eye = rrb.EyeControls3D(position=(centre[0], centre[1], 1.3 * span),
                                 look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0))
         tasks = sorted({int(ep["task_id"]) for ep in episodes})
+        frames = {t: [f"/{e}/frame" for e, ep in zip(entities, episodes) if int(ep["task_id"]) == t
+                      and _is_frames(ep["states"])] for t in tasks}
         views = [rrb.Spatial3DView(origin="/", contents=["/maze/**", f"/episodes/task{t}/**",
-                                                         f"- /episodes/task{t}/**/frame"], name=f"task {t}",
+                                                         *(f"- {f}" for f in frames[t])], name=f"task {t}",
                                    eye_controls=eye) for t in tasks]
-        if any(_is_frames(ep["states"]) for ep in episodes):  # beside the maze, what the agent saw
-            views = [rrb.Horizontal(view, rrb.Spatial2DView(origin=f"/episodes/task{t}", name=f"task {t}: frames"))
+        if any(frames.values()):  # beside the maze, what the agent saw
+            views = [rrb.Horizontal(view, rrb.Spatial2DView(origin=f"/episodes/task{t}", contents=frames[t],
+                                                            name=f"task {t}: frames"))
                      for view, t in zip(views, tasks)]
         layout = rrb.Tabs(*views) if len(views) > 1 else (views[0] if views else rrb.Spatial3DView(origin="/"))
         rec.send_blueprint(rrb.Blueprint(layout, rrb.TimePanel(state="expanded"), collapse_panels=True))

@@ -29,6 +29,10 @@ ENV_ALIASES = {
     "humanoidmaze": "humanoidmaze-medium-navigate-v0",
     "visual-antmaze": "visual-antmaze-medium-navigate-v0",
     "visual-humanoidmaze": "visual-humanoidmaze-medium-navigate-v0",
+    # the visual manipulation tasks of the paper's visual table, by OGBench's play datasets
+    "visual-cube-single": "visual-cube-single-play-v0",
+    "visual-scene": "visual-scene-play-v0",
+    "visual-puzzle-3x3": "visual-puzzle-3x3-play-v0",
 }
 SAMPLES_DIR = Path(__file__).parent / "samples"
 # Known widths per env family (the same for every maze size); other families read the
