@@ -77,16 +77,23 @@ def test_frames_stay_uint8_until_the_encoder():
         phi(batch["s"].float(), batch["g"].float())
 
 
+def _resume_matches_uninterrupted(tmp_path, make_cfg, steps: int, data: dict, val: dict):
+    """Train ``steps`` at once and in two sessions (stopped halfway); the uninterrupted run's directory, after
+    checking the two checkpoints are equal tensor for tensor."""
+    full, parts = tmp_path / "full", tmp_path / "parts"
+    train([make_cfg(steps)], [full], data, val, QUIET)
+    train([make_cfg(steps // 2)], [parts], data, val, QUIET)
+    train([make_cfg(steps)], [parts], data, val, QUIET)
+    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(parts / "checkpoint.pt")
+    assert a["step"] == b["step"] == steps
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    return full
+
+
 @pytest.mark.parametrize("method", ["carl", "single-action-idm"])
 def test_visual_method_trains_resumes_and_reloads(tmp_path, method):
     data, val = _frames_data(), _frames_data(seed=1)
-    full, parts = tmp_path / "full", tmp_path / "parts"
-    train([_visual_cfg(method, 6)], [full], data, val, QUIET)
-    train([_visual_cfg(method, 4)], [parts], data, val, QUIET)
-    train([_visual_cfg(method, 6)], [parts], data, val, QUIET)
-    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(parts / "checkpoint.pt")
-    assert a["step"] == b["step"] == 6
-    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    full = _resume_matches_uninterrupted(tmp_path, lambda n: _visual_cfg(method, n), 6, data, val)
     model, cfg = load_method(full)
     assert list(cfg["obs_shape"]) == [64, 64, 3] and cfg["encoder"] == "impala_debug" and cfg["obs_dim"] == 12288
     s = torch.from_numpy(data["observations"][:3])
@@ -150,12 +157,7 @@ def test_visual_hiql_has_ogbenchs_five_trunks_trains_resumes_and_acts(tmp_path, 
     from probe.training.runs import load_agent
 
     data, val = _frames_data(), _frames_data(seed=1)
-    full, parts = tmp_path / "full", tmp_path / "parts"
-    train([_visual_agent_cfg(agent, 4)], [full], data, val, QUIET)
-    train([_visual_agent_cfg(agent, 2)], [parts], data, val, QUIET)
-    train([_visual_agent_cfg(agent, 4)], [parts], data, val, QUIET)
-    a, b = load_checkpoint(full / "checkpoint.pt"), load_checkpoint(parts / "checkpoint.pt")
-    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    full = _resume_matches_uninterrupted(tmp_path, lambda n: _visual_agent_cfg(agent, n), 4, data, val)
     model, cfg = load_agent(full)
     trunks = {name for name, m in model.named_modules() if isinstance(m, ImpalaEncoder)}
     # φ's, the value's and its target's state encoders, the low actor's and the high actor's (OGBench hiql.py)
