@@ -10,11 +10,13 @@ a member whole. :func:`map_frames` maps the ``observations`` member instead:
   ``CHUNK_BYTES``, into ``<cache dir>/<sha256 of the file>.npy`` (written through probe.core.io's atomic writer),
   and that file is mapped; later loads of the same file map the cache again.
 
-Pages are read from disk as rows are indexed, so only the rows a batch gathers are ever resident.
+Pages are read from disk as rows are indexed, and the map is marked for random access (:func:`random_access`), so
+only the rows a batch gathers are read and resident.
 """
 
 from __future__ import annotations
 
+import mmap
 import shutil
 import struct
 import zipfile
@@ -91,8 +93,19 @@ def _map_npy(path: Path, start: int, where: str, member_size: int | None = None)
                          f"{member_size - header_bytes}: corrupt file")
     if start + header_bytes + nbytes > path.stat().st_size:
         raise ProbeError(f"{where}: its data runs past the end of the file; truncated file?")
-    return np.memmap(path, dtype=dtype, mode="r", offset=start + header_bytes, shape=tuple(shape),
-                     order="F" if fortran else "C")
+    frames = np.memmap(path, dtype=dtype, mode="r", offset=start + header_bytes, shape=tuple(shape),
+                       order="F" if fortran else "C")
+    random_access(frames)
+    return frames
+
+
+def random_access(frames: np.memmap) -> None:
+    """Tell the kernel the map is read at random (``MADV_RANDOM``): without it, each page fault of a batch's
+    scattered rows reads ahead the disk's read-ahead window (8 MiB on this machine's disk), and a batch of 512
+    frames (6 MiB) brought 0.8-0.9 GB of the file into memory (bench/RESULTS.md, "Visual: memory")."""
+    mapping = getattr(frames, "_mmap", None)
+    if mapping is not None and hasattr(mmap, "MADV_RANDOM"):
+        mapping.madvise(mmap.MADV_RANDOM)
 
 
 def _cache_matches(cache: Path, z: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> bool:
