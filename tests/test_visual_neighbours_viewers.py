@@ -130,3 +130,26 @@ def test_state_options_refused_in_one_line():
         NeighbourOptions("backward-walk", state_dataset="x.npz")
     assert main(["neighbours", "--reference", "backward-walk", "--state-run", "a", "--state-run", "carl=b"]) == 2
     assert humanoid_env_for("visual-humanoidmaze-medium-navigate-v0") == "humanoidmaze-medium-v0"
+
+
+def test_replay_of_a_visual_segment_shows_its_frames(tmp_path, capsys):
+    """`probe replay index:T` on a visual dataset: the recording holds the segment's own frames beside the body."""
+    from test_visual_data import visual_arrays, write
+
+    from probe.cli.main import main
+
+    name = "visual-humanoidmaze-medium-navigate-v0"
+    arrays = visual_arrays(40)
+    arrays["qpos"] = np.load("probe/data/samples/humanoidmaze-medium-navigate-v0.npz")["qpos"][:40]
+    path = write(tmp_path / "data", name, arrays)
+    assert main(["replay", "index:3", "--dataset", str(path), "--env", "visual-humanoidmaze", "--k", "8", "--out",
+                 str(tmp_path), "--no-video", "--no-progress"]) == 0
+    rrd = tmp_path / name / "replay" / "index-3" / "replay.rrd"
+    shown = []
+    for entity, names, batch in record_batches(rrd):
+        if entity.endswith("/image") and "Image:buffer" in names:
+            shown += zip(batch.column("frame").to_pylist(),
+                         [np.asarray(b[0], np.uint8) for b in batch.column("Image:buffer").to_pylist()])
+    shown.sort(key=lambda fb: fb[0])
+    assert [f for f, _ in shown] == list(range(9))  # s_3 .. s_11, one image per replayed state
+    assert np.array_equal(np.stack([b for _, b in shown]).reshape(9, 64, 64, 3), arrays["observations"][3:12])

@@ -258,11 +258,12 @@ def replay_segment(segment: str, env: str = "humanoidmaze", dataset: str | Path 
                                   starts, index.goal_indices(starts, k), k)
     labs = seg.names_at(0)
     qpos = window_qpos(data, index, t, k)
+    frames = window_frames(data, index, t, k)  # a visual dataset's images of the segment, shown beside the body
     facts = window_facts(index, t, k)
     info = dict(role="reference", dataset_index=t, labels=labs, start_xy=loc["start_xy"], **facts)
     groups = [dict(name="segment", title=f"index:{t}", humanoids=[dict(
-        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, info=info)])]
-    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=caption("segment", info))]]
+        slot="reference", qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, info=info, frames=frames)])]
+    rows = [[dict(qpos=qpos, color=rerun_humanoid.REFERENCE_COLOR, caption=caption("segment", info), frames=frames)]]
     timings: dict = {}
     t0 = time.perf_counter()
     title = f"{ref.name} ({ref.source}), {len(data['observations'])} steps, {ref.train_path}"
