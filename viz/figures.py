@@ -60,7 +60,7 @@ def umap_figure(panels: dict, methods: list[str], probes: list[str], path: str |
     width = max(3.2 * cols, 8.0)
     wrapped = "\n".join(textwrap.fill(part, width=int(17 * width)) for part in caption.split("\n")) if caption else ""
     caption_h = 0.13 * (wrapped.count("\n") + 1) + 0.05 if wrapped else 0.0
-    title = textwrap.fill(suptitle, width=int(14 * width)) if suptitle else ""
+    title = textwrap.fill(suptitle, width=int(12 * width)) if suptitle else ""  # about 12 characters an inch at 10 pt
     legend_h, title_h = 0.55, (0.1 + 0.2 * (title.count("\n") + 1) if title else 0.1)
     height = 3.5 * rows + caption_h + legend_h + title_h
     fig = Figure(figsize=(width, height))
