@@ -219,3 +219,22 @@ def add_projector_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--projector", default=None, metavar="DIR", type=writable_dir,
                    help="also write the embeddings and per-row metadata in TensorBoard projector format into DIR "
                         "(tensorboard --logdir DIR, then its Projector tab)")
+
+
+def state_run(text: str) -> tuple[str, str]:
+    """``--state-run [METHOD=]DIR``: (the visual method it pairs with, default carl; the run directory)."""
+    method, sep, path = text.partition("=") if "=" in text else ("carl", "", text)
+    if sep and (not method or not path):
+        raise ValueError(text)
+    return method, path
+
+
+def state_runs_of(pairs: list[tuple[str, str]] | None) -> dict[str, str] | None:
+    """The ``--state-run`` pairs as ``{method: run directory}`` (None without any); ProbeError when a method is
+    paired twice."""
+    if not pairs:
+        return None
+    paired = [m for m, _ in pairs]
+    if len(set(paired)) != len(paired):
+        raise ProbeError(f"--state-run pairs {max(paired, key=paired.count)!r} twice; give each method one state run")
+    return dict(pairs)

@@ -18,8 +18,7 @@ from probe.cli.commands._common import (
     seed,
     writable_dir,
 )
-from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of
-from probe.core.errors import ProbeError
+from probe.cli.option_types import add_encoder_option, add_projector_option, encoders_of, state_run, state_runs_of
 from probe.core.runtime import Runtime
 
 # The library is imported inside the functions below, not here: probe --help imports every command module,
@@ -85,14 +84,6 @@ def configure(p) -> None:
     add_run_options(p)
 
 
-def state_run(text: str) -> tuple[str, str]:
-    """``--state-run [METHOD=]DIR``: (the visual method it pairs with, default carl; the run directory)."""
-    method, sep, path = text.partition("=") if "=" in text else ("carl", "", text)
-    if sep and (not method or not path):
-        raise ValueError(text)
-    return method, path
-
-
 def run(args) -> int:
     """Embed, label, search, write replays and agreement; print the agreement table."""
     from probe.analysis.neighbours.find import find_neighbours
@@ -102,14 +93,11 @@ def run(args) -> int:
 
     if args.serve is not None:
         check_port_free(args.serve)
-    paired = [m for m, _ in args.state_run or []]
-    if len(set(paired)) != len(paired):
-        raise ProbeError(f"--state-run pairs {max(paired, key=paired.count)!r} twice; give each method one state run")
     options = NeighbourOptions(
         args.reference, env=args.env, dataset=args.dataset, methods=parse_list(args.methods, "method"), top=args.top,
         bin_option=args.bin, references=args.references, seed=args.seed, out=args.out, video=not args.no_video,
         full_windows_only=args.full_windows, fps=args.fps, dest=args.dest, encoders=encoders_of(args),
-        projector=args.projector, state_runs=dict(args.state_run) if args.state_run else None,
+        projector=args.projector, state_runs=state_runs_of(args.state_run),
         state_dataset=args.state_dataset)
     r = find_neighbours(options, Runtime(args.device, progress=not args.no_progress), log=print)
     print("\nwrote:")
