@@ -33,3 +33,31 @@ def dataset_info(target: str, env: str | None = None) -> dict:
         if "qpos" in raw and "qvel" in raw:
             info["behaviour"] = behaviours.behaviour_stats(raw["qpos"], raw["qvel"], raw["terminals"])
     return info
+
+
+def info_lines(info: dict) -> list[str]:
+    """The text ``probe data info`` prints of :func:`dataset_info`'s facts, one line each."""
+    lines = [f"dataset   {info['name']}",
+             f"source    {info['source']}" + (f" ({info['generator']})" if info.get("generator") else "")]
+    if info.get("note"):
+        lines.append(f"note      {info['note']}")
+    for split in ("train", "val"):
+        lines += _split_lines(split, info[split])
+    for key, value in info.get("behaviour", {}).items():
+        lines.append(f"behaviour {key}: {value:.4g}" if isinstance(value, float) else f"behaviour {key}: {value}")
+    return lines
+
+
+def _split_lines(split: str, s: dict | None) -> list[str]:
+    """The lines of one file (train or val) of :func:`info_lines`."""
+    if s is None:
+        return [f"{split:<9} (no file)"]
+    shapes = ", ".join(f"{k} {tuple(v)}" for k, v in s["shapes"].items())
+    lines = [f"{split:<9} {s['path']}", f"          {s['steps']} steps, {s['trajectories']} trajectories; {shapes}"]
+    if s.get("frames"):
+        f = s["frames"]
+        lines.append(f"          frames {tuple(f['shape'])} {f['dtype']}, {f['layout']}")
+    lines.append(f"          sha256 {s['sha256']}")
+    if s["ignored"]:
+        lines.append(f"          ignored (not read): {', '.join(s['ignored'])}")
+    return lines

@@ -102,34 +102,8 @@ def run(args) -> int:
 
 
 def _info(args) -> int:
-    from probe.data.info import dataset_info  # the library (and numpy) load when the command runs, not for --help
+    from probe.data.info import dataset_info, info_lines  # the library (and numpy) load when the command runs
 
     info = dataset_info(args.name, args.env)
-    if args.json:
-        print(json.dumps(info, indent=2))
-    else:
-        _print_info(info)
+    print(json.dumps(info, indent=2) if args.json else "\n".join(info_lines(info)))
     return 0
-
-
-def _print_info(info: dict) -> None:
-    print(f"dataset   {info['name']}")
-    print(f"source    {info['source']}" + (f" ({info['generator']})" if info.get("generator") else ""))
-    if info.get("note"):
-        print(f"note      {info['note']}")
-    for split in ("train", "val"):
-        s = info[split]
-        if s is None:
-            print(f"{split:<9} (no file)")
-            continue
-        shapes = ", ".join(f"{k} {tuple(v)}" for k, v in s["shapes"].items())
-        print(f"{split:<9} {s['path']}")
-        print(f"          {s['steps']} steps, {s['trajectories']} trajectories; {shapes}")
-        if s.get("frames"):
-            f = s["frames"]
-            print(f"          frames {tuple(f['shape'])} {f['dtype']}, {f['layout']}")
-        print(f"          sha256 {s['sha256']}")
-        if s["ignored"]:
-            print(f"          ignored (not read): {', '.join(s['ignored'])}")
-    for key, value in info.get("behaviour", {}).items():
-        print(f"behaviour {key}: {value:.4g}" if isinstance(value, float) else f"behaviour {key}: {value}")
