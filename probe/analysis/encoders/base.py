@@ -20,12 +20,11 @@ import numpy as np
 from tqdm import tqdm
 
 from probe.analysis.encoders import layout
-from probe.analysis.encoders.layout import IMAGE_BATCH, IMAGE_SHAPE
+from probe.analysis.encoders.layout import IMAGE_BATCH
 from probe.core.errors import ProbeError
 
 PAIR_BATCH = 4096  # probe pairs per forward pass (probe umap)
 SEGMENT_BATCH = 8192  # segments per forward pass (probe neighbours)
-FRAME_WIDTH = int(np.prod(IMAGE_SHAPE))  # 12,288: the width of a frame, as a visual dataset's obs_dim counts it
 
 
 class Encoder:
@@ -73,11 +72,8 @@ class Encoder:
         return layout.as_batch(x, self.image, self.describe())
 
     def check_width(self, obs_dim: int, what: str) -> None:
-        """ProbeError when the encoder's input width is not ``obs_dim`` (the dataset's observation width; H·W·C for
-        frames), or when it is an image encoder and ``obs_dim`` is not a frame's 64·64·3 (:meth:`check_observations`
-        checks the layout itself)."""
-        if self.image and int(obs_dim) == FRAME_WIDTH:
-            return
+        """ProbeError when the encoder's input width is not ``obs_dim`` (a state dataset's observation width), or when
+        it is an image encoder (:meth:`check_observations` checks a visual dataset's layout itself)."""
         if self.image:
             raise ProbeError(f"{self.describe()} is an image encoder (s, g {layout.IMAGE_CONTRACT}), but {what} has "
                              f"state observations of width {obs_dim}; use its visual dataset or a state encoder")

@@ -15,9 +15,10 @@ from __future__ import annotations
 import numpy as np
 
 from probe.core.errors import ProbeError
+from probe.data.frames.checks import FRAME_SHAPE
 from probe.data.observations import is_image_array
 
-IMAGE_SHAPE = (64, 64, 3)  # OGBench's visual frames: 64 x 64 RGB, channel-last
+IMAGE_SHAPE = FRAME_SHAPE  # OGBench's visual frames: 64 x 64 RGB, channel-last (the data stage's one constant)
 IMAGE_CONTRACT = "uint8 [N, 64, 64, 3] (NHWC)"
 STATE_CONTRACT = "float32 [N, obs_dim]"
 IMAGE_BATCH = 256  # image pairs per forward pass: a CNN's activations, not the frames, bound the memory
